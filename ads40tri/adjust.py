@@ -1,0 +1,284 @@
+"""Levenberg-Marquardt over the batch-linearized model, and covariances.
+
+The loop is our own (GTSAM's optimizers would call back into Python for
+every factor and copy all values each time): each iteration linearizes the
+whole model in one vectorised pass (:mod:`ads40tri.linear`), adds Marquardt
+damping factors and solves with GTSAM's multifrontal Cholesky in a
+points-first ordering. Factors that a user adds are linearized by GTSAM and
+solved together with the model. Covariances come from ``gtsam.Marginals``
+on the undamped linear system at the solution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from . import keys as K
+from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, unreached_fixes
+from .errors import ConvergenceError, SingularDesignError
+from .factors import Linearization, evaluate
+from .graph import state_to_values
+from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
+from .problem import Problem, State
+from .settings import AdjustmentSettings
+
+
+@dataclass
+class Iteration:
+    """One accepted LM step: cost after it, damping used, tries, seconds."""
+
+    cost: float
+    lam: float
+    tries: int
+    seconds: float
+
+
+@dataclass
+class Solution:
+    """The outcome of :func:`solve`.
+
+    Attributes
+    ----------
+    state : State
+        Adjusted values of all variables.
+    cost : float
+        Final GTSAM error (half the sum of squared whitened residuals).
+    converged : bool
+        True if a tolerance was met before ``max_iterations``.
+    iterations : list of Iteration
+        Accepted steps.
+    n_observations : int
+        Number of scalar observations (image coordinates count 2).
+    n_unknowns : int
+        Number of scalar unknowns.
+    determinability : Determinability
+        Result of the design analysis.
+    """
+
+    state: State
+    cost: float
+    converged: bool
+    iterations: list
+    n_observations: int
+    n_unknowns: int
+    determinability: Determinability
+    initial_cost: float = 0.0
+    seconds: float = 0.0
+    stop_reason: str = ""
+
+    @property
+    def redundancy(self) -> int:
+        """Degrees of freedom ``n - u``."""
+        return self.n_observations - self.n_unknowns
+
+    @property
+    def sigma0(self) -> float:
+        """A posteriori standard deviation of unit weight."""
+        return float(np.sqrt(2.0 * self.cost / self.redundancy)) if self.redundancy > 0 else float("nan")
+
+
+def count_observations(lin: Linearization) -> int:
+    """Scalar observations in a linearization."""
+    n = lin.image_r.size
+    for r in (lin.gps_r, lin.imu_r, lin.lever_r, lin.mis_r):
+        if r is not None:
+            n += r.size
+    if lin.ctrl_w is not None:
+        n += int(np.count_nonzero(lin.ctrl_w))
+    return n
+
+
+def check_design(problem: Problem, lin: Linearization, layout: Layout, state: State) -> Determinability:
+    """Raise :class:`SingularDesignError` if the design is not determinable."""
+    sw = problem.switches
+    names = problem.keymap
+    if not (sw.use_gps or sw.use_imu):
+        lost = unreached_fixes(problem)
+        if lost:
+            free = [names.name(K.fix_key(i)) for i in lost]
+            raise SingularDesignError(
+                f"singular design: {', '.join(free)} {'is' if len(free) == 1 else 'are'} reached by no "
+                "image observation and GPS/IMU is off; observe the strip there or use GPS/IMU",
+                free,
+            )
+    if layout.size - layout.fix_offset > MAX_DENSE_UNKNOWNS:
+        return Determinability(analysed=False)
+    jac, _ = sparse_jacobian(problem, lin, layout)
+    result = analyse(jac, layout, names, state)
+    if result.singular:
+        raise SingularDesignError(result.message(), result.datum_directions + result.free_variables)
+    return result
+
+
+class _Solver:
+    """Linear solves of the (damped) model plus user factors."""
+
+    def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | None):
+        self.problem = problem
+        self.layout = layout
+        self.extra = extra if extra is not None and extra.size() > 0 else None
+        extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
+        known = set(layout.keys())
+        unknown = [k for k in extra_keys if k not in known]
+        if unknown:
+            raise SingularDesignError(
+                f"an added factor uses {problem.keymap.name(unknown[0])}, which is not a variable "
+                "of the model; optimise the graph from build_graph() with a GTSAM optimizer instead"
+            )
+        self.order = ordering(layout)
+
+    def cost(self, lin: Linearization, state: State) -> float:
+        total = lin.cost()
+        if self.extra is not None:
+            total += self.extra.error(state_to_values(self.problem, state))
+        return total
+
+    def linear_system(self, lin: Linearization, state: State) -> gtsam.GaussianFactorGraph:
+        gfg = gaussian_graph(self.problem, lin, self.layout)
+        if self.extra is not None:
+            gfg.push_back(self.extra.linearize(state_to_values(self.problem, state)))
+        return gfg
+
+    def step(self, gfg: gtsam.GaussianFactorGraph, diag: np.ndarray, lam: float) -> np.ndarray:
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(gfg)
+        damped.push_back(damping_graph(self.layout, diag, lam))
+        return stack_delta(damped.optimize(self.order), self.layout)
+
+
+def solve(
+    problem: Problem,
+    settings: AdjustmentSettings | None = None,
+    extra_factors: gtsam.NonlinearFactorGraph | None = None,
+    progress=None,
+) -> Solution:
+    """Adjust the block by Levenberg-Marquardt from ``problem.initial``.
+
+    Parameters
+    ----------
+    problem : Problem
+        The block's arrays (see :func:`ads40tri.problem.build_problem`).
+    settings : AdjustmentSettings, optional
+        Iterations, tolerances and damping; default: the block's.
+    extra_factors : gtsam.NonlinearFactorGraph, optional
+        Factors of the user's own on the model's variables.
+    progress : callable, optional
+        Called as ``progress(iteration, cost, lam)`` after each accepted step.
+
+    Raises
+    ------
+    SingularDesignError
+        If the design is not determinable (explained in the message).
+    ConvergenceError
+        If no step can reduce the cost even with the largest damping.
+    """
+    settings = settings or problem.block.settings.adjustment
+    started = time.perf_counter()
+    layout = Layout.of(problem)
+    solver = _Solver(problem, layout, extra_factors)
+    state = problem.initial
+    lin = evaluate(problem, state, jacobians=True)
+    determinability = check_design(problem, lin, layout, state)
+    cost = initial_cost = solver.cost(lin, state)
+    lam = settings.lambda_initial
+    history: list[Iteration] = []
+    converged, reason = False, "iteration limit"
+    for it in range(settings.max_iterations):
+        t0 = time.perf_counter()
+        gfg = solver.linear_system(lin, state)
+        jac, _ = sparse_jacobian(problem, lin, layout)
+        diag = hessian_diagonal(jac)
+        tries = 0
+        while True:
+            tries += 1
+            dx = solver.step(gfg, diag, lam)
+            fix, pts, mis, lever = layout.split(dx)
+            trial = state.retract(fix, pts, mis, lever)
+            trial_lin = evaluate(problem, trial, jacobians=False)
+            trial_cost = solver.cost(trial_lin, trial)
+            if np.isfinite(trial_cost) and trial_cost <= cost:
+                break
+            lam *= settings.lambda_factor
+            if lam > settings.lambda_max:
+                raise ConvergenceError(
+                    f"no step reduces the cost (cost {cost:.6g}, damping {lam:.3g}); check the input"
+                )
+        decrease = cost - trial_cost
+        step_size = float(np.max(np.abs(dx * np.sqrt(diag)))) if dx.size else 0.0
+        state, cost = trial, trial_cost
+        lam = max(lam / settings.lambda_factor, 1e-12)
+        history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
+        if progress is not None:
+            progress(it + 1, cost, lam)
+        lin = evaluate(problem, state, jacobians=True)
+        if decrease <= settings.relative_tolerance * cost or decrease <= settings.absolute_tolerance:
+            converged, reason = True, "cost decrease below tolerance"
+            break
+        if step_size <= settings.step_tolerance:
+            converged, reason = True, "step below tolerance"
+            break
+    return Solution(
+        state=state, cost=cost, converged=converged, iterations=history,
+        n_observations=count_observations(lin), n_unknowns=layout.size, determinability=determinability,
+        initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
+    )
+
+
+@dataclass
+class Covariances:
+    """Marginal covariances at the solution.
+
+    Attributes
+    ----------
+    points : numpy.ndarray, shape (P, 3, 3)
+        World-frame point covariances, m^2.
+    fixes : numpy.ndarray, shape (K, 6, 6)
+        Fix covariances in the Pose3 tangent ``[w, v]`` (body frame), rad^2 / m^2.
+    fix_position_world : numpy.ndarray, shape (K, 3, 3)
+        Fix centre covariances rotated to the world frame, m^2.
+    lever_arm, misalignment : numpy.ndarray or None
+        3x3 covariances (m^2, rad^2) if estimated.
+    scale : float
+        Factor applied (sigma0^2 or 1).
+    marginals : gtsam.Marginals
+        For joint queries (e.g. ``jointMarginalCovariance`` of check points);
+        unscaled.
+    """
+
+    points: np.ndarray
+    fixes: np.ndarray
+    fix_position_world: np.ndarray
+    lever_arm: np.ndarray | None
+    misalignment: np.ndarray | None
+    scale: float
+    marginals: object = field(repr=False, default=None)
+
+    def joint_points(self, point_indices) -> np.ndarray:
+        """Joint covariance (3n, 3n) of several points, scaled like the others."""
+        kv = gtsam.KeyVector(K.point_keys(np.asarray(point_indices)))
+        return self.scale * np.asarray(self.marginals.jointMarginalCovariance(kv).fullMatrix())
+
+
+def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = True,
+                extra_factors: gtsam.NonlinearFactorGraph | None = None) -> Covariances:
+    """Marginal covariances of all fixes, points and calibration variables."""
+    layout = Layout.of(problem)
+    state = solution.state
+    lin = evaluate(problem, state, jacobians=True)
+    gfg = gaussian_graph(problem, lin, layout)
+    values = state_to_values(problem, state)
+    if extra_factors is not None and extra_factors.size() > 0:
+        gfg.push_back(extra_factors.linearize(values))
+    marg = gtsam.Marginals(gfg, values)
+    scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
+    pts = np.array([marg.marginalCovariance(k) for k in K.point_keys(np.arange(problem.block.n_points))])
+    fx = np.array([marg.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
+    r = state.world_R_fix
+    pos_world = r @ fx[:, 3:, 3:] @ np.swapaxes(r, -1, -2)
+    lever = marg.marginalCovariance(K.lever_arm_key()) * scale if layout.lever else None
+    mis = marg.marginalCovariance(K.misalignment_key()) * scale if layout.misalignment else None
+    return Covariances(pts.reshape(-1, 3, 3) * scale, fx * scale, pos_world * scale, lever, mis, scale, marg)

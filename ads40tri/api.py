@@ -1,0 +1,93 @@
+"""The stages behind the command line, callable from Python and Jupyter.
+
+Each stage takes paths or objects, does one job and returns what it made;
+the command line (:mod:`ads40tri.cli`) only parses arguments and prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import gtsam
+
+from .adjust import covariances, solve
+from .block import Block
+from .blockio import read_block, write_block
+from .errors import InputError
+from .graph import build_graph, state_to_values
+from .problem import Problem, build_problem
+from .results import Results, atomic_folder
+from .settings import AdjustmentSettings, ModelSwitches
+from .simulate import SimulationSettings, Truth, simulate
+from .truthio import write_truth
+
+
+def simulate_to_folder(out, settings: SimulationSettings, force: bool = False) -> tuple[Block, Truth]:
+    """Simulate a block and write it (with ``truth/``) to ``out``, all or nothing."""
+    with atomic_folder(out, force) as tmp:
+        block, truth = simulate(settings)
+        write_block(block, tmp)
+        write_truth(block, truth, tmp / "truth")
+    return block, truth
+
+
+def load_block(block) -> Block:
+    """A :class:`Block` from a folder path (or the block itself)."""
+    return block if isinstance(block, Block) else read_block(block)
+
+
+def with_switches(block: Block, **switches) -> Block:
+    """A copy of ``block`` with some :class:`ModelSwitches` replaced."""
+    sw = replace(block.settings.switches, **switches)
+    return replace(block, settings=replace(block.settings, switches=sw))
+
+
+def adjust(
+    block,
+    settings: AdjustmentSettings | None = None,
+    extra_factors: gtsam.NonlinearFactorGraph | None = None,
+    progress=None,
+) -> Results:
+    """Adjust a block (a folder or a :class:`Block`) and compute covariances.
+
+    Parameters
+    ----------
+    block : str, pathlib.Path or Block
+        The block.
+    settings : AdjustmentSettings, optional
+        LM and covariance settings (default: the block's).
+    extra_factors : gtsam.NonlinearFactorGraph, optional
+        Factors of the user's own on the model's variables (keys from
+        :mod:`ads40tri.keys`).
+    progress : callable, optional
+        ``progress(iteration, cost, lam)`` after each LM step.
+    """
+    blk = load_block(block)
+    problem = build_problem(blk)
+    settings = settings or blk.settings.adjustment
+    solution = solve(problem, settings, extra_factors, progress)
+    cov = None
+    if settings.compute_covariances:
+        cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors)
+    return Results(problem, solution, cov)
+
+
+def factor_graph(block) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, Problem]:
+    """The model as a GTSAM graph with initial values, and the problem (key names).
+
+    ``problem.keymap.name(key)`` names any key; :mod:`ads40tri.keys` makes them.
+    """
+    problem = build_problem(load_block(block))
+    return build_graph(problem), state_to_values(problem, problem.initial), problem
+
+
+def check_results_target(block_folder, results_folder) -> None:
+    """Refuse a results folder that is, or contains, the block folder."""
+    b = Path(block_folder).resolve()
+    r = Path(results_folder).resolve()
+    if r == b or r in b.parents:
+        raise InputError("the results folder would replace the block folder; choose another", results_folder)
+
+
+__all__ = ["simulate_to_folder", "load_block", "adjust", "factor_graph", "with_switches", "ModelSwitches"]

@@ -1,0 +1,322 @@
+"""Reading and writing block folders (format version 1).
+
+A block folder holds ``block.json``, ``trajectory_<strip>.csv`` per strip,
+``image_points.csv`` and ``control_points.csv`` (optional), and, for a
+simulated block, a ``truth/`` folder that the adjustment never reads. The
+README documents every field; :data:`FORMAT_VERSION` is written to and
+checked in ``block.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .block import CONTROL_KINDS, Block, Calibration, ControlPoints, ImageObservations, Strip
+from .camera import Camera, CcdLine
+from .errors import InputError, SettingsError
+from .rotation import matrix_to_opk, opk_to_matrix, quaternion_to_matrix
+from .settings import (AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel,
+                       settings_from_dict)
+from .tables import read_table, write_table
+from .trajectory import Trajectory
+
+FORMAT_VERSION = 1
+BLOCK_FILE = "block.json"
+IMAGE_POINTS = "image_points.csv"
+CONTROL_POINTS = "control_points.csv"
+TRAJECTORY_COLUMNS = {"time_s": float, "x_m": float, "y_m": float, "z_m": float}
+OPK_COLUMNS = ("omega_deg", "phi_deg", "kappa_deg")
+QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
+
+
+def _get(data: dict, key: str, where: str, path: Path, kind=None):
+    if not isinstance(data, dict) or key not in data:
+        raise InputError(f"{where}: missing key {key!r}", path)
+    value = data[key]
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{where}.{key} must be a finite number, got {value!r}", path)
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{where}.{key} must be a whole number, got {value!r}", path)
+        return value
+    if kind is str and not (isinstance(value, str) and value):
+        raise InputError(f"{where}.{key} must be a non-empty string, got {value!r}", path)
+    return value
+
+
+def _vector3(data: dict, key: str, where: str, path: Path) -> np.ndarray:
+    value = _get(data, key, where, path)
+    if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise InputError(f"{where}.{key} must be a list of 3 numbers, got {value!r}", path)
+    return np.array(value, dtype=float)
+
+
+def _camera(data: dict, folder: Path, path: Path) -> Camera:
+    cam = _get(data, "camera", "block", path)
+    f = _get(cam, "focal_length_m", "camera", path, float)
+    pitch = _get(cam, "pixel_pitch_m", "camera", path, float)
+    if f <= 0 or pitch <= 0:
+        raise InputError("camera.focal_length_m and camera.pixel_pitch_m must be positive", path)
+    tables = {}
+    if "calibration_table" in cam:
+        tables = _calibration_table(folder / _get(cam, "calibration_table", "camera", path, str))
+    lines = []
+    for i, ln in enumerate(_get(cam, "lines", "camera", path) or []):
+        where = f"camera.lines[{i}]"
+        name = _get(ln, "name", where, path, str)
+        pixels = _get(ln, "pixels", where, path, int)
+        if pixels < 2:
+            raise InputError(f"{where}.pixels must be at least 2", path)
+        if "x_m" in ln:
+            x = _get(ln, "x_m", where, path, float)
+        else:
+            x = f * math.tan(math.radians(_get(ln, "view_angle_deg", where, path, float)))
+        pc = float(ln.get("principal_col", (pixels - 1) / 2.0))
+        table = tables.get(name)
+        lines.append(CcdLine(name, x, pixels, pc, float(ln.get("stagger_px", 0.0)),
+                             *(table if table is not None else (None, None, None))))
+    if len(lines) < 2:
+        raise InputError("camera.lines needs at least two CCD lines", path)
+    unknown = sorted(set(tables) - {ln.name for ln in lines})
+    if unknown:
+        raise InputError(f"calibration table names CCD line {unknown[0]!r}, which the camera does not have", path)
+    try:
+        return Camera(f, pitch, tuple(lines))
+    except InputError as exc:
+        raise InputError(exc.detail, path) from None
+
+
+def _calibration_table(path: Path) -> dict:
+    cols = read_table(path, {"line": str, "col": float, "x_m": float, "y_m": float})
+    out = {}
+    for name in dict.fromkeys(cols["line"]):
+        sel = cols["line"] == name
+        order = np.argsort(cols["col"][sel])
+        c = cols["col"][sel][order]
+        if c.size < 2 or np.any(np.diff(c) <= 0):
+            raise InputError(f"CCD line {name!r} needs at least two distinct columns", path)
+        out[name] = (c, cols["x_m"][sel][order], cols["y_m"][sel][order])
+    return out
+
+
+def read_trajectory(path: Path) -> Trajectory:
+    """Read ``trajectory_<strip>.csv``: time, antenna x, y, z and attitude (opk or quaternion)."""
+    header = _header(path)
+    if all(c in header for c in OPK_COLUMNS):
+        cols = read_table(path, {**TRAJECTORY_COLUMNS, **{c: float for c in OPK_COLUMNS}})
+        rot = opk_to_matrix(np.column_stack([cols[c] for c in OPK_COLUMNS]))
+    elif all(c in header for c in QUATERNION_COLUMNS):
+        cols = read_table(path, {**TRAJECTORY_COLUMNS, **{c: float for c in QUATERNION_COLUMNS}})
+        q = np.column_stack([cols[c] for c in QUATERNION_COLUMNS])
+        bad = np.nonzero(np.linalg.norm(q, axis=1) < 1e-9)[0]
+        if bad.size:
+            raise InputError("the quaternion is zero; expected a rotation", path, int(bad[0]) + 1)
+        rot = quaternion_to_matrix(q)
+    else:
+        raise InputError(
+            f"missing attitude columns; expected {', '.join(OPK_COLUMNS)} or {', '.join(QUATERNION_COLUMNS)}", path
+        )
+    pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
+    return Trajectory(cols["time_s"], pos, rot, str(path))
+
+
+def _header(path: Path) -> list:
+    if not path.is_file():
+        raise InputError("file not found", path)
+    with open(path, encoding="utf-8") as fh:
+        return [h.strip() for h in fh.readline().split(",")]
+
+
+def _strips(data: dict, folder: Path, path: Path) -> tuple:
+    strips = []
+    for i, st in enumerate(_get(data, "strips", "block", path) or []):
+        where = f"strips[{i}]"
+        name = _get(st, "name", where, path, str)
+        period = _get(st, "line_period_s", where, path, float)
+        n_rows = _get(st, "n_rows", where, path, int)
+        if period <= 0 or n_rows < 1:
+            raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
+        traj = read_trajectory(folder / st.get("trajectory", f"trajectory_{name}.csv"))
+        line_times = None
+        if "line_times" in st:
+            lt_path = folder / _get(st, "line_times", where, path, str)
+            cols = read_table(lt_path, {"row": int, "time_s": float})
+            if cols["row"].size != n_rows or np.any(cols["row"] != np.arange(n_rows)) or np.any(np.diff(cols["time_s"]) <= 0):
+                raise InputError(f"expected rows 0..{n_rows - 1} in order with increasing times", lt_path)
+            line_times = cols["time_s"]
+        strips.append(Strip(name, float(st.get("epoch_s", 0.0)), float(st.get("first_line_time_s", 0.0)),
+                            period, n_rows, traj, line_times))
+    if not strips:
+        raise InputError("block.strips is empty", path)
+    names = [s.name for s in strips]
+    if len(set(names)) != len(names):
+        raise InputError(f"strip names must be unique, got {names}", path)
+    return tuple(strips)
+
+
+def _settings(data: dict, path: Path) -> BlockSettings:
+    try:
+        return BlockSettings(
+            stochastic=settings_from_dict(StochasticModel, data.get("stochastic"), "stochastic"),
+            fix_spacing=settings_from_dict(FixSpacing, data.get("fix_spacing"), "fix_spacing"),
+            switches=settings_from_dict(ModelSwitches, data.get("switches"), "switches"),
+            adjustment=settings_from_dict(AdjustmentSettings, data.get("adjustment"), "adjustment"),
+        )
+    except SettingsError as exc:
+        raise SettingsError(exc.detail, path) from None
+
+
+def _observations(folder: Path, camera: Camera, strips: tuple, sigma_px: float):
+    path = folder / IMAGE_POINTS
+    cols = read_table(path, {"point_id": str, "strip": str, "line": str, "row": float, "col": float}, {"sigma_px": float})
+    strip_lookup = {s.name: i for i, s in enumerate(strips)}
+    line_lookup = {n: i for i, n in enumerate(camera.line_names)}
+    for name, lookup, what in (("strip", strip_lookup, "strip"), ("line", line_lookup, "CCD line")):
+        known = np.isin(cols[name], list(lookup))
+        if not np.all(known):
+            i = int(np.argmin(known))
+            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(lookup)}", path, i + 1)
+    strip = np.array([strip_lookup[s] for s in cols["strip"]], dtype=np.int64)
+    line = np.array([line_lookup[s] for s in cols["line"]], dtype=np.int64)
+    sig = cols.get("sigma_px", np.full(strip.size, sigma_px))
+    if np.any(sig <= 0):
+        i = int(np.argmax(sig <= 0))
+        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, i + 1)
+    for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]), ("col", np.array([ln.pixels for ln in camera.lines])[line])):
+        v = cols[name]
+        bad = (v < -0.5) | (v > limit - 0.5)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, i + 1)
+    key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1)
+    _, first, counts = np.unique(key.astype(str), axis=0, return_index=True, return_counts=True)
+    dup = np.nonzero(counts > 1)[0]
+    if dup.size:
+        i = int(first[dup[0]])
+        raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, line {cols['line'][i]}", path, i + 1)
+    ids, point = np.unique(cols["point_id"].astype(str), return_inverse=True)
+    obs = ImageObservations(point.astype(np.int64), strip, line, cols["row"], cols["col"], sig, cols["_row"])
+    return np.array(ids, dtype=object), obs
+
+
+def _control(folder: Path, point_ids: np.ndarray) -> ControlPoints:
+    path = folder / CONTROL_POINTS
+    if not path.exists():
+        return ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
+    cols = read_table(path, {"point_id": str, "x": float, "y": float, "z": float, "sx": float, "sy": float, "sz": float, "kind": str})
+    lookup = {pid: i for i, pid in enumerate(point_ids)}
+    for i, (pid, kind) in enumerate(zip(cols["point_id"], cols["kind"])):
+        if kind not in CONTROL_KINDS:
+            raise InputError(f"kind {kind!r} is unknown; valid: {', '.join(CONTROL_KINDS)}", path, i + 1)
+        if pid not in lookup:
+            raise InputError(f"point {pid} has no image observations in {IMAGE_POINTS}", path, i + 1)
+    sig = np.column_stack([cols["sx"], cols["sy"], cols["sz"]])
+    mask = np.array([{"full": (1, 1, 1), "horizontal": (1, 1, 0), "vertical": (0, 0, 1), "check": (0, 0, 0)}[k] for k in cols["kind"]], bool)
+    bad = np.nonzero(np.any((sig <= 0) & mask.reshape(-1, 3), axis=1) | np.any(sig < 0, axis=1))[0]
+    if bad.size:
+        raise InputError(f"sigmas {sig[bad[0]].tolist()}; expected positive numbers", path, int(bad[0]) + 1)
+    _, first, counts = np.unique(cols["point_id"].astype(str), return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        i = int(first[np.argmax(counts > 1)])
+        raise InputError(f"point {cols['point_id'][i]} is listed twice", path, i + 1)
+    idx = np.array([lookup[p] for p in cols["point_id"]], dtype=np.int64)
+    return ControlPoints(idx, np.column_stack([cols["x"], cols["y"], cols["z"]]), sig, cols["kind"])
+
+
+def read_block(folder) -> Block:
+    """Read a block folder.
+
+    Raises
+    ------
+    InputError
+        With the file, the row and what was expected, for any problem.
+    """
+    folder = Path(folder)
+    path = folder / BLOCK_FILE
+    if not path.is_file():
+        raise InputError("file not found (is this a block folder?)", path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid JSON: {exc}", path) from None
+    version = data.get("format_version") if isinstance(data, dict) else None
+    if version != FORMAT_VERSION:
+        raise InputError(f"format_version is {version!r}; this version of ads40tri reads {FORMAT_VERSION}", path)
+    camera = _camera(data, folder, path)
+    strips = _strips(data, folder, path)
+    cal = _get(data, "calibration", "block", path)
+    calibration = Calibration(_vector3(cal, "lever_arm_m", "calibration", path), _vector3(cal, "misalignment_deg", "calibration", path))
+    settings = _settings(data, path)
+    point_ids, obs = _observations(folder, camera, strips, settings.stochastic.image_sigma_px)
+    control = _control(folder, point_ids)
+    block = Block(str(data.get("name", folder.name)), camera, strips, calibration, point_ids, obs, control, settings, str(folder))
+    block.check_consistency()
+    return block
+
+
+def block_to_json(block: Block) -> dict:
+    """The ``block.json`` content of a block."""
+    cam = block.camera
+    s = block.settings
+    return {
+        "format_version": FORMAT_VERSION,
+        "name": block.name,
+        "frame": "local Cartesian (east, north, up), metres",
+        "angles": "degrees; omega, phi, kappa of world_R_body = Rx(omega) Ry(phi) Rz(kappa)",
+        "camera": {
+            "focal_length_m": cam.focal_length_m,
+            "pixel_pitch_m": cam.pixel_pitch_m,
+            "lines": [{"name": ln.name, "x_m": ln.x_m, "pixels": ln.pixels, "principal_col": ln.principal_col,
+                       "stagger_px": ln.stagger_px} for ln in cam.lines],
+        },
+        "strips": [{"name": st.name, "epoch_s": st.epoch_s, "first_line_time_s": st.first_line_time_s,
+                    "line_period_s": st.line_period_s, "n_rows": st.n_rows,
+                    "trajectory": f"trajectory_{st.name}.csv"} for st in block.strips],
+        "calibration": {"lever_arm_m": [float(v) for v in block.calibration.lever_arm_m],
+                        "misalignment_deg": [float(v) for v in block.calibration.misalignment_deg]},
+        "stochastic": asdict(s.stochastic),
+        "fix_spacing": asdict(s.fix_spacing),
+        "switches": asdict(s.switches),
+        "adjustment": asdict(s.adjustment),
+    }
+
+
+def write_block(block: Block, folder: Path) -> None:
+    """Write a block into an existing, empty folder (see :func:`ads40tri.results.atomic_folder`)."""
+    folder = Path(folder)
+    (folder / BLOCK_FILE).write_text(json.dumps(block_to_json(block), indent=2) + "\n", encoding="utf-8")
+    for st in block.strips:
+        tr = st.trajectory
+        opk = matrix_to_opk(tr.world_R_imu)
+        write_table(folder / f"trajectory_{st.name}.csv",
+                    {"time_s": tr.time_s, "x_m": tr.antenna_m[:, 0], "y_m": tr.antenna_m[:, 1], "z_m": tr.antenna_m[:, 2],
+                     "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2]},
+                    {"time_s": "%.6f", "x_m": "%.6f", "y_m": "%.6f", "z_m": "%.6f",
+                     "omega_deg": "%.10f", "phi_deg": "%.10f", "kappa_deg": "%.10f"})
+    obs = block.observations
+    write_table(folder / IMAGE_POINTS,
+                {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
+                 "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
+                 "sigma_px": obs.sigma_px},
+                {"row": "%.7f", "col": "%.7f", "sigma_px": "%.4f"})
+    ctrl = block.control
+    if len(ctrl):
+        write_table(folder / CONTROL_POINTS,
+                    {"point_id": block.point_ids[ctrl.point], "x": ctrl.xyz_m[:, 0], "y": ctrl.xyz_m[:, 1], "z": ctrl.xyz_m[:, 2],
+                     "sx": ctrl.sigma_m[:, 0], "sy": ctrl.sigma_m[:, 1], "sz": ctrl.sigma_m[:, 2], "kind": ctrl.kind},
+                    {k: "%.4f" for k in ("x", "y", "z", "sx", "sy", "sz")})
+
+
+def opk_of(rotation: np.ndarray) -> np.ndarray:
+    """Omega, phi, kappa in degrees (file convention) of rotation matrices."""
+    return matrix_to_opk(rotation)
+
+
+__all__ = ["read_block", "write_block", "read_trajectory", "block_to_json", "FORMAT_VERSION", "opk_to_matrix"]

@@ -1,0 +1,235 @@
+"""Command line: ``ads40tri simulate | adjust | evaluate | demo``.
+
+Thin shims over :mod:`ads40tri.api`. ``--json`` prints one JSON object to
+stdout; human messages go to stderr. Errors in the input print one line
+``ads40tri: error: ...`` and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+
+from . import api
+from .errors import Ads40Error, SettingsError
+from .settings import AdjustmentSettings, FixSpacing
+from .simulate import PRESETS, SimulationSettings, preset
+from .truthio import evaluate_results
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _parse_set(items) -> dict:
+    types = {f.name: f.type for f in fields(SimulationSettings)}
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SettingsError(f"--set needs KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        if key not in types:
+            raise SettingsError(f"unknown simulation setting {key!r}; valid: {', '.join(sorted(types))}")
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        out[key] = tuple(parsed) if isinstance(parsed, list) else parsed
+    return out
+
+
+def _simulation_settings(args) -> SimulationSettings:
+    over = _parse_set(args.set)
+    over["seed"] = args.seed
+    over["ideal"] = bool(args.ideal)
+    if args.image_sigma_px is not None:
+        over["image_sigma_px"] = args.image_sigma_px
+    if args.strips is not None:
+        over["n_strips"] = args.strips
+    return preset(args.preset, **over)
+
+
+def cmd_simulate(args) -> dict:
+    settings = _simulation_settings(args)
+    t0 = time.perf_counter()
+    _say(f"simulating preset {args.preset!r}, seed {settings.seed}{' (ideal)' if settings.ideal else ''} ...")
+    block, truth = api.simulate_to_folder(args.out, settings, args.force)
+    info = {"block": str(args.out), "strips": len(block.strips), "points": block.n_points,
+            "image_observations": len(block.observations), "gsd_m": truth.gsd_m,
+            "seconds": time.perf_counter() - t0}
+    _say(f"wrote {args.out}: {info['strips']} strips, {info['points']} points, "
+         f"{info['image_observations']} image observations")
+    return info
+
+
+def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
+    from dataclasses import replace
+
+    if text == "auto":
+        return replace(current, mode="auto", value=None)
+    unit = text[-1]
+    modes = {"s": "seconds", "m": "metres"}
+    try:
+        value = float(text[:-1])
+    except ValueError:
+        value = None
+    if unit not in modes or value is None:
+        raise SettingsError(f"--fix-spacing {text!r}: expected auto, <seconds>s or <metres>m (e.g. 6s, 400m)")
+    return replace(current, mode=modes[unit], value=value)
+
+
+def _block_with_options(args):
+    from dataclasses import replace
+
+    block = api.load_block(args.block)
+    st = block.settings
+    sw = replace(st.switches, use_gps=st.switches.use_gps and not args.no_gps, use_imu=st.switches.use_imu and not args.no_imu)
+    fs = _fix_spacing(args.fix_spacing, st.fix_spacing) if args.fix_spacing else st.fix_spacing
+    adj = st.adjustment
+    changes = {}
+    if args.max_iterations is not None:
+        changes["max_iterations"] = args.max_iterations
+    if args.no_covariances:
+        changes["compute_covariances"] = False
+    if args.unscaled_covariances:
+        changes["scale_covariance_by_sigma0"] = False
+    adj = replace(adj, **changes) if changes else adj
+    return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj))
+
+
+def cmd_adjust(args) -> dict:
+    out = Path(args.output) if args.output else Path(str(Path(args.block)).rstrip("/") + "_results")
+    api.check_results_target(args.block, out)
+    if out.exists() and not args.force:
+        from .errors import ResultsExistError
+
+        raise ResultsExistError("exists; choose another folder or pass --force to replace it", out)
+    block = _block_with_options(args)
+    _say(f"adjusting {args.block}: {len(block.observations)} image observations, {block.n_points} points")
+
+    def progress(i, cost, lam):
+        _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
+
+    results = api.adjust(block, progress=progress)
+    results.write(out, force=args.force, orientation_step=args.orientation_step)
+    summary = results.summary()
+    summary["results"] = str(out)
+    _say(_summary_text(summary))
+    return summary
+
+
+def _summary_text(s: dict) -> str:
+    cp = s["check_points"]
+    lines = [
+        f"sigma0 {s['sigma0']:.3f} ({'converged' if s['converged'] else 'NOT converged'} after "
+        f"{s['iterations']} iterations), redundancy {s['redundancy']}",
+        f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
+        f"GSD {s['gsd_m']:.3f} m",
+    ]
+    if cp["count"]:
+        r = cp["rmse_m"]
+        g = cp["rmse_gsd"]
+        lines.append(f"check points ({cp['count']}): RMSE x {r[0]:.3f} y {r[1]:.3f} z {r[2]:.3f} m "
+                     f"({g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD)")
+    for key, unit in (("misalignment_deg", "deg"), ("lever_arm_m", "m")):
+        c = s[key]
+        if c["estimated"]:
+            vals = ", ".join(f"{v:.4f}±{e:.4f}" for v, e in zip(c["values"], c["sigmas"]))
+            lines.append(f"{key.split('_')[0].replace('lever', 'lever arm')} ({unit}): {vals}")
+    if "results" in s:
+        lines.append(f"results in {s['results']}")
+    return "\n".join(lines)
+
+
+def cmd_evaluate(args) -> dict:
+    ev = evaluate_results(args.results, args.truth)
+    for kind, e in ev["points"].items():
+        g = e["rmse_gsd"]
+        _say(f"{kind:>10} points ({e['count']}): RMSE {g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD (x / y / z)")
+    for key, e in ev.get("calibration", {}).items():
+        _say(f"{key}: error/sigma " + ", ".join(f"{v:+.2f}" for v in e["error_over_sigma"]))
+    for name, e in ev["orientation"].items():
+        _say(f"orientation {name}: position RMS {', '.join(f'{v:.3f}' for v in e['position_rms_m'])} m, "
+             f"attitude RMS {', '.join(f'{v:.5f}' for v in e['attitude_rms_deg'])} deg")
+    return ev
+
+
+def cmd_demo(args) -> dict:
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        from .errors import ResultsExistError
+
+        raise ResultsExistError("exists; choose another folder or pass --force to replace it", out)
+    out.mkdir(parents=True, exist_ok=True)
+    sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
+                             image_sigma_px=None, strips=None, force=True)
+    cmd_simulate(sim)
+    adj = argparse.Namespace(block=str(out / "block"), output=str(out / "results"), force=True, no_gps=False,
+                             no_imu=False, fix_spacing=None, max_iterations=None, no_covariances=False,
+                             unscaled_covariances=False, orientation_step=1)
+    summary = cmd_adjust(adj)
+    summary["evaluation"] = cmd_evaluate(argparse.Namespace(results=out / "results", truth=out / "block" / "truth"))
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ads40tri", description="Triangulation of three-line pushbroom imagery.")
+    p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate a block with truth")
+    s.add_argument("out", type=Path, help="new block folder")
+    s.add_argument("--preset", choices=PRESETS, default="demo")
+    s.add_argument("--seed", type=int, default=1)
+    s.add_argument("--ideal", action="store_true", help="only errors the stochastic model describes exactly")
+    s.add_argument("--image-sigma-px", type=float, help="image noise, pixels")
+    s.add_argument("--strips", type=int, help="number of strips")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="any simulation setting (repeatable)")
+    s.add_argument("--force", action="store_true", help="replace an existing folder")
+    s.set_defaults(func=cmd_simulate)
+
+    a = sub.add_parser("adjust", help="adjust a block")
+    a.add_argument("block", help="block folder")
+    a.add_argument("-o", "--output", help="results folder (default: BLOCK_results)")
+    a.add_argument("--force", action="store_true", help="replace an existing results folder")
+    a.add_argument("--no-gps", action="store_true", help="leave out the GPS observations")
+    a.add_argument("--no-imu", action="store_true", help="leave out the IMU observations")
+    a.add_argument("--fix-spacing", help="auto, <seconds>s or <metres>m")
+    a.add_argument("--max-iterations", type=int)
+    a.add_argument("--no-covariances", action="store_true")
+    a.add_argument("--unscaled-covariances", action="store_true", help="do not scale covariances by sigma0^2")
+    a.add_argument("--orientation-step", type=int, default=1, help="write every n-th line's orientation")
+    a.set_defaults(func=cmd_adjust)
+
+    e = sub.add_parser("evaluate", help="errors of results against simulated truth")
+    e.add_argument("results", type=Path)
+    e.add_argument("truth", type=Path, help="truth folder (or the simulated block folder)")
+    e.set_defaults(func=cmd_evaluate)
+
+    d = sub.add_parser("demo", help="simulate the demo block, adjust it and print a summary")
+    d.add_argument("out", nargs="?", default="ads40tri-demo", help="output folder (default: ads40tri-demo)")
+    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--force", action="store_true", help="replace an existing output folder")
+    d.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.func(args)
+    except Ads40Error as exc:
+        print(f"ads40tri: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

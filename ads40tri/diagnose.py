@@ -1,0 +1,183 @@
+"""Determinability: find and explain a singular design in the project's terms.
+
+The points are eliminated from the normal equations per point (3x3 Schur
+complement), the reduced matrix over fixes and calibration is scaled to unit
+diagonal and its null space found by a dense eigen-decomposition. Null
+directions are then explained: first the 7 similarity (datum) directions of
+the whole block (translations, rotations, scale), then what is left is named
+by the variables it moves most ("fix 3 of strip S2").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from .keys import KeyMap
+from .linear import Layout
+
+RANK_TOLERANCE = 1e-9  # eigenvalue below this (unit-diagonal scaling) counts as zero
+POINT_TOLERANCE = 1e-9  # same, for the 3x3 block of a point
+MAX_DENSE_UNKNOWNS = 6000  # largest reduced system analysed densely
+DATUM_NAMES = ("translation x", "translation y", "translation z", "rotation about x",
+               "rotation about y", "rotation about z", "scale")
+
+
+@dataclass
+class Determinability:
+    """Result of the design analysis.
+
+    Attributes
+    ----------
+    rank_defect : int
+        Dimension of the null space (0 = determinable).
+    datum_directions : list of str
+        Datum directions (of :data:`DATUM_NAMES`) that lie in the null space.
+    free_variables : list of str
+        Variables moved by the null directions that are not datum directions.
+    smallest_eigenvalues : numpy.ndarray
+        Smallest eigenvalues of the scaled reduced normal matrix.
+    analysed : bool
+        False if the system was too large for the dense analysis.
+    """
+
+    rank_defect: int = 0
+    datum_directions: list = field(default_factory=list)
+    free_variables: list = field(default_factory=list)
+    smallest_eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    analysed: bool = True
+
+    @property
+    def singular(self) -> bool:
+        return self.rank_defect > 0
+
+    def message(self) -> str:
+        """One line that says what is undetermined."""
+        if not self.singular:
+            return "the design is determinable"
+        parts = []
+        if self.datum_directions:
+            parts.append(
+                f"datum defect ({len(self.datum_directions)}: {', '.join(self.datum_directions)} "
+                "of the whole block; add control points or GPS/IMU)"
+            )
+        if self.free_variables:
+            shown = ", ".join(self.free_variables[:8])
+            more = f" and {len(self.free_variables) - 8} more" if len(self.free_variables) > 8 else ""
+            parts.append(f"undetermined: {shown}{more}")
+        return f"singular design, rank defect {self.rank_defect}: " + "; ".join(parts)
+
+
+def _variable_names(layout: Layout, keymap: KeyMap) -> list[str]:
+    names = [f"point {pid}" for pid in keymap.point_ids]
+    names += [f"fix {i} of strip {s}" for s, i in zip(keymap.fix_strip_names, keymap.fix_local_index)]
+    if layout.lever:
+        names.append("lever arm")
+    if layout.misalignment:
+        names.append("misalignment")
+    return names
+
+
+def _datum_generators(layout: Layout, world_R_fix, fix_centre, points) -> np.ndarray:
+    """Tangent vectors (n, 7) of a similarity motion of the whole block."""
+    centroid = fix_centre.mean(axis=0)
+    n = layout.size
+    gen = np.zeros((n, 7))
+    pts = points - centroid
+    ctr = fix_centre - centroid
+    fo = layout.fix_offset
+    for a in range(3):
+        e = np.eye(3)[a]
+        # translation: points move by e, fix centres by e (body frame: R^T e)
+        gen[: fo, a] = np.tile(e, layout.n_points)
+        gen[fo:layout.lever_offset, a] = np.concatenate([np.zeros((layout.n_fixes, 3)), world_R_fix.transpose(0, 2, 1) @ e], axis=1).ravel()
+        # rotation about axis a through the centroid: dP = e x P; dR: R Exp(R^T e)
+        gen[: fo, 3 + a] = np.cross(e, pts).ravel()
+        rot = world_R_fix.transpose(0, 2, 1) @ e
+        trans = np.einsum("kji,kj->ki", world_R_fix, np.cross(e, ctr))
+        gen[fo:layout.lever_offset, 3 + a] = np.concatenate([rot, trans], axis=1).ravel()
+    gen[: fo, 6] = pts.ravel()
+    gen[fo:layout.lever_offset, 6] = np.concatenate(
+        [np.zeros((layout.n_fixes, 3)), np.einsum("kji,kj->ki", world_R_fix, ctr)], axis=1
+    ).ravel()
+    return gen
+
+
+def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determinability:
+    """Rank and null-space explanation of the whitened Jacobian ``jac``."""
+    h = (jac.T @ jac).tocsr()
+    fo = layout.fix_offset
+    hpp = h[:fo, :fo]
+    blocks = np.zeros((layout.n_points, 3, 3))
+    if layout.n_points:
+        dense_idx = np.arange(fo).reshape(-1, 3)
+        for a in range(3):
+            for b in range(3):
+                blocks[:, a, b] = np.asarray(hpp[dense_idx[:, a], dense_idx[:, b]]).ravel()
+    names = _variable_names(layout, keymap)
+    scale_p = np.sqrt(np.maximum(np.einsum("nii->ni", blocks), 1e-300))
+    scaled = blocks / (scale_p[:, :, None] * scale_p[:, None, :])
+    eig_p = np.linalg.eigvalsh(scaled)[:, 0] if layout.n_points else np.zeros(0)
+    weak_points = np.nonzero(eig_p < POINT_TOLERANCE)[0]
+    if weak_points.size:
+        free = [names[i] for i in weak_points]
+        return Determinability(int(weak_points.size), [], free, eig_p[weak_points])
+    n_red = layout.size - fo
+    if n_red > MAX_DENSE_UNKNOWNS:
+        return Determinability(analysed=False)
+    inv = np.linalg.inv(blocks) if layout.n_points else blocks
+    hpp_inv = sp.block_diag(list(inv), format="csr") if layout.n_points else sp.csr_matrix((0, 0))
+    hpf = h[:fo, fo:]
+    red = h[fo:, fo:].toarray() - (hpf.T @ hpp_inv @ hpf).toarray() if layout.n_points else h[fo:, fo:].toarray()
+    d = np.sqrt(np.maximum(np.diag(red), 1e-300))
+    red_s = red / np.outer(d, d)
+    w, v = np.linalg.eigh(red_s)
+    null = v[:, w < RANK_TOLERANCE * max(w[-1], 1.0)]
+    defect = null.shape[1]
+    result = Determinability(defect, [], [], w[: min(10, w.size)])
+    if defect == 0:
+        return result
+    null_unscaled = null / d[:, None]  # directions in the reduced tangent space
+    gen = _datum_generators(layout, state.world_R_fix, state.fix_centre_m, state.points_m)[fo:]
+    # a datum generator lies in the null space if projecting it there keeps it whole
+    q, _ = np.linalg.qr(null_unscaled)
+    kept = []
+    for g in range(7):
+        vec = gen[:, g]
+        norm = np.linalg.norm(vec)
+        if norm > 0 and np.linalg.norm(q.T @ vec) > 0.999 * norm:
+            kept.append(g)
+    result.datum_directions = [DATUM_NAMES[g] for g in kept]
+    if len(kept) < defect:
+        rest = null_unscaled
+        if kept:
+            gq, _ = np.linalg.qr(gen[:, kept])
+            rest = rest - gq @ (gq.T @ rest)
+        weight = _per_variable_weight(layout, rest)
+        order = np.argsort(-weight)
+        top = order[weight[order] > 0.05 * weight.max()]
+        result.free_variables = [names[layout.n_points + i] for i in top]
+    return result
+
+
+def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:
+    """Norm of the non-datum null space per reduced variable (fix, lever, mis)."""
+    dims = [6] * layout.n_fixes + [3] * (int(layout.lever) + int(layout.misalignment))
+    u, s, _ = np.linalg.svd(rest, full_matrices=False)
+    u = u[:, s > 1e-8 * max(s.max(), 1e-300)]
+    out, off = [], 0
+    for dim in dims:
+        out.append(float(np.linalg.norm(u[off : off + dim])))
+        off += dim
+    return np.array(out)
+
+
+def unreached_fixes(problem) -> list[int]:
+    """Global indices of fixes that no image observation reaches with weight."""
+    k, c = problem.obs_k, problem.obs_c
+    reach = np.zeros(problem.n_fixes)
+    np.add.at(reach, k, c)
+    np.add.at(reach, k + 1, 1.0 - c)
+    return [int(i) for i in np.nonzero(reach < 1e-6)[0]]

@@ -1,0 +1,168 @@
+"""The GTSAM factor graph of the model: CustomFactors over the numpy model.
+
+This is the public, extendable form of the adjustment: :func:`build_graph`
+returns a ``gtsam.NonlinearFactorGraph`` whose factors evaluate exactly the
+functions of :mod:`ads40tri.factors`, :func:`state_to_values` the matching
+``gtsam.Values``. A user may add factors and hand both to any GTSAM
+optimizer. (The adjustment itself linearizes the same model in batch, see
+:mod:`ads40tri.linear`, because GTSAM's own optimizers copy all values into
+Python for every CustomFactor call.)
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from . import keys as K
+from .factors import control_weights, gps_residuals, imu_residuals
+from .problem import Problem, State
+from .sensor import fix_corrections, pushbroom_residuals
+
+
+def state_to_values(problem: Problem, state: State) -> gtsam.Values:
+    """All variables of ``state`` as ``gtsam.Values`` under the project's keys."""
+    values = gtsam.Values()
+    for i in range(problem.n_fixes):
+        values.insert(K.fix_key(i), gtsam.Pose3(gtsam.Rot3(state.world_R_fix[i]), state.fix_centre_m[i]))
+    for i, p in enumerate(state.points_m):
+        values.insert(K.point_key(i), np.asarray(p, float))
+    sw = problem.switches
+    if sw.use_imu and sw.estimate_misalignment:
+        values.insert(K.misalignment_key(), gtsam.Rot3(state.sensor_R_imu))
+    if sw.use_gps and sw.estimate_lever_arm:
+        values.insert(K.lever_arm_key(), np.asarray(state.lever_arm_m, float))
+    return values
+
+
+def values_to_state(problem: Problem, values: gtsam.Values, like: State | None = None) -> State:
+    """Read a :class:`State` back from ``gtsam.Values`` (missing calibration from ``like``)."""
+    like = like or problem.initial
+    poses = [values.atPose3(K.fix_key(i)) for i in range(problem.n_fixes)]
+    rot = np.array([p.rotation().matrix() for p in poses])
+    centre = np.array([p.translation() for p in poses])
+    pts = np.array([values.atPoint3(k) for k in K.point_keys(np.arange(problem.block.n_points))])
+    mis = values.atRot3(K.misalignment_key()).matrix() if values.exists(K.misalignment_key()) else like.sensor_R_imu
+    lever = values.atPoint3(K.lever_arm_key()) if values.exists(K.lever_arm_key()) else like.lever_arm_m
+    return State(rot, centre, pts.reshape(-1, 3), np.array(mis), np.array(lever, float))
+
+
+def _pose(values, key):
+    p = values.atPose3(key)
+    return p.rotation().matrix()[None], np.asarray(p.translation())[None]
+
+
+def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
+    """CustomFactor of image observation ``j`` on (point, fix k, fix k+1); error in pixels."""
+    k = int(problem.obs_k[j])
+    keys = [K.point_key(int(problem.block.observations.point[j])), K.fix_key(k), K.fix_key(k + 1)]
+    pitch = problem.block.camera.pixel_pitch_m
+    f = problem.block.camera.focal_length_m
+    meas = problem.obs_xy_m[j : j + 1]
+    obs_R, obs_c = problem.obs_R[j : j + 1], problem.obs_centre[j : j + 1]
+    c = problem.obs_c[j : j + 1]
+    ref_R, ref_c = problem.fix_ref_R[k : k + 2], problem.fix_ref_centre[k : k + 2]
+    zero = np.zeros(1, dtype=np.int64)
+
+    def error(this, values, jacobians):
+        point = np.asarray(values.atPoint3(keys[0]))[None]
+        r0, x0 = _pose(values, keys[1])
+        r1, x1 = _pose(values, keys[2])
+        corr = fix_corrections(np.concatenate([r0, r1]), np.concatenate([x0, x1]), ref_R, ref_c)
+        res, jac = pushbroom_residuals(meas, f, obs_R, obs_c, c, corr, zero, point, jacobians is not None)
+        if jacobians is not None:
+            jacobians[0] = jac.point[0] / pitch
+            jacobians[1] = jac.fix_k[0] / pitch
+            jacobians[2] = jac.fix_k1[0] / pitch
+        return res[0] / pitch
+
+    sigma = float(problem.block.observations.sigma_px[j])
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(2, sigma), keys, error)
+
+
+def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
+    """CustomFactor of the GPS antenna position at fix ``k`` (eq. 17); error in metres."""
+    sw = problem.switches
+    keys = [K.fix_key(k)] + ([K.lever_arm_key()] if sw.estimate_lever_arm else [])
+    antenna = problem.gps_antenna_m[k : k + 1]
+    fixed_lever = problem.initial.lever_arm_m
+
+    def error(this, values, jacobians):
+        rot, centre = _pose(values, keys[0])
+        lever = np.asarray(values.atPoint3(keys[1])) if len(keys) > 1 else fixed_lever
+        r, jf, jl = gps_residuals(rot, centre, lever, antenna, jacobians is not None)
+        if jacobians is not None:
+            jacobians[0] = jf[0]
+            if len(keys) > 1:
+                jacobians[1] = jl[0]
+        return r[0]
+
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(problem.block.settings.stochastic.gps_sigma_m, float))
+    return gtsam.CustomFactor(noise, keys, error)
+
+
+def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
+    """CustomFactor of the IMU attitude at fix ``k`` (eq. 9); error in radians."""
+    sw = problem.switches
+    keys = [K.fix_key(k)] + ([K.misalignment_key()] if sw.estimate_misalignment else [])
+    imu = problem.imu_R[k : k + 1]
+    fixed_mis = problem.initial.sensor_R_imu
+
+    def error(this, values, jacobians):
+        rot, _ = _pose(values, keys[0])
+        mis = values.atRot3(keys[1]).matrix() if len(keys) > 1 else fixed_mis
+        r, jf, jm = imu_residuals(rot, mis, imu, jacobians is not None)
+        if jacobians is not None:
+            jacobians[0] = jf[0]
+            if len(keys) > 1:
+                jacobians[1] = jm[0]
+        return r[0]
+
+    sig = np.radians(np.asarray(problem.block.settings.stochastic.imu_sigma_deg, float))
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sig), keys, error)
+
+
+def control_factor(problem: Problem, j: int) -> gtsam.NonlinearFactor | None:
+    """Factor of control point ``j`` on its observed coordinates (None for check points)."""
+    ctrl = problem.block.control
+    w = control_weights(problem)[j]
+    rows = np.nonzero(w > 0)[0]
+    if rows.size == 0:
+        return None
+    key = K.point_key(int(ctrl.point[j]))
+    target = ctrl.xyz_m[j]
+    if rows.size == 3:
+        return gtsam.PriorFactorPoint3(key, target, gtsam.noiseModel.Diagonal.Sigmas(ctrl.sigma_m[j]))
+    sel = np.eye(3)[rows]
+
+    def error(this, values, jacobians):
+        if jacobians is not None:
+            jacobians[0] = sel.copy()
+        return sel @ (np.asarray(values.atPoint3(key)) - target)
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(ctrl.sigma_m[j][rows]), [key], error)
+
+
+def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
+    """The whole model as a ``gtsam.NonlinearFactorGraph`` (keys: :mod:`ads40tri.keys`)."""
+    graph = gtsam.NonlinearFactorGraph()
+    for j in range(len(problem.block.observations)):
+        graph.add(pushbroom_factor(problem, j))
+    sw = problem.switches
+    sto = problem.block.settings.stochastic
+    for k in range(problem.n_fixes):
+        if sw.use_gps:
+            graph.add(gps_factor(problem, k))
+        if sw.use_imu:
+            graph.add(imu_factor(problem, k))
+    for j in range(len(problem.block.control)):
+        factor = control_factor(problem, j)
+        if factor is not None:
+            graph.add(factor)
+    if sw.use_gps and sw.estimate_lever_arm:
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sto.lever_arm_sigma_m, float))
+        graph.add(gtsam.PriorFactorPoint3(K.lever_arm_key(), problem.prior_lever_arm_m, noise))
+    if sw.use_imu and sw.estimate_misalignment:
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.radians(np.asarray(sto.misalignment_sigma_deg, float)))
+        graph.add(gtsam.PriorFactorRot3(K.misalignment_key(), gtsam.Rot3(problem.prior_R_imu), noise))
+    return graph

@@ -1,0 +1,95 @@
+"""The key alphabet: the one place where GTSAM keys are made and read.
+
+==========  ==========  =========================================  ============
+letter      GTSAM type  meaning                                    index
+==========  ==========  =========================================  ============
+``f``       Pose3       orientation fix ``world_T_sensor``          global fix index
+``p``       Point3      tie, control or check point (world frame)  point index
+``m``       Rot3        misalignment ``sensor_R_imu`` (boresight)   0
+``l``       Point3      GPS lever arm in the sensor frame          0
+==========  ==========  =========================================  ============
+
+Indices are positions in the block's arrays (``Block.fix_*``, ``Block.point_ids``).
+Use :class:`KeyMap` to turn a key back into a name such as ``"fix 3 of strip S2"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+FIX = "f"
+POINT = "p"
+MISALIGNMENT = "m"
+LEVER_ARM = "l"
+
+_LETTERS = {FIX: "fix", POINT: "point", MISALIGNMENT: "misalignment", LEVER_ARM: "lever arm"}
+
+
+def fix_key(index: int) -> int:
+    """Key of the orientation fix with global index ``index``."""
+    return gtsam.symbol(FIX, int(index))
+
+
+def point_key(index: int) -> int:
+    """Key of the ground point with index ``index``."""
+    return gtsam.symbol(POINT, int(index))
+
+
+def misalignment_key() -> int:
+    """Key of the misalignment (boresight) rotation."""
+    return gtsam.symbol(MISALIGNMENT, 0)
+
+
+def lever_arm_key() -> int:
+    """Key of the GPS lever arm."""
+    return gtsam.symbol(LEVER_ARM, 0)
+
+
+def fix_keys(indices: np.ndarray) -> list[int]:
+    """Keys of many fixes at once."""
+    base = gtsam.symbol(FIX, 0)
+    return [base + int(i) for i in np.asarray(indices)]
+
+
+def point_keys(indices: np.ndarray) -> list[int]:
+    """Keys of many points at once."""
+    base = gtsam.symbol(POINT, 0)
+    return [base + int(i) for i in np.asarray(indices)]
+
+
+@dataclass(frozen=True)
+class KeyMap:
+    """Names for keys, in the project's terms.
+
+    Parameters
+    ----------
+    fix_strip_names : tuple of str
+        Strip name of each global fix index.
+    fix_local_index : tuple of int
+        Index of each fix within its strip (0-based).
+    point_ids : tuple of str
+        User point id of each point index.
+    """
+
+    fix_strip_names: tuple
+    fix_local_index: tuple
+    point_ids: tuple
+
+    def name(self, key: int) -> str:
+        """Return a readable name such as ``"fix 3 of strip S2"`` or ``"point P17"``."""
+        sym = gtsam.Symbol(key)
+        letter, index = chr(sym.chr()), int(sym.index())
+        if letter == FIX and index < len(self.fix_strip_names):
+            return f"fix {self.fix_local_index[index]} of strip {self.fix_strip_names[index]}"
+        if letter == POINT and index < len(self.point_ids):
+            return f"point {self.point_ids[index]}"
+        if letter in _LETTERS:
+            return _LETTERS[letter]
+        return f"variable {sym.string()}"
+
+    def kind(self, key: int) -> str:
+        """Return the variable kind: ``fix``, ``point``, ``misalignment``, ``lever arm``."""
+        return _LETTERS.get(chr(gtsam.Symbol(key).chr()), "other")

@@ -1,0 +1,205 @@
+"""Batch linearization: the whole model into GTSAM linear factors at once.
+
+The residuals and Jacobians come from one vectorised pass of
+:func:`ads40tri.factors.evaluate`; here they become one
+``gtsam.JacobianFactor`` per observation (already whitened, unit noise), so
+no Python callback runs inside GTSAM. The same blocks also give the Hessian
+diagonal (for LM damping) and a ``scipy.sparse`` Jacobian (for the design
+analysis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+import scipy.sparse as sp
+
+from . import keys as K
+from .factors import Linearization
+from .problem import Problem
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Which variables exist and where their columns sit in a stacked vector.
+
+    Columns: all points (3 each), then all fixes (6 each, ``[w, v]``), then
+    the lever arm (3) and the misalignment (3) when they are estimated.
+    """
+
+    n_points: int
+    n_fixes: int
+    lever: bool
+    misalignment: bool
+
+    @classmethod
+    def of(cls, problem: Problem) -> "Layout":
+        sw = problem.switches
+        return cls(
+            problem.block.n_points,
+            problem.n_fixes,
+            bool(sw.use_gps and sw.estimate_lever_arm),
+            bool(sw.use_imu and sw.estimate_misalignment),
+        )
+
+    @property
+    def fix_offset(self) -> int:
+        return 3 * self.n_points
+
+    @property
+    def lever_offset(self) -> int:
+        return self.fix_offset + 6 * self.n_fixes
+
+    @property
+    def mis_offset(self) -> int:
+        return self.lever_offset + (3 if self.lever else 0)
+
+    @property
+    def size(self) -> int:
+        return self.mis_offset + (3 if self.misalignment else 0)
+
+    def keys(self) -> list[int]:
+        """Keys in elimination order: points first (a Schur complement), then fixes."""
+        out = K.point_keys(np.arange(self.n_points)) + K.fix_keys(np.arange(self.n_fixes))
+        if self.lever:
+            out.append(K.lever_arm_key())
+        if self.misalignment:
+            out.append(K.misalignment_key())
+        return out
+
+    def dims(self) -> list[int]:
+        """Tangent dimension of each key of :meth:`keys`."""
+        return [3] * self.n_points + [6] * self.n_fixes + [3] * (int(self.lever) + int(self.misalignment))
+
+    def split(self, x: np.ndarray):
+        """Split a stacked tangent vector into (fixes (K,6), points (P,3), mis (3,), lever (3,))."""
+        pts = x[: self.fix_offset].reshape(-1, 3)
+        fix = x[self.fix_offset : self.lever_offset].reshape(-1, 6)
+        lever = x[self.lever_offset : self.lever_offset + 3] if self.lever else np.zeros(3)
+        mis = x[self.mis_offset : self.mis_offset + 3] if self.misalignment else np.zeros(3)
+        return fix, pts, mis, lever
+
+
+def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout) -> gtsam.GaussianFactorGraph:
+    """Whitened linear factors of the whole model (``A dx = b`` with ``b = -r``)."""
+    gfg = gtsam.GaussianFactorGraph()
+    unit2, unit3 = gtsam.noiseModel.Unit.Create(2), gtsam.noiseModel.Unit.Create(3)
+    pkeys = K.point_keys(problem.block.observations.point)
+    fk = K.fix_keys(np.arange(problem.n_fixes))
+    obs_k = problem.obs_k
+    b = -lin.image_r
+    for j in range(b.shape[0]):
+        k = obs_k[j]
+        gfg.add(gtsam.JacobianFactor(pkeys[j], lin.image_jp[j], fk[k], lin.image_jk[j], fk[k + 1], lin.image_jk1[j], b[j], unit2))
+    for r, jf, jc, has_c, ckey in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, K.lever_arm_key()),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, K.misalignment_key()),
+    ):
+        if r is None:
+            continue
+        for k in range(r.shape[0]):
+            if has_c:
+                gfg.add(gtsam.JacobianFactor(fk[k], jf[k], ckey, jc[k], -r[k], unit3))
+            else:
+                gfg.add(gtsam.JacobianFactor(fk[k], jf[k], -r[k], unit3))
+    if lin.ctrl_r is not None:
+        ctrl_keys = K.point_keys(problem.block.control.point)
+        for j in range(lin.ctrl_r.shape[0]):
+            rows = np.nonzero(lin.ctrl_w[j] > 0)[0]
+            if rows.size:
+                a = np.diag(lin.ctrl_w[j])[rows]
+                gfg.add(gtsam.JacobianFactor(ctrl_keys[j], a, -lin.ctrl_r[j][rows], gtsam.noiseModel.Unit.Create(rows.size)))
+    if lin.lever_r is not None:
+        gfg.add(gtsam.JacobianFactor(K.lever_arm_key(), lin.lever_j, -lin.lever_r, unit3))
+    if lin.mis_r is not None:
+        gfg.add(gtsam.JacobianFactor(K.misalignment_key(), lin.mis_j, -lin.mis_r, unit3))
+    return gfg
+
+
+def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Whitened Jacobian as a sparse matrix over :class:`Layout` columns, and the residuals."""
+    rows, cols, vals, res = [], [], [], []
+    n_rows = 0
+
+    def block(jac, col_start):
+        nonlocal rows, cols, vals
+        m, r, c = jac.shape
+        rr = n_rows + np.arange(m)[:, None, None] * r + np.arange(r)[None, :, None]
+        cc = col_start[:, None, None] + np.arange(c)[None, None, :]
+        rows.append(np.broadcast_to(rr, jac.shape).ravel())
+        cols.append(np.broadcast_to(cc, jac.shape).ravel())
+        vals.append(jac.ravel())
+
+    obs = problem.block.observations
+    fo = layout.fix_offset
+    block(lin.image_jp, 3 * obs.point)
+    block(lin.image_jk, fo + 6 * problem.obs_k)
+    block(lin.image_jk1, fo + 6 * (problem.obs_k + 1))
+    res.append(lin.image_r.ravel())
+    n_rows += lin.image_r.size
+    kk = np.arange(problem.n_fixes)
+    for r, jf, jc, has_c, off in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset),
+    ):
+        if r is None:
+            continue
+        block(jf, fo + 6 * kk)
+        if has_c:
+            block(jc, np.full(kk.size, off))
+        res.append(r.ravel())
+        n_rows += r.size
+    if lin.ctrl_r is not None:
+        sel = lin.ctrl_w.ravel() > 0
+        n = int(sel.sum())
+        rows.append(n_rows + np.arange(n))
+        cols.append((3 * problem.block.control.point[:, None] + np.arange(3)).ravel()[sel])
+        vals.append(lin.ctrl_w.ravel()[sel])
+        res.append(lin.ctrl_r.ravel()[sel])
+        n_rows += n
+    for r, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset), (lin.mis_r, lin.mis_j, layout.mis_offset)):
+        if r is not None:
+            block(j[None], np.array([off]))
+            res.append(r)
+            n_rows += 3
+    jac = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_rows, layout.size)
+    )
+    return jac, np.concatenate(res)
+
+
+def hessian_diagonal(jac: sp.csr_matrix) -> np.ndarray:
+    """Diagonal of ``J^T J``."""
+    return np.asarray(jac.multiply(jac).sum(axis=0)).ravel()
+
+
+def damping_graph(layout: Layout, diag: np.ndarray, lam: float) -> gtsam.GaussianFactorGraph:
+    """LM damping factors ``sqrt(lam * diag(H))`` per variable (Marquardt scaling)."""
+    gfg = gtsam.GaussianFactorGraph()
+    scale = np.sqrt(lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0)))
+    offset = 0
+    for key, d in zip(layout.keys(), layout.dims()):
+        gfg.add(gtsam.JacobianFactor(key, np.diag(scale[offset : offset + d]), np.zeros(d), gtsam.noiseModel.Unit.Create(d)))
+        offset += d
+    return gfg
+
+
+def ordering(layout: Layout, extra_keys=()) -> gtsam.Ordering:
+    """Elimination order: points, fixes, calibration, then any other keys."""
+    order = gtsam.Ordering()
+    known = set()
+    for key in layout.keys():
+        order.push_back(key)
+        known.add(key)
+    for key in extra_keys:
+        if key not in known:
+            order.push_back(key)
+            known.add(key)
+    return order
+
+
+def stack_delta(delta: gtsam.VectorValues, layout: Layout) -> np.ndarray:
+    """A ``gtsam.VectorValues`` as a stacked vector in :class:`Layout` order."""
+    return np.concatenate([np.asarray(delta.at(key)) for key in layout.keys()])

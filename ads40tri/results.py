@@ -1,0 +1,217 @@
+"""Adjustment results: the Python object, its summary and the results folder.
+
+Files of a results folder (coordinates in the block's local Cartesian frame,
+angles in degrees, omega-phi-kappa of ``world_R_sensor``):
+
+- ``summary.json``: sigma0, convergence, counts, calibration with sigmas,
+  check points, GSD, fix spacing, design analysis;
+- ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, kind``;
+- ``fixes.csv``: ``strip, index, time_s, x, y, z, omega_deg, phi_deg,
+  kappa_deg, sx, sy, sz`` (world-frame position sigmas, metres) and
+  ``s_rx_deg, s_ry_deg, s_rz_deg`` (attitude sigmas about the sensor axes);
+- ``residuals.csv``: one row per image observation, ``vx_px`` (along the
+  flight, the row direction) and ``vy_px`` (across, the column direction),
+  ``v = projected - measured``;
+- ``orientation_<strip>.csv``: the adjusted pose of every Level 0 line (or
+  every n-th), ``strip, row, time_s, x, y, z, omega_deg, phi_deg, kappa_deg,
+  extrapolated``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .adjust import Covariances, Solution
+from .errors import ResultsExistError
+from .factors import evaluate
+from .orientation import line_poses
+from .problem import Problem
+from .rotation import matrix_to_opk
+from .tables import write_table
+
+
+@dataclass
+class Results:
+    """An adjusted block.
+
+    Attributes
+    ----------
+    problem : Problem
+        The arrays the adjustment ran on.
+    solution : Solution
+        Adjusted values, cost, sigma0, iterations.
+    covariances : Covariances or None
+        Marginal covariances (None if not computed).
+    """
+
+    problem: Problem
+    solution: Solution
+    covariances: Covariances | None = None
+
+    @property
+    def sigma0(self) -> float:
+        return self.solution.sigma0
+
+    def image_residuals_px(self) -> np.ndarray:
+        """Residuals ``projected - measured`` of every image observation, pixels, (N, 2)."""
+        lin = evaluate(self.problem, self.solution.state)
+        return lin.image_r * self.problem.block.observations.sigma_px[:, None]
+
+    def point_kinds(self) -> np.ndarray:
+        """``tie`` or the control kind of each point."""
+        kinds = np.full(self.problem.block.n_points, "tie", dtype=object)
+        ctrl = self.problem.block.control
+        kinds[ctrl.point] = ctrl.kind
+        return kinds
+
+    def check_point_errors(self) -> np.ndarray:
+        """Adjusted minus given coordinates of the check points, metres, (C, 3)."""
+        ctrl = self.problem.block.control
+        sel = ctrl.kind == "check"
+        return self.solution.state.points_m[ctrl.point[sel]] - ctrl.xyz_m[sel]
+
+    def summary(self) -> dict:
+        """The content of ``summary.json``."""
+        sol, prob = self.solution, self.problem
+        gsd = prob.gsd_m()
+        err = self.check_point_errors()
+        rmse = np.sqrt(np.mean(err**2, axis=0)) if err.size else np.full(3, np.nan)
+        cov = self.covariances
+        sw = prob.switches
+
+        def calib(values, cov_mat, unit_scale):
+            sig = np.sqrt(np.diag(cov_mat)) * unit_scale if cov_mat is not None else [None] * 3
+            return {"values": [float(v) for v in values], "sigmas": [None if s is None else float(s) for s in sig],
+                    "estimated": cov_mat is not None}
+
+        res = self.image_residuals_px()
+        return {
+            "sigma0": sol.sigma0,
+            "converged": sol.converged,
+            "stop_reason": sol.stop_reason,
+            "iterations": len(sol.iterations),
+            "n_observations": sol.n_observations,
+            "n_unknowns": sol.n_unknowns,
+            "redundancy": sol.redundancy,
+            "n_image_observations": int(len(prob.block.observations)),
+            "n_points": prob.block.n_points,
+            "n_fixes": prob.n_fixes,
+            "fix_interval_s": {n: float(v) for n, v in zip(prob.block.strip_names, prob.fix_interval_s)},
+            "gsd_m": gsd,
+            "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))],
+            "misalignment_deg": calib(
+                matrix_to_opk(sol.state.sensor_R_imu), cov.misalignment if cov is not None else None, np.degrees(1.0)
+            ),
+            "lever_arm_m": calib(sol.state.lever_arm_m, cov.lever_arm if cov is not None else None, 1.0),
+            "check_points": {
+                "count": int(err.shape[0]),
+                "rmse_m": [None if not np.isfinite(v) else float(v) for v in rmse],
+                "rmse_gsd": [None if not np.isfinite(v) else float(v / gsd) for v in rmse],
+            },
+            "covariances_scaled_by_sigma0": bool(cov is not None and cov.scale != 1.0),
+            "use_gps": sw.use_gps,
+            "use_imu": sw.use_imu,
+            "seconds": sol.seconds,
+        }
+
+    def point_sigmas(self) -> np.ndarray:
+        """Standard deviations (P, 3) of the points, metres (NaN without covariances)."""
+        if self.covariances is None:
+            return np.full((self.problem.block.n_points, 3), np.nan)
+        return np.sqrt(np.einsum("nii->ni", self.covariances.points))
+
+    def write(self, folder, force: bool = False, orientation_step: int = 1) -> Path:
+        """Write the results folder completely or not at all (see module docstring)."""
+        with atomic_folder(folder, force) as tmp:
+            self._write_into(tmp, orientation_step)
+        return Path(folder)
+
+    def _write_into(self, folder: Path, orientation_step: int) -> None:
+        prob, state = self.problem, self.solution.state
+        block = prob.block
+        (folder / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n", encoding="utf-8")
+        sig = self.point_sigmas()
+        pts = state.points_m
+        f6 = "%.6f"
+        write_table(folder / "points.csv",
+                    {"point_id": block.point_ids, "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2],
+                     "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "n_rays": block.rays_per_point(),
+                     "kind": self.point_kinds()},
+                    {"x": "%.4f", "y": "%.4f", "z": "%.4f", "sx": f6, "sy": f6, "sz": f6})
+        self._write_fixes(folder)
+        obs = block.observations
+        res = self.image_residuals_px()
+        write_table(folder / "residuals.csv",
+                    {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
+                     "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
+                     "vx_px": res[:, 0], "vy_px": res[:, 1]},
+                    {"row": "%.4f", "col": "%.4f", "vx_px": "%.5f", "vy_px": "%.5f"})
+        for i, st in enumerate(block.strips):
+            rows = np.arange(0, st.n_rows, max(1, int(orientation_step)))
+            t, rot, centre, extra = line_poses(prob, state, i, rows)
+            opk = matrix_to_opk(rot)
+            write_table(folder / f"orientation_{st.name}.csv",
+                        {"strip": np.full(rows.size, st.name, dtype=object), "row": rows, "time_s": t,
+                         "x": centre[:, 0], "y": centre[:, 1], "z": centre[:, 2],
+                         "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
+                         "extrapolated": np.where(extra, "true", "false")},
+                        {"time_s": "%.6f", "x": "%.4f", "y": "%.4f", "z": "%.4f",
+                         "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
+
+    def _write_fixes(self, folder: Path) -> None:
+        prob, state = self.problem, self.solution.state
+        opk = matrix_to_opk(state.world_R_fix)
+        if self.covariances is not None:
+            sp = np.sqrt(np.einsum("nii->ni", self.covariances.fix_position_world))
+            sr = np.degrees(np.sqrt(np.einsum("nii->ni", self.covariances.fixes[:, :3, :3])))
+        else:
+            sp = sr = np.full((prob.n_fixes, 3), np.nan)
+        c = state.fix_centre_m
+        f6 = "%.6f"
+        write_table(folder / "fixes.csv",
+                    {"strip": np.array(prob.block.strip_names, dtype=object)[prob.fix_strip], "index": prob.fix_local,
+                     "time_s": prob.fix_time_s, "x": c[:, 0], "y": c[:, 1], "z": c[:, 2],
+                     "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
+                     "sx": sp[:, 0], "sy": sp[:, 1], "sz": sp[:, 2],
+                     "s_rx_deg": sr[:, 0], "s_ry_deg": sr[:, 1], "s_rz_deg": sr[:, 2]},
+                    {"time_s": f6, "x": "%.4f", "y": "%.4f", "z": "%.4f", "omega_deg": "%.8f", "phi_deg": "%.8f",
+                     "kappa_deg": "%.8f", "sx": f6, "sy": f6, "sz": f6, "s_rx_deg": "%.8f", "s_ry_deg": "%.8f",
+                     "s_rz_deg": "%.8f"})
+
+
+@contextmanager
+def atomic_folder(folder, force: bool = False):
+    """Yield a temporary folder that replaces ``folder`` only if the block succeeds.
+
+    Raises
+    ------
+    ResultsExistError
+        If ``folder`` exists and ``force`` is False (checked before any work).
+    """
+    folder = Path(folder)
+    if folder.exists() and not force:
+        raise ResultsExistError("exists; choose another folder or pass --force to replace it", folder)
+    if folder.exists() and not folder.is_dir():
+        raise ResultsExistError("exists and is not a folder", folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        yield tmp
+        if folder.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
+            old.rmdir()
+            folder.rename(old)
+            tmp.rename(folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

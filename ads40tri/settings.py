@@ -1,0 +1,138 @@
+"""Typed settings: the stochastic model, fix spacing and the adjustment.
+
+Every sigma has a unit in its name. All settings validate themselves and
+raise :class:`~ads40tri.errors.SettingsError` with the field and the valid
+values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .errors import SettingsError
+
+FIX_SPACING_MODES = ("auto", "seconds", "metres")
+FIX_COVER_MODES = ("observations", "scan")
+
+
+def _positive(name: str, values, allow_zero: bool = False) -> None:
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    bad = ~np.isfinite(arr) | ((arr < 0) if allow_zero else (arr <= 0))
+    if np.any(bad):
+        need = "non-negative" if allow_zero else "positive"
+        raise SettingsError(f"{name} must be {need} and finite, got {list(np.atleast_1d(values))}")
+
+
+@dataclass(frozen=True)
+class StochasticModel:
+    """A priori sigmas of all observation groups."""
+
+    image_sigma_px: float = 0.3  # image coordinate, pixels (row and col alike)
+    gps_sigma_m: tuple = (0.05, 0.05, 0.08)  # antenna position at a fix, world x, y, z, metres
+    imu_sigma_deg: tuple = (0.005, 0.005, 0.008)  # IMU attitude at a fix about IMU x, y, z, degrees
+    lever_arm_sigma_m: tuple = (0.05, 0.05, 0.05)  # prior on the lever arm, sensor x, y, z, metres
+    misalignment_sigma_deg: tuple = (0.05, 0.05, 0.05)  # prior on the misalignment, degrees
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (list, tuple)) and len(value) != 3:
+                raise SettingsError(f"{f.name} needs 3 values, got {len(value)}")
+            _positive(f.name, value)
+            if isinstance(value, list):
+                object.__setattr__(self, f.name, tuple(float(v) for v in value))
+
+
+@dataclass(frozen=True)
+class FixSpacing:
+    """How orientation fixes are placed along each strip.
+
+    ``mode`` is ``"auto"`` (the short base of the camera geometry at the
+    strip's flying height and speed), ``"seconds"`` or ``"metres"`` (then
+    ``value`` gives the spacing). The interval is capped by
+    ``gyro_stability_s`` in every mode but ``"seconds"``.
+    """
+
+    mode: str = "auto"  # auto | seconds | metres
+    value: float | None = None  # spacing in the unit of the mode (unused for auto)
+    gyro_stability_s: float = 8.0  # longest interval over which the IMU is trusted, seconds
+    short_base_fraction: float = 1.0  # auto mode: spacing as a fraction of the short base
+    cover: str = "observations"  # fixes span the observed lines, or the whole scan (all rows)
+
+    def __post_init__(self):
+        if self.mode not in FIX_SPACING_MODES:
+            raise SettingsError(
+                f"fix spacing mode {self.mode!r} is unknown; valid: {', '.join(FIX_SPACING_MODES)}"
+            )
+        if self.mode != "auto":
+            if self.value is None:
+                raise SettingsError(f"fix spacing mode {self.mode!r} needs a value")
+            _positive("fix spacing value", self.value)
+        if self.cover not in FIX_COVER_MODES:
+            raise SettingsError(f"fix cover {self.cover!r} is unknown; valid: {', '.join(FIX_COVER_MODES)}")
+        _positive("gyro_stability_s", self.gyro_stability_s)
+        _positive("short_base_fraction", self.short_base_fraction)
+
+
+@dataclass(frozen=True)
+class ModelSwitches:
+    """Which observation groups and calibration variables enter the adjustment."""
+
+    use_gps: bool = True  # GPS antenna positions at the fixes
+    use_imu: bool = True  # IMU attitudes at the fixes
+    estimate_lever_arm: bool = True  # lever arm is a variable (with its prior)
+    estimate_misalignment: bool = True  # misalignment is a variable (with its prior)
+    interpolate_with_trajectory: bool = True  # shape between fixes from GPS/IMU (eq. 5); else plain eq. 3
+
+
+@dataclass(frozen=True)
+class AdjustmentSettings:
+    """Levenberg-Marquardt and covariance settings."""
+
+    max_iterations: int = 30  # LM iterations at most
+    relative_tolerance: float = 1e-10  # stop when the cost decreases by less than this fraction
+    absolute_tolerance: float = 1e-8  # stop when the cost decreases by less than this
+    step_tolerance: float = 1e-9  # stop when the largest whitened step is below this
+    lambda_initial: float = 1e-4  # initial LM damping (relative to the Hessian diagonal)
+    lambda_factor: float = 10.0  # damping multiplier after a rejected step
+    lambda_max: float = 1e10  # give up when the damping exceeds this
+    scale_covariance_by_sigma0: bool = True  # multiply covariances by sigma0^2
+    compute_covariances: bool = True  # marginal covariances of fixes, points, calibration
+
+    def __post_init__(self):
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 0:
+            raise SettingsError(f"max_iterations must be a non-negative integer, got {self.max_iterations}")
+        for name in ("relative_tolerance", "absolute_tolerance", "step_tolerance"):
+            _positive(name, getattr(self, name), allow_zero=True)
+        for name in ("lambda_initial", "lambda_max"):
+            _positive(name, getattr(self, name))
+        if not self.lambda_factor > 1:
+            raise SettingsError(f"lambda_factor must be > 1, got {self.lambda_factor}")
+
+
+@dataclass(frozen=True)
+class BlockSettings:
+    """All settings a block file carries."""
+
+    stochastic: StochasticModel = field(default_factory=StochasticModel)
+    fix_spacing: FixSpacing = field(default_factory=FixSpacing)
+    switches: ModelSwitches = field(default_factory=ModelSwitches)
+    adjustment: AdjustmentSettings = field(default_factory=AdjustmentSettings)
+
+
+def settings_from_dict(cls, data: dict, where: str):
+    """Build a settings dataclass from a dict, naming unknown keys and valid ones."""
+    if data is None:
+        return cls()
+    if not isinstance(data, dict):
+        raise SettingsError(f"{where} must be an object")
+    valid = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - valid)
+    if unknown:
+        raise SettingsError(f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise SettingsError(f"{where}: {exc}") from None
