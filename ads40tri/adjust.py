@@ -11,6 +11,7 @@ on the undamped linear system at the solution.
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -25,6 +26,8 @@ from .graph import state_to_values
 from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
 from .problem import Problem, State
 from .settings import AdjustmentSettings
+
+LAMBDA_MIN = 1e-10  # damping never drops below this (relative to the Hessian diagonal)
 
 
 @dataclass
@@ -130,6 +133,7 @@ class _Solver:
                 "of the model; optimise the graph from build_graph() with a GTSAM optimizer instead"
             )
         self.order = ordering(layout)
+        self.last_failure = ""
 
     def cost(self, lin: Linearization, state: State) -> float:
         total = lin.cost()
@@ -143,11 +147,24 @@ class _Solver:
             gfg.push_back(self.extra.linearize(state_to_values(self.problem, state)))
         return gfg
 
-    def step(self, gfg: gtsam.GaussianFactorGraph, diag: np.ndarray, lam: float) -> np.ndarray:
+    def step(self, gfg: gtsam.GaussianFactorGraph, diag: np.ndarray, lam: float) -> np.ndarray | None:
+        """The damped step, or None where GTSAM finds the system indeterminate."""
         damped = gtsam.GaussianFactorGraph()
         damped.push_back(gfg)
         damped.push_back(damping_graph(self.layout, diag, lam))
-        return stack_delta(damped.optimize(self.order), self.layout)
+        try:
+            return stack_delta(damped.optimize(self.order), self.layout)
+        except RuntimeError as exc:
+            self.last_failure = indeterminate_variable(exc, self.problem)
+            return None
+
+
+def indeterminate_variable(exc: RuntimeError, problem: Problem) -> str:
+    """The variable named by GTSAM's indeterminate-system error, in the project's terms."""
+    match = re.search(r"near variable\s+(\d+)", str(exc))
+    if match is None:
+        raise exc
+    return problem.keymap.name(int(match.group(1)))
 
 
 def solve(
@@ -196,21 +213,27 @@ def solve(
         while True:
             tries += 1
             dx = solver.step(gfg, diag, lam)
-            fix, pts, mis, lever = layout.split(dx)
-            trial = state.retract(fix, pts, mis, lever)
-            trial_lin = evaluate(problem, trial, jacobians=False)
-            trial_cost = solver.cost(trial_lin, trial)
-            if np.isfinite(trial_cost) and trial_cost <= cost:
-                break
+            if dx is not None:
+                fix, pts, mis, lever = layout.split(dx)
+                trial = state.retract(fix, pts, mis, lever)
+                trial_lin = evaluate(problem, trial, jacobians=False)
+                trial_cost = solver.cost(trial_lin, trial)
+                if np.isfinite(trial_cost) and trial_cost <= cost:
+                    break
             lam *= settings.lambda_factor
             if lam > settings.lambda_max:
+                if solver.last_failure:
+                    raise SingularDesignError(
+                        f"singular design: the normal equations are indeterminate near {solver.last_failure}",
+                        [solver.last_failure],
+                    )
                 raise ConvergenceError(
                     f"no step reduces the cost (cost {cost:.6g}, damping {lam:.3g}); check the input"
                 )
         decrease = cost - trial_cost
         step_size = float(np.max(np.abs(dx * np.sqrt(diag)))) if dx.size else 0.0
         state, cost = trial, trial_cost
-        lam = max(lam / settings.lambda_factor, 1e-12)
+        lam = max(lam / settings.lambda_factor, LAMBDA_MIN)
         history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
         if progress is not None:
             progress(it + 1, cost, lam)

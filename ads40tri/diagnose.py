@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from .keys import KeyMap
 from .linear import Layout
 
-RANK_TOLERANCE = 1e-9  # eigenvalue below this (unit-diagonal scaling) counts as zero
+RANK_TOLERANCE = 5e-7  # eigenvalue below this (unit-diagonal scaling, relative) counts as zero
 POINT_TOLERANCE = 1e-9  # same, for the 3x3 block of a point
 MAX_DENSE_UNKNOWNS = 6000  # largest reduced system analysed densely
 DATUM_NAMES = ("translation x", "translation y", "translation z", "rotation about x",

@@ -48,7 +48,8 @@ def line_poses(problem: Problem, state: State, strip: int, rows: np.ndarray):
     c = np.clip((ft[kl + 1] - tc) / (ft[kl + 1] - ft[kl]), 0.0, 1.0)
     k = fidx[kl]
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
-    if problem.switches.interpolate_with_trajectory:
+    sw = problem.switches
+    if sw.interpolate_with_trajectory and (sw.use_gps or sw.use_imu):
         cal = block.calibration
         obs_R, obs_c = st.trajectory.sensor_poses(t, cal.lever_arm_m, cal.sensor_R_imu, "a Level 0 line")
     else:

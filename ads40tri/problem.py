@@ -231,7 +231,8 @@ def build_problem(block: Block) -> Problem:
     fix_strip, fix_local, fix_time, intervals = _place_fixes(block, t, heights, speeds)
     ref_R, ref_centre = _reference_poses(block, fix_time, fix_strip, "an orientation fix")
     k, c = _locate_all(block, fix_strip, fix_time, t)
-    if block.settings.switches.interpolate_with_trajectory:
+    sw = block.settings.switches
+    if sw.interpolate_with_trajectory and (sw.use_gps or sw.use_imu):
         obs_R, obs_centre = traj_R, traj_centre
     else:  # plain interpolation between the reference poses at the fixes (eq. 3, no eq. 5)
         obs_R = slerp(ref_R[k + 1], ref_R[k], c)

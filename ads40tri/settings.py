@@ -84,7 +84,7 @@ class ModelSwitches:
     use_imu: bool = True  # IMU attitudes at the fixes
     estimate_lever_arm: bool = True  # lever arm is a variable (with its prior)
     estimate_misalignment: bool = True  # misalignment is a variable (with its prior)
-    interpolate_with_trajectory: bool = True  # shape between fixes from GPS/IMU (eq. 5); else plain eq. 3
+    interpolate_with_trajectory: bool = True  # shape between fixes from GPS/IMU (eq. 5); else plain eq. 3 (always plain with GPS and IMU off)
 
 
 @dataclass(frozen=True)

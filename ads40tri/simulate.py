@@ -11,10 +11,10 @@ the seed are settings; the same settings give identical blocks.
 ``ideal=True`` plants only errors that the adjustment's stochastic model
 describes exactly: GPS/IMU errors white at the fix times and linear in
 between (on the manifold, as the fix model interpolates them), image noise
-white in the focal plane, control errors white with the stated sigmas.
-Otherwise GPS and IMU errors are slowly varying (sums of sinusoids with
-periods longer than the fix interval) plus white noise, and image noise is
-white in Level 0 rows and columns.
+control errors white with the stated sigmas. Otherwise GPS and IMU errors
+are slowly varying (sums of sinusoids with periods longer than the fix
+interval) plus white noise. Image noise is white in the focal plane in both
+cases (points are matched in the rectified Level 1 scenes).
 """
 
 from __future__ import annotations
@@ -114,6 +114,7 @@ class Truth:
     settings: SimulationSettings = field(default_factory=SimulationSettings)
     row_noise_free: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) exact rows
     col_noise_free: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) exact cols
+    terrain: Terrain | None = None  # the true ground surface
 
 
 def _flight(rng, s: SimulationSettings, i: int, camera: Camera, swath: float, z_abs: float) -> tuple:
@@ -212,12 +213,16 @@ def _observe(rng, s, camera, strips_info, points):
 
 
 def _add_image_noise(rng, s, camera, obs, strips_info):
-    """Noisy rows and cols: white in the focal plane (ideal) or in Level 0 (realistic)."""
+    """Noisy rows and cols, the noise white and isotropic in the focal plane.
+
+    Points are matched in the rectified Level 1 scenes and referred back to
+    Level 0 (seed, section 2.2), so their noise is isotropic in the image
+    geometry, not in Level 0 rows, whose ground spacing varies with the
+    aircraft's pitch rate and speed.
+    """
     n = obs["row"].size
     nx = rng.normal(0.0, s.image_sigma_px, n)
     ny = rng.normal(0.0, s.image_sigma_px, n)
-    if not s.ideal:
-        return obs["row"] + nx, obs["col"] + ny
     pitch = camera.pixel_pitch_m
     period = np.array([info[2] for info in strips_info])[obs["strip"]]
     # a time error dt moves the projection along x by rate * dt
@@ -354,7 +359,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         point_ids=np.array(ids, dtype=object), observations=observations, control=control,
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated",
     )
-    truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy())
+    truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain)
     return block, truth
 
 

@@ -1,0 +1,128 @@
+"""Every analytic Jacobian against central differences taken with GTSAM's retract.
+
+Configurations are far from identity: random attitudes, large fix
+corrections (tenths of a radian, metres), points off-axis.
+"""
+
+import gtsam
+import numpy as np
+import pytest
+
+from ads40tri.factors import gps_residuals, imu_residuals, rotation_prior_residual
+from ads40tri.rotation import exp_so3
+from ads40tri.sensor import fix_corrections, pushbroom_residuals
+
+RTOL = 1e-5  # relative agreement required (Jacobian norm)
+STEP = 1e-6  # central-difference step in tangent units
+RNG = np.random.default_rng(11)
+
+
+def random_pose():
+    return gtsam.Pose3(gtsam.Rot3.Expmap(RNG.normal(0, 1.2, 3)), RNG.normal(0, 1000.0, 3))
+
+
+def mats(pose):
+    return pose.rotation().matrix(), np.asarray(pose.translation())
+
+
+def numerical(fun, pose_or_vec, dim, kind):
+    """d fun / d tangent by central differences (kind: pose, point, rot)."""
+    cols = []
+    for a in range(dim):
+        d = np.zeros(dim)
+        d[a] = STEP
+        if kind == "point":
+            plus, minus = pose_or_vec + d, pose_or_vec - d
+        else:
+            plus, minus = pose_or_vec.retract(d), pose_or_vec.retract(-d)
+        cols.append((fun(plus) - fun(minus)) / (2 * STEP))
+    return np.stack(cols, axis=-1)
+
+
+def assert_jacobian(analytic, num):
+    scale = max(np.abs(num).max(), 1e-12)
+    assert np.abs(analytic - num).max() <= RTOL * scale, (analytic, num)
+
+
+def pushbroom_case():
+    """A line between two fixes far from identity, with a point in front of it."""
+    ref0, ref1 = random_pose(), random_pose()
+    fix0 = ref0.compose(gtsam.Pose3(gtsam.Rot3.Expmap(RNG.normal(0, 0.2, 3)), RNG.normal(0, 3.0, 3)))
+    fix1 = ref1.compose(gtsam.Pose3(gtsam.Rot3.Expmap(RNG.normal(0, 0.2, 3)), RNG.normal(0, 3.0, 3)))
+    obs_pose = random_pose()
+    # a point 2500 m below the line pose, off-axis
+    local = np.array([RNG.uniform(-900, 900), RNG.uniform(-1500, 1500), -2500.0])
+    point = obs_pose.transformFrom(local)
+    c = np.array([RNG.uniform(0.05, 0.95)])
+    meas = np.array([[0.01, -0.02]])
+    return ref0, ref1, fix0, fix1, obs_pose, point, c, meas
+
+
+def residual(ref0, ref1, fix0, fix1, obs_pose, point, c, meas, jac=False):
+    r0, x0 = mats(fix0)
+    r1, x1 = mats(fix1)
+    q0, y0 = mats(ref0)
+    q1, y1 = mats(ref1)
+    corr = fix_corrections(np.stack([r0, r1]), np.stack([x0, x1]), np.stack([q0, q1]), np.stack([y0, y1]))
+    orot, oc = mats(obs_pose)
+    return pushbroom_residuals(meas, 0.0625, orot[None], oc[None], c, corr, np.zeros(1, int), point[None], jac)
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_pushbroom_jacobians(case):
+    ref0, ref1, fix0, fix1, obs_pose, point, c, meas = pushbroom_case()
+    _, jac = residual(ref0, ref1, fix0, fix1, obs_pose, point, c, meas, True)
+    f_k = lambda p: residual(ref0, ref1, p, fix1, obs_pose, point, c, meas)[0][0]
+    f_k1 = lambda p: residual(ref0, ref1, fix0, p, obs_pose, point, c, meas)[0][0]
+    f_p = lambda x: residual(ref0, ref1, fix0, fix1, obs_pose, x, c, meas)[0][0]
+    assert_jacobian(jac.fix_k[0], numerical(f_k, fix0, 6, "pose"))
+    assert_jacobian(jac.fix_k1[0], numerical(f_k1, fix1, 6, "pose"))
+    assert_jacobian(jac.point[0], numerical(f_p, point, 3, "point"))
+
+
+def test_pushbroom_vectorised_equals_single():
+    cases = [pushbroom_case() for _ in range(4)]
+    singles = [residual(*cs, jac=True) for cs in cases]
+    # stack the four cases as one batch with fixes 0..7
+    rs, xs, qs, ys = [], [], [], []
+    for ref0, ref1, fix0, fix1, *_ in cases:
+        for fix, ref in ((fix0, ref0), (fix1, ref1)):
+            r, x = mats(fix)
+            q, y = mats(ref)
+            rs.append(r), xs.append(x), qs.append(q), ys.append(y)
+    corr = fix_corrections(np.stack(rs), np.stack(xs), np.stack(qs), np.stack(ys))
+    orot = np.stack([mats(cs[4])[0] for cs in cases])
+    oc = np.stack([mats(cs[4])[1] for cs in cases])
+    pts = np.stack([cs[5] for cs in cases])
+    c = np.concatenate([cs[6] for cs in cases])
+    meas = np.concatenate([cs[7] for cs in cases])
+    res, jac = pushbroom_residuals(meas, 0.0625, orot, oc, c, corr, np.arange(0, 8, 2), pts, True)
+    for i, (r1, j1) in enumerate(singles):
+        np.testing.assert_allclose(res[i], r1[0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(jac.fix_k[i], j1.fix_k[0], rtol=1e-12, atol=1e-15)
+
+
+def test_gps_jacobians():
+    fix, lever = random_pose(), RNG.normal(0, 1.0, 3)
+    antenna = RNG.normal(0, 1000.0, (1, 3))
+    f = lambda p, a=lever: gps_residuals(mats(p)[0][None], mats(p)[1][None], a, antenna)[0][0]
+    _, jf, jl = gps_residuals(mats(fix)[0][None], mats(fix)[1][None], lever, antenna, True)
+    assert_jacobian(jf[0], numerical(f, fix, 6, "pose"))
+    assert_jacobian(jl[0], numerical(lambda a: f(fix, a), lever, 3, "point"))
+
+
+def test_imu_jacobians():
+    fix = random_pose()
+    mis = gtsam.Rot3.Expmap(RNG.normal(0, 0.3, 3))
+    imu = (fix.rotation().matrix() @ mis.matrix() @ exp_so3(RNG.normal(0, 0.2, 3)))[None]
+    f = lambda p, m=mis: imu_residuals(p.rotation().matrix()[None], m.matrix(), imu)[0][0]
+    _, jf, jm = imu_residuals(fix.rotation().matrix()[None], mis.matrix(), imu, True)
+    assert_jacobian(jf[0], numerical(f, fix, 6, "pose"))
+    assert_jacobian(jm[0], numerical(lambda m: f(fix, m), mis, 3, "rot"))
+
+
+def test_rotation_prior_jacobian():
+    rot = gtsam.Rot3.Expmap(RNG.normal(0, 0.5, 3))
+    prior = exp_so3(RNG.normal(0, 0.5, 3))
+    _, j = rotation_prior_residual(rot.matrix(), prior, True)
+    assert_jacobian(j, numerical(lambda r: rotation_prior_residual(r.matrix(), prior)[0], rot, 3, "rot"))
