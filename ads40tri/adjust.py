@@ -20,7 +20,8 @@ import numpy as np
 
 from . import keys as K
 from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, unreached_fixes
-from .errors import ConvergenceError, SingularDesignError
+from .covariance import factor_schur
+from .errors import ConvergenceError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
 from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
@@ -267,9 +268,8 @@ class Covariances:
         3x3 covariances (m^2, rad^2) if estimated.
     scale : float
         Factor applied (sigma0^2 or 1).
-    marginals : gtsam.Marginals
-        For joint queries (e.g. ``jointMarginalCovariance`` of check points);
-        unscaled.
+    method : str
+        ``"schur"`` (numpy Schur complement) or ``"marginals"`` (gtsam.Marginals).
     """
 
     points: np.ndarray
@@ -278,30 +278,67 @@ class Covariances:
     lever_arm: np.ndarray | None
     misalignment: np.ndarray | None
     scale: float
-    marginals: object = field(repr=False, default=None)
+    method: str = "schur"
+    source: object = field(repr=False, default=None)
 
     def joint_points(self, point_indices) -> np.ndarray:
-        """Joint covariance (3n, 3n) of several points, scaled like the others."""
-        kv = gtsam.KeyVector(K.point_keys(np.asarray(point_indices)))
-        return self.scale * np.asarray(self.marginals.jointMarginalCovariance(kv).fullMatrix())
+        """Joint covariance (3n, 3n) of several points (a JointMarginal), scaled like the others."""
+        idx = np.asarray(point_indices)
+        if self.method == "schur":
+            return self.scale * self.source.joint_points(idx)
+        kv = gtsam.KeyVector(K.point_keys(idx))
+        joint = self.source.jointMarginalCovariance(kv)
+        return self.scale * np.block([[joint.at(K.point_key(i), K.point_key(j)) for j in idx] for i in idx])
+
+
+COVARIANCE_METHODS = ("schur", "marginals")
 
 
 def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = True,
-                extra_factors: gtsam.NonlinearFactorGraph | None = None) -> Covariances:
-    """Marginal covariances of all fixes, points and calibration variables."""
+                extra_factors: gtsam.NonlinearFactorGraph | None = None, method: str = "auto") -> Covariances:
+    """Marginal covariances of all fixes, points and calibration variables.
+
+    Parameters
+    ----------
+    method : str
+        ``"schur"``: the points' Schur complement in numpy (fast, the
+        default); ``"marginals"``: ``gtsam.Marginals`` on the linearized
+        graph (used automatically when the user added factors); ``"auto"``.
+    """
+    if method not in COVARIANCE_METHODS + ("auto",):
+        raise SettingsError(f"covariance method {method!r} is unknown; valid: auto, {', '.join(COVARIANCE_METHODS)}")
+    has_extra = extra_factors is not None and extra_factors.size() > 0
+    if method == "auto":
+        method = "marginals" if has_extra else "schur"
+    if method == "schur" and has_extra:
+        raise SettingsError("the schur covariance method cannot include added factors; use marginals")
     layout = Layout.of(problem)
     state = solution.state
     lin = evaluate(problem, state, jacobians=True)
-    gfg = gaussian_graph(problem, lin, layout)
-    values = state_to_values(problem, state)
-    if extra_factors is not None and extra_factors.size() > 0:
-        gfg.push_back(extra_factors.linearize(values))
-    marg = gtsam.Marginals(gfg, values)
     scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
-    pts = np.array([marg.marginalCovariance(k) for k in K.point_keys(np.arange(problem.block.n_points))])
-    fx = np.array([marg.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
+    if method == "schur":
+        system = factor_schur(problem, lin, layout)
+        pts = system.point_covariances()
+        red = system.s_inv
+        fo = 6 * problem.n_fixes
+        fx = np.array([red[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] for i in range(problem.n_fixes)])
+        lever = red[fo : fo + 3, fo : fo + 3] if layout.lever else None
+        off = fo + (3 if layout.lever else 0)
+        mis = red[off : off + 3, off : off + 3] if layout.misalignment else None
+        source = system
+    else:
+        gfg = gaussian_graph(problem, lin, layout)
+        values = state_to_values(problem, state)
+        if has_extra:
+            gfg.push_back(extra_factors.linearize(values))
+        source = gtsam.Marginals(gfg, values)
+        pts = np.array([source.marginalCovariance(k) for k in K.point_keys(np.arange(problem.block.n_points))])
+        fx = np.array([source.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
+        lever = source.marginalCovariance(K.lever_arm_key()) if layout.lever else None
+        mis = source.marginalCovariance(K.misalignment_key()) if layout.misalignment else None
     r = state.world_R_fix
     pos_world = r @ fx[:, 3:, 3:] @ np.swapaxes(r, -1, -2)
-    lever = marg.marginalCovariance(K.lever_arm_key()) * scale if layout.lever else None
-    mis = marg.marginalCovariance(K.misalignment_key()) * scale if layout.misalignment else None
-    return Covariances(pts.reshape(-1, 3, 3) * scale, fx * scale, pos_world * scale, lever, mis, scale, marg)
+    return Covariances(
+        pts.reshape(-1, 3, 3) * scale, fx * scale, pos_world * scale,
+        None if lever is None else lever * scale, None if mis is None else mis * scale, scale, method, source,
+    )

@@ -1,0 +1,120 @@
+"""Marginal covariances by the points' Schur complement, vectorised (numpy/scipy).
+
+With ``H = J^T J`` ordered points first, ``H_pp`` is block diagonal (3x3 per
+point), the reduced matrix over fixes and calibration is
+``S = H_ff - H_fp H_pp^-1 H_pf`` and, with ``W = H_pp^-1 H_pf``::
+
+    Cov(fixes, calibration) = S^-1
+    Cov(point i, point j)   = delta_ij H_pp,i^-1 + W_i S^-1 W_j^T
+
+This is what ``gtsam.Marginals`` computes from the same linear system (a
+test checks that they agree), but without one query per point: each point
+needs only the few fixes its rays touch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .errors import SingularDesignError
+from .factors import Linearization
+from .linear import Layout, sparse_jacobian
+from .problem import Problem
+
+CHUNK_POINTS = 2000  # points per vectorised block (memory: about 60 MB per 1000 fix unknowns)
+
+
+@dataclass
+class SchurSystem:
+    """The factored normal equations: ``H_pp^-1`` blocks, ``W`` and ``S^-1``."""
+
+    hpp_inv: np.ndarray  # (P, 3, 3)
+    w: sp.csr_matrix  # (3P, F)
+    s_inv: np.ndarray  # (F, F), F = 6 K + calibration
+    layout: Layout
+
+    def point_covariances(self) -> np.ndarray:
+        """Covariances (P, 3, 3) of all points."""
+        n = self.layout.n_points
+        out = self.hpp_inv.copy()
+        if n == 0 or self.w.shape[1] == 0:
+            return out
+        agg = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), np.arange(3 * n))), shape=(n, 3 * n))
+        pattern = (agg @ abs(self.w)).tocsr()
+        pattern.sort_indices()
+        counts = np.diff(pattern.indptr)
+        m = int(counts.max()) if counts.size else 0
+        if m == 0:
+            return out
+        f = self.s_inv.shape[0]
+        s_pad = np.zeros((f + 1, f + 1))
+        s_pad[:f, :f] = self.s_inv
+        for start in range(0, n, CHUNK_POINTS):
+            stop = min(n, start + CHUNK_POINTS)
+            idx = np.full((stop - start, m), f)  # padding points at a zero row/column
+            for i in range(start, stop):
+                cols = pattern.indices[pattern.indptr[i]:pattern.indptr[i + 1]]
+                idx[i - start, : cols.size] = cols
+            dense = self.w[3 * start : 3 * stop].toarray().reshape(stop - start, 3, f)
+            dense = np.concatenate([dense, np.zeros((stop - start, 3, 1))], axis=2)
+            wc = np.take_along_axis(dense, idx[:, None, :], axis=2)
+            sub = s_pad[idx[:, :, None], idx[:, None, :]]
+            out[start:stop] += np.einsum("nim,nmk,njk->nij", wc, sub, wc, optimize=True)
+        return out
+
+    def joint_points(self, points: np.ndarray) -> np.ndarray:
+        """Joint covariance (3n, 3n) of the given points."""
+        points = np.asarray(points)
+        rows = (3 * points[:, None] + np.arange(3)).ravel()
+        wd = self.w[rows].toarray()
+        joint = wd @ self.s_inv @ wd.T
+        for a, i in enumerate(points):
+            joint[3 * a : 3 * a + 3, 3 * a : 3 * a + 3] += self.hpp_inv[i]
+        return joint
+
+
+def point_blocks(problem: Problem, lin: Linearization) -> np.ndarray:
+    """The 3x3 blocks of ``H_pp`` of all points, (P, 3, 3)."""
+    blocks = np.zeros((problem.block.n_points, 3, 3))
+    jp = lin.image_jp
+    np.add.at(blocks, problem.block.observations.point, np.einsum("nri,nrj->nij", jp, jp))
+    if lin.ctrl_w is not None:
+        idx = problem.block.control.point
+        d = lin.ctrl_w**2
+        np.add.at(blocks, (idx, 0, 0), d[:, 0])
+        np.add.at(blocks, (idx, 1, 1), d[:, 1])
+        np.add.at(blocks, (idx, 2, 2), d[:, 2])
+    return blocks
+
+
+def factor_schur(problem: Problem, lin: Linearization, layout: Layout) -> SchurSystem:
+    """Eliminate the points and invert the reduced system.
+
+    Raises
+    ------
+    SingularDesignError
+        If a point block or the reduced system is not positive definite.
+    """
+    jac, _ = sparse_jacobian(problem, lin, layout)
+    fo = layout.fix_offset
+    jac = jac.tocsc()
+    jp, jf = jac[:, :fo], jac[:, fo:]
+    blocks = point_blocks(problem, lin)
+    try:
+        hpp_inv = np.linalg.inv(blocks)
+    except np.linalg.LinAlgError:
+        raise SingularDesignError("singular design: a point's normal matrix is singular") from None
+    hpf = (jp.T @ jf).tocsr()
+    w = (sp.block_diag(list(hpp_inv), format="csr") @ hpf).tocsr() if layout.n_points else hpf
+    s = (jf.T @ jf).toarray() - (hpf.T @ w).toarray()
+    s = 0.5 * (s + s.T)
+    try:
+        factor = sla.cho_factor(s)
+    except np.linalg.LinAlgError:
+        raise SingularDesignError("singular design: the reduced normal matrix is not positive definite") from None
+    s_inv = sla.cho_solve(factor, np.eye(s.shape[0]))
+    return SchurSystem(hpp_inv, w, 0.5 * (s_inv + s_inv.T), layout)
