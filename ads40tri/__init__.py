@@ -15,7 +15,7 @@ Typical use::
     print(results.summary()["sigma0"])
 """
 
-from .api import adjust, factor_graph, load_block, simulate_to_folder, with_switches
+from .api import adjust, factor_graph, load_block, prepare, simulate_to_folder, with_switches
 from .block import Block
 from .blockio import read_block, write_block
 from .errors import Ads40Error, ConvergenceError, InputError, SettingsError, SingularDesignError
@@ -29,6 +29,6 @@ __version__ = "0.1.0"
 __all__ = [
     "Ads40Error", "AdjustmentSettings", "Block", "BlockSettings", "ConvergenceError", "FixSpacing",
     "InputError", "ModelSwitches", "Results", "SettingsError", "SimulationSettings", "SingularDesignError",
-    "StochasticModel", "adjust", "evaluate_results", "factor_graph", "load_block", "preset", "read_block",
+    "StochasticModel", "adjust", "evaluate_results", "factor_graph", "load_block", "preset", "prepare", "read_block",
     "simulate", "simulate_to_folder", "with_switches", "write_block",
 ]

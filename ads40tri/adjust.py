@@ -21,7 +21,7 @@ import numpy as np
 from . import keys as K
 from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, unreached_fixes
 from .covariance import factor_schur
-from .errors import ConvergenceError, SettingsError, SingularDesignError
+from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
 from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
@@ -129,7 +129,7 @@ class _Solver:
         known = set(layout.keys())
         unknown = [k for k in extra_keys if k not in known]
         if unknown:
-            raise SingularDesignError(
+            raise InputError(
                 f"an added factor uses {problem.keymap.name(unknown[0])}, which is not a variable "
                 "of the model; optimise the graph from build_graph() with a GTSAM optimizer instead"
             )

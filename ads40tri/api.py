@@ -13,7 +13,7 @@ import gtsam
 
 from .adjust import covariances, solve
 from .block import Block
-from .blockio import read_block, write_block
+from .blockio import BLOCK_FILE, read_block, write_block
 from .errors import InputError
 from .graph import build_graph, state_to_values
 from .problem import Problem, build_problem
@@ -25,7 +25,7 @@ from .truthio import write_truth
 
 def simulate_to_folder(out, settings: SimulationSettings, force: bool = False) -> tuple[Block, Truth]:
     """Simulate a block and write it (with ``truth/``) to ``out``, all or nothing."""
-    with atomic_folder(out, force) as tmp:
+    with atomic_folder(out, force, BLOCK_FILE) as tmp:
         block, truth = simulate(settings)
         write_block(block, tmp)
         write_truth(block, truth, tmp / "truth")
@@ -35,6 +35,28 @@ def simulate_to_folder(out, settings: SimulationSettings, force: bool = False) -
 def load_block(block) -> Block:
     """A :class:`Block` from a folder path (or the block itself)."""
     return block if isinstance(block, Block) else read_block(block)
+
+
+def prepare(block) -> Problem:
+    """Check a block against its trajectories and build the arrays of the adjustment.
+
+    Parameters
+    ----------
+    block : str, pathlib.Path or Block
+        The block.
+
+    Returns
+    -------
+    Problem
+        What :func:`adjust` runs on (it also accepts it in place of a block).
+
+    Raises
+    ------
+    InputError
+        For observations outside a trajectory's span, strips without
+        observations and points whose rays do not intersect.
+    """
+    return build_problem(load_block(block))
 
 
 def with_switches(block: Block, **switches) -> Block:
@@ -53,8 +75,8 @@ def adjust(
 
     Parameters
     ----------
-    block : str, pathlib.Path or Block
-        The block.
+    block : str, pathlib.Path, Block or Problem
+        The block, or the problem :func:`prepare` made of it.
     settings : AdjustmentSettings, optional
         LM and covariance settings (default: the block's).
     extra_factors : gtsam.NonlinearFactorGraph, optional
@@ -63,9 +85,8 @@ def adjust(
     progress : callable, optional
         ``progress(iteration, cost, lam)`` after each LM step.
     """
-    blk = load_block(block)
-    problem = build_problem(blk)
-    settings = settings or blk.settings.adjustment
+    problem = block if isinstance(block, Problem) else prepare(block)
+    settings = settings or problem.block.settings.adjustment
     solution = solve(problem, settings, extra_factors, progress)
     cov = None
     if settings.compute_covariances:
@@ -90,4 +111,4 @@ def check_results_target(block_folder, results_folder) -> None:
         raise InputError("the results folder would replace the block folder; choose another", results_folder)
 
 
-__all__ = ["simulate_to_folder", "load_block", "adjust", "factor_graph", "with_switches", "ModelSwitches"]
+__all__ = ["simulate_to_folder", "load_block", "prepare", "adjust", "factor_graph", "with_switches", "ModelSwitches"]

@@ -210,9 +210,9 @@ class Block:
         if weak.size:
             i = int(weak[0])
             rows = self.observations.source_row[self.observations.point == i]
-            where = f" (row {int(rows[0])})" if rows.size else ""
             raise InputError(
-                f"point {self.point_ids[i]} has {int(rays[i])} ray{'s' if rays[i] != 1 else ''}{where}; "
+                f"point {self.point_ids[i]} has {int(rays[i])} ray{'s' if rays[i] != 1 else ''}; "
                 "a tie or check point needs at least 2",
                 f"{self.source}/image_points.csv",
+                int(rows[0]) if rows.size else None,
             )

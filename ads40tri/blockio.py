@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
+from dataclasses import MISSING, asdict, fields
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,7 @@ from .errors import InputError, SettingsError
 from .rotation import matrix_to_opk, opk_to_matrix, quaternion_to_matrix
 from .settings import (AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel,
                        settings_from_dict)
-from .tables import read_table, write_table
+from .tables import read_header, read_table, read_text, write_table
 from .trajectory import Trajectory
 
 FORMAT_VERSION = 1
@@ -32,29 +32,53 @@ CONTROL_POINTS = "control_points.csv"
 TRAJECTORY_COLUMNS = {"time_s": float, "x_m": float, "y_m": float, "z_m": float}
 OPK_COLUMNS = ("omega_deg", "phi_deg", "kappa_deg")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
+MAX_WHOLE_NUMBER = 2**53  # larger whole numbers in block.json are refused (they do not fit a float exactly)
+SETTING_SECTIONS = (("stochastic", StochasticModel), ("fix_spacing", FixSpacing), ("switches", ModelSwitches),
+                    ("adjustment", AdjustmentSettings))
+
+
+def _is_number(value) -> bool:
+    """True for a finite JSON number (not a boolean)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _get(data: dict, key: str, where: str, path: Path, kind=None):
-    if not isinstance(data, dict) or key not in data:
+    if not isinstance(data, dict):
+        raise InputError(f"{where} must be an object, got {data!r}", path)
+    if key not in data:
         raise InputError(f"{where}: missing key {key!r}", path)
     value = data[key]
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not _is_number(value):
             raise InputError(f"{where}.{key} must be a finite number, got {value!r}", path)
         return float(value)
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(f"{where}.{key} must be a whole number, got {value!r}", path)
+        if abs(value) > MAX_WHOLE_NUMBER:
+            raise InputError(f"{where}.{key} is too large (more than {MAX_WHOLE_NUMBER})", path)
         return value
     if kind is str and not (isinstance(value, str) and value):
         raise InputError(f"{where}.{key} must be a non-empty string, got {value!r}", path)
+    if kind is list and not isinstance(value, list):
+        raise InputError(f"{where}.{key} must be a list, got {value!r}", path)
     return value
+
+
+def _optional(data: dict, key: str, where: str, path: Path, kind, default):
+    """Like :func:`_get`, but ``default`` where the key is absent."""
+    return _get(data, key, where, path, kind) if isinstance(data, dict) and key in data else default
 
 
 def _vector3(data: dict, key: str, where: str, path: Path) -> np.ndarray:
     value = _get(data, key, where, path)
-    if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-        raise InputError(f"{where}.{key} must be a list of 3 numbers, got {value!r}", path)
+    if not (isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)):
+        raise InputError(f"{where}.{key} must be a list of 3 finite numbers, got {value!r}", path)
     return np.array(value, dtype=float)
 
 
@@ -68,7 +92,7 @@ def _camera(data: dict, folder: Path, path: Path) -> Camera:
     if "calibration_table" in cam:
         tables = _calibration_table(folder / _get(cam, "calibration_table", "camera", path, str))
     lines = []
-    for i, ln in enumerate(_get(cam, "lines", "camera", path) or []):
+    for i, ln in enumerate(_get(cam, "lines", "camera", path, list)):
         where = f"camera.lines[{i}]"
         name = _get(ln, "name", where, path, str)
         pixels = _get(ln, "pixels", where, path, int)
@@ -78,9 +102,10 @@ def _camera(data: dict, folder: Path, path: Path) -> Camera:
             x = _get(ln, "x_m", where, path, float)
         else:
             x = f * math.tan(math.radians(_get(ln, "view_angle_deg", where, path, float)))
-        pc = float(ln.get("principal_col", (pixels - 1) / 2.0))
+        pc = _optional(ln, "principal_col", where, path, float, (pixels - 1) / 2.0)
+        stagger = _optional(ln, "stagger_px", where, path, float, 0.0)
         table = tables.get(name)
-        lines.append(CcdLine(name, x, pixels, pc, float(ln.get("stagger_px", 0.0)),
+        lines.append(CcdLine(name, x, pixels, pc, stagger,
                              *(table if table is not None else (None, None, None))))
     if len(lines) < 2:
         raise InputError("camera.lines needs at least two CCD lines", path)
@@ -117,42 +142,48 @@ def read_trajectory(path: Path) -> Trajectory:
         q = np.column_stack([cols[c] for c in QUATERNION_COLUMNS])
         bad = np.nonzero(np.linalg.norm(q, axis=1) < 1e-9)[0]
         if bad.size:
-            raise InputError("the quaternion is zero; expected a rotation", path, int(bad[0]) + 1)
+            raise InputError("the quaternion is zero; expected a rotation", path, int(cols["_row"][bad[0]]))
         rot = quaternion_to_matrix(q)
     else:
         raise InputError(
             f"missing attitude columns; expected {', '.join(OPK_COLUMNS)} or {', '.join(QUATERNION_COLUMNS)}", path
         )
+    if cols["time_s"].size < 2:
+        raise InputError(f"a trajectory needs at least two samples, got {cols['time_s'].size}", path)
+    _check_increasing(cols["time_s"], cols["_row"], path)
     pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
     return Trajectory(cols["time_s"], pos, rot, str(path))
 
 
 def _header(path: Path) -> list:
-    if not path.is_file():
-        raise InputError("file not found", path)
-    with open(path, encoding="utf-8") as fh:
-        return [h.strip() for h in fh.readline().split(",")]
+    return read_header(path)
+
+
+def _check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
+    """Raise :class:`InputError` at the first time that does not follow its predecessor."""
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise InputError(f"times must increase strictly; time {float(t[i])!r} does not follow "
+                         f"{float(t[i - 1])!r}", path, int(rows[i]))
 
 
 def _strips(data: dict, folder: Path, path: Path) -> tuple:
     strips = []
-    for i, st in enumerate(_get(data, "strips", "block", path) or []):
+    for i, st in enumerate(_get(data, "strips", "block", path, list)):
         where = f"strips[{i}]"
         name = _get(st, "name", where, path, str)
         period = _get(st, "line_period_s", where, path, float)
         n_rows = _get(st, "n_rows", where, path, int)
         if period <= 0 or n_rows < 1:
             raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
-        traj = read_trajectory(folder / st.get("trajectory", f"trajectory_{name}.csv"))
+        epoch = _optional(st, "epoch_s", where, path, float, 0.0)
+        first = _optional(st, "first_line_time_s", where, path, float, 0.0)
+        traj = read_trajectory(folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"))
         line_times = None
         if "line_times" in st:
-            lt_path = folder / _get(st, "line_times", where, path, str)
-            cols = read_table(lt_path, {"row": int, "time_s": float})
-            if cols["row"].size != n_rows or np.any(cols["row"] != np.arange(n_rows)) or np.any(np.diff(cols["time_s"]) <= 0):
-                raise InputError(f"expected rows 0..{n_rows - 1} in order with increasing times", lt_path)
-            line_times = cols["time_s"]
-        strips.append(Strip(name, float(st.get("epoch_s", 0.0)), float(st.get("first_line_time_s", 0.0)),
-                            period, n_rows, traj, line_times))
+            line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows)
+        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times))
     if not strips:
         raise InputError("block.strips is empty", path)
     names = [s.name for s in strips]
@@ -161,49 +192,103 @@ def _strips(data: dict, folder: Path, path: Path) -> tuple:
     return tuple(strips)
 
 
+def _line_times(path: Path, n_rows: int) -> np.ndarray:
+    """The per-row time table of a strip: rows 0 .. n_rows - 1 in order, increasing times."""
+    cols = read_table(path, {"row": int, "time_s": float})
+    rows, t, where = cols["row"], cols["time_s"], cols["_row"]
+    wrong = np.nonzero(rows != np.arange(rows.size))[0]
+    if wrong.size:
+        i = int(wrong[0])
+        raise InputError(f"row {int(rows[i])} where row {i} was expected; rows must be 0 .. {n_rows - 1} in order",
+                         path, int(where[i]))
+    if rows.size != n_rows:
+        raise InputError(f"{rows.size} rows, expected {n_rows} (rows 0 .. {n_rows - 1}, the strip's n_rows)", path)
+    _check_increasing(t, where, path)
+    return t
+
+
 def _settings(data: dict, path: Path) -> BlockSettings:
-    try:
-        return BlockSettings(
-            stochastic=settings_from_dict(StochasticModel, data.get("stochastic"), "stochastic"),
-            fix_spacing=settings_from_dict(FixSpacing, data.get("fix_spacing"), "fix_spacing"),
-            switches=settings_from_dict(ModelSwitches, data.get("switches"), "switches"),
-            adjustment=settings_from_dict(AdjustmentSettings, data.get("adjustment"), "adjustment"),
-        )
-    except SettingsError as exc:
-        raise SettingsError(exc.detail, path) from None
+    parts = {}
+    for key, cls in SETTING_SECTIONS:
+        section = data.get(key)
+        _check_section(cls, section, key, path)
+        try:
+            parts[key] = settings_from_dict(cls, section, key)
+        except (SettingsError, TypeError, ValueError) as exc:
+            detail = exc.detail if isinstance(exc, InputError) else str(exc)
+            raise SettingsError(detail if detail.startswith(key) else f"{key}: {detail}", path) from None
+    return BlockSettings(**parts)
+
+
+def _check_section(cls, section, where: str, path: Path) -> None:
+    """Types of the known keys of a settings section (and positive sigmas in ``stochastic``)."""
+    if section is None:
+        return
+    if not isinstance(section, dict):
+        raise SettingsError(f"{where} must be an object, got {section!r}", path)
+    for f in fields(cls):
+        if f.name in section:
+            default = f.default if f.default is not MISSING else f.default_factory()
+            _check_setting(section[f.name], default, f"{where}.{f.name}", path, cls is StochasticModel)
+
+
+def _check_setting(value, default, name: str, path: Path, positive: bool) -> None:
+    """One setting against the type of its default value."""
+    if isinstance(default, bool):
+        ok, need = isinstance(value, bool), "true or false"
+    elif isinstance(default, tuple):
+        ok = isinstance(value, list) and len(value) == len(default) and all(_is_number(v) for v in value)
+        need = f"a list of {len(default)} finite numbers"
+    elif isinstance(default, str):
+        ok, need = isinstance(value, str), "a string"
+    else:  # a number, or None for an optional number
+        ok, need = _is_number(value) or (default is None and value is None), "a finite number"
+    if ok and positive:
+        ok, need = all(v > 0 for v in (value if isinstance(value, list) else [value])), "positive"
+    if not ok:
+        raise SettingsError(f"{name} must be {need}, got {value!r}", path)
 
 
 def _observations(folder: Path, camera: Camera, strips: tuple, sigma_px: float):
     path = folder / IMAGE_POINTS
     cols = read_table(path, {"point_id": str, "strip": str, "line": str, "row": float, "col": float}, {"sigma_px": float})
+    row = [int(r) for r in cols["_row"]]
     strip_lookup = {s.name: i for i, s in enumerate(strips)}
     line_lookup = {n: i for i, n in enumerate(camera.line_names)}
     for name, lookup, what in (("strip", strip_lookup, "strip"), ("line", line_lookup, "CCD line")):
         known = np.isin(cols[name], list(lookup))
         if not np.all(known):
             i = int(np.argmin(known))
-            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(lookup)}", path, i + 1)
+            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(lookup)}", path, row[i])
     strip = np.array([strip_lookup[s] for s in cols["strip"]], dtype=np.int64)
     line = np.array([line_lookup[s] for s in cols["line"]], dtype=np.int64)
     sig = cols.get("sigma_px", np.full(strip.size, sigma_px))
     if np.any(sig <= 0):
         i = int(np.argmax(sig <= 0))
-        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, i + 1)
-    for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]), ("col", np.array([ln.pixels for ln in camera.lines])[line])):
+        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, row[i])
+    for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]),
+                        ("col", np.array([ln.pixels for ln in camera.lines])[line])):
         v = cols[name]
         bad = (v < -0.5) | (v > limit - 0.5)
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, i + 1)
+            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, row[i])
     key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1)
     _, first, counts = np.unique(key.astype(str), axis=0, return_index=True, return_counts=True)
     dup = np.nonzero(counts > 1)[0]
     if dup.size:
         i = int(first[dup[0]])
-        raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, line {cols['line'][i]}", path, i + 1)
+        raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, "
+                         f"line {cols['line'][i]} (again in row {_second(key.astype(str), i, row)})", path, row[i])
     ids, point = np.unique(cols["point_id"].astype(str), return_inverse=True)
     obs = ImageObservations(point.astype(np.int64), strip, line, cols["row"], cols["col"], sig, cols["_row"])
     return np.array(ids, dtype=object), obs
+
+
+def _second(keys: np.ndarray, first: int, row: list) -> int:
+    """Row of the second occurrence of ``keys[first]`` (rows of a 2-d key array)."""
+    same = np.nonzero(np.all(keys == keys[first], axis=1))[0]
+    return row[int(same[1])]
 
 
 def _control(folder: Path, point_ids: np.ndarray) -> ControlPoints:
@@ -212,20 +297,23 @@ def _control(folder: Path, point_ids: np.ndarray) -> ControlPoints:
         return ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
     cols = read_table(path, {"point_id": str, "x": float, "y": float, "z": float, "sx": float, "sy": float, "sz": float, "kind": str})
     lookup = {pid: i for i, pid in enumerate(point_ids)}
+    row = [int(r) for r in cols["_row"]]
     for i, (pid, kind) in enumerate(zip(cols["point_id"], cols["kind"])):
         if kind not in CONTROL_KINDS:
-            raise InputError(f"kind {kind!r} is unknown; valid: {', '.join(CONTROL_KINDS)}", path, i + 1)
+            raise InputError(f"kind {kind!r} is unknown; valid: {', '.join(CONTROL_KINDS)}", path, row[i])
         if pid not in lookup:
-            raise InputError(f"point {pid} has no image observations in {IMAGE_POINTS}", path, i + 1)
+            raise InputError(f"point {pid} has no image observations in {IMAGE_POINTS}", path, row[i])
     sig = np.column_stack([cols["sx"], cols["sy"], cols["sz"]])
     mask = np.array([{"full": (1, 1, 1), "horizontal": (1, 1, 0), "vertical": (0, 0, 1), "check": (0, 0, 0)}[k] for k in cols["kind"]], bool)
     bad = np.nonzero(np.any((sig <= 0) & mask.reshape(-1, 3), axis=1) | np.any(sig < 0, axis=1))[0]
     if bad.size:
-        raise InputError(f"sigmas {sig[bad[0]].tolist()}; expected positive numbers", path, int(bad[0]) + 1)
+        raise InputError(f"sigmas (sx, sy, sz) {sig[bad[0]].tolist()}; expected positive numbers (0 allowed "
+                         "for a coordinate the kind does not observe)", path, row[bad[0]])
     _, first, counts = np.unique(cols["point_id"].astype(str), return_index=True, return_counts=True)
     if np.any(counts > 1):
         i = int(first[np.argmax(counts > 1)])
-        raise InputError(f"point {cols['point_id'][i]} is listed twice", path, i + 1)
+        again = _second(cols["point_id"].astype(str)[:, None], i, row)
+        raise InputError(f"point {cols['point_id'][i]} is listed twice (again in row {again})", path, row[i])
     idx = np.array([lookup[p] for p in cols["point_id"]], dtype=np.int64)
     return ControlPoints(idx, np.column_stack([cols["x"], cols["y"], cols["z"]]), sig, cols["kind"])
 
@@ -243,8 +331,8 @@ def read_block(folder) -> Block:
     if not path.is_file():
         raise InputError("file not found (is this a block folder?)", path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        data = json.loads(read_text(path))
+    except ValueError as exc:  # json.JSONDecodeError, or an integer with too many digits
         raise InputError(f"not valid JSON: {exc}", path) from None
     version = data.get("format_version") if isinstance(data, dict) else None
     if version != FORMAT_VERSION:
@@ -261,24 +349,36 @@ def read_block(folder) -> Block:
     return block
 
 
+CALIBRATION_TABLE = "camera_table.csv"
+
+
+def _strip_json(st: Strip) -> dict:
+    out = {"name": st.name, "epoch_s": st.epoch_s, "first_line_time_s": st.first_line_time_s,
+           "line_period_s": st.line_period_s, "n_rows": st.n_rows, "trajectory": f"trajectory_{st.name}.csv"}
+    if st.line_times_s is not None:
+        out["line_times"] = f"line_times_{st.name}.csv"
+    return out
+
+
 def block_to_json(block: Block) -> dict:
     """The ``block.json`` content of a block."""
     cam = block.camera
     s = block.settings
+    camera = {
+        "focal_length_m": cam.focal_length_m,
+        "pixel_pitch_m": cam.pixel_pitch_m,
+        "lines": [{"name": ln.name, "x_m": ln.x_m, "pixels": ln.pixels, "principal_col": ln.principal_col,
+                   "stagger_px": ln.stagger_px} for ln in cam.lines],
+    }
+    if any(ln.has_table for ln in cam.lines):
+        camera["calibration_table"] = CALIBRATION_TABLE
     return {
         "format_version": FORMAT_VERSION,
         "name": block.name,
         "frame": "local Cartesian (east, north, up), metres",
         "angles": "degrees; omega, phi, kappa of world_R_body = Rx(omega) Ry(phi) Rz(kappa)",
-        "camera": {
-            "focal_length_m": cam.focal_length_m,
-            "pixel_pitch_m": cam.pixel_pitch_m,
-            "lines": [{"name": ln.name, "x_m": ln.x_m, "pixels": ln.pixels, "principal_col": ln.principal_col,
-                       "stagger_px": ln.stagger_px} for ln in cam.lines],
-        },
-        "strips": [{"name": st.name, "epoch_s": st.epoch_s, "first_line_time_s": st.first_line_time_s,
-                    "line_period_s": st.line_period_s, "n_rows": st.n_rows,
-                    "trajectory": f"trajectory_{st.name}.csv"} for st in block.strips],
+        "camera": camera,
+        "strips": [_strip_json(st) for st in block.strips],
         "calibration": {"lever_arm_m": [float(v) for v in block.calibration.lever_arm_m],
                         "misalignment_deg": [float(v) for v in block.calibration.misalignment_deg]},
         "stochastic": asdict(s.stochastic),
@@ -300,6 +400,10 @@ def write_block(block: Block, folder: Path) -> None:
                      "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2]},
                     {"time_s": "%.6f", "x_m": "%.6f", "y_m": "%.6f", "z_m": "%.6f",
                      "omega_deg": "%.10f", "phi_deg": "%.10f", "kappa_deg": "%.10f"})
+        if st.line_times_s is not None:
+            write_table(folder / f"line_times_{st.name}.csv",
+                        {"row": np.arange(st.line_times_s.size), "time_s": st.line_times_s}, {"time_s": "%.9f"})
+    _write_calibration_table(block.camera, folder)
     obs = block.observations
     write_table(folder / IMAGE_POINTS,
                 {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
@@ -314,9 +418,18 @@ def write_block(block: Block, folder: Path) -> None:
                     {k: "%.4f" for k in ("x", "y", "z", "sx", "sy", "sz")})
 
 
-def opk_of(rotation: np.ndarray) -> np.ndarray:
-    """Omega, phi, kappa in degrees (file convention) of rotation matrices."""
-    return matrix_to_opk(rotation)
+def _write_calibration_table(camera: Camera, folder: Path) -> None:
+    """Per-pixel tables of the lines that have one (nominal lines get a table too)."""
+    if not any(ln.has_table for ln in camera.lines):
+        return
+    names, cols, xs, ys = [], [], [], []
+    for i, ln in enumerate(camera.lines):
+        c = ln.table_cols if ln.has_table else np.array([0.0, ln.pixels - 1.0])
+        x, y = camera.col_to_focal(np.full(c.size, i), c)
+        names.append(np.full(c.size, ln.name, dtype=object)), cols.append(c), xs.append(x), ys.append(y)
+    write_table(folder / CALIBRATION_TABLE,
+                {"line": np.concatenate(names), "col": np.concatenate(cols), "x_m": np.concatenate(xs),
+                 "y_m": np.concatenate(ys)}, {"col": "%.4f", "x_m": "%.10e", "y_m": "%.10e"})
 
 
 __all__ = ["read_block", "write_block", "read_trajectory", "block_to_json", "FORMAT_VERSION", "opk_to_matrix"]

@@ -15,10 +15,13 @@ from dataclasses import fields
 from pathlib import Path
 
 from . import api
-from .errors import Ads40Error, SettingsError
+from .errors import Ads40Error, InputError, SettingsError
 from .settings import AdjustmentSettings, FixSpacing
 from .simulate import PRESETS, SimulationSettings, preset
+from .results import RESULTS_MARKER, check_replaceable, strict_json
 from .truthio import evaluate_results
+
+DEMO_MARKER = "block/block.json"  # a demo folder holds the simulated block
 
 
 def _say(msg: str) -> None:
@@ -101,20 +104,38 @@ def _block_with_options(args):
     return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj))
 
 
-def cmd_adjust(args) -> dict:
-    out = Path(args.output) if args.output else Path(str(Path(args.block)).rstrip("/") + "_results")
-    api.check_results_target(args.block, out)
-    if out.exists() and not args.force:
-        from .errors import ResultsExistError
+def _check_output(out: Path, force: bool, marker: str) -> None:
+    """Refuse an existing folder (unless ``force`` and it holds ``marker``) and any file in the way."""
+    check_replaceable(out, force, marker)
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"is a file, so the results folder {out} cannot be made below it", parent)
 
-        raise ResultsExistError("exists; choose another folder or pass --force to replace it", out)
-    block = _block_with_options(args)
+
+def _default_output(block: str) -> Path:
+    """``BLOCK_results`` next to the block folder (also for ``.`` or ``..``)."""
+    b = Path(block)
+    if b.name in ("", ".", ".."):
+        b = b.resolve()
+    if not b.name:
+        raise InputError("the block folder has no name to derive a results folder from; pass -o", block)
+    return b.with_name(b.name + "_results")
+
+
+def cmd_adjust(args) -> dict:
+    out = Path(args.output) if args.output else _default_output(args.block)
+    api.check_results_target(args.block, out)
+    _check_output(out, args.force, RESULTS_MARKER)
+    problem = api.prepare(_block_with_options(args))
+    block = problem.block
     _say(f"adjusting {args.block}: {len(block.observations)} image observations, {block.n_points} points")
 
     def progress(i, cost, lam):
         _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
-    results = api.adjust(block, progress=progress)
+    results = api.adjust(problem, progress=progress)
     results.write(out, force=args.force, orientation_step=args.orientation_step)
     summary = results.summary()
     summary["results"] = str(out)
@@ -160,10 +181,7 @@ def cmd_evaluate(args) -> dict:
 
 def cmd_demo(args) -> dict:
     out = Path(args.out)
-    if out.exists() and not args.force:
-        from .errors import ResultsExistError
-
-        raise ResultsExistError("exists; choose another folder or pass --force to replace it", out)
+    _check_output(out, args.force, DEMO_MARKER)
     out.mkdir(parents=True, exist_ok=True)
     sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
                              image_sigma_px=None, strips=None, force=True)
@@ -179,9 +197,12 @@ def cmd_demo(args) -> dict:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ads40tri", description="Triangulation of three-line pushbroom imagery.")
     p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
+                        help="print one JSON object to stdout")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("simulate", help="simulate a block with truth")
+    s = sub.add_parser("simulate", parents=[common], help="simulate a block with truth")
     s.add_argument("out", type=Path, help="new block folder")
     s.add_argument("--preset", choices=PRESETS, default="demo")
     s.add_argument("--seed", type=int, default=1)
@@ -192,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace an existing folder")
     s.set_defaults(func=cmd_simulate)
 
-    a = sub.add_parser("adjust", help="adjust a block")
+    a = sub.add_parser("adjust", parents=[common], help="adjust a block")
     a.add_argument("block", help="block folder")
     a.add_argument("-o", "--output", help="results folder (default: BLOCK_results)")
     a.add_argument("--force", action="store_true", help="replace an existing results folder")
@@ -205,17 +226,23 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--orientation-step", type=int, default=1, help="write every n-th line's orientation")
     a.set_defaults(func=cmd_adjust)
 
-    e = sub.add_parser("evaluate", help="errors of results against simulated truth")
+    e = sub.add_parser("evaluate", parents=[common], help="errors of results against simulated truth")
     e.add_argument("results", type=Path)
     e.add_argument("truth", type=Path, help="truth folder (or the simulated block folder)")
     e.set_defaults(func=cmd_evaluate)
 
-    d = sub.add_parser("demo", help="simulate the demo block, adjust it and print a summary")
+    d = sub.add_parser("demo", parents=[common], help="simulate the demo block, adjust it and print a summary")
     d.add_argument("out", nargs="?", default="ads40tri-demo", help="output folder (default: ads40tri-demo)")
     d.add_argument("--seed", type=int, default=1)
     d.add_argument("--force", action="store_true", help="replace an existing output folder")
     d.set_defaults(func=cmd_demo)
     return p
+
+
+def _fail(message: str) -> int:
+    """Print ``ads40tri: error: message`` as one line to stderr; the exit code 2."""
+    print(f"ads40tri: error: {' '.join(message.splitlines())}", file=sys.stderr, flush=True)
+    return 2
 
 
 def main(argv=None) -> int:
@@ -224,10 +251,12 @@ def main(argv=None) -> int:
     try:
         result = args.func(args)
     except Ads40Error as exc:
-        print(f"ads40tri: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc))
+    except OSError as exc:  # e.g. a results folder that cannot be written
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}{exc.strerror or exc}")
     if args.json:
-        print(json.dumps(result, default=str))
+        print(json.dumps(strict_json(result), default=str, allow_nan=False))
     return 0
 
 

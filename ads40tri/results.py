@@ -36,6 +36,8 @@ from .problem import Problem
 from .rotation import matrix_to_opk
 from .tables import write_table
 
+RESULTS_MARKER = "summary.json"  # a folder with this file is an ads40tri results folder
+
 
 @dataclass
 class Results:
@@ -103,7 +105,8 @@ class Results:
             "n_image_observations": int(len(prob.block.observations)),
             "n_points": prob.block.n_points,
             "n_fixes": prob.n_fixes,
-            "fix_interval_s": {n: float(v) for n, v in zip(prob.block.strip_names, prob.fix_interval_s)},
+            "fix_interval_s": {n: float(np.mean(np.diff(prob.fix_time_s[prob.fix_strip == i])))
+                               for i, n in enumerate(prob.block.strip_names)},
             "gsd_m": gsd,
             "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))],
             "misalignment_deg": calib(
@@ -129,14 +132,15 @@ class Results:
 
     def write(self, folder, force: bool = False, orientation_step: int = 1) -> Path:
         """Write the results folder completely or not at all (see module docstring)."""
-        with atomic_folder(folder, force) as tmp:
+        with atomic_folder(folder, force, RESULTS_MARKER) as tmp:
             self._write_into(tmp, orientation_step)
         return Path(folder)
 
     def _write_into(self, folder: Path, orientation_step: int) -> None:
         prob, state = self.problem, self.solution.state
         block = prob.block
-        (folder / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n", encoding="utf-8")
+        summary = json.dumps(strict_json(self.summary()), indent=2, allow_nan=False)
+        (folder / "summary.json").write_text(summary + "\n", encoding="utf-8")
         sig = self.point_sigmas()
         pts = state.points_m
         f6 = "%.6f"
@@ -186,20 +190,39 @@ class Results:
                      "s_rz_deg": "%.8f"})
 
 
+def strict_json(value):
+    """A copy of ``value`` with NaN and infinities replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
 @contextmanager
-def atomic_folder(folder, force: bool = False):
+def atomic_folder(folder, force: bool = False, marker: str | None = None):
     """Yield a temporary folder that replaces ``folder`` only if the block succeeds.
+
+    Parameters
+    ----------
+    folder : path
+        The folder to make or replace.
+    force : bool
+        Replace an existing folder.
+    marker : str, optional
+        With ``force``, an existing non-empty folder is replaced only if it
+        holds this file (so ``--force`` never wipes a folder ads40tri did not
+        write).
 
     Raises
     ------
     ResultsExistError
-        If ``folder`` exists and ``force`` is False (checked before any work).
+        If ``folder`` exists and may not be replaced (checked before any work).
     """
     folder = Path(folder)
-    if folder.exists() and not force:
-        raise ResultsExistError("exists; choose another folder or pass --force to replace it", folder)
-    if folder.exists() and not folder.is_dir():
-        raise ResultsExistError("exists and is not a folder", folder)
+    check_replaceable(folder, force, marker)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
@@ -215,3 +238,16 @@ def atomic_folder(folder, force: bool = False):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def check_replaceable(folder: Path, force: bool, marker: str | None) -> None:
+    """Raise :class:`ResultsExistError` unless ``folder`` is absent or may be replaced."""
+    if not folder.exists():
+        return
+    if not folder.is_dir():
+        raise ResultsExistError("exists and is not a folder", folder)
+    if not force:
+        raise ResultsExistError("exists; choose another folder or pass --force to replace it", folder)
+    if marker is not None and any(folder.iterdir()) and not (folder / marker).exists():
+        raise ResultsExistError(f"is not empty and holds no {marker}, so it was not written by ads40tri; "
+                                "refusing to replace it even with --force", folder)

@@ -22,7 +22,8 @@ def _positive(name: str, values, allow_zero: bool = False) -> None:
     bad = ~np.isfinite(arr) | ((arr < 0) if allow_zero else (arr <= 0))
     if np.any(bad):
         need = "non-negative" if allow_zero else "positive"
-        raise SettingsError(f"{name} must be {need} and finite, got {list(np.atleast_1d(values))}")
+        shown = [float(v) for v in arr]
+        raise SettingsError(f"{name} must be {need} and finite, got {shown if len(shown) > 1 else shown[0]}")
 
 
 @dataclass(frozen=True)

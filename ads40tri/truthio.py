@@ -17,7 +17,7 @@ from .block import Block
 from .errors import InputError
 from .rotation import log_so3, matrix_to_opk, opk_to_matrix
 from .simulate import Truth
-from .tables import read_table, write_table
+from .tables import MAYBE_FLOAT, read_table, write_table
 from .trajectory import Trajectory
 
 TRAJECTORY_TRUTH_RATE_HZ = 100.0  # sample rate of the true trajectory written to truth/
@@ -74,7 +74,7 @@ def evaluate_results(results_folder, truth_folder) -> dict:
     results_folder = Path(results_folder)
     truth = _truth_folder(truth_folder)
     res = read_table(results_folder / "points.csv", {"point_id": str, "x": float, "y": float, "z": float, "kind": str},
-                     {"sx": float, "sy": float, "sz": float})
+                     {"sx": MAYBE_FLOAT, "sy": MAYBE_FLOAT, "sz": MAYBE_FLOAT})
     tru = read_table(truth / "points.csv", {"point_id": str, "x": float, "y": float, "z": float})
     lookup = {pid: i for i, pid in enumerate(tru["point_id"])}
     missing = [pid for pid in res["point_id"] if pid not in lookup]
@@ -92,7 +92,7 @@ def evaluate_results(results_folder, truth_folder) -> dict:
         if np.any(sel):
             rm = _rmse(err[sel])
             entry = {"count": int(sel.sum()), "rmse_m": rm, "rmse_gsd": [v / gsd for v in rm]}
-            if "sx" in res:
+            if "sx" in res and np.all(np.isfinite(res["sx"][sel])):
                 sig = np.column_stack([res["sx"], res["sy"], res["sz"]])[sel]
                 entry["mean_normalised_error_squared"] = [float(v) for v in np.mean((err[sel] / sig) ** 2, axis=0)]
             out["points"][kind] = entry

@@ -1,0 +1,89 @@
+"""The command line end to end: simulate, adjust, evaluate, demo, --json, --force."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import ads40tri
+from ads40tri import cli
+from ads40tri.blockio import read_block, write_block
+from ads40tri.camera import Camera, CcdLine
+
+
+@pytest.fixture(scope="module")
+def block_dir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cli") / "block"
+    assert cli.main(["simulate", str(path), "--preset", "small", "--seed", "6"]) == 0
+    return path
+
+
+def run_json(capsys, argv):
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    return json.loads(out)
+
+
+def test_adjust_and_evaluate_print_one_json_object(block_dir, tmp_path, capsys):
+    res = tmp_path / "res"
+    summary = run_json(capsys, ["adjust", str(block_dir), "-o", str(res), "--json"])
+    assert summary["converged"] and 0.8 < summary["sigma0"] < 1.2
+    for key in ("n_observations", "n_unknowns", "redundancy", "misalignment_deg", "lever_arm_m", "check_points", "gsd_m"):
+        assert key in summary
+    ev = run_json(capsys, ["--json", "evaluate", str(res), str(block_dir)])
+    assert ev["points"]["check"]["count"] == summary["check_points"]["count"]
+    assert set(ev["orientation"]) == {"S1", "S2"}
+
+
+def test_evaluate_after_adjust_without_covariances(block_dir, tmp_path, capsys):
+    res = tmp_path / "res"
+    assert cli.main(["adjust", str(block_dir), "-o", str(res), "--no-covariances"]) == 0
+    ev = run_json(capsys, ["evaluate", str(res), str(block_dir / "truth"), "--json"])
+    assert "mean_normalised_error_squared" not in ev["points"]["check"]
+
+
+def test_force_never_replaces_a_foreign_folder(block_dir, tmp_path, capsys):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    assert cli.main(["adjust", str(block_dir), "-o", str(foreign), "--force"]) == 2
+    assert "not written by ads40tri" in capsys.readouterr().err
+    assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_simulate_is_deterministic(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for path in (a, b):
+        assert cli.main(["simulate", str(path), "--preset", "small", "--seed", "9"]) == 0
+    for f in sorted(p.relative_to(a) for p in a.rglob("*.csv")) + [a.joinpath("block.json").relative_to(a)]:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_block_round_trip_keeps_line_times_and_tables(tmp_path):
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    st = block.strips[0]
+    times = st.row_to_time(np.arange(st.n_rows)) + 1e-5 * np.sin(np.arange(st.n_rows) / 500.0)
+    strips = (dataclasses.replace(st, line_times_s=times),) + block.strips[1:]
+    cam = block.camera
+    cols = np.linspace(0, 11999, 25)
+    lines = []
+    for i, ln in enumerate(cam.lines):
+        x, y = cam.col_to_focal(np.full(cols.size, i), cols)
+        lines.append(CcdLine(ln.name, ln.x_m, ln.pixels, ln.principal_col, ln.stagger_px, cols, x + 1e-6, y))
+    blk = dataclasses.replace(block, strips=strips, camera=Camera(cam.focal_length_m, cam.pixel_pitch_m, tuple(lines)))
+    write_block(blk, tmp_path)
+    back = read_block(tmp_path)
+    np.testing.assert_allclose(back.strips[0].line_times_s, times, atol=1e-9)
+    line = np.array([0, 1, 2])
+    col = np.array([10.5, 6000.0, 11000.25])
+    np.testing.assert_allclose(back.camera.col_to_focal(line, col), blk.camera.col_to_focal(line, col), atol=1e-15)
+
+
+def test_demo_runs_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "demo"
+    summary = run_json(capsys, ["demo", str(out), "--json"])
+    assert summary["converged"]
+    assert (out / "results" / "summary.json").is_file() and (out / "block" / "truth" / "points.csv").is_file()
+    assert cli.main(["demo", str(out)]) == 2
+    assert cli.main(["demo", str(out), "--force"]) == 0
