@@ -20,7 +20,9 @@ from .block import Block
 from .blockio import read_block, write_block
 from .errors import Ads40Error, ConvergenceError, InputError, SettingsError, SingularDesignError
 from .results import Results
-from .settings import AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel
+from .settings import (AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, QualitySettings,
+                       StochasticModel)
+from .weights import ObservationWeights
 from .simulate import SimulationSettings, preset, simulate
 from .truthio import evaluate_results
 
@@ -28,7 +30,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Ads40Error", "AdjustmentSettings", "Block", "BlockSettings", "ConvergenceError", "FixSpacing",
-    "InputError", "ModelSwitches", "Results", "SettingsError", "SimulationSettings", "SingularDesignError",
+    "InputError", "ModelSwitches", "ObservationWeights", "QualitySettings", "Results", "SettingsError", "SimulationSettings", "SingularDesignError",
     "StochasticModel", "adjust", "evaluate_results", "factor_graph", "load_block", "preset", "prepare", "read_block",
     "simulate", "simulate_to_folder", "with_switches", "write_block",
 ]

@@ -26,6 +26,8 @@ from .factors import Linearization, evaluate
 from .graph import state_to_values
 from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
 from .problem import Problem, State
+from .robust import RobustLoss, reweight, robust_cost
+from .weights import ObservationWeights
 from .settings import AdjustmentSettings
 
 LAMBDA_MIN = 1e-10  # damping never drops below this (relative to the Hessian diagonal)
@@ -73,6 +75,9 @@ class Solution:
     initial_cost: float = 0.0
     seconds: float = 0.0
     stop_reason: str = ""
+    weights: ObservationWeights | None = None  # the static weights used (None: all 1)
+    robust: RobustLoss | None = None  # the robust loss used (None: least squares)
+    anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # points without rays left
 
     @property
     def redundancy(self) -> int:
@@ -86,9 +91,13 @@ class Solution:
 
 
 def count_observations(lin: Linearization) -> int:
-    """Scalar observations in a linearization."""
-    n = lin.image_r.size
-    for r in (lin.gps_r, lin.imu_r, lin.lever_r, lin.mis_r):
+    """Scalar observations in a linearization (factors with a zero weight do not count)."""
+    n = 0
+    for r, j in ((lin.image_r, lin.image_jp), (lin.gps_r, lin.gps_jfix), (lin.imu_r, lin.imu_jfix)):
+        if r is not None:
+            active = np.any(j.reshape(j.shape[0], -1) != 0, axis=1) if j is not None else np.ones(r.shape[0], bool)
+            n += int(active.sum()) * r.shape[1]
+    for r in (lin.lever_r, lin.mis_r):
         if r is not None:
             n += r.size
     if lin.ctrl_w is not None:
@@ -96,7 +105,20 @@ def count_observations(lin: Linearization) -> int:
     return n
 
 
-def check_design(problem: Problem, lin: Linearization, layout: Layout, state: State) -> Determinability:
+def anchored_points(problem: Problem, weights: ObservationWeights | None) -> np.ndarray:
+    """Points left with fewer than two active rays and no active full control (all their rays excluded)."""
+    if weights is None:
+        return np.zeros(0, dtype=np.int64)
+    obs = problem.block.observations
+    rays = np.bincount(obs.point, weights=(weights.image > 0).astype(float), minlength=problem.block.n_points)
+    ctrl = problem.block.control
+    held = np.zeros(problem.block.n_points, bool)
+    held[ctrl.point[(ctrl.kind == "full") & (weights.control > 0)]] = True
+    return np.nonzero((rays < 2) & ~held)[0]
+
+
+def check_design(problem: Problem, lin: Linearization, layout: Layout, state: State,
+                 anchored: np.ndarray | None = None) -> Determinability:
     """Raise :class:`SingularDesignError` if the design is not determinable."""
     sw = problem.switches
     names = problem.keymap
@@ -111,7 +133,7 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
             )
     if layout.size - layout.fix_offset > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    jac, _ = sparse_jacobian(problem, lin, layout)
+    jac, _ = sparse_jacobian(problem, lin, layout, anchored)
     result = analyse(jac, layout, names, state)
     if result.singular:
         raise SingularDesignError(result.message(), result.datum_directions + result.free_variables)
@@ -121,9 +143,13 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
 class _Solver:
     """Linear solves of the (damped) model plus user factors."""
 
-    def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | None):
+    def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | None,
+                 weights: ObservationWeights | None = None, robust: RobustLoss | None = None):
         self.problem = problem
         self.layout = layout
+        self.weights = weights
+        self.robust = robust
+        self.anchored = anchored_points(problem, weights)
         self.extra = extra if extra is not None and extra.size() > 0 else None
         extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
         known = set(layout.keys())
@@ -136,14 +162,22 @@ class _Solver:
         self.order = ordering(layout)
         self.last_failure = ""
 
+    def linearize(self, state: State, jacobians: bool = True) -> Linearization:
+        """The weighted (and, with Jacobians, robustly reweighted) linearization."""
+        lin = evaluate(self.problem, state, jacobians, self.weights)
+        lin.robust_cost = robust_cost(lin, self.robust) if self.robust is not None else None
+        if jacobians and self.robust is not None:
+            reweight(lin, self.robust)
+        return lin
+
     def cost(self, lin: Linearization, state: State) -> float:
-        total = lin.cost()
+        total = lin.cost() if lin.robust_cost is None else lin.robust_cost
         if self.extra is not None:
             total += self.extra.error(state_to_values(self.problem, state))
         return total
 
     def linear_system(self, lin: Linearization, state: State) -> gtsam.GaussianFactorGraph:
-        gfg = gaussian_graph(self.problem, lin, self.layout)
+        gfg = gaussian_graph(self.problem, lin, self.layout, self.anchored)
         if self.extra is not None:
             gfg.push_back(self.extra.linearize(state_to_values(self.problem, state)))
         return gfg
@@ -173,6 +207,10 @@ def solve(
     settings: AdjustmentSettings | None = None,
     extra_factors: gtsam.NonlinearFactorGraph | None = None,
     progress=None,
+    weights: ObservationWeights | None = None,
+    robust: RobustLoss | None = None,
+    start: State | None = None,
+    check: bool = True,
 ) -> Solution:
     """Adjust the block by Levenberg-Marquardt from ``problem.initial``.
 
@@ -186,6 +224,14 @@ def solve(
         Factors of the user's own on the model's variables.
     progress : callable, optional
         Called as ``progress(iteration, cost, lam)`` after each accepted step.
+    weights : ObservationWeights, optional
+        Multipliers of the whitened factors (0 excludes an observation).
+    robust : RobustLoss, optional
+        Robust loss for image, GPS, IMU and control factors (IRLS).
+    start : State, optional
+        Initial values (default ``problem.initial``).
+    check : bool
+        Run the design analysis before the first step.
 
     Raises
     ------
@@ -197,10 +243,13 @@ def solve(
     settings = settings or problem.block.settings.adjustment
     started = time.perf_counter()
     layout = Layout.of(problem)
-    solver = _Solver(problem, layout, extra_factors)
-    state = problem.initial
-    lin = evaluate(problem, state, jacobians=True)
-    determinability = check_design(problem, lin, layout, state)
+    solver = _Solver(problem, layout, extra_factors, weights, robust)
+    state = problem.initial if start is None else start
+    lin = solver.linearize(state)
+    determinability = Determinability(analysed=False)
+    if check:  # on the least-squares weights: a robust loss may silence factors at the start
+        plain = lin if robust is None else evaluate(problem, state, True, weights)
+        determinability = check_design(problem, plain, layout, state, solver.anchored)
     cost = initial_cost = solver.cost(lin, state)
     lam = settings.lambda_initial
     history: list[Iteration] = []
@@ -208,7 +257,7 @@ def solve(
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
         gfg = solver.linear_system(lin, state)
-        jac, _ = sparse_jacobian(problem, lin, layout)
+        jac, _ = sparse_jacobian(problem, lin, layout, solver.anchored)
         diag = hessian_diagonal(jac)
         tries = 0
         while True:
@@ -217,8 +266,7 @@ def solve(
             if dx is not None:
                 fix, pts, mis, lever = layout.split(dx)
                 trial = state.retract(fix, pts, mis, lever)
-                trial_lin = evaluate(problem, trial, jacobians=False)
-                trial_cost = solver.cost(trial_lin, trial)
+                trial_cost = solver.cost(solver.linearize(trial, jacobians=False), trial)
                 if np.isfinite(trial_cost) and trial_cost <= cost:
                     break
             lam *= settings.lambda_factor
@@ -238,7 +286,7 @@ def solve(
         history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
         if progress is not None:
             progress(it + 1, cost, lam)
-        lin = evaluate(problem, state, jacobians=True)
+        lin = solver.linearize(state)
         if decrease <= settings.relative_tolerance * cost or decrease <= settings.absolute_tolerance:
             converged, reason = True, "cost decrease below tolerance"
             break
@@ -249,6 +297,7 @@ def solve(
         state=state, cost=cost, converged=converged, iterations=history,
         n_observations=count_observations(lin), n_unknowns=layout.size, determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
+        weights=weights, robust=robust, anchored=solver.anchored,
     )
 
 
@@ -280,6 +329,24 @@ class Covariances:
     scale: float
     method: str = "schur"
     source: object = field(repr=False, default=None)
+
+    def calibration(self) -> tuple[np.ndarray, list]:
+        """Joint covariance of the estimated calibration variables and their component names."""
+        names, keys_, offsets = [], [], []
+        if self.lever_arm is not None:
+            names += ["lever arm x", "lever arm y", "lever arm z"]
+            keys_.append(K.lever_arm_key())
+        if self.misalignment is not None:
+            names += ["misalignment x", "misalignment y", "misalignment z"]
+            keys_.append(K.misalignment_key())
+        if not names:
+            return np.zeros((0, 0)), names
+        if self.method == "schur":
+            s_inv = self.source.s_inv
+            n = s_inv.shape[0] - len(names)
+            return self.scale * s_inv[n:, n:], names
+        joint = self.source.jointMarginalCovariance(gtsam.KeyVector(keys_))
+        return self.scale * np.block([[joint.at(a, b) for b in keys_] for a in keys_]), names
 
     def joint_points(self, point_indices) -> np.ndarray:
         """Joint covariance (3n, 3n) of several points (a JointMarginal), scaled like the others."""
@@ -314,10 +381,10 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         raise SettingsError("the schur covariance method cannot include added factors; use marginals")
     layout = Layout.of(problem)
     state = solution.state
-    lin = evaluate(problem, state, jacobians=True)
+    lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
     scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
     if method == "schur":
-        system = factor_schur(problem, lin, layout)
+        system = factor_schur(problem, lin, layout, solution.anchored)
         pts = system.point_covariances()
         red = system.s_inv
         fo = 6 * problem.n_fixes
@@ -327,7 +394,7 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         mis = red[off : off + 3, off : off + 3] if layout.misalignment else None
         source = system
     else:
-        gfg = gaussian_graph(problem, lin, layout)
+        gfg = gaussian_graph(problem, lin, layout, solution.anchored)
         values = state_to_values(problem, state)
         if has_extra:
             gfg.push_back(extra_factors.linearize(values))
@@ -336,9 +403,11 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         fx = np.array([source.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
         lever = source.marginalCovariance(K.lever_arm_key()) if layout.lever else None
         mis = source.marginalCovariance(K.misalignment_key()) if layout.misalignment else None
+    pts = pts.reshape(-1, 3, 3)
+    pts[solution.anchored] = np.nan  # points whose rays were all excluded have no precision
     r = state.world_R_fix
     pos_world = r @ fx[:, 3:, 3:] @ np.swapaxes(r, -1, -2)
     return Covariances(
-        pts.reshape(-1, 3, 3) * scale, fx * scale, pos_world * scale,
+        pts * scale, fx * scale, pos_world * scale,
         None if lever is None else lever * scale, None if mis is None else mis * scale, scale, method, source,
     )

@@ -11,16 +11,19 @@ from pathlib import Path
 
 import gtsam
 
+from . import vce
 from .adjust import covariances, solve
+from .blunders import detect_blunders
 from .block import Block
 from .blockio import BLOCK_FILE, read_block, write_block
 from .errors import InputError
 from .graph import build_graph, state_to_values
 from .problem import Problem, build_problem
 from .results import Results, atomic_folder
-from .settings import AdjustmentSettings, ModelSwitches
+from .settings import AdjustmentSettings, ModelSwitches, QualitySettings
 from .simulate import SimulationSettings, Truth, simulate
 from .truthio import write_truth
+from .weights import ObservationWeights
 
 
 def simulate_to_folder(out, settings: SimulationSettings, force: bool = False) -> tuple[Block, Truth]:
@@ -70,8 +73,15 @@ def adjust(
     settings: AdjustmentSettings | None = None,
     extra_factors: gtsam.NonlinearFactorGraph | None = None,
     progress=None,
+    quality: QualitySettings | None = None,
+    stage=None,
+    weights: ObservationWeights | None = None,
 ) -> Results:
-    """Adjust a block (a folder or a :class:`Block`) and compute covariances.
+    """Adjust a block (a folder, a :class:`Block` or a :class:`Problem`).
+
+    With the block's quality settings (or ``quality``): blunder detection
+    (robust adjustment, data snooping), variance components, then
+    covariances; the results carry redundancy numbers and reliability.
 
     Parameters
     ----------
@@ -84,14 +94,28 @@ def adjust(
         :mod:`ads40tri.keys`).
     progress : callable, optional
         ``progress(iteration, cost, lam)`` after each LM step.
+    quality : QualitySettings, optional
+        Blunder detection and variance components (default: the block's).
+    stage : callable, optional
+        ``stage(message)`` after each stage of blunder detection and VCE.
+    weights : ObservationWeights, optional
+        Weights of one's own (0 drops an observation), e.g. from an
+        interactive inspection; blunder detection is then not run.
     """
     problem = block if isinstance(block, Problem) else prepare(block)
     settings = settings or problem.block.settings.adjustment
-    solution = solve(problem, settings, extra_factors, progress)
+    quality = quality or problem.block.settings.quality
+    run = components = None
+    if quality.blunder_detection and weights is None:
+        solution, run = detect_blunders(problem, quality, settings, stage, extra_factors)
+    else:
+        solution = solve(problem, settings, extra_factors, progress, weights=weights)
+    if quality.variance_components:
+        solution, components = vce.estimate(problem, solution, quality, settings, stage, extra_factors)
     cov = None
     if settings.compute_covariances:
         cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors)
-    return Results(problem, solution, cov)
+    return Results(problem, solution, cov, run, components, quality)
 
 
 def factor_graph(block) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, Problem]:

@@ -20,7 +20,7 @@ from .block import CONTROL_KINDS, Block, Calibration, ControlPoints, ImageObserv
 from .camera import Camera, CcdLine
 from .errors import InputError, SettingsError
 from .rotation import matrix_to_opk, opk_to_matrix, quaternion_to_matrix
-from .settings import (AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel,
+from .settings import (AdjustmentSettings, QualitySettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel,
                        settings_from_dict)
 from .tables import read_header, read_table, read_text, write_table
 from .trajectory import Trajectory
@@ -34,7 +34,7 @@ OPK_COLUMNS = ("omega_deg", "phi_deg", "kappa_deg")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 MAX_WHOLE_NUMBER = 2**53  # larger whole numbers in block.json are refused (they do not fit a float exactly)
 SETTING_SECTIONS = (("stochastic", StochasticModel), ("fix_spacing", FixSpacing), ("switches", ModelSwitches),
-                    ("adjustment", AdjustmentSettings))
+                    ("adjustment", AdjustmentSettings), ("quality", QualitySettings))
 
 
 def _is_number(value) -> bool:
@@ -236,6 +236,8 @@ def _check_setting(value, default, name: str, path: Path, positive: bool) -> Non
     """One setting against the type of its default value."""
     if isinstance(default, bool):
         ok, need = isinstance(value, bool), "true or false"
+    elif isinstance(default, tuple) and not default:  # a list of names
+        ok, need = isinstance(value, list) and all(isinstance(v, str) for v in value), "a list of names"
     elif isinstance(default, tuple):
         ok = isinstance(value, list) and len(value) == len(default) and all(_is_number(v) for v in value)
         need = f"a list of {len(default)} finite numbers"
@@ -385,6 +387,7 @@ def block_to_json(block: Block) -> dict:
         "fix_spacing": asdict(s.fix_spacing),
         "switches": asdict(s.switches),
         "adjustment": asdict(s.adjustment),
+        "quality": asdict(s.quality),
     }
 
 

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from . import api
 from .errors import Ads40Error, InputError, SettingsError
-from .settings import AdjustmentSettings, FixSpacing
+from . import vce
+from .settings import ROBUST_CHOICES, AdjustmentSettings, FixSpacing, QualitySettings
 from .simulate import PRESETS, SimulationSettings, preset
 from .results import RESULTS_MARKER, check_replaceable, strict_json
 from .truthio import evaluate_results
@@ -101,7 +102,27 @@ def _block_with_options(args):
     if args.unscaled_covariances:
         changes["scale_covariance_by_sigma0"] = False
     adj = replace(adj, **changes) if changes else adj
-    return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj))
+    return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj,
+                                           quality=_quality_options(args, st.quality)))
+
+
+def _quality_options(args, quality: QualitySettings) -> QualitySettings:
+    """The block's quality settings with the command line's options on top."""
+    from dataclasses import replace
+
+    changes = {}
+    if args.no_blunder_detection:
+        changes["blunder_detection"] = False
+    for name in ("robust_loss", "robust_threshold", "alpha", "power"):
+        value = getattr(args, name)
+        if value is not None:
+            changes[name] = value
+    if args.vce:
+        changes["variance_components"] = True
+    if args.vce_groups:
+        changes["variance_components"] = True
+        changes["vce_groups"] = tuple(g.strip() for g in args.vce_groups.split(",") if g.strip())
+    return replace(quality, **changes) if changes else quality
 
 
 def _check_output(out: Path, force: bool, marker: str) -> None:
@@ -130,12 +151,14 @@ def cmd_adjust(args) -> dict:
     _check_output(out, args.force, RESULTS_MARKER)
     problem = api.prepare(_block_with_options(args))
     block = problem.block
+    if block.settings.quality.variance_components:
+        vce.validate_groups(problem, block.settings.quality.vce_groups)
     _say(f"adjusting {args.block}: {len(block.observations)} image observations, {block.n_points} points")
 
     def progress(i, cost, lam):
         _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
-    results = api.adjust(problem, progress=progress)
+    results = api.adjust(problem, progress=progress, stage=_say)
     results.write(out, force=args.force, orientation_step=args.orientation_step)
     summary = results.summary()
     summary["results"] = str(out)
@@ -179,6 +202,15 @@ def cmd_evaluate(args) -> dict:
     return ev
 
 
+def cmd_report(args) -> dict:
+    from .report import write_report
+
+    written = write_report(args.results)
+    for path in written:
+        _say(f"wrote {path}")
+    return {"written": [str(p) for p in written]}
+
+
 def cmd_demo(args) -> dict:
     out = Path(args.out)
     _check_output(out, args.force, DEMO_MARKER)
@@ -186,9 +218,7 @@ def cmd_demo(args) -> dict:
     sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
                              image_sigma_px=None, strips=None, force=True)
     cmd_simulate(sim)
-    adj = argparse.Namespace(block=str(out / "block"), output=str(out / "results"), force=True, no_gps=False,
-                             no_imu=False, fix_spacing=None, max_iterations=None, no_covariances=False,
-                             unscaled_covariances=False, orientation_step=1)
+    adj = build_parser().parse_args(["adjust", str(out / "block"), "-o", str(out / "results"), "--force"])
     summary = cmd_adjust(adj)
     summary["evaluation"] = cmd_evaluate(argparse.Namespace(results=out / "results", truth=out / "block" / "truth"))
     return summary
@@ -224,7 +254,18 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--no-covariances", action="store_true")
     a.add_argument("--unscaled-covariances", action="store_true", help="do not scale covariances by sigma0^2")
     a.add_argument("--orientation-step", type=int, default=1, help="write every n-th line's orientation")
+    a.add_argument("--no-blunder-detection", action="store_true", help="plain least squares, nothing flagged")
+    a.add_argument("--robust-loss", choices=ROBUST_CHOICES, help="robust loss of the first pass (default cauchy)")
+    a.add_argument("--robust-threshold", type=float, help="robust threshold in sigmas")
+    a.add_argument("--alpha", type=float, help="size of the w-test (default 0.001)")
+    a.add_argument("--power", type=float, help="power for the minimal detectable blunder (default 0.8)")
+    a.add_argument("--vce", action="store_true", help="estimate variance components of all groups")
+    a.add_argument("--vce-groups", help="comma-separated groups, e.g. image:N,gps,imu,control")
     a.set_defaults(func=cmd_adjust)
+
+    r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder")
+    r.add_argument("results", type=Path, help="results folder")
+    r.set_defaults(func=cmd_report)
 
     e = sub.add_parser("evaluate", parents=[common], help="errors of results against simulated truth")
     e.add_argument("results", type=Path)

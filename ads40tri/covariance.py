@@ -36,6 +36,43 @@ class SchurSystem:
     w: sp.csr_matrix  # (3P, F)
     s_inv: np.ndarray  # (F, F), F = 6 K + calibration
     layout: Layout
+    _patterns: tuple | None = None
+
+    def point_patterns(self) -> tuple[np.ndarray, int]:
+        """Per point, the reduced columns its row block of ``W`` touches, padded with ``F``.
+
+        Returns ``(idx (P, m), F)``; padding points at an extra zero column.
+        """
+        if getattr(self, "_patterns", None) is not None:
+            return self._patterns
+        n = self.layout.n_points
+        f = self.s_inv.shape[0]
+        agg = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), np.arange(3 * n))), shape=(n, 3 * n))
+        pattern = (agg @ abs(self.w)).tocsr()
+        pattern.sort_indices()
+        counts = np.diff(pattern.indptr)
+        m = int(counts.max()) if counts.size else 0
+        idx = np.full((n, max(m, 1)), f)
+        rows = np.repeat(np.arange(n), counts)
+        pos = np.arange(pattern.indices.size) - np.repeat(pattern.indptr[:-1], counts)
+        idx[rows, pos] = pattern.indices
+        self._patterns = (idx, f)
+        return self._patterns
+
+    def gathered(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """``W`` of points ``start:stop`` on their own columns: (idx (n, m), wc (n, 3, m))."""
+        idx, f = self.point_patterns()
+        idx = idx[start:stop]
+        dense = self.w[3 * start : 3 * stop].toarray().reshape(stop - start, 3, f)
+        dense = np.concatenate([dense, np.zeros((stop - start, 3, 1))], axis=2)
+        return idx, np.take_along_axis(dense, idx[:, None, :], axis=2)
+
+    def s_inv_padded(self) -> np.ndarray:
+        """``S^-1`` with a zero row and column appended (the padding column)."""
+        f = self.s_inv.shape[0]
+        out = np.zeros((f + 1, f + 1))
+        out[:f, :f] = self.s_inv
+        return out
 
     def point_covariances(self) -> np.ndarray:
         """Covariances (P, 3, 3) of all points."""
@@ -43,25 +80,10 @@ class SchurSystem:
         out = self.hpp_inv.copy()
         if n == 0 or self.w.shape[1] == 0:
             return out
-        agg = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), np.arange(3 * n))), shape=(n, 3 * n))
-        pattern = (agg @ abs(self.w)).tocsr()
-        pattern.sort_indices()
-        counts = np.diff(pattern.indptr)
-        m = int(counts.max()) if counts.size else 0
-        if m == 0:
-            return out
-        f = self.s_inv.shape[0]
-        s_pad = np.zeros((f + 1, f + 1))
-        s_pad[:f, :f] = self.s_inv
+        s_pad = self.s_inv_padded()
         for start in range(0, n, CHUNK_POINTS):
             stop = min(n, start + CHUNK_POINTS)
-            idx = np.full((stop - start, m), f)  # padding points at a zero row/column
-            for i in range(start, stop):
-                cols = pattern.indices[pattern.indptr[i]:pattern.indptr[i + 1]]
-                idx[i - start, : cols.size] = cols
-            dense = self.w[3 * start : 3 * stop].toarray().reshape(stop - start, 3, f)
-            dense = np.concatenate([dense, np.zeros((stop - start, 3, 1))], axis=2)
-            wc = np.take_along_axis(dense, idx[:, None, :], axis=2)
+            idx, wc = self.gathered(start, stop)
             sub = s_pad[idx[:, :, None], idx[:, None, :]]
             out[start:stop] += np.einsum("nim,nmk,njk->nij", wc, sub, wc, optimize=True)
         return out
@@ -77,9 +99,11 @@ class SchurSystem:
         return joint
 
 
-def point_blocks(problem: Problem, lin: Linearization) -> np.ndarray:
-    """The 3x3 blocks of ``H_pp`` of all points, (P, 3, 3)."""
+def point_blocks(problem: Problem, lin: Linearization, anchored=None) -> np.ndarray:
+    """The 3x3 blocks of ``H_pp`` of all points, (P, 3, 3) (anchored points: unit priors added)."""
     blocks = np.zeros((problem.block.n_points, 3, 3))
+    if anchored is not None and len(anchored):
+        blocks[np.asarray(anchored)] += np.eye(3)
     jp = lin.image_jp
     np.add.at(blocks, problem.block.observations.point, np.einsum("nri,nrj->nij", jp, jp))
     if lin.ctrl_w is not None:
@@ -91,7 +115,7 @@ def point_blocks(problem: Problem, lin: Linearization) -> np.ndarray:
     return blocks
 
 
-def factor_schur(problem: Problem, lin: Linearization, layout: Layout) -> SchurSystem:
+def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> SchurSystem:
     """Eliminate the points and invert the reduced system.
 
     Raises
@@ -99,11 +123,11 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout) -> SchurS
     SingularDesignError
         If a point block or the reduced system is not positive definite.
     """
-    jac, _ = sparse_jacobian(problem, lin, layout)
+    jac, _ = sparse_jacobian(problem, lin, layout, anchored)
     fo = layout.fix_offset
     jac = jac.tocsc()
     jp, jf = jac[:, :fo], jac[:, fo:]
-    blocks = point_blocks(problem, lin)
+    blocks = point_blocks(problem, lin, anchored)
     try:
         hpp_inv = np.linalg.inv(blocks)
     except np.linalg.LinAlgError:

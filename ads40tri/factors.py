@@ -83,6 +83,7 @@ class Linearization:
     lever_j: np.ndarray | None = None
     mis_r: np.ndarray | None = None
     mis_j: np.ndarray | None = None
+    robust_cost: float | None = None  # cost under a robust loss, when one is used
 
     def cost(self) -> float:
         """GTSAM's error: half the sum of squared whitened residuals."""
@@ -99,8 +100,14 @@ def control_weights(problem: Problem) -> np.ndarray:
     return np.where(ctrl.mask(), 1.0 / ctrl.sigma_m, 0.0)
 
 
-def evaluate(problem: Problem, state: State, jacobians: bool = False) -> Linearization:
-    """Whitened residuals (and Jacobians) of every factor of the model."""
+def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=None) -> Linearization:
+    """Whitened residuals (and Jacobians) of every factor of the model.
+
+    Parameters
+    ----------
+    weights : ObservationWeights, optional
+        Multipliers of the whitened factors (0 excludes one).
+    """
     sw = problem.switches
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
     pts = state.points_m[problem.block.observations.point]
@@ -140,4 +147,18 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False) -> Lineari
         r, j = rotation_prior_residual(state.sensor_R_imu, problem.prior_R_imu, jacobians)
         lin.mis_r = r * wm
         lin.mis_j = j * wm[:, None] if jacobians else None
+    if weights is not None:
+        apply_factor_scales(lin, weights.image, weights.gps, weights.imu, weights.control)
     return lin
+
+
+def apply_factor_scales(lin: Linearization, image, gps, imu, control) -> None:
+    """Multiply each factor's whitened residual and Jacobian by a scale, in place."""
+    for names, s in ((("image_r", "image_jk", "image_jk1", "image_jp"), image),
+                     (("gps_r", "gps_jfix", "gps_jlever"), gps),
+                     (("imu_r", "imu_jfix", "imu_jmis"), imu),
+                     (("ctrl_r", "ctrl_w"), control)):
+        for name in names:
+            arr = getattr(lin, name)
+            if arr is not None and s is not None:
+                setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))

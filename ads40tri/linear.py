@@ -82,9 +82,15 @@ class Layout:
         return fix, pts, mis, lever
 
 
-def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout) -> gtsam.GaussianFactorGraph:
-    """Whitened linear factors of the whole model (``A dx = b`` with ``b = -r``)."""
+def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> gtsam.GaussianFactorGraph:
+    """Whitened linear factors of the whole model (``A dx = b`` with ``b = -r``).
+
+    ``anchored`` points (all rays excluded) get a unit prior that holds them
+    where they are and touches nothing else.
+    """
     gfg = gtsam.GaussianFactorGraph()
+    for i in () if anchored is None else anchored:
+        gfg.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
     unit2, unit3 = gtsam.noiseModel.Unit.Create(2), gtsam.noiseModel.Unit.Create(3)
     pkeys = K.point_keys(problem.block.observations.point)
     fk = K.fix_keys(np.arange(problem.n_fixes))
@@ -118,8 +124,11 @@ def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout) -> gtsa
     return gfg
 
 
-def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Whitened Jacobian as a sparse matrix over :class:`Layout` columns, and the residuals."""
+def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Whitened Jacobian as a sparse matrix over :class:`Layout` columns, and the residuals.
+
+    ``anchored`` points get unit rows (with zero residual) as in :func:`gaussian_graph`.
+    """
     rows, cols, vals, res = [], [], [], []
     n_rows = 0
 
@@ -164,6 +173,11 @@ def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout) -> tup
             block(j[None], np.array([off]))
             res.append(r)
             n_rows += 3
+    if anchored is not None and len(anchored):
+        anchored = np.asarray(anchored)
+        block(np.broadcast_to(np.eye(3), (anchored.size, 3, 3)), 3 * anchored)
+        res.append(np.zeros(3 * anchored.size))
+        n_rows += 3 * anchored.size
     jac = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_rows, layout.size)
     )

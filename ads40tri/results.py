@@ -23,7 +23,7 @@ import json
 import shutil
 import tempfile
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +32,10 @@ from .adjust import Covariances, Solution
 from .errors import ResultsExistError
 from .factors import evaluate
 from .orientation import line_poses
+from .qc import quality_summary, write_quality_tables
 from .problem import Problem
 from .rotation import matrix_to_opk
+from .sensor import fix_corrections
 from .tables import write_table
 
 RESULTS_MARKER = "summary.json"  # a folder with this file is an ads40tri results folder
@@ -51,11 +53,36 @@ class Results:
         Adjusted values, cost, sigma0, iterations.
     covariances : Covariances or None
         Marginal covariances (None if not computed).
+    blunders : BlunderRun or None
+        What blunder detection flagged (None if it did not run).
+    variance_components : VarianceComponents or None
+        Estimated variance factors (None if not estimated).
+    quality_settings : QualitySettings or None
+        The settings of blunder detection, variance components and reliability.
     """
 
     problem: Problem
     solution: Solution
     covariances: Covariances | None = None
+    blunders: object = None
+    variance_components: object = None
+    quality_settings: object = None
+    _quality: object = field(default=None, repr=False)
+
+    def observation_quality(self):
+        """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.Quality`)."""
+        if self._quality is None:
+            from .quality import observation_quality
+
+            self._quality = observation_quality(self.problem, self.solution)
+        return self._quality
+
+    def flagged(self, kind: str) -> np.ndarray:
+        """Boolean mask of flagged factors of ``kind`` (image, gps, imu, control)."""
+        weights = self.solution.weights
+        size = {"image": len(self.problem.block.observations), "gps": self.problem.n_fixes,
+                "imu": self.problem.n_fixes, "control": len(self.problem.block.control)}[kind]
+        return np.zeros(size, bool) if weights is None else getattr(weights, kind) == 0
 
     @property
     def sigma0(self) -> float:
@@ -122,7 +149,26 @@ class Results:
             "use_gps": sw.use_gps,
             "use_imu": sw.use_imu,
             "seconds": sol.seconds,
+            "block": str(Path(prob.block.source).resolve()) if Path(prob.block.source).is_dir() else prob.block.source,
+            "camera": {"focal_length_m": prob.block.camera.focal_length_m,
+                       "pixel_pitch_m": prob.block.camera.pixel_pitch_m,
+                       "lines": {ln.name: {"x_m": ln.x_m, "pixels": ln.pixels} for ln in prob.block.camera.lines}},
+            "settings": {"fix_spacing": asdict(prob.block.settings.fix_spacing),
+                         "stochastic": asdict(prob.block.settings.stochastic),
+                         "switches": asdict(sw),
+                         "quality": asdict(self.quality_settings) if self.quality_settings is not None else None},
+            **quality_summary(self),
         }
+
+    def fix_corrections(self):
+        """Corrections of the fixes against GPS/IMU (:class:`ads40tri.sensor.FixCorrections`).
+
+        ``d`` (K, 3) world-frame position corrections in metres and ``phi``
+        (K, 3) attitude corrections in radians (sensor frame); the per-line
+        corrections are their linear interpolation between fixes (eq. 3-5).
+        """
+        st, prob = self.solution.state, self.problem
+        return fix_corrections(st.world_R_fix, st.fix_centre_m, prob.fix_ref_R, prob.fix_ref_centre)
 
     def point_sigmas(self) -> np.ndarray:
         """Standard deviations (P, 3) of the points, metres (NaN without covariances)."""
@@ -150,13 +196,7 @@ class Results:
                      "kind": self.point_kinds()},
                     {"x": "%.4f", "y": "%.4f", "z": "%.4f", "sx": f6, "sy": f6, "sz": f6})
         self._write_fixes(folder)
-        obs = block.observations
-        res = self.image_residuals_px()
-        write_table(folder / "residuals.csv",
-                    {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-                     "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
-                     "vx_px": res[:, 0], "vy_px": res[:, 1]},
-                    {"row": "%.4f", "col": "%.4f", "vx_px": "%.5f", "vy_px": "%.5f"})
+        write_quality_tables(self, folder)
         for i, st in enumerate(block.strips):
             rows = np.arange(0, st.n_rows, max(1, int(orientation_step)))
             t, rot, centre, extra = line_poses(prob, state, i, rows)
@@ -178,14 +218,19 @@ class Results:
         else:
             sp = sr = np.full((prob.n_fixes, 3), np.nan)
         c = state.fix_centre_m
+        corr = self.fix_corrections()
         f6 = "%.6f"
         write_table(folder / "fixes.csv",
                     {"strip": np.array(prob.block.strip_names, dtype=object)[prob.fix_strip], "index": prob.fix_local,
                      "time_s": prob.fix_time_s, "x": c[:, 0], "y": c[:, 1], "z": c[:, 2],
                      "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
                      "sx": sp[:, 0], "sy": sp[:, 1], "sz": sp[:, 2],
-                     "s_rx_deg": sr[:, 0], "s_ry_deg": sr[:, 1], "s_rz_deg": sr[:, 2]},
-                    {"time_s": f6, "x": "%.4f", "y": "%.4f", "z": "%.4f", "omega_deg": "%.8f", "phi_deg": "%.8f",
+                     "s_rx_deg": sr[:, 0], "s_ry_deg": sr[:, 1], "s_rz_deg": sr[:, 2],
+                     "dx_m": corr.d[:, 0], "dy_m": corr.d[:, 1], "dz_m": corr.d[:, 2],
+                     "phi_x_deg": np.degrees(corr.phi[:, 0]), "phi_y_deg": np.degrees(corr.phi[:, 1]),
+                     "phi_z_deg": np.degrees(corr.phi[:, 2])},
+                    {"dx_m": f6, "dy_m": f6, "dz_m": f6, "phi_x_deg": "%.8f", "phi_y_deg": "%.8f", "phi_z_deg": "%.8f",
+                     "time_s": f6, "x": "%.4f", "y": "%.4f", "z": "%.4f", "omega_deg": "%.8f", "phi_deg": "%.8f",
                      "kappa_deg": "%.8f", "sx": f6, "sy": f6, "sz": f6, "s_rx_deg": "%.8f", "s_ry_deg": "%.8f",
                      "s_rz_deg": "%.8f"})
 

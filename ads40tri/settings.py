@@ -113,6 +113,40 @@ class AdjustmentSettings:
             raise SettingsError(f"lambda_factor must be > 1, got {self.lambda_factor}")
 
 
+ROBUST_CHOICES = ("huber", "cauchy", "tukey", "welsch", "none")
+
+
+@dataclass(frozen=True)
+class QualitySettings:
+    """Blunder detection, variance components and reliability."""
+
+    blunder_detection: bool = True  # robust adjustment, then data snooping with the w-test
+    robust_loss: str = "cauchy"  # huber | cauchy | tukey | welsch | none (snooping only)
+    robust_threshold: float | None = None  # threshold in sigmas; None: the loss's usual value
+    prefilter_sigma: float = 6.0  # after the robust pass, exclude factors whose whitened norm exceeds this
+    alpha: float = 0.001  # size of the two-sided w-test
+    power: float = 0.8  # power for the minimal detectable blunder
+    max_snooping_rounds: int = 25  # data snooping rounds at most
+    use_posterior_sigma0: bool = False  # divide w by the estimated sigma0 (tau test) instead of the a priori 1
+    variance_components: bool = False  # estimate variance factors of the observation groups
+    vce_groups: tuple = ()  # groups to estimate (e.g. "image:N", "gps"); empty: all groups
+    vce_max_iterations: int = 12  # variance component iterations at most
+    vce_tolerance: float = 0.005  # stop when every factor changes by less than this fraction
+
+    def __post_init__(self):
+        if self.robust_loss not in ROBUST_CHOICES:
+            raise SettingsError(f"robust_loss {self.robust_loss!r} is unknown; valid: {', '.join(ROBUST_CHOICES)}")
+        if self.robust_threshold is not None:
+            _positive("robust_threshold", self.robust_threshold)
+        _positive("prefilter_sigma", self.prefilter_sigma)
+        for name in ("alpha", "power"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1):
+                raise SettingsError(f"{name} must lie strictly between 0 and 1, got {value!r}")
+        if isinstance(self.vce_groups, list):
+            object.__setattr__(self, "vce_groups", tuple(self.vce_groups))
+
+
 @dataclass(frozen=True)
 class BlockSettings:
     """All settings a block file carries."""
@@ -121,6 +155,7 @@ class BlockSettings:
     fix_spacing: FixSpacing = field(default_factory=FixSpacing)
     switches: ModelSwitches = field(default_factory=ModelSwitches)
     adjustment: AdjustmentSettings = field(default_factory=AdjustmentSettings)
+    quality: QualitySettings = field(default_factory=QualitySettings)
 
 
 def settings_from_dict(cls, data: dict, where: str):

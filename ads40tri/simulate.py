@@ -74,6 +74,12 @@ class SimulationSettings:
     n_check: int = 12  # check points
     control_sigma_m: tuple = (0.03, 0.03, 0.05)  # survey sigma of control and check points
     control_layout: str = "corners"  # "corners" (4 full) or "none"
+    noise_seed: int | None = None  # seed of all random errors (None: derived from seed); geometry keeps seed
+    true_sigma_factors: tuple = (1.0, 1.0, 1.0)  # true / a priori sigma of image, GPS and IMU errors
+    image_blunder_fraction: float = 0.0  # fraction of image observations given a blunder
+    image_blunder_px: tuple = (5.0, 50.0)  # size range of image blunders, pixels (random direction)
+    control_blunders: int = 0  # number of full control points given a blunder
+    control_blunder_m: tuple = (0.5, 2.0)  # size range of control blunders, metres (random direction)
 
     def __post_init__(self):
         if self.n_strips < 1 or self.tie_across < 2:
@@ -85,6 +91,10 @@ class SimulationSettings:
         for f in ("image_sigma_px", "flying_height_m", "ground_speed_m_s", "strip_length_m"):
             if not getattr(self, f) > 0:
                 raise SettingsError(f"{f} must be positive")
+        if len(self.true_sigma_factors) != 3 or min(self.true_sigma_factors) <= 0:
+            raise SettingsError("true_sigma_factors needs 3 positive factors (image, GPS, IMU)")
+        if not 0.0 <= self.image_blunder_fraction < 0.5:
+            raise SettingsError(f"image_blunder_fraction must be in [0, 0.5), got {self.image_blunder_fraction}")
 
 
 def preset(name: str, **overrides) -> SimulationSettings:
@@ -115,6 +125,8 @@ class Truth:
     row_noise_free: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) exact rows
     col_noise_free: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) exact cols
     terrain: Terrain | None = None  # the true ground surface
+    image_blunder_px: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) planted blunder size, 0 = none
+    control_blunder_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (C,) planted blunder size, 0 = none
 
 
 def _flight(rng, s: SimulationSettings, i: int, camera: Camera, swath: float, z_abs: float) -> tuple:
@@ -160,11 +172,22 @@ def _pattern_points(rng, s, camera, flight, terrain, scan_s, period_s, strip_i):
 
 
 def _control_positions(s, swath, terrain):
-    """Corner control (full) and a grid of check points on the ground."""
+    """Corner control (full) and a grid of check points on the ground.
+
+    The corner control points sit near the ends of the outermost side
+    overlaps, so that each is seen by two strips of opposite heading (good
+    practice: a point in one strip only has a direction along its rays that
+    the images hardly check, and a blunder there goes unnoticed).
+    """
+    step = (1.0 - s.side_overlap) * swath
     y0 = -0.5 * swath
-    y1 = (s.n_strips - 1) * (1.0 - s.side_overlap) * swath + 0.5 * swath
+    y1 = (s.n_strips - 1) * step + 0.5 * swath
     xs = (0.06 * s.strip_length_m, 0.94 * s.strip_length_m)
-    ys = (y0 + 0.08 * swath, y1 - 0.08 * swath)
+    if s.n_strips >= 2:
+        ys = (0.5 * step, (s.n_strips - 1.5) * step) if s.n_strips > 2 else (0.5 * step - 0.2 * s.side_overlap * swath,
+                                                                            0.5 * step + 0.2 * s.side_overlap * swath)
+    else:
+        ys = (y0 + 0.08 * swath, y1 - 0.08 * swath)
     corners = np.array([[x, y] for x in xs for y in ys]) if s.control_layout == "corners" else np.zeros((0, 2))
     n = s.n_check
     if n > 0:
@@ -221,8 +244,9 @@ def _add_image_noise(rng, s, camera, obs, strips_info):
     aircraft's pitch rate and speed.
     """
     n = obs["row"].size
-    nx = rng.normal(0.0, s.image_sigma_px, n)
-    ny = rng.normal(0.0, s.image_sigma_px, n)
+    sigma = s.image_sigma_px * s.true_sigma_factors[0]
+    nx = rng.normal(0.0, sigma, n)
+    ny = rng.normal(0.0, sigma, n)
     pitch = camera.pixel_pitch_m
     period = np.array([info[2] for info in strips_info])[obs["strip"]]
     # a time error dt moves the projection along x by rate * dt
@@ -250,8 +274,8 @@ def _trajectory_errors_ideal(rng, s, sto, times, fix_t, true_R, true_c, cal_true
     m_true, m0 = cal_true.sensor_R_imu, cal_prior.sensor_R_imu
     a_true, a0 = cal_true.lever_arm_m, cal_prior.lever_arm_m
     k = fix_t.size
-    e_gps = rng.normal(0.0, 1.0, (k, 3)) * np.asarray(sto.gps_sigma_m)
-    e_imu = rng.normal(0.0, 1.0, (k, 3)) * np.radians(np.asarray(sto.imu_sigma_deg))
+    e_gps = rng.normal(0.0, 1.0, (k, 3)) * np.asarray(sto.gps_sigma_m) * s.true_sigma_factors[1]
+    e_imu = rng.normal(0.0, 1.0, (k, 3)) * np.radians(np.asarray(sto.imu_sigma_deg)) * s.true_sigma_factors[2]
     antenna = fc + fr @ a_true + e_gps
     imu = fr @ m_true @ exp_so3(e_imu)
     obs_R = imu @ m0.T
@@ -283,12 +307,15 @@ def _trajectory_errors_real(rng, s, times, true_R, true_c, cal_true):
         imu_err[:, a] = np.radians(Wobble.random(rng, np.sqrt(2) * imu_slow[a], s.error_periods_s)(times))
     gps_err += rng.normal(0.0, s.gps_white_m, (n, 3))
     imu_err += rng.normal(0.0, np.radians(s.imu_white_deg), (n, 3))
+    gps_err *= s.true_sigma_factors[1]
+    imu_err *= s.true_sigma_factors[2]
     return antenna + gps_err, imu @ exp_so3(imu_err)
 
 
 def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     """Simulate a block; returns the block (what a user has) and the truth."""
-    rng = np.random.default_rng(s.seed)
+    rng = np.random.default_rng(s.seed)  # geometry
+    noise = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 7919, int(s.noise_seed is not None)])
     camera = nominal_camera()
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
     gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
@@ -317,11 +344,16 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     obs["points_m"] = points
     order = np.lexsort((obs["line"], obs["strip"], obs["point"]))
     obs = {k: (v[order] if k != "points_m" else v) for k, v in obs.items()}
-    row, col = _add_image_noise(rng, s, camera, obs, infos)
+    row, col = _add_image_noise(noise, s, camera, obs, infos)
+    # blunders from a stream of their own: the same block with and without them differs only there
+    blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
+    blunder_px = _image_blunders(blunders, s, row.size)
+    angle = blunders.uniform(0.0, 2 * np.pi, row.size)
+    row, col = row + blunder_px * np.cos(angle), col + blunder_px * np.sin(angle)
     cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
     cal_true = Calibration(
-        cal_prior.lever_arm_m + rng.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
-        matrix_to_opk(cal_prior.sensor_R_imu @ exp_so3(rng.normal(0.0, 1.0, 3) * np.radians(s.misalignment_sigma_deg))),
+        cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
+        matrix_to_opk(cal_prior.sensor_R_imu @ exp_so3(noise.normal(0.0, 1.0, 3) * np.radians(s.misalignment_sigma_deg))),
     )
     sto = StochasticModel(
         image_sigma_px=s.image_sigma_px, gps_sigma_m=tuple(s.gps_sigma_m), imu_sigma_deg=tuple(s.imu_sigma_deg),
@@ -337,18 +369,21 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
             ft = fix_times(0.0, (n_rows - 1) * per, interval, (t[0], t[-1]))
             f_rot, f_centre = flight.poses(ft)
             antenna, imu = _trajectory_errors_ideal(
-                rng, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior
+                noise, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior
             )
         else:
-            antenna, imu = _trajectory_errors_real(rng, s, t, rot, centre, cal_true)
+            antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
         name = f"S{i + 1}"
         strips.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])
     ctrl_idx = np.nonzero(ctrl_sel)[0]
     kinds = np.array(["full" if ids[j].startswith("C") else "check" for j in ctrl_idx], dtype=object)
-    survey = rng.normal(0.0, 1.0, (ctrl_idx.size, 3)) * np.asarray(s.control_sigma_m)
+    survey = noise.normal(0.0, 1.0, (ctrl_idx.size, 3)) * np.asarray(s.control_sigma_m)
+    ctrl_blunder = _control_blunders(blunders, s, kinds)
+    direction = blunders.normal(0.0, 1.0, (ctrl_idx.size, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     control = ControlPoints(
-        ctrl_idx, points[ctrl_idx] + survey, np.tile(np.asarray(s.control_sigma_m, float), (ctrl_idx.size, 1)), kinds
+        ctrl_idx, points[ctrl_idx] + survey + ctrl_blunder[:, None] * direction, np.tile(np.asarray(s.control_sigma_m, float), (ctrl_idx.size, 1)), kinds
     )
     n = row.size
     observations = ImageObservations(
@@ -359,8 +394,30 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         point_ids=np.array(ids, dtype=object), observations=observations, control=control,
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated",
     )
-    truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain)
+    truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
+                  blunder_px, ctrl_blunder)
     return block, truth
+
+
+def _image_blunders(rng, s: SimulationSettings, n: int) -> np.ndarray:
+    """Blunder sizes (pixels) of ``n`` image observations, 0 for most."""
+    size = np.zeros(n)
+    k = int(round(s.image_blunder_fraction * n))
+    if k:
+        idx = rng.choice(n, size=k, replace=False)
+        size[idx] = rng.uniform(*s.image_blunder_px, k)
+    return size
+
+
+def _control_blunders(rng, s: SimulationSettings, kinds: np.ndarray) -> np.ndarray:
+    """Blunder sizes (metres) of the control points (only full ones get one)."""
+    size = np.zeros(kinds.size)
+    full = np.nonzero(kinds == "full")[0]
+    k = min(s.control_blunders, full.size)
+    if k:
+        idx = rng.choice(full, size=k, replace=False)
+        size[idx] = rng.uniform(*s.control_blunder_m, k)
+    return size
 
 
 def _check_unfolded(flight: StripFlight, s: SimulationSettings, camera: Camera) -> None:

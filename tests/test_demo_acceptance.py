@@ -45,8 +45,8 @@ def test_calibration_recovered_within_three_sigma(demo):
 def test_results_folder_round_trip(demo, tmp_path):
     block, truth, res = demo
     out = res.write(tmp_path / "results", orientation_step=50)
-    names = sorted(p.name for p in out.iterdir())
-    assert names[:5] == ["fixes.csv", "orientation_S1.csv", "orientation_S2.csv", "orientation_S3.csv", "points.csv"]
-    assert "summary.json" in names and "residuals.csv" in names
+    names = {p.name for p in out.iterdir()}
+    assert names == {"summary.json", "points.csv", "fixes.csv", "residuals.csv", "control_residuals.csv",
+                     "blunders.csv", "precision.csv", "orientation_S1.csv", "orientation_S2.csv", "orientation_S3.csv"}
     lines = (out / "residuals.csv").read_text().splitlines()
     assert len(lines) == len(block.observations) + 1

@@ -1,0 +1,197 @@
+"""Blunder detection: robust estimation, then data snooping (CAP-A's way).
+
+1. A robust adjustment (an M-estimator, IRLS) from the GPS/IMU start, so
+   that gross errors hardly move the solution; factors whose whitened
+   residual norm then exceeds ``prefilter_sigma`` are excluded.
+2. Data snooping on the least-squares solution: standardised residuals
+   ``w = v / sqrt(r)`` (see :mod:`ads40tri.quality`) beyond the critical
+   value of the two-sided test of size ``alpha`` are excluded, in rounds:
+   per round the worst image observation of each point, the worst GPS and
+   IMU fix of each strip and the worst control point, so that one blunder
+   does not drag its neighbours out with it.
+3. A final least-squares adjustment without the flagged observations.
+
+A point left with fewer than two rays loses them all (it cannot be
+determined) and is reported; it is held out of the adjustment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from .adjust import Solution, solve
+from .factors import evaluate
+from .problem import Problem
+from .quality import Quality, observation_quality
+from .robust import RobustLoss, factor_norms
+from .settings import AdjustmentSettings, QualitySettings
+from .weights import ObservationWeights
+
+KINDS = ("image", "gps", "imu", "control")
+
+
+@dataclass
+class BlunderRun:
+    """What blunder detection did.
+
+    Attributes
+    ----------
+    weights : ObservationWeights
+        Final weights (0 = flagged).
+    flagged_by : dict of str to numpy.ndarray
+        Per kind, the stage that flagged each factor: 0 none, 1 the robust
+        pre-filter, 2 data snooping, 3 too few rays left.
+    rounds : int
+        Data-snooping rounds run.
+    robust : Solution or None
+        The robust solution.
+    """
+
+    weights: ObservationWeights
+    flagged_by: dict
+    rounds: int
+    robust: Solution | None = None
+    history: list = field(default_factory=list)
+
+    def flagged(self, kind: str) -> np.ndarray:
+        """Boolean mask of the flagged factors of one kind."""
+        return self.flagged_by[kind] > 0
+
+    def count(self) -> int:
+        """Number of flagged factors."""
+        return int(sum(np.count_nonzero(v) for v in self.flagged_by.values()))
+
+
+def critical_value(alpha: float) -> float:
+    """Critical value of the two-sided standard-normal test of size ``alpha``."""
+    return float(stats.norm.ppf(1.0 - alpha / 2.0))
+
+
+def exclude(problem: Problem, weights: ObservationWeights, masks: dict, flagged_by: dict, stage: int):
+    """Exclude the masked factors; points left with fewer than two rays lose them all."""
+    for kind, mask in masks.items():
+        new = mask & (getattr(weights, kind) > 0)
+        flagged_by[kind][new] = stage
+    weights = weights.without(**masks)
+    obs = problem.block.observations
+    ctrl = problem.block.control
+    active = weights.image > 0
+    rays = np.bincount(obs.point[active], minlength=problem.block.n_points)
+    held = np.zeros(problem.block.n_points, bool)
+    held[ctrl.point[(ctrl.kind == "full") & (weights.control > 0)]] = True
+    orphan = (rays < 2) & ~held
+    lost = active & orphan[obs.point]
+    if np.any(lost):
+        flagged_by["image"][lost] = 3
+        weights = weights.without(image=lost)
+    return weights
+
+
+def _worst_per_group(score: np.ndarray, groups: np.ndarray, limit: float) -> np.ndarray:
+    """Mask of the largest ``score`` of each group, where it exceeds ``limit``."""
+    mask = np.zeros(score.size, bool)
+    cand = np.nonzero(score > limit)[0]
+    if cand.size == 0:
+        return mask
+    order = cand[np.lexsort((-score[cand], groups[cand]))]
+    first = np.ones(order.size, bool)
+    first[1:] = groups[order][1:] != groups[order][:-1]
+    mask[order[first]] = True
+    return mask
+
+
+def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict:
+    """The factors to exclude in one round: the largest |w| beyond ``limit`` first, then
+    every further one that shares no point and no fix with one already taken (a
+    blunder inflates the residuals of its neighbours, not of the block at large)."""
+    kinds, scores, index = [], [], []
+    for kind in KINDS:
+        rq = getattr(q, kind)
+        if rq is None:
+            continue
+        w = np.abs(rq.standardised)
+        score = np.where(rq.active & np.any(np.isfinite(w), axis=1), np.nanmax(np.nan_to_num(w, nan=0.0), axis=1), 0.0)
+        cand = np.nonzero(score > limit)[0]
+        kinds += [kind] * cand.size
+        scores.append(score[cand])
+        index.append(cand)
+    masks = {k: np.zeros(getattr(q, k).weight.size, bool) for k in KINDS if getattr(q, k) is not None}
+    if not kinds:
+        return masks
+    scores, index = np.concatenate(scores), np.concatenate(index)
+    obs, ctrl = problem.block.observations, problem.block.control
+    used_points, used_fixes = set(), set()
+    for j in np.argsort(-scores, kind="stable"):
+        kind, i = kinds[j], int(index[j])
+        if kind == "image":
+            point, fixes = int(obs.point[i]), {int(problem.obs_k[i]), int(problem.obs_k[i]) + 1}
+        elif kind == "control":
+            point, fixes = int(ctrl.point[i]), set()
+        else:
+            point, fixes = None, {i}
+        if (point is not None and point in used_points) or (fixes & used_fixes):
+            continue
+        masks[kind][i] = True
+        if point is not None:
+            used_points.add(point)
+        used_fixes |= fixes
+    return masks
+
+
+def prefilter_candidates(problem: Problem, norms: dict, limit: float, weights: ObservationWeights) -> dict:
+    """Active factors beyond ``limit`` sigmas after the robust pass; image: the worst of each point
+    only (the next one, if still beyond, in the next pass)."""
+    active = {k: getattr(weights, k) > 0 for k in KINDS}
+    masks = {k: (v > limit) & active[k] for k, v in norms.items() if v is not None and k != "image"}
+    masks["image"] = _worst_per_group(np.where(active["image"], norms["image"], 0.0), problem.block.observations.point, limit)
+    return masks
+
+
+def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
+                    progress=None, extra_factors=None) -> tuple[Solution, BlunderRun]:
+    """Robust adjustment and data snooping; returns the final LS solution and the run.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(message)`` after each stage and round.
+    """
+    settings = settings or problem.block.settings.adjustment
+    weights = ObservationWeights.ones(problem)
+    flagged_by = {k: np.zeros(getattr(weights, k).size, dtype=np.int8) for k in KINDS}
+    robust_solution = None
+    say = progress or (lambda msg: None)
+    start = None
+    if quality.robust_loss != "none":
+        loss = RobustLoss(quality.robust_loss, quality.robust_threshold)
+        robust_solution = solve(problem, settings, extra_factors, weights=weights, robust=loss)
+        lin = evaluate(problem, robust_solution.state, weights=weights)
+        norms = factor_norms(lin)
+        while True:  # the robust solution hardly feels a blunder: peel them off point by point
+            masks = prefilter_candidates(problem, norms, quality.prefilter_sigma, weights)
+            if not any(m.any() for m in masks.values()):
+                break
+            weights = exclude(problem, weights, masks, flagged_by, stage=1)
+        start = robust_solution.state
+        n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
+        say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
+    limit = critical_value(quality.alpha)
+    rounds, history = 0, []
+    solution = solve(problem, settings, extra_factors, weights=weights, start=start, check=robust_solution is None)
+    for rounds in range(1, quality.max_snooping_rounds + 1):
+        q = observation_quality(problem, solution)
+        scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
+        masks = snooping_candidates(problem, q, limit * scale)
+        n_new = int(sum(m.sum() for m in masks.values()))
+        history.append(n_new)
+        if n_new == 0:
+            rounds -= 1
+            break
+        weights = exclude(problem, weights, masks, flagged_by, stage=2)
+        say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
+        solution = solve(problem, settings, extra_factors, weights=weights, start=solution.state, check=False)
+    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history)
+    return solution, run

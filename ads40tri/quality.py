@@ -1,0 +1,189 @@
+"""Redundancy numbers, standardised residuals and reliability of every observation.
+
+All quantities refer to the final least-squares system at the solution
+(static weights applied, no robust reweighting). With ``a`` a whitened
+Jacobian row and ``Q`` the cofactor matrix of the unknowns:
+
+- redundancy number ``r = 1 - s^2 a Q a^T`` (``s`` the row's weight; the
+  numbers of all active rows sum to ``n - u``);
+- standardised residual ``w = s v / sqrt(r)`` (``v`` whitened with the a
+  priori sigma); for an excluded row (``s = 0``) the prediction test
+  ``w = v / sqrt(1 + a Q a^T)``;
+- estimated blunder ``v / r`` (excluded rows: ``v``), in sigmas;
+- internal reliability: the minimal detectable blunder
+  ``MDB = delta0 / sqrt(r)`` sigmas, ``delta0 = z(1 - alpha/2) + z(power)``;
+- external reliability: ``delta0 * sqrt((1 - r) / r)`` (Baarda's bound, in
+  sigmas of any function of the unknowns) and the shift of the
+  observation's own point (metres) caused by an undetected MDB.
+
+Rows: image ``(N, 2)`` (x along, y across), GPS ``(K, 3)``, IMU ``(K, 3)``,
+control ``(C, 3)`` (NaN where a coordinate is not observed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from .covariance import CHUNK_POINTS, SchurSystem, factor_schur
+from .errors import SettingsError
+from .factors import evaluate
+from .linear import Layout
+
+CHUNK_OBSERVATIONS = 20000  # observations per vectorised block
+
+
+def noncentrality(alpha: float, power: float) -> float:
+    """``delta0`` of a two-sided test of size ``alpha`` with the given power."""
+    if not (0 < alpha < 1 and 0 < power < 1):
+        raise SettingsError(f"alpha and power must lie in (0, 1), got {alpha}, {power}")
+    return float(stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power))
+
+
+@dataclass
+class RowQuality:
+    """Per-row quality of one factor kind (arrays of shape (n, d))."""
+
+    residual: np.ndarray  # whitened residual v (a priori sigma, weights not applied)
+    weight: np.ndarray  # (n,) the static weight s of each factor
+    aqa: np.ndarray  # a Q a^T of the unweighted whitened row
+    point_shift_per_sigma: np.ndarray | None = None  # (n, d, 3) shift of the own point per sigma of blunder
+
+    @property
+    def active(self) -> np.ndarray:
+        return self.weight > 0
+
+    @property
+    def redundancy(self) -> np.ndarray:
+        """Redundancy numbers (excluded rows: NaN)."""
+        s2 = (self.weight**2)[:, None]
+        return np.where(self.active[:, None], 1.0 - s2 * self.aqa, np.nan)
+
+    @property
+    def standardised(self) -> np.ndarray:
+        """Standardised residuals (prediction test for excluded rows)."""
+        s = self.weight[:, None]
+        r = np.clip(1.0 - s**2 * self.aqa, 1e-12, None)
+        return np.where(self.active[:, None], s * self.residual / np.sqrt(r), self.residual / np.sqrt(1.0 + self.aqa))
+
+    @property
+    def blunder_estimate(self) -> np.ndarray:
+        """Estimated blunder in a priori sigmas."""
+        r = np.clip(self.redundancy, 1e-12, None)
+        return np.where(self.active[:, None], self.residual / r, self.residual)
+
+    def mdb(self, delta0: float) -> np.ndarray:
+        """Minimal detectable blunder in a priori sigmas (NaN where r is about 0)."""
+        r = self.redundancy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(r > 1e-9, delta0 / (self.weight[:, None] * np.sqrt(r)), np.nan)
+
+    def external(self, delta0: float) -> np.ndarray:
+        """Baarda's external reliability ``delta0 sqrt((1 - r) / r)`` (sigmas of the unknowns)."""
+        r = self.redundancy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(r > 1e-9, delta0 * np.sqrt(np.clip(1 - r, 0, None) / r), np.nan)
+
+
+@dataclass
+class Quality:
+    """Quality of all observations at a solution (see module docstring)."""
+
+    image: RowQuality
+    gps: RowQuality | None
+    imu: RowQuality | None
+    control: RowQuality | None
+    priors: np.ndarray  # redundancy numbers of the calibration priors (lever, misalignment rows)
+    system: SchurSystem
+
+    def total_redundancy(self) -> float:
+        """Sum of the redundancy numbers of all active rows."""
+        total = float(np.nansum(self.priors))
+        for q in (self.image, self.gps, self.imu, self.control):
+            if q is not None:
+                total += float(np.nansum(q.redundancy))
+        return total
+
+
+def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
+    """a Q a^T of every image row and the shift of its point per unit blunder."""
+    obs = problem.block.observations
+    n = len(obs)
+    s_pad = system.s_inv_padded()
+    q_pp = system.point_covariances()
+    aqa = np.empty((n, 2))
+    shift = np.empty((n, 2, 3))
+    order = np.argsort(obs.point, kind="stable")
+    pidx, f = system.point_patterns()
+    for start in range(0, n, CHUNK_OBSERVATIONS):
+        sel = order[start : start + CHUNK_OBSERVATIONS]
+        pts = obs.point[sel]
+        lo, hi = int(pts.min()), int(pts.max()) + 1
+        idx, wc = system.gathered(lo, hi)
+        idx, wc = idx[pts - lo], wc[pts - lo]  # (n, m), (n, 3, m)
+        k = problem.obs_k[sel]
+        cols = 6 * k[:, None] + np.arange(12)  # reduced columns of fixes k, k+1
+        # Q_pf = -W S^-1 on the 12 fix columns; Q_ff on those columns
+        q_pf = -np.einsum("nim,nmc->nic", wc, s_pad[idx[:, :, None], cols[:, None, :]], optimize=True)
+        q_ff = s_pad[cols[:, :, None], cols[:, None, :]]
+        a_p = lin_plain.image_jp[sel]
+        a_f = np.concatenate([lin_plain.image_jk[sel], lin_plain.image_jk1[sel]], axis=2)
+        # Q_{p,local} a^T: shift of the point per unit whitened blunder
+        qa = np.einsum("nij,nrj->nri", q_pp[pts], a_p) + np.einsum("nic,nrc->nri", q_pf, a_f)
+        fa = np.einsum("nci,nrc->nri", q_pf, a_p) + np.einsum("ncd,nrd->nrc", q_ff, a_f)
+        aqa[sel] = np.einsum("nri,nri->nr", a_p, qa) + np.einsum("nrc,nrc->nr", a_f, fa)
+        shift[sel] = qa
+    return RowQuality(lin_plain.image_r, weights.image, aqa, shift)
+
+
+def _fix_rows(r, j_fix, j_cal, cal_offset, system, weight) -> RowQuality:
+    """Rows of GPS or IMU factors: fix k (6 columns) and a calibration variable (3 or none)."""
+    k = r.shape[0]
+    cols = 6 * np.arange(k)[:, None] + np.arange(6)
+    a = j_fix
+    if cal_offset is not None:
+        cols = np.concatenate([cols, np.broadcast_to(cal_offset + np.arange(3), (k, 3))], axis=1)
+        a = np.concatenate([j_fix, j_cal], axis=2)
+    q = system.s_inv[cols[:, :, None], cols[:, None, :]]
+    aqa = np.einsum("nrc,ncd,nrd->nr", a, q, a)
+    return RowQuality(r, weight, aqa)
+
+
+def _control_rows(problem, lin_plain, system, weight) -> RowQuality:
+    ctrl = problem.block.control
+    q_pp = system.point_covariances()[ctrl.point]
+    w = lin_plain.ctrl_w
+    aqa = np.einsum("ni,nii->ni", w**2, q_pp)
+    aqa = np.where(w > 0, aqa, np.nan)
+    res = np.where(w > 0, lin_plain.ctrl_r, np.nan)
+    shift = np.einsum("nij,nj->nji", q_pp, w)[:, :, :]
+    return RowQuality(res, weight, aqa, shift)
+
+
+def observation_quality(problem, solution) -> Quality:
+    """Redundancy numbers and the pieces of reliability for every observation row."""
+    from .weights import ObservationWeights
+
+    layout = Layout.of(problem)
+    weights = solution.weights or ObservationWeights.ones(problem)
+    lin_w = evaluate(problem, solution.state, True, weights)
+    system = factor_schur(problem, lin_w, layout, solution.anchored)
+    lin = evaluate(problem, solution.state, True)
+    fo6 = 6 * problem.n_fixes
+    lever = fo6 if layout.lever else None
+    mis = fo6 + (3 if layout.lever else 0) if layout.misalignment else None
+    image = _image_rows(problem, lin, system, weights)
+    gps = _fix_rows(lin.gps_r, lin.gps_jfix, lin.gps_jlever, lever, system, weights.gps) if lin.gps_r is not None else None
+    imu = _fix_rows(lin.imu_r, lin.imu_jfix, lin.imu_jmis, mis, system, weights.imu) if lin.imu_r is not None else None
+    control = _control_rows(problem, lin, system, weights.control) if lin.ctrl_r is not None else None
+    priors = []
+    for j, off in ((lin.lever_j, lever), (lin.mis_j, mis)):
+        if j is not None and off is not None:
+            q = system.s_inv[off : off + 3, off : off + 3]
+            priors.append(1.0 - np.einsum("ri,ij,rj->r", j, q, j))
+    return Quality(image, gps, imu, control, np.concatenate(priors) if priors else np.zeros(0), system)
+
+
+__all__ = ["Quality", "RowQuality", "observation_quality", "noncentrality", "CHUNK_POINTS"]
