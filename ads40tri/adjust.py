@@ -20,7 +20,7 @@ import numpy as np
 
 from . import keys as K
 from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, unreached_fixes
-from .covariance import factor_schur
+from .covariance import NormalEquations, damped_step, factor_schur, normal_equations
 from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
@@ -30,6 +30,7 @@ from .robust import RobustLoss, reweight, robust_cost
 from .weights import ObservationWeights
 from .settings import AdjustmentSettings
 
+LINEAR_ENGINES = ("auto", "schur", "gtsam")
 LAMBDA_MIN = 1e-10  # damping never drops below this (relative to the Hessian diagonal)
 
 
@@ -144,12 +145,21 @@ class _Solver:
     """Linear solves of the (damped) model plus user factors."""
 
     def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | None,
-                 weights: ObservationWeights | None = None, robust: RobustLoss | None = None):
+                 weights: ObservationWeights | None = None, robust: RobustLoss | None = None,
+                 engine: str = "auto"):
         self.problem = problem
         self.layout = layout
-        self.weights = weights
+        if engine not in LINEAR_ENGINES:
+            raise SettingsError(f"linear engine {engine!r} is unknown; valid: {', '.join(LINEAR_ENGINES)}")
+        has_extra = extra is not None and extra.size() > 0
+        if engine == "schur" and has_extra:
+            raise SettingsError("the schur engine cannot include added factors; use engine='gtsam'")
+        self.engine = ("gtsam" if has_extra else "schur") if engine == "auto" else engine
         self.robust = robust
         self.anchored = anchored_points(problem, weights)
+        if self.anchored.size:  # a point left with one ray cannot be determined: drop that ray too
+            weights = weights.without(image=np.isin(problem.block.observations.point, self.anchored))
+        self.weights = weights
         self.extra = extra if extra is not None and extra.size() > 0 else None
         extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
         known = set(layout.keys())
@@ -176,14 +186,23 @@ class _Solver:
             total += self.extra.error(state_to_values(self.problem, state))
         return total
 
-    def linear_system(self, lin: Linearization, state: State) -> gtsam.GaussianFactorGraph:
+    def linear_system(self, lin: Linearization, state: State):
+        """Normal equations (numpy Schur engine) or, with added factors, a GTSAM linear graph."""
+        if self.engine == "schur":
+            return normal_equations(self.problem, lin, self.layout, self.anchored)
         gfg = gaussian_graph(self.problem, lin, self.layout, self.anchored)
         if self.extra is not None:
             gfg.push_back(self.extra.linearize(state_to_values(self.problem, state)))
         return gfg
 
-    def step(self, gfg: gtsam.GaussianFactorGraph, diag: np.ndarray, lam: float) -> np.ndarray | None:
-        """The damped step, or None where GTSAM finds the system indeterminate."""
+    def step(self, system, diag: np.ndarray, lam: float) -> np.ndarray | None:
+        """The damped step, or None where the system is indeterminate."""
+        if isinstance(system, NormalEquations):
+            dx = damped_step(system, diag, lam, self.layout.n_points)
+            if dx is None:
+                self.last_failure = "the reduced normal equations (fixes and calibration)"
+            return dx
+        gfg = system
         damped = gtsam.GaussianFactorGraph()
         damped.push_back(gfg)
         damped.push_back(damping_graph(self.layout, diag, lam))
@@ -211,6 +230,7 @@ def solve(
     robust: RobustLoss | None = None,
     start: State | None = None,
     check: bool = True,
+    engine: str = "auto",
 ) -> Solution:
     """Adjust the block by Levenberg-Marquardt from ``problem.initial``.
 
@@ -232,6 +252,11 @@ def solve(
         Initial values (default ``problem.initial``).
     check : bool
         Run the design analysis before the first step.
+    engine : str
+        Linear solver of each step: ``"schur"`` (points eliminated in numpy,
+        the reduced system by Cholesky), ``"gtsam"`` (the whitened factors as
+        ``gtsam.JacobianFactor``s, multifrontal Cholesky; used with added
+        factors) or ``"auto"``.
 
     Raises
     ------
@@ -243,7 +268,7 @@ def solve(
     settings = settings or problem.block.settings.adjustment
     started = time.perf_counter()
     layout = Layout.of(problem)
-    solver = _Solver(problem, layout, extra_factors, weights, robust)
+    solver = _Solver(problem, layout, extra_factors, weights, robust, engine)
     state = problem.initial if start is None else start
     lin = solver.linearize(state)
     determinability = Determinability(analysed=False)
@@ -256,13 +281,15 @@ def solve(
     converged, reason = False, "iteration limit"
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
-        gfg = solver.linear_system(lin, state)
-        jac, _ = sparse_jacobian(problem, lin, layout, solver.anchored)
-        diag = hessian_diagonal(jac)
+        system = solver.linear_system(lin, state)
+        if isinstance(system, NormalEquations):
+            diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
+        else:
+            diag = hessian_diagonal(sparse_jacobian(problem, lin, layout, solver.anchored)[0])
         tries = 0
         while True:
             tries += 1
-            dx = solver.step(gfg, diag, lam)
+            dx = solver.step(system, diag, lam)
             if dx is not None:
                 fix, pts, mis, lever = layout.split(dx)
                 trial = state.retract(fix, pts, mis, lever)
@@ -295,9 +322,10 @@ def solve(
             break
     return Solution(
         state=state, cost=cost, converged=converged, iterations=history,
-        n_observations=count_observations(lin), n_unknowns=layout.size, determinability=determinability,
+        n_observations=count_observations(lin), n_unknowns=layout.size - 3 * solver.anchored.size,
+        determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
-        weights=weights, robust=robust, anchored=solver.anchored,
+        weights=solver.weights, robust=robust, anchored=solver.anchored,
     )
 
 

@@ -17,7 +17,7 @@ determined) and is reported; it is held out of the adjustment.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import stats
@@ -31,6 +31,7 @@ from .settings import AdjustmentSettings, QualitySettings
 from .weights import ObservationWeights
 
 KINDS = ("image", "gps", "imu", "control")
+ROUGH_TOLERANCE = 1e-6  # relative cost decrease that ends the robust pass and the snooping rounds
 
 
 @dataclass
@@ -105,8 +106,10 @@ def _worst_per_group(score: np.ndarray, groups: np.ndarray, limit: float) -> np.
 
 def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict:
     """The factors to exclude in one round: the largest |w| beyond ``limit`` first, then
-    every further one that shares no point and no fix with one already taken (a
-    blunder inflates the residuals of its neighbours, not of the block at large)."""
+    every further one that shares no point with one already taken (a blunder inflates
+    the residuals of its point's other rays; the fixes are held by hundreds of
+    observations and GPS/IMU, so its effect through them is small); a GPS or IMU fix
+    only if no other factor of that fix was taken."""
     kinds, scores, index = [], [], []
     for kind in KINDS:
         rq = getattr(q, kind)
@@ -132,22 +135,24 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict:
             point, fixes = int(ctrl.point[i]), set()
         else:
             point, fixes = None, {i}
-        if (point is not None and point in used_points) or (fixes & used_fixes):
+        if (point is not None and point in used_points) or (point is None and fixes & used_fixes):
             continue
         masks[kind][i] = True
         if point is not None:
             used_points.add(point)
-        used_fixes |= fixes
+        else:
+            used_fixes |= fixes
     return masks
 
 
 def prefilter_candidates(problem: Problem, norms: dict, limit: float, weights: ObservationWeights) -> dict:
-    """Active factors beyond ``limit`` sigmas after the robust pass; image: the worst of each point
-    only (the next one, if still beyond, in the next pass)."""
-    active = {k: getattr(weights, k) > 0 for k in KINDS}
-    masks = {k: (v > limit) & active[k] for k, v in norms.items() if v is not None and k != "image"}
-    masks["image"] = _worst_per_group(np.where(active["image"], norms["image"], 0.0), problem.block.observations.point, limit)
-    return masks
+    """Active factors beyond ``limit`` sigmas after the robust pass: the worst of each point, of
+    each strip's GPS and IMU fixes and of the control points (the next, if still beyond, in the
+    next pass)."""
+    groups = {"image": problem.block.observations.point, "gps": problem.fix_strip, "imu": problem.fix_strip,
+              "control": np.zeros(len(problem.block.control), int)}
+    return {k: _worst_per_group(np.where(getattr(weights, k) > 0, v, 0.0), groups[k], limit)
+            for k, v in norms.items() if v is not None}
 
 
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
@@ -160,6 +165,9 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         ``progress(message)`` after each stage and round.
     """
     settings = settings or problem.block.settings.adjustment
+    # the robust pass only has to separate the blunders, and each snooping round starts next to
+    # its solution: looser tolerances there; the final solve uses the block's own
+    coarse = replace(settings, relative_tolerance=max(settings.relative_tolerance, ROUGH_TOLERANCE), compute_covariances=False)
     weights = ObservationWeights.ones(problem)
     flagged_by = {k: np.zeros(getattr(weights, k).size, dtype=np.int8) for k in KINDS}
     robust_solution = None
@@ -167,7 +175,8 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     start = None
     if quality.robust_loss != "none":
         loss = RobustLoss(quality.robust_loss, quality.robust_threshold)
-        robust_solution = solve(problem, settings, extra_factors, weights=weights, robust=loss)
+        robust_solution = solve(problem, replace(coarse, max_iterations=quality.robust_max_iterations),
+                                extra_factors, weights=weights, robust=loss)
         lin = evaluate(problem, robust_solution.state, weights=weights)
         norms = factor_norms(lin)
         while True:  # the robust solution hardly feels a blunder: peel them off point by point
@@ -192,6 +201,8 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
             break
         weights = exclude(problem, weights, masks, flagged_by, stage=2)
         say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
+        solution = solve(problem, coarse, extra_factors, weights=weights, start=solution.state, check=False)
+    if rounds:
         solution = solve(problem, settings, extra_factors, weights=weights, start=solution.state, check=False)
     run = BlunderRun(weights, flagged_by, rounds, robust_solution, history)
     return solution, run

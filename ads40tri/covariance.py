@@ -37,6 +37,8 @@ class SchurSystem:
     s_inv: np.ndarray  # (F, F), F = 6 K + calibration
     layout: Layout
     _patterns: tuple | None = None
+    _gathered: tuple | None = None
+    _points: np.ndarray | None = None
 
     def point_patterns(self) -> tuple[np.ndarray, int]:
         """Per point, the reduced columns its row block of ``W`` touches, padded with ``F``.
@@ -61,11 +63,22 @@ class SchurSystem:
 
     def gathered(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
         """``W`` of points ``start:stop`` on their own columns: (idx (n, m), wc (n, 3, m))."""
+        idx, wc = self._gathered_all()
+        return idx[start:stop], wc[start:stop]
+
+    def _gathered_all(self) -> tuple[np.ndarray, np.ndarray]:
+        if getattr(self, "_gathered", None) is not None:
+            return self._gathered
         idx, f = self.point_patterns()
-        idx = idx[start:stop]
-        dense = self.w[3 * start : 3 * stop].toarray().reshape(stop - start, 3, f)
-        dense = np.concatenate([dense, np.zeros((stop - start, 3, 1))], axis=2)
-        return idx, np.take_along_axis(dense, idx[:, None, :], axis=2)
+        n, m = idx.shape
+        coo = self.w.tocoo()
+        point, comp = coo.row // 3, coo.row % 3
+        keys = (np.arange(n)[:, None] * (f + 1) + idx).ravel()  # sorted: idx rows are sorted
+        pos = np.searchsorted(keys, point * (f + 1) + coo.col)
+        wc = np.zeros((n, 3, m))
+        wc[point, comp, pos - point * m] = coo.data
+        self._gathered = (idx, wc)
+        return self._gathered
 
     def s_inv_padded(self) -> np.ndarray:
         """``S^-1`` with a zero row and column appended (the padding column)."""
@@ -75,7 +88,12 @@ class SchurSystem:
         return out
 
     def point_covariances(self) -> np.ndarray:
-        """Covariances (P, 3, 3) of all points."""
+        """Covariances (P, 3, 3) of all points (computed once)."""
+        if getattr(self, "_points", None) is None:
+            self._points = self._point_covariances()
+        return self._points
+
+    def _point_covariances(self) -> np.ndarray:
         n = self.layout.n_points
         out = self.hpp_inv.copy()
         if n == 0 or self.w.shape[1] == 0:
@@ -115,6 +133,67 @@ def point_blocks(problem: Problem, lin: Linearization, anchored=None) -> np.ndar
     return blocks
 
 
+def block_diagonal(blocks: np.ndarray) -> sp.csr_matrix:
+    """A block-diagonal sparse matrix of 3x3 blocks (P, 3, 3), built without a Python loop."""
+    n = blocks.shape[0]
+    indptr = np.arange(0, 9 * n + 1, 3)
+    indices = np.repeat(np.arange(n), 9) * 3 + np.tile([0, 1, 2], 3 * n)
+    return sp.csr_matrix((blocks.reshape(-1), indices, indptr), shape=(3 * n, 3 * n))
+
+
+@dataclass
+class NormalEquations:
+    """``H = J^T J`` split at the points, and the gradient ``g = J^T r``."""
+
+    hpp: np.ndarray  # (P, 3, 3)
+    hpf: sp.csr_matrix  # (3P, F)
+    hff: np.ndarray  # (F, F)
+    g_p: np.ndarray  # (3P,)
+    g_f: np.ndarray  # (F,)
+
+
+def normal_equations(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> NormalEquations:
+    """The normal equations of a (whitened, weighted) linearization."""
+    jac, res = sparse_jacobian(problem, lin, layout, anchored)
+    fo = layout.fix_offset
+    g = jac.T @ res
+    jac = jac.tocsc()
+    jp, jf = jac[:, :fo], jac[:, fo:]
+    return NormalEquations(point_blocks(problem, lin, anchored), (jp.T @ jf).tocsr(), (jf.T @ jf).toarray(),
+                           g[:fo], g[fo:])
+
+
+def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
+    """``H_pp^-1`` blocks, ``W = H_pp^-1 H_pf`` and the reduced matrix ``S``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a point block is singular.
+    """
+    hpp_inv = np.linalg.inv(ne.hpp) if ne.hpp.size else ne.hpp
+    w = (block_diagonal(hpp_inv) @ ne.hpf).tocsr() if ne.hpp.size else ne.hpf
+    s = ne.hff - (ne.hpf.T @ w).toarray()
+    return hpp_inv, w, 0.5 * (s + s.T)
+
+
+def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int) -> np.ndarray | None:
+    """The LM step ``(H + lam diag(H)) dx = -g`` by the points' Schur complement (None if singular)."""
+    fo = 3 * n_points
+    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
+    hpp = ne.hpp + np.einsum("ni,ij->nij", d[:fo].reshape(-1, 3), np.eye(3))
+    hff = ne.hff + np.diag(d[fo:])
+    damped = NormalEquations(hpp, ne.hpf, hff, ne.g_p, ne.g_f)
+    try:
+        hpp_inv, w, s = reduce(damped)
+        dx_f = -sla.cho_solve(sla.cho_factor(s), ne.g_f - w.T @ ne.g_p)
+    except np.linalg.LinAlgError:
+        return None
+    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3)
+    dx_p = -np.einsum("nij,nj->ni", hpp_inv, rhs_p).ravel()
+    return np.concatenate([dx_p, dx_f])
+
+
 def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> SchurSystem:
     """Eliminate the points and invert the reduced system.
 
@@ -123,19 +202,11 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=
     SingularDesignError
         If a point block or the reduced system is not positive definite.
     """
-    jac, _ = sparse_jacobian(problem, lin, layout, anchored)
-    fo = layout.fix_offset
-    jac = jac.tocsc()
-    jp, jf = jac[:, :fo], jac[:, fo:]
-    blocks = point_blocks(problem, lin, anchored)
+    ne = normal_equations(problem, lin, layout, anchored)
     try:
-        hpp_inv = np.linalg.inv(blocks)
+        hpp_inv, w, s = reduce(ne)
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: a point's normal matrix is singular") from None
-    hpf = (jp.T @ jf).tocsr()
-    w = (sp.block_diag(list(hpp_inv), format="csr") @ hpf).tocsr() if layout.n_points else hpf
-    s = (jf.T @ jf).toarray() - (hpf.T @ w).toarray()
-    s = 0.5 * (s + s.T)
     try:
         factor = sla.cho_factor(s)
     except np.linalg.LinAlgError:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .covariance import block_diagonal
 from .keys import KeyMap
 from .linear import Layout
 
@@ -128,11 +129,14 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
     if n_red > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
     inv = np.linalg.inv(blocks) if layout.n_points else blocks
-    hpp_inv = sp.block_diag(list(inv), format="csr") if layout.n_points else sp.csr_matrix((0, 0))
+    hpp_inv = block_diagonal(inv) if layout.n_points else sp.csr_matrix((0, 0))
     hpf = h[:fo, fo:]
     red = h[fo:, fo:].toarray() - (hpf.T @ hpp_inv @ hpf).toarray() if layout.n_points else h[fo:, fo:].toarray()
     d = np.sqrt(np.maximum(np.diag(red), 1e-300))
     red_s = red / np.outer(d, d)
+    w = np.linalg.eigvalsh(red_s)
+    if w[0] >= RANK_TOLERANCE * max(w[-1], 1.0):  # determinable: no need for the eigenvectors
+        return Determinability(0, [], [], w[: min(10, w.size)])
     w, v = np.linalg.eigh(red_s)
     null = v[:, w < RANK_TOLERANCE * max(w[-1], 1.0)]
     defect = null.shape[1]

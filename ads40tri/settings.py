@@ -124,6 +124,7 @@ class QualitySettings:
     robust_loss: str = "cauchy"  # huber | cauchy | tukey | welsch | none (snooping only)
     robust_threshold: float | None = None  # threshold in sigmas; None: the loss's usual value
     prefilter_sigma: float = 6.0  # after the robust pass, exclude factors whose whitened norm exceeds this
+    robust_max_iterations: int = 8  # IRLS steps of the robust pass (it only has to separate the blunders)
     alpha: float = 0.001  # size of the two-sided w-test
     power: float = 0.8  # power for the minimal detectable blunder
     max_snooping_rounds: int = 25  # data snooping rounds at most

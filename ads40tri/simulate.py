@@ -349,7 +349,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
     angle = blunders.uniform(0.0, 2 * np.pi, row.size)
-    row, col = row + blunder_px * np.cos(angle), col + blunder_px * np.sin(angle)
+    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, camera)
     cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
     cal_true = Calibration(
         cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
@@ -407,6 +407,16 @@ def _image_blunders(rng, s: SimulationSettings, n: int) -> np.ndarray:
         idx = rng.choice(n, size=k, replace=False)
         size[idx] = rng.uniform(*s.image_blunder_px, k)
     return size
+
+
+def _apply_blunders(row, col, d_row, d_col, obs, infos, camera):
+    """Add blunders to rows and cols, flipping a component that would leave the scene."""
+    n_rows = np.array([info[3] for info in infos])[obs["strip"]]
+    pixels = np.array([ln.pixels for ln in camera.lines])[obs["line"]]
+    r, c = row + d_row, col + d_col
+    r = np.where((r < 0) | (r > n_rows - 1), row - d_row, r)
+    c = np.where((c < 0) | (c > pixels - 1), col - d_col, c)
+    return r, c
 
 
 def _control_blunders(rng, s: SimulationSettings, kinds: np.ndarray) -> np.ndarray:

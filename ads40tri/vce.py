@@ -22,7 +22,8 @@ from .quality import observation_quality
 from .settings import AdjustmentSettings, QualitySettings
 from .weights import ObservationWeights, group_masks, group_names
 
-MIN_GROUP_REDUNDANCY = 1.0  # a group needs at least this much redundancy to be estimated
+MIN_GROUP_REDUNDANCY = 1.0  # a group asked for by name needs at least this much redundancy
+AUTO_GROUP_REDUNDANCY = 10.0  # with no groups named, groups below this are left at factor 1 (and reported)
 
 
 @dataclass
@@ -48,6 +49,8 @@ class VarianceComponents:
     redundancy: np.ndarray
     iterations: int
     converged: bool
+    skipped: dict = None  # groups not estimated for too little redundancy -> their redundancy
+    frozen_factors: dict = None  # of those, the factor they were left at (1 if never estimated)
 
     @property
     def std_errors(self) -> np.ndarray:
@@ -55,9 +58,16 @@ class VarianceComponents:
         return self.factors * np.sqrt(2.0 / self.redundancy)
 
     def as_dict(self) -> dict:
-        return {g: {"variance_factor": float(f), "sigma_factor": float(np.sqrt(f)), "std_error": float(e),
-                    "redundancy": float(r)}
-                for g, f, e, r in zip(self.groups, self.factors, self.std_errors, self.redundancy)}
+        """Per group: variance factor, sigma factor, standard error, redundancy (skipped: not estimated)."""
+        out = {g: {"variance_factor": float(f), "sigma_factor": float(np.sqrt(f)), "std_error": float(e),
+                   "redundancy": float(r), "estimated": True}
+               for g, f, e, r in zip(self.groups, self.factors, self.std_errors, self.redundancy)}
+        for g, r in (self.skipped or {}).items():
+            f = (self.frozen_factors or {}).get(g, 1.0)
+            out[g] = {"variance_factor": f, "sigma_factor": float(np.sqrt(f)), "std_error": None,
+                      "redundancy": float(r), "estimated": False}
+        out["_meta"] = {"iterations": self.iterations, "converged": self.converged}
+        return out
 
 
 def _group_statistics(problem, q, masks) -> tuple[float, float]:
@@ -95,13 +105,26 @@ def validate_groups(problem: Problem, groups) -> list:
 def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
              settings: AdjustmentSettings | None = None, progress=None,
              extra_factors=None) -> tuple[Solution, VarianceComponents]:
-    """Iterate variance factors from ``solution`` (its weights are the base, e.g. flagged blunders)."""
+    """Iterate variance factors from ``solution`` (its weights are the base, e.g. flagged blunders).
+
+    With no groups named, groups with less than ``AUTO_GROUP_REDUNDANCY``
+    are not estimated, and a group whose redundancy falls below it while
+    iterating keeps the factor it had (both reported as not estimated).
+    Named groups must keep at least ``MIN_GROUP_REDUNDANCY``.
+    """
     settings = settings or problem.block.settings.adjustment
     groups = validate_groups(problem, quality.vce_groups)
     base = solution.weights or ObservationWeights.ones(problem)
+    skipped = {}
+    if not quality.vce_groups:  # all groups: leave out those too weak to estimate
+        q = observation_quality(problem, solution)
+        reds = [_group_statistics(problem, q, group_masks(problem, g))[1] for g in groups]
+        skipped = {g: r for g, r in zip(groups, reds) if r < AUTO_GROUP_REDUNDANCY}
+        groups = [g for g in groups if g not in skipped]
     all_masks = [group_masks(problem, g) for g in groups]
     factors = np.ones(len(groups))
     red = np.zeros(len(groups))
+    frozen = np.zeros(len(groups), bool)
     converged = False
     it = 0
     for it in range(1, quality.vce_max_iterations + 1):
@@ -109,11 +132,13 @@ def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
         stats = [_group_statistics(problem, q, m) for m in all_masks]
         red = np.array([r for _, r in stats])
         low = np.nonzero(red < MIN_GROUP_REDUNDANCY)[0]
-        if low.size:
+        if quality.vce_groups and low.size:
             g = groups[low[0]]
             raise SettingsError(f"variance component of group {g!r} cannot be estimated: its redundancy is "
                                 f"{red[low[0]]:.3g} (needs at least {MIN_GROUP_REDUNDANCY:g})")
-        step = np.array([o / r for o, r in stats])
+        if not quality.vce_groups:  # a group whose weight grew until it lost its redundancy: keep its factor
+            frozen |= red < AUTO_GROUP_REDUNDANCY
+        step = np.where(frozen, 1.0, np.array([o / max(r, 1e-12) for o, r in stats]))
         factors = factors * step
         if progress is not None:
             progress(f"variance components, iteration {it}: " + ", ".join(f"{g} {np.sqrt(f):.3f}" for g, f in zip(groups, factors)))
@@ -122,4 +147,8 @@ def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
             break
         solution = solve(problem, settings, extra_factors, weights=_weights_with(base, all_masks, factors),
                          start=solution.state, check=False)
-    return solution, VarianceComponents(groups, factors, red, it, converged)
+    for g, r in zip(np.array(groups)[frozen], red[frozen]):
+        skipped[str(g)] = float(r)
+    keep = ~frozen
+    return solution, VarianceComponents(list(np.array(groups)[keep]), factors[keep], red[keep], it, converged, skipped,
+                                        {str(g): float(f) for g, f in zip(np.array(groups)[frozen], factors[frozen])})

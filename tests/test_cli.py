@@ -87,3 +87,34 @@ def test_demo_runs_and_refuses_to_overwrite(tmp_path, capsys):
     assert (out / "results" / "summary.json").is_file() and (out / "block" / "truth" / "points.csv").is_file()
     assert cli.main(["demo", str(out)]) == 2
     assert cli.main(["demo", str(out), "--force"]) == 0
+
+
+def _no_results(tmp_path):
+    return not any(p.name.startswith((".res", "res")) for p in tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--robust-threshold", "0"], "robust_threshold must be positive"),
+    (["--robust-threshold", "-2"], "robust_threshold must be positive"),
+    (["--vce-groups", "image:N,gnss"], "unknown observation group 'gnss'; valid: image:F"),
+    (["--alpha", "1.5"], "alpha must lie strictly between 0 and 1"),
+])
+def test_bad_quality_options_exit_2_and_write_nothing(block_dir, tmp_path, capsys, args, message):
+    assert cli.main(["adjust", str(block_dir), "-o", str(tmp_path / "res")] + args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert _no_results(tmp_path)
+
+
+def test_vce_of_a_group_without_redundancy_exits_2(block_dir, tmp_path, capsys):
+    import shutil
+
+    blk = tmp_path / "blk"
+    shutil.copytree(block_dir, blk)
+    lines = (blk / "control_points.csv").read_text().splitlines()
+    keep = [lines[0]] + [ln for ln in lines[1:] if ln.endswith(",check")] + [next(ln for ln in lines[1:] if ln.endswith(",full"))]
+    (blk / "control_points.csv").write_text("\n".join(keep) + "\n")
+    assert cli.main(["adjust", str(blk), "-o", str(tmp_path / "res"), "--vce-groups", "control"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "variance component of group 'control' cannot be estimated" in err[-1]
+    assert not (tmp_path / "res").exists()

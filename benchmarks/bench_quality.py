@@ -1,0 +1,77 @@
+"""Benchmark: the full quality run against the plain adjustment on the ``large`` preset.
+
+Full run: robust pass, data snooping, redundancy numbers and reliability for
+every observation, point and fix covariances, all result tables. Plain run:
+least squares and covariances only. Each run is a fresh process; the block
+has 2% image blunders and 2 control blunders.
+
+    python benchmarks/bench_quality.py [--runs 3]
+
+Target: full run at most 3 times the plain one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def child(block: str, out: str, mode: str) -> None:
+    import ads40tri
+
+    blk = ads40tri.read_block(block)
+    t0 = time.perf_counter()
+    quality = ads40tri.QualitySettings(blunder_detection=(mode == "full"))
+    res = ads40tri.adjust(blk, quality=quality)
+    if mode == "full":
+        res.observation_quality()
+    t1 = time.perf_counter()
+    res.write(out, orientation_step=100)
+    t2 = time.perf_counter()
+    print(json.dumps({"adjust_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0, "sigma0": res.sigma0,
+                      "flagged": int(res.summary()["blunders_flagged"]),
+                      "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.child:
+        child(*args.child)
+        return
+    import ads40tri
+
+    with tempfile.TemporaryDirectory() as tmp:
+        block = Path(tmp) / "large"
+        settings = ads40tri.preset("large", seed=1, image_blunder_fraction=0.02, control_blunders=2)
+        blk, _ = ads40tri.simulate_to_folder(block, settings)
+        print(f"large preset: {len(blk.observations)} image observations, {blk.n_points} points", flush=True)
+        times = {"plain": [], "full": []}
+        peaks = {"plain": [], "full": []}
+        for i in range(args.runs):
+            for mode in ("plain", "full"):
+                out = Path(tmp) / f"{mode}{i}"
+                proc = subprocess.run([sys.executable, __file__, "--child", str(block), str(out), mode],
+                                      check=True, capture_output=True, text=True)
+                r = json.loads(proc.stdout.strip().splitlines()[-1])
+                times[mode].append(r["total_s"])
+                peaks[mode].append(r["peak_rss_gib"])
+                print(f"run {i + 1} {mode:>5}: {r['total_s']:.1f} s (adjust {r['adjust_s']:.1f}, write {r['write_s']:.1f}), "
+                      f"sigma0 {r['sigma0']:.3f}, flagged {r['flagged']}, peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+        plain, full = statistics.median(times["plain"]), statistics.median(times["full"])
+        print(f"median of {args.runs}: plain {plain:.1f} s, full quality {full:.1f} s, ratio {full / plain:.2f} "
+              f"(target <= 3); peak memory plain {statistics.median(peaks['plain']):.2f} GiB, "
+              f"full {statistics.median(peaks['full']):.2f} GiB")
+
+
+if __name__ == "__main__":
+    main()
