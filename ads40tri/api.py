@@ -12,7 +12,7 @@ from pathlib import Path
 import gtsam
 
 from . import vce
-from .adjust import covariances, solve
+from .lm import covariances, solve
 from .blunders import detect_blunders
 from .block import Block
 from .blockio import BLOCK_FILE, read_block, write_block

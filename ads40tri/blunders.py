@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import stats
 
-from .adjust import Solution, solve
+from .lm import Solution, solve
 from .factors import evaluate
 from .problem import Problem
 from .quality import Quality, observation_quality

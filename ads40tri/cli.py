@@ -117,6 +117,11 @@ def _quality_options(args, quality: QualitySettings) -> QualitySettings:
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
+    if args.reliability_area:
+        try:
+            changes["reliability_area"] = tuple(float(v) for v in args.reliability_area.split(","))
+        except ValueError:
+            raise SettingsError(f"--reliability-area {args.reliability_area!r}: expected XMIN,YMIN,XMAX,YMAX in metres") from None
     if args.vce:
         changes["variance_components"] = True
     if args.vce_groups:
@@ -182,8 +187,12 @@ def _summary_text(s: dict) -> str:
     for key, unit in (("misalignment_deg", "deg"), ("lever_arm_m", "m")):
         c = s[key]
         if c["estimated"]:
-            vals = ", ".join(f"{v:.4f}±{e:.4f}" for v, e in zip(c["values"], c["sigmas"]))
+            vals = ", ".join(f"{v:.4f}" + ("" if e is None else f"±{e:.4f}") for v, e in zip(c["values"], c["sigmas"]))
             lines.append(f"{key.split('_')[0].replace('lever', 'lever arm')} ({unit}): {vals}")
+    if s.get("blunders_flagged"):
+        k = s["blunders_by_kind"]
+        lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "
+                     f"IMU {k['imu']}, control {k['control']}); see blunders.csv")
     if "results" in s:
         lines.append(f"results in {s['results']}")
     return "\n".join(lines)
@@ -259,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--robust-threshold", type=float, help="robust threshold in sigmas")
     a.add_argument("--alpha", type=float, help="size of the w-test (default 0.001)")
     a.add_argument("--power", type=float, help="power for the minimal detectable blunder (default 0.8)")
+    a.add_argument("--reliability-area", help="XMIN,YMIN,XMAX,YMAX: customized external reliability on the points inside")
     a.add_argument("--vce", action="store_true", help="estimate variance components of all groups")
     a.add_argument("--vce-groups", help="comma-separated groups, e.g. image:N,gps,imu,control")
     a.set_defaults(func=cmd_adjust)

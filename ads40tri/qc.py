@@ -8,10 +8,16 @@ Files written into a results folder (besides those of :mod:`ads40tri.results`):
   blunders; for a flagged row ``w`` is the prediction test and ``r`` empty);
 - ``control_residuals.csv``: ``point_id, kind, vx, vy, vz, w_x, w_y, w_z,
   flagged`` (``v = adjusted - given``, metres);
-- ``blunders.csv``: every flagged factor, worst first: ``kind, point_id,
-  strip, line, row, col, fix, time_s, w, size, unit, stage``; ``size`` is
+- ``blunders.csv``: every flagged factor, worst first: ``kind, index,
+  point_id, strip, line, row, col, fix, time_s, w, size, unit, stage``
+  (``index``: the factor's row in ``residuals.csv``, ``fix_residuals.csv``
+  or ``control_residuals.csv``, counted from 0); ``size`` is
   the estimated blunder (pixels for image observations, metres for GPS and
   control, degrees for IMU), ``stage`` robust | snooping | too few rays;
+- ``fix_residuals.csv``: per fix and sensor (``gps``, ``imu``): ``sensor,
+  strip, fix, time_s, vx, vy, vz, w_x, w_y, w_z, r_x, r_y, r_z, flagged``
+  (``v`` adjusted minus observed: metres for GPS, degrees for IMU about the
+  IMU axes);
 - ``precision.csv``: per point ``point_id, sx, sy, sz, a, b, theta_deg,
   a95, b95, sz95, e1, e2, e3`` (error ellipse semi-axes and direction
   counter-clockwise from x, 95% values, ellipsoid semi-axes), metres.
@@ -84,7 +90,7 @@ def blunder_table(results) -> dict:
     size = q.image.blunder_estimate * obs.sigma_px[:, None]
     stage = _stage_of(results, "image")
     for j in flagged:
-        rows.append(("image", block.point_ids[obs.point[j]], block.strip_names[obs.strip[j]],
+        rows.append(("image", int(j), block.point_ids[obs.point[j]], block.strip_names[obs.strip[j]],
                      block.camera.line_names[obs.line[j]], obs.row[j], obs.col[j], "", prob.obs_time_s[j],
                      float(np.nanmax(w[j])), float(np.hypot(*size[j])), "px", STAGES.get(int(stage[j]), "")))
     sto = block.settings.stochastic
@@ -94,7 +100,7 @@ def blunder_table(results) -> dict:
             continue
         st = _stage_of(results, kind)
         for k in np.nonzero(results.flagged(kind))[0]:
-            rows.append((kind, "", block.strip_names[prob.fix_strip[k]], "", NAN, NAN, int(prob.fix_local[k]),
+            rows.append((kind, int(k), "", block.strip_names[prob.fix_strip[k]], "", NAN, NAN, int(prob.fix_local[k]),
                          prob.fix_time_s[k], float(np.nanmax(np.abs(rq.standardised[k]))),
                          float(np.linalg.norm(rq.blunder_estimate[k] * sig)), unit, STAGES.get(int(st[k]), "")))
     if q.control is not None:
@@ -102,12 +108,35 @@ def blunder_table(results) -> dict:
         st = _stage_of(results, "control")
         for j in np.nonzero(results.flagged("control"))[0]:
             est = np.where(ctrl.mask()[j], q.control.blunder_estimate[j] * ctrl.sigma_m[j], 0.0)
-            rows.append(("control", block.point_ids[ctrl.point[j]], "", "", NAN, NAN, "", NAN,
+            rows.append(("control", int(j), block.point_ids[ctrl.point[j]], "", "", NAN, NAN, "", NAN,
                          float(np.nanmax(np.abs(q.control.standardised[j]))), float(np.linalg.norm(np.nan_to_num(est))),
                          "m", STAGES.get(int(st[j]), "")))
-    rows.sort(key=lambda r: -r[8] if np.isfinite(r[8]) else 0.0)
-    names = ("kind", "point_id", "strip", "line", "row", "col", "fix", "time_s", "w", "size", "unit", "stage")
+    rows.sort(key=lambda r: -r[9] if np.isfinite(r[9]) else 0.0)
+    names = ("kind", "index", "point_id", "strip", "line", "row", "col", "fix", "time_s", "w", "size", "unit", "stage")
     return {n: np.array([r[i] for r in rows], dtype=object) for i, n in enumerate(names)}
+
+
+def fix_table(results) -> dict:
+    """Columns of ``fix_residuals.csv`` (GPS rows, then IMU rows)."""
+    prob = results.problem
+    q = results.observation_quality()
+    sto = prob.block.settings.stochastic
+    parts = []
+    for kind, sigma in (("gps", np.asarray(sto.gps_sigma_m)), ("imu", np.asarray(sto.imu_sigma_deg))):
+        rq = getattr(q, kind)
+        if rq is None:
+            continue
+        v = rq.residual * sigma
+        parts.append({"sensor": np.full(prob.n_fixes, kind, dtype=object),
+                      "strip": np.array(prob.block.strip_names, dtype=object)[prob.fix_strip],
+                      "fix": prob.fix_local, "time_s": prob.fix_time_s,
+                      **{f"v{a}": v[:, i] for i, a in enumerate("xyz")},
+                      **{f"w_{a}": rq.standardised[:, i] for i, a in enumerate("xyz")},
+                      **{f"r_{a}": rq.redundancy[:, i] for i, a in enumerate("xyz")},
+                      "flagged": np.where(results.flagged(kind), "true", "false")})
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def precision_table(results) -> dict:
@@ -189,6 +218,12 @@ def quality_summary(results) -> dict:
                           "delta0": _delta0(results), "groups": _group_reliability(results),
                           "strips": _strip_reliability(results)}
     out["total_redundancy_numbers"] = results.observation_quality().total_redundancy()
+    if qs is not None and any(qs.reliability_area):
+        chosen = results.points_in_area(qs.reliability_area)
+        entry = {"area": list(qs.reliability_area), "points": int(chosen.size)}
+        if chosen.size:
+            entry["strips"] = results.customized_reliability(chosen).summary(results.problem)
+        out["reliability"]["customized"] = entry
     if results.covariances is not None:
         cov, names = results.covariances.calibration()
         if names:
@@ -218,11 +253,16 @@ def write_quality_tables(results, folder: Path) -> None:
     if len(results.problem.block.control):
         write_table(folder / "control_residuals.csv", control_table(results),
                     {"vx": f4, "vy": f4, "vz": f4, "w_x": "%.3f", "w_y": "%.3f", "w_z": "%.3f"})
+    fixes = fix_table(results)
+    if fixes:
+        write_table(folder / "fix_residuals.csv", fixes,
+                    {"time_s": "%.6f", **{f"v{a}": "%.6f" for a in "xyz"}, **{f"w_{a}": "%.3f" for a in "xyz"},
+                     **{f"r_{a}": "%.4f" for a in "xyz"}})
     bl = blunder_table(results)
     write_table(folder / "blunders.csv", bl, {"row": f4, "col": f4, "time_s": "%.6f", "w": "%.3f", "size": f4})
     write_table(folder / "precision.csv", precision_table(results), {k: "%.6f" for k in
                 ("sx", "sy", "sz", "a", "b", "a95", "b95", "sz95", "e1", "e2", "e3")} | {"theta_deg": "%.3f"})
 
 
-__all__ = ["image_table", "control_table", "blunder_table", "precision_table", "quality_summary",
+__all__ = ["image_table", "control_table", "blunder_table", "fix_table", "precision_table", "quality_summary",
            "write_quality_tables"]

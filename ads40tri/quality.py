@@ -187,3 +187,92 @@ def observation_quality(problem, solution) -> Quality:
 
 
 __all__ = ["Quality", "RowQuality", "observation_quality", "noncentrality", "CHUNK_POINTS"]
+
+
+@dataclass
+class CustomReliability:
+    """Effect of an undetected MDB of every image row on a chosen set of points.
+
+    ``shift_m`` (N, 2): the largest shift (metres) of any chosen point's
+    coordinates caused by an MDB in the row's x or y coordinate; ``point``
+    (N, 2): which chosen point (index into the block's points); ``shift_sigma``
+    (N, 2): the same shift in units of that point's own sigma (the norm of
+    the shift in the metric of the point's 3x3 covariance, unscaled).
+    """
+
+    points: np.ndarray
+    shift_m: np.ndarray
+    point: np.ndarray
+    shift_sigma: np.ndarray
+
+    def summary(self, problem) -> dict:
+        """Median and maximum per strip."""
+        obs = problem.block.observations
+        out = {}
+        for i, name in enumerate(problem.block.strip_names):
+            v = self.shift_m[obs.strip == i].ravel()
+            v = v[np.isfinite(v)]
+            out[name] = {"max_shift_m": float(v.max()) if v.size else None,
+                         "median_shift_m": float(np.median(v)) if v.size else None}
+        return out
+
+
+def customized_external_reliability(problem, solution, points, quality: Quality | None = None,
+                                    alpha: float = 0.001, power: float = 0.8) -> CustomReliability:
+    """External reliability of every image observation on a user-given set of points.
+
+    ``Delta x = s^2 Q a^T nabla`` with ``nabla`` the observation's MDB; only
+    the rows of ``Q`` of the chosen points are formed
+    (``Q_{S,p_i} = delta + W_S S^-1 W_i^T``, ``Q_{S,f} = -W_S S^-1``).
+
+    Parameters
+    ----------
+    points : array of int
+        Indices of the chosen points (e.g. the ground points of the mapping area).
+    """
+    q = quality or observation_quality(problem, solution)
+    system = q.system
+    pts = np.unique(np.asarray(points, dtype=np.int64))
+    if pts.size == 0:
+        raise SettingsError("customized external reliability needs at least one point")
+    if pts.min() < 0 or pts.max() >= problem.block.n_points:
+        raise SettingsError(f"point indices must lie in 0 .. {problem.block.n_points - 1}")
+    rows = (3 * pts[:, None] + np.arange(3)).ravel()
+    w_s = system.w[rows].toarray()  # (3s, F)
+    ws_sinv = w_s @ system.s_inv
+    q_sf = -ws_sinv  # (3s, F)
+    q_sp = (system.w @ ws_sinv.T).T  # (3s, 3P): W_S S^-1 W^T
+    own = np.zeros((rows.size, 3 * problem.block.n_points))
+    for a, i in enumerate(pts):
+        own[3 * a : 3 * a + 3, 3 * i : 3 * i + 3] = system.hpp_inv[i]
+    q_sp = q_sp + own
+    lin = evaluate(problem, solution.state, True)
+    obs = problem.block.observations
+    cols_p = 3 * obs.point[:, None] + np.arange(3)  # (N, 3)
+    cols_f = 6 * problem.obs_k[:, None] + np.arange(12)  # (N, 12)
+    a_f = np.concatenate([lin.image_jk, lin.image_jk1], axis=2)  # (N, 2, 12)
+    s2 = q.image.weight**2
+    mdb = q.image.mdb(noncentrality(alpha, power))  # sigmas; whitened blunder = s * mdb
+    n = len(obs)
+    shift = np.full((n, 2), np.nan)
+    which = np.zeros((n, 2), np.int64)
+    in_sigma = np.full((n, 2), np.nan)
+    q_pts = system.point_covariances()[pts]
+    q_pts_inv = np.linalg.inv(q_pts)
+    factor = s2[:, None] * mdb  # Delta x = s^2 * MDB * Q a^T (NaN where the row is excluded)
+    for start in range(0, n, 5000):
+        sel = slice(start, min(n, start + 5000))
+        # Q_{S,.} a^T per row and coordinate: (3s, n, 2)
+        eff = np.einsum("snc,nrc->snr", q_sp[:, cols_p[sel]], lin.image_jp[sel])
+        eff += np.einsum("snc,nrc->snr", q_sf[:, cols_f[sel]], a_f[sel])
+        eff = (eff * factor[sel][None]).reshape(pts.size, 3, -1, 2)
+        norm = np.linalg.norm(eff, axis=1)  # (s, n, 2)
+        best = np.argmax(np.nan_to_num(norm, nan=-1.0), axis=0)  # (n, 2)
+        shift[sel] = np.take_along_axis(norm, best[None], axis=0)[0]
+        which[sel] = pts[best]
+        e_best = np.take_along_axis(eff, best[None, None], axis=0)[0]  # (3, n, 2)
+        in_sigma[sel] = np.sqrt(np.einsum("inr,nrij,jnr->nr", e_best, q_pts_inv[best], e_best))
+    inactive = ~q.image.active
+    shift[inactive] = np.nan
+    in_sigma[inactive] = np.nan
+    return CustomReliability(pts, shift, which, in_sigma)

@@ -5,7 +5,8 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
 
 - ``summary.json``: sigma0, convergence, counts, calibration with sigmas,
   check points, GSD, fix spacing, design analysis;
-- ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, kind``;
+- ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, n_active_rays, kind`` (``n_active_rays``
+  leaves out flagged rays);
 - ``fixes.csv``: ``strip, index, time_s, x, y, z, omega_deg, phi_deg,
   kappa_deg, sx, sy, sz`` (world-frame position sigmas, metres) and
   ``s_rx_deg, s_ry_deg, s_rz_deg`` (attitude sigmas about the sensor axes);
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .adjust import Covariances, Solution
+from .lm import Covariances, Solution
 from .errors import ResultsExistError
 from .factors import evaluate
 from .orientation import line_poses
@@ -115,12 +116,12 @@ class Results:
         cov = self.covariances
         sw = prob.switches
 
-        def calib(values, cov_mat, unit_scale):
+        def calib(values, cov_mat, unit_scale, estimated):
             sig = np.sqrt(np.diag(cov_mat)) * unit_scale if cov_mat is not None else [None] * 3
             return {"values": [float(v) for v in values], "sigmas": [None if s is None else float(s) for s in sig],
-                    "estimated": cov_mat is not None}
+                    "estimated": bool(estimated)}
 
-        res = self.image_residuals_px()
+        res = self.image_residuals_px()[~self.flagged("image")]
         return {
             "sigma0": sol.sigma0,
             "converged": sol.converged,
@@ -135,11 +136,13 @@ class Results:
             "fix_interval_s": {n: float(np.mean(np.diff(prob.fix_time_s[prob.fix_strip == i])))
                                for i, n in enumerate(prob.block.strip_names)},
             "gsd_m": gsd,
-            "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))],
+            "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))] if res.size else [None, None],
             "misalignment_deg": calib(
-                matrix_to_opk(sol.state.sensor_R_imu), cov.misalignment if cov is not None else None, np.degrees(1.0)
+                matrix_to_opk(sol.state.sensor_R_imu), cov.misalignment if cov is not None else None, np.degrees(1.0),
+                sw.use_imu and sw.estimate_misalignment,
             ),
-            "lever_arm_m": calib(sol.state.lever_arm_m, cov.lever_arm if cov is not None else None, 1.0),
+            "lever_arm_m": calib(sol.state.lever_arm_m, cov.lever_arm if cov is not None else None, 1.0,
+                                 sw.use_gps and sw.estimate_lever_arm),
             "check_points": {
                 "count": int(err.shape[0]),
                 "rmse_m": [None if not np.isfinite(v) else float(v) for v in rmse],
@@ -170,6 +173,24 @@ class Results:
         st, prob = self.solution.state, self.problem
         return fix_corrections(st.world_R_fix, st.fix_centre_m, prob.fix_ref_R, prob.fix_ref_centre)
 
+    def customized_reliability(self, points):
+        """Effect of every image row's MDB on the chosen points (:func:`ads40tri.quality.customized_external_reliability`)."""
+        from .quality import customized_external_reliability
+
+        qs = self.quality_settings
+        kw = {} if qs is None else {"alpha": qs.alpha, "power": qs.power}
+        return customized_external_reliability(self.problem, self.solution, points, self.observation_quality(), **kw)
+
+    def points_in_area(self, area) -> np.ndarray:
+        """Indices of the points whose adjusted x, y lie in ``(xmin, ymin, xmax, ymax)``, metres."""
+        p = self.solution.state.points_m
+        return np.nonzero((p[:, 0] >= area[0]) & (p[:, 0] <= area[2]) & (p[:, 1] >= area[1]) & (p[:, 1] <= area[3]))[0]
+
+    def active_rays(self) -> np.ndarray:
+        """Number of image observations of each point that were not flagged."""
+        obs = self.problem.block.observations
+        return np.bincount(obs.point[~self.flagged("image")], minlength=self.problem.block.n_points)
+
     def point_sigmas(self) -> np.ndarray:
         """Standard deviations (P, 3) of the points, metres (NaN without covariances)."""
         if self.covariances is None:
@@ -193,6 +214,7 @@ class Results:
         write_table(folder / "points.csv",
                     {"point_id": block.point_ids, "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2],
                      "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "n_rays": block.rays_per_point(),
+                     "n_active_rays": self.active_rays(),
                      "kind": self.point_kinds()},
                     {"x": "%.4f", "y": "%.4f", "z": "%.4f", "sx": f6, "sy": f6, "sz": f6})
         self._write_fixes(folder)

@@ -133,6 +133,7 @@ class QualitySettings:
     vce_groups: tuple = ()  # groups to estimate (e.g. "image:N", "gps"); empty: all groups
     vce_max_iterations: int = 12  # variance component iterations at most
     vce_tolerance: float = 0.005  # stop when every factor changes by less than this fraction
+    reliability_area: tuple = (0.0, 0.0, 0.0, 0.0)  # xmin, ymin, xmax, ymax (world, m): customized external reliability of the points inside; all 0: none
 
     def __post_init__(self):
         if self.robust_loss not in ROBUST_CHOICES:
@@ -146,6 +147,10 @@ class QualitySettings:
                 raise SettingsError(f"{name} must lie strictly between 0 and 1, got {value!r}")
         if isinstance(self.vce_groups, list):
             object.__setattr__(self, "vce_groups", tuple(self.vce_groups))
+        area = tuple(float(v) for v in self.reliability_area)
+        if len(area) != 4 or (any(area) and not (area[0] < area[2] and area[1] < area[3])):
+            raise SettingsError(f"reliability_area must be xmin, ymin, xmax, ymax with min < max, got {list(area)}")
+        object.__setattr__(self, "reliability_area", area)
 
 
 @dataclass(frozen=True)

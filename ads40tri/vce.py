@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .adjust import Solution, solve
+from .lm import Solution, solve
 from .errors import SettingsError
 from .problem import Problem
 from .quality import observation_quality

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import stats
 
 import ads40tri
-from ads40tri.adjust import covariances, solve
+from ads40tri.lm import covariances, solve
 from ads40tri.problem import build_problem
 
 

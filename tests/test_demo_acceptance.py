@@ -46,7 +46,7 @@ def test_results_folder_round_trip(demo, tmp_path):
     block, truth, res = demo
     out = res.write(tmp_path / "results", orientation_step=50)
     names = {p.name for p in out.iterdir()}
-    assert names == {"summary.json", "points.csv", "fixes.csv", "residuals.csv", "control_residuals.csv",
+    assert names == {"summary.json", "points.csv", "fixes.csv", "residuals.csv", "control_residuals.csv", "fix_residuals.csv",
                      "blunders.csv", "precision.csv", "orientation_S1.csv", "orientation_S2.csv", "orientation_S3.csv"}
     lines = (out / "residuals.csv").read_text().splitlines()
     assert len(lines) == len(block.observations) + 1

@@ -7,7 +7,7 @@ import pytest
 
 import ads40tri
 from ads40tri import keys
-from ads40tri.adjust import solve
+from ads40tri.lm import solve
 from ads40tri.factors import evaluate
 from ads40tri.graph import build_graph, state_to_values, values_to_state
 from ads40tri.linear import Layout, gaussian_graph, ordering

@@ -12,7 +12,7 @@ import pytest
 from scipy import stats
 
 import ads40tri
-from ads40tri.adjust import covariances, solve
+from ads40tri.lm import covariances, solve
 from ads40tri.blunders import critical_value, detect_blunders
 from ads40tri.precision import ellipses
 from ads40tri.problem import build_problem
@@ -189,3 +189,31 @@ def test_error_ellipses_cover_95_percent_of_check_points():
         total += idx.size
     frac = inside / total
     assert 0.90 <= frac <= 0.99, frac
+
+
+def test_customized_external_reliability_matches_a_dense_computation():
+    from ads40tri.quality import customized_external_reliability
+    from ads40tri.factors import evaluate
+    from ads40tri.linear import Layout, sparse_jacobian
+
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=5, ideal=True, strip_length_m=1500.0, tie_across=4))
+    problem = build_problem(block)
+    weights = ads40tri.ObservationWeights.ones(problem).without(image=np.arange(len(block.observations)) == 7)
+    sol = solve(problem, weights=weights)
+    chosen = np.array([3, 10, 11, 20])
+    rel = customized_external_reliability(problem, sol, chosen)
+    layout = Layout.of(problem)
+    jac_w, _ = sparse_jacobian(problem, evaluate(problem, sol.state, True, sol.weights), layout)
+    q_dense = np.linalg.inv((jac_w.T @ jac_w).toarray())
+    jac, _ = sparse_jacobian(problem, evaluate(problem, sol.state, True), layout)
+    qual = observation_quality(problem, sol)
+    mdb = qual.image.mdb(noncentrality(0.001, 0.8))
+    s = sol.weights.image
+    cols = (3 * chosen[:, None] + np.arange(3)).ravel()
+    for j in (0, 5, 50, 120):
+        for c in range(2):
+            dx = q_dense @ jac[2 * j + c].toarray().ravel() * s[j] ** 2 * mdb[j, c]
+            per_point = np.linalg.norm(dx[cols].reshape(-1, 3), axis=1)
+            assert rel.shift_m[j, c] == pytest.approx(per_point.max(), rel=1e-6)
+            assert rel.point[j, c] == chosen[np.argmax(per_point)]
+    assert np.all(np.isnan(rel.shift_m[7]))

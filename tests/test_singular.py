@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ads40tri
-from ads40tri.adjust import solve
+from ads40tri.lm import solve
 from ads40tri.problem import build_problem
 
 # a calm flight, so that plain interpolation between fixes (no GPS/IMU) fits the motion

@@ -11,7 +11,7 @@ import pytest
 from scipy import stats
 
 import ads40tri
-from ads40tri.adjust import covariances, solve
+from ads40tri.lm import covariances, solve
 from ads40tri.problem import build_problem
 
 N_SEEDS = 20

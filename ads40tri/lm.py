@@ -1,4 +1,4 @@
-"""Levenberg-Marquardt over the batch-linearized model, and covariances.
+"""Levenberg-Marquardt over the batch-linearized model, and covariances (module ``lm``).
 
 The loop is our own (GTSAM's optimizers would call back into Python for
 every factor and copy all values each time): each iteration linearizes the
