@@ -189,6 +189,13 @@ def _summary_text(s: dict) -> str:
         if c["estimated"]:
             vals = ", ".join(f"{v:.4f}" + ("" if e is None else f"±{e:.4f}") for v, e in zip(c["values"], c["sigmas"]))
             lines.append(f"{key.split('_')[0].replace('lever', 'lever arm')} ({unit}): {vals}")
+    for w in s.get("calibration_correlations", {}).get("warnings", []):
+        lines.append(f"warning: {w['a']} and {w['b']} correlate with rho = {w['rho']:+.3f} (weakly determined)")
+    vc = s.get("variance_components")
+    if vc:
+        parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
+                 for g, v in vc.items() if g != "_meta"]
+        lines.append("variance components (sigma factors): " + ", ".join(parts))
     if s.get("blunders_flagged"):
         k = s["blunders_by_kind"]
         lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "

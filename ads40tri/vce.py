@@ -20,7 +20,7 @@ from .errors import SettingsError
 from .problem import Problem
 from .quality import observation_quality
 from .settings import AdjustmentSettings, QualitySettings
-from .weights import ObservationWeights, group_masks, group_names
+from .weights import ObservationWeights, check_disjoint, group_masks, group_names
 
 MIN_GROUP_REDUNDANCY = 1.0  # a group asked for by name needs at least this much redundancy
 AUTO_GROUP_REDUNDANCY = 10.0  # with no groups named, groups below this are left at factor 1 (and reported)
@@ -97,8 +97,7 @@ def _weights_with(base: ObservationWeights, all_masks: list, factors: np.ndarray
 def validate_groups(problem: Problem, groups) -> list:
     """The groups to estimate (all if empty); unknown names raise :class:`SettingsError`."""
     names = list(groups) if groups else group_names(problem)
-    for g in names:
-        group_masks(problem, g)  # raises for unknown names with the valid ones
+    check_disjoint(problem, names)  # also raises for unknown names, listing the valid ones
     return names
 
 

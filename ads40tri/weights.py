@@ -66,17 +66,46 @@ def group_names(problem) -> list[str]:
 
 
 def group_masks(problem, name: str) -> dict:
-    """Boolean masks per factor kind of the observations in group ``name``."""
-    valid = group_names(problem)
-    if name not in valid:
-        raise SettingsError(f"unknown observation group {name!r}; valid: {', '.join(valid)}")
-    masks = {"image": np.zeros(len(problem.block.observations), bool), "gps": np.zeros(problem.n_fixes, bool),
-             "imu": np.zeros(problem.n_fixes, bool), "control": np.zeros(len(problem.block.control), bool)}
-    if name.startswith("image:"):
-        line = problem.block.camera.line_names.index(name.split(":", 1)[1])
-        masks["image"] = problem.block.observations.line == line
-    elif name == "control":
-        masks["control"] = problem.block.control.kind != "check"
+    """Boolean masks per factor kind of the observations in group ``name``.
+
+    Names: ``image``, ``image:<line>``, ``image@<strip>``,
+    ``image:<line>@<strip>``, ``gps``, ``gps@<strip>``, ``imu``,
+    ``imu@<strip>`` and ``control`` (the default groups are those of
+    :func:`group_names`; the others let a user define groups per strip).
+    """
+    block = problem.block
+    base, _, strip = name.partition("@")
+    kind, _, line = base.partition(":")
+    valid = ", ".join(group_names(problem)) + " (and kind@strip, image:line@strip)"
+    sw = problem.switches
+    known = {"image": True, "gps": sw.use_gps, "imu": sw.use_imu,
+             "control": bool(np.any(block.control.kind != "check"))}
+    if not known.get(kind) or (line and kind != "image") or (line and line not in block.camera.line_names) \
+            or (strip and (strip not in block.strip_names or kind == "control")):
+        raise SettingsError(f"unknown observation group {name!r}; valid: {valid}")
+    masks = {"image": np.zeros(len(block.observations), bool), "gps": np.zeros(problem.n_fixes, bool),
+             "imu": np.zeros(problem.n_fixes, bool), "control": np.zeros(len(block.control), bool)}
+    if kind == "image":
+        sel = np.ones(len(block.observations), bool)
+        if line:
+            sel &= block.observations.line == block.camera.line_names.index(line)
+        if strip:
+            sel &= block.observations.strip == block.strip_names.index(strip)
+        masks["image"] = sel
+    elif kind == "control":
+        masks["control"] = block.control.kind != "check"
     else:
-        masks[name] = np.ones(problem.n_fixes, bool)
+        masks[kind] = problem.fix_strip == block.strip_names.index(strip) if strip else np.ones(problem.n_fixes, bool)
     return masks
+
+
+def check_disjoint(problem, names) -> None:
+    """Raise :class:`SettingsError` if two groups share an observation."""
+    seen = {}
+    for name in names:
+        for kind, mask in group_masks(problem, name).items():
+            prev = seen.get(kind)
+            if prev is not None and np.any(prev[0] & mask):
+                raise SettingsError(f"observation groups {prev[1]!r} and {name!r} overlap; each observation "
+                                    "may belong to one group only")
+            seen[kind] = (mask if prev is None else prev[0] | mask, name if prev is None else prev[1])

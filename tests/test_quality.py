@@ -217,3 +217,15 @@ def test_customized_external_reliability_matches_a_dense_computation():
             assert rel.shift_m[j, c] == pytest.approx(per_point.max(), rel=1e-6)
             assert rel.point[j, c] == chosen[np.argmax(per_point)]
     assert np.all(np.isnan(rel.shift_m[7]))
+
+
+def test_user_defined_groups_per_strip(small_solution):
+    problem, sol = small_solution
+    qs = QualitySettings(variance_components=True, vce_groups=("image@S1", "image@S2", "gps", "imu"))
+    _, comp = vce.estimate(problem, sol, qs)
+    assert comp.groups == ["image@S1", "image@S2", "gps", "imu"]
+    assert np.all(np.abs(comp.factors[:2] - 1.0) < 4 * np.sqrt(2.0 / comp.redundancy[:2]))
+    with pytest.raises(ads40tri.SettingsError, match="overlap"):
+        vce.estimate(problem, sol, QualitySettings(variance_components=True, vce_groups=("image", "image:N")))
+    with pytest.raises(ads40tri.SettingsError, match="unknown observation group 'image:N@S7'"):
+        vce.estimate(problem, sol, QualitySettings(variance_components=True, vce_groups=("image:N@S7",)))
