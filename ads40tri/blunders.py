@@ -6,9 +6,9 @@
 2. Data snooping on the least-squares solution: standardised residuals
    ``w = v / sqrt(r)`` (see :mod:`ads40tri.quality`) beyond the critical
    value of the two-sided test of size ``alpha`` are excluded, in rounds:
-   per round the worst image observation of each point, the worst GPS and
-   IMU fix of each strip and the worst control point, so that one blunder
-   does not drag its neighbours out with it.
+   largest |w| first, at most one factor per point and one GPS/IMU factor
+   per fix in a round, so that one blunder does not drag the other rays of
+   its point out with it.
 3. A final least-squares adjustment without the flagged observations.
 
 A point left with fewer than two rays loses them all (it cannot be

@@ -2,11 +2,14 @@
 
 The loop is our own (GTSAM's optimizers would call back into Python for
 every factor and copy all values each time): each iteration linearizes the
-whole model in one vectorised pass (:mod:`ads40tri.linear`), adds Marquardt
-damping factors and solves with GTSAM's multifrontal Cholesky in a
-points-first ordering. Factors that a user adds are linearized by GTSAM and
-solved together with the model. Covariances come from ``gtsam.Marginals``
-on the undamped linear system at the solution.
+whole model in one vectorised pass (:mod:`ads40tri.factors`) and solves the
+Marquardt-damped normal equations, by default by the points' Schur
+complement in numpy (``schur`` engine: 3x3 point blocks eliminated, the
+reduced system over fixes and calibration by Cholesky); with factors a user
+added, the model becomes ``gtsam.JacobianFactor``s, the user's factors are
+linearized by GTSAM, and GTSAM's multifrontal Cholesky solves both in a
+points-first ordering (``gtsam`` engine). Covariances come from the same
+Schur complement, or from ``gtsam.Marginals`` with added factors.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Files written into a results folder (besides those of :mod:`ads40tri.results`):
 - ``residuals.csv``: one row per image observation: ``point_id, strip,
   line, row, col, vx_px, vy_px, w_x, w_y, r_x, r_y, mdb_x_px, mdb_y_px,
   flagged`` (standardised residuals, redundancy numbers, minimal detectable
-  blunders; for a flagged row ``w`` is the prediction test and ``r`` empty);
+  blunders; for a flagged row ``w`` is the prediction test and ``r``, ``mdb`` nan);
 - ``control_residuals.csv``: ``point_id, kind, vx, vy, vz, w_x, w_y, w_z,
   flagged`` (``v = adjusted - given``, metres);
 - ``blunders.csv``: every flagged factor, worst first: ``kind, index,
@@ -94,13 +94,15 @@ def blunder_table(results) -> dict:
                      block.camera.line_names[obs.line[j]], obs.row[j], obs.col[j], "", prob.obs_time_s[j],
                      float(np.nanmax(w[j])), float(np.hypot(*size[j])), "px", STAGES.get(int(stage[j]), "")))
     sto = block.settings.stochastic
+    offset = 0  # rows of fix_residuals.csv: GPS first, then IMU
     for kind, unit, sig in (("gps", "m", np.asarray(sto.gps_sigma_m)), ("imu", "deg", np.asarray(sto.imu_sigma_deg))):
         rq = getattr(q, kind)
         if rq is None:
             continue
+        base, offset = offset, offset + prob.n_fixes
         st = _stage_of(results, kind)
         for k in np.nonzero(results.flagged(kind))[0]:
-            rows.append((kind, int(k), "", block.strip_names[prob.fix_strip[k]], "", NAN, NAN, int(prob.fix_local[k]),
+            rows.append((kind, base + int(k), "", block.strip_names[prob.fix_strip[k]], "", NAN, NAN, int(prob.fix_local[k]),
                          prob.fix_time_s[k], float(np.nanmax(np.abs(rq.standardised[k]))),
                          float(np.linalg.norm(rq.blunder_estimate[k] * sig)), unit, STAGES.get(int(st[k]), "")))
     if q.control is not None:
@@ -194,7 +196,8 @@ def _strip_reliability(results) -> dict:
     obs = prob.block.observations
     d0 = _delta0(results)
     mdb = q.image.mdb(d0) * obs.sigma_px[:, None]
-    shift = np.linalg.norm(q.image.point_shift_per_sigma, axis=2) * q.image.mdb(d0)  # metres per MDB
+    # shift of the own point by an undetected MDB: s^2 * MDB * |Q_p,local a^T| (metres)
+    shift = np.linalg.norm(q.image.point_shift_per_sigma, axis=2) * q.image.mdb(d0) * (q.image.weight**2)[:, None]
     out = {}
     for i, name in enumerate(prob.block.strip_names):
         sel = (obs.strip == i) & q.image.active

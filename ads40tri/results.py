@@ -4,7 +4,8 @@ Files of a results folder (coordinates in the block's local Cartesian frame,
 angles in degrees, omega-phi-kappa of ``world_R_sensor``):
 
 - ``summary.json``: sigma0, convergence, counts, calibration with sigmas,
-  check points, GSD, fix spacing, design analysis;
+  check points, GSD, fix spacing, quality (blunders, reliability,
+  variance components, precision, calibration correlations);
 - ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, n_active_rays, kind`` (``n_active_rays``
   leaves out flagged rays);
 - ``fixes.csv``: ``strip, index, time_s, x, y, z, omega_deg, phi_deg,

@@ -140,6 +140,11 @@ class QualitySettings:
             raise SettingsError(f"robust_loss {self.robust_loss!r} is unknown; valid: {', '.join(ROBUST_CHOICES)}")
         if self.robust_threshold is not None:
             _positive("robust_threshold", self.robust_threshold)
+        for name in ("max_snooping_rounds", "robust_max_iterations", "vce_max_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise SettingsError(f"{name} must be a non-negative whole number, got {value!r}")
+        _positive("vce_tolerance", self.vce_tolerance)
         _positive("prefilter_sigma", self.prefilter_sigma)
         for name in ("alpha", "power"):
             value = getattr(self, name)

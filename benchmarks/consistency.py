@@ -1,8 +1,8 @@
 """Consistency of the reported precision with the true errors, over many seeds.
 
 For each seed of the ``small`` preset: adjust, take the check points' errors
-against truth and their joint covariance (unscaled, from the a priori
-stochastic model), and accumulate ``e^T Sigma^-1 e``. Prints the sum with
+against truth and their joint covariance (once unscaled, from the a priori
+stochastic model, once scaled by sigma0^2), and accumulate ``e^T Sigma^-1 e``. Prints the sum with
 its two-sided 95% chi-square band, the mean of (error / sigma)^2 per
 coordinate and sigma0, for ``--ideal`` blocks and for realistic ones.
 
