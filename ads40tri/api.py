@@ -15,20 +15,22 @@ from . import vce
 from .lm import covariances, solve
 from .blunders import detect_blunders
 from .block import Block
-from .blockio import BLOCK_FILE, read_block, write_block
-from .errors import InputError
+from .blockio import read_block, write_block
+from .errors import InputError, SettingsError
 from .graph import build_graph, state_to_values
 from .problem import Problem, build_problem
 from .results import Results, atomic_folder
 from .settings import AdjustmentSettings, ModelSwitches, QualitySettings
 from .simulate import SimulationSettings, Truth, simulate
 from .truthio import write_truth
+
+SIMULATED_MARKER = "truth/calibration.json"  # --force replaces only simulated blocks (they have a truth)
 from .weights import ObservationWeights
 
 
 def simulate_to_folder(out, settings: SimulationSettings, force: bool = False) -> tuple[Block, Truth]:
     """Simulate a block and write it (with ``truth/``) to ``out``, all or nothing."""
-    with atomic_folder(out, force, BLOCK_FILE) as tmp:
+    with atomic_folder(out, force, SIMULATED_MARKER) as tmp:
         block, truth = simulate(settings)
         write_block(block, tmp)
         write_truth(block, truth, tmp / "truth")
@@ -105,6 +107,14 @@ def adjust(
     problem = block if isinstance(block, Problem) else prepare(block)
     settings = settings or problem.block.settings.adjustment
     quality = quality or problem.block.settings.quality
+    has_extra = extra_factors is not None and extra_factors.size() > 0
+    if has_extra and quality.variance_components:
+        raise SettingsError("variance components do not include added factors; adjust without them or "
+                            "without variance components")
+    if has_extra and quality.blunder_detection and weights is None:
+        if stage is not None:
+            stage("blunder detection is off: its tests would not include the added factors")
+        quality = replace(quality, blunder_detection=False)
     run = components = None
     if quality.blunder_detection and weights is None:
         solution, run = detect_blunders(problem, quality, settings, stage, extra_factors)

@@ -10,6 +10,7 @@ checked in ``block.json``.
 from __future__ import annotations
 
 import json
+import re
 import math
 from dataclasses import MISSING, asdict, fields
 from pathlib import Path
@@ -25,6 +26,7 @@ from .settings import (AdjustmentSettings, QualitySettings, BlockSettings, FixSp
 from .tables import read_header, read_table, read_text, write_table
 from .trajectory import Trajectory
 
+SAFE_NAME = re.compile(r"[A-Za-z0-9_.-]+")  # strip names become parts of file names
 FORMAT_VERSION = 1
 BLOCK_FILE = "block.json"
 IMAGE_POINTS = "image_points.csv"
@@ -173,6 +175,9 @@ def _strips(data: dict, folder: Path, path: Path) -> tuple:
     for i, st in enumerate(_get(data, "strips", "block", path, list)):
         where = f"strips[{i}]"
         name = _get(st, "name", where, path, str)
+        if not SAFE_NAME.fullmatch(name):
+            raise InputError(f"{where}.name {name!r}: a strip name names files too; use letters, digits, "
+                             "'_', '-' and '.'", path)
         period = _get(st, "line_period_s", where, path, float)
         n_rows = _get(st, "n_rows", where, path, int)
         if period <= 0 or n_rows < 1:

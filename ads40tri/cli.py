@@ -22,7 +22,7 @@ from .simulate import PRESETS, SimulationSettings, preset
 from .results import RESULTS_MARKER, check_replaceable, strict_json
 from .truthio import evaluate_results
 
-DEMO_MARKER = "block/block.json"  # a demo folder holds the simulated block
+DEMO_MARKER = "block/truth/calibration.json"  # a demo folder holds the simulated block
 
 
 def _say(msg: str) -> None:

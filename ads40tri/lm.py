@@ -34,6 +34,7 @@ from .weights import ObservationWeights
 from .settings import AdjustmentSettings
 
 LINEAR_ENGINES = ("auto", "schur", "gtsam")
+COST_ROUNDING = 1e-12  # a trial cost this much (relative) above the current one still counts as no worse
 LAMBDA_MIN = 1e-10  # damping never drops below this (relative to the Hessian diagonal)
 
 
@@ -160,8 +161,9 @@ class _Solver:
         self.engine = ("gtsam" if has_extra else "schur") if engine == "auto" else engine
         self.robust = robust
         self.anchored = anchored_points(problem, weights)
-        if self.anchored.size:  # a point left with one ray cannot be determined: drop that ray too
-            weights = weights.without(image=np.isin(problem.block.observations.point, self.anchored))
+        if self.anchored.size:  # a point left with one ray cannot be determined: drop that ray and its control
+            weights = weights.without(image=np.isin(problem.block.observations.point, self.anchored),
+                                      control=np.isin(problem.block.control.point, self.anchored))
         self.weights = weights
         self.extra = extra if extra is not None and extra.size() > 0 else None
         extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
@@ -174,6 +176,10 @@ class _Solver:
             )
         self.order = ordering(layout)
         self.last_failure = ""
+
+    def extra_rows(self) -> int:
+        """Scalar observations of the added factors."""
+        return 0 if self.extra is None else int(sum(self.extra.at(i).dim() for i in range(self.extra.size())))
 
     def linearize(self, state: State, jacobians: bool = True) -> Linearization:
         """The weighted (and, with Jacobians, robustly reweighted) linearization."""
@@ -297,7 +303,7 @@ def solve(
                 fix, pts, mis, lever = layout.split(dx)
                 trial = state.retract(fix, pts, mis, lever)
                 trial_cost = solver.cost(solver.linearize(trial, jacobians=False), trial)
-                if np.isfinite(trial_cost) and trial_cost <= cost:
+                if np.isfinite(trial_cost) and trial_cost <= cost * (1.0 + COST_ROUNDING) + COST_ROUNDING:
                     break
             lam *= settings.lambda_factor
             if lam > settings.lambda_max:
@@ -325,7 +331,8 @@ def solve(
             break
     return Solution(
         state=state, cost=cost, converged=converged, iterations=history,
-        n_observations=count_observations(lin), n_unknowns=layout.size - 3 * solver.anchored.size,
+        n_observations=count_observations(lin) + solver.extra_rows(),
+        n_unknowns=layout.size - 3 * solver.anchored.size,
         determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
         weights=solver.weights, robust=robust, anchored=solver.anchored,

@@ -175,6 +175,12 @@ def _strip_geometry(block, obs_centre, points, t):
         lo, hi = max(lo - 1, 0), min(hi + 1, tr.time_s.size - 1)
         dist = np.linalg.norm(tr.antenna_m[hi, :2] - tr.antenna_m[lo, :2])
         speeds.append(float(dist / (tr.time_s[hi] - tr.time_s[lo])))
+        if not (heights[-1] > 0 and speeds[-1] > 0):
+            raise InputError(
+                f"strip {s.name}: flying height above the points {heights[-1]:.1f} m and ground speed "
+                f"{speeds[-1]:.2f} m/s; both must be positive (is the trajectory or the camera geometry wrong?)",
+                tr.source,
+            )
     return np.array(heights), np.array(speeds)
 
 
@@ -185,8 +191,9 @@ def _place_fixes(block, t, heights, speeds):
     for i, s in enumerate(block.strips):
         sel = obs.strip == i
         interval = fixes.fix_interval_s(sp, block.camera, heights[i], speeds[i])
-        if sp.cover == "scan":
-            first, last = float(s.row_to_time(0)), float(s.row_to_time(s.n_rows - 1))
+        if sp.cover == "scan":  # all rows (a row may be measured up to half a line beyond the first and last)
+            first = float(min(s.row_to_time(-0.5), t[sel].min()))
+            last = float(max(s.row_to_time(s.n_rows - 0.5), t[sel].max()))
         else:
             first, last = float(t[sel].min()), float(t[sel].max())
         ft = fixes.fix_times(first, last, interval, s.trajectory.span)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .precision import CORRELATION_WARNING, correlations, ellipses
-from .quality import noncentrality
+from .quality import MAX_CUSTOM_POINTS, noncentrality
 from .tables import write_table
 
 STAGES = {1: "robust", 2: "snooping", 3: "too few rays"}
@@ -224,7 +224,9 @@ def quality_summary(results) -> dict:
     if qs is not None and any(qs.reliability_area):
         chosen = results.points_in_area(qs.reliability_area)
         entry = {"area": list(qs.reliability_area), "points": int(chosen.size)}
-        if chosen.size:
+        if chosen.size > MAX_CUSTOM_POINTS:
+            entry["not_computed"] = f"{chosen.size} points in the area; at most {MAX_CUSTOM_POINTS}"
+        elif chosen.size:
             entry["strips"] = results.customized_reliability(chosen).summary(results.problem)
         out["reliability"]["customized"] = entry
     if results.covariances is not None:

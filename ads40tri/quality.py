@@ -33,6 +33,8 @@ from .factors import evaluate
 from .linear import Layout
 
 CHUNK_OBSERVATIONS = 20000  # observations per vectorised block
+CHUNK_CUSTOM = 1000  # observations per block of the customized reliability (memory ~ 3 s x 3 u doubles)
+MAX_CUSTOM_POINTS = 2000  # largest set of points for the customized external reliability
 
 
 def noncentrality(alpha: float, power: float) -> float:
@@ -237,33 +239,33 @@ def customized_external_reliability(problem, solution, points, quality: Quality 
         raise SettingsError("customized external reliability needs at least one point")
     if pts.min() < 0 or pts.max() >= problem.block.n_points:
         raise SettingsError(f"point indices must lie in 0 .. {problem.block.n_points - 1}")
+    if pts.size > MAX_CUSTOM_POINTS:
+        raise SettingsError(f"customized external reliability of {pts.size} points; at most {MAX_CUSTOM_POINTS} "
+                            "(choose a smaller area)")
     rows = (3 * pts[:, None] + np.arange(3)).ravel()
-    w_s = system.w[rows].toarray()  # (3s, F)
-    ws_sinv = w_s @ system.s_inv
-    q_sf = -ws_sinv  # (3s, F)
-    q_sp = (system.w @ ws_sinv.T).T  # (3s, 3P): W_S S^-1 W^T
-    own = np.zeros((rows.size, 3 * problem.block.n_points))
-    for a, i in enumerate(pts):
-        own[3 * a : 3 * a + 3, 3 * i : 3 * i + 3] = system.hpp_inv[i]
-    q_sp = q_sp + own
+    ws_sinv = system.w[rows].toarray() @ system.s_inv  # (3s, F): W_S S^-1
+    q_sf = -ws_sinv
+    slot = np.full(problem.block.n_points, -1)
+    slot[pts] = np.arange(pts.size)
     lin = evaluate(problem, solution.state, True)
     obs = problem.block.observations
-    cols_p = 3 * obs.point[:, None] + np.arange(3)  # (N, 3)
     cols_f = 6 * problem.obs_k[:, None] + np.arange(12)  # (N, 12)
     a_f = np.concatenate([lin.image_jk, lin.image_jk1], axis=2)  # (N, 2, 12)
-    s2 = q.image.weight**2
-    mdb = q.image.mdb(noncentrality(alpha, power))  # sigmas; whitened blunder = s * mdb
+    factor = (q.image.weight**2)[:, None] * q.image.mdb(noncentrality(alpha, power))  # Delta x = s^2 MDB Q a^T
     n = len(obs)
     shift = np.full((n, 2), np.nan)
     which = np.zeros((n, 2), np.int64)
     in_sigma = np.full((n, 2), np.nan)
-    q_pts = system.point_covariances()[pts]
-    q_pts_inv = np.linalg.inv(q_pts)
-    factor = s2[:, None] * mdb  # Delta x = s^2 * MDB * Q a^T (NaN where the row is excluded)
-    for start in range(0, n, 5000):
-        sel = slice(start, min(n, start + 5000))
-        # Q_{S,.} a^T per row and coordinate: (3s, n, 2)
-        eff = np.einsum("snc,nrc->snr", q_sp[:, cols_p[sel]], lin.image_jp[sel])
+    q_pts_inv = np.linalg.inv(system.point_covariances()[pts])
+    for start in range(0, n, CHUNK_CUSTOM):
+        sel = slice(start, min(n, start + CHUNK_CUSTOM))
+        own, local = np.unique(obs.point[sel], return_inverse=True)
+        w_own = system.w[(3 * own[:, None] + np.arange(3)).ravel()].toarray()  # (3u, F)
+        q_su = (ws_sinv @ w_own.T).reshape(rows.size, own.size, 3)  # Q_{S, p_u} = W_S S^-1 W_u^T (+ own block)
+        hit = slot[own] >= 0
+        for u in np.nonzero(hit)[0]:
+            q_su[3 * slot[own[u]] : 3 * slot[own[u]] + 3, u, :] += system.hpp_inv[own[u]]
+        eff = np.einsum("snc,nrc->snr", q_su[:, local, :], lin.image_jp[sel])
         eff += np.einsum("snc,nrc->snr", q_sf[:, cols_f[sel]], a_f[sel])
         eff = (eff * factor[sel][None]).reshape(pts.size, 3, -1, 2)
         norm = np.linalg.norm(eff, axis=1)  # (s, n, 2)

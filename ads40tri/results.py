@@ -222,6 +222,9 @@ class Results:
         write_quality_tables(self, folder)
         for i, st in enumerate(block.strips):
             rows = np.arange(0, st.n_rows, max(1, int(orientation_step)))
+            t0, t1 = st.trajectory.span  # lines the GPS/IMU did not record have no orientation
+            times = st.row_to_time(rows)
+            rows = rows[(times >= t0) & (times <= t1)]
             t, rot, centre, extra = line_poses(prob, state, i, rows)
             opk = matrix_to_opk(rot)
             write_table(folder / f"orientation_{st.name}.csv",

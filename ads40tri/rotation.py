@@ -77,7 +77,7 @@ def log_so3(r: np.ndarray) -> np.ndarray:
 
 
 def _log_near_pi(r: np.ndarray, th: np.ndarray) -> np.ndarray:
-    """Rotation vector for angles near pi from ``(R + I) / 2 = n n^T`` (approx.)."""
+    """Rotation vector for angles near pi: ``sym(R) = cos(t) I + (1 - cos(t)) n n^T``."""
     s = (r + np.swapaxes(r, -1, -2)) / 2.0
     diag = np.diagonal(s, axis1=-2, axis2=-1)
     cos_th = np.cos(th)[..., None]
@@ -85,6 +85,7 @@ def _log_near_pi(r: np.ndarray, th: np.ndarray) -> np.ndarray:
     i = np.argmax(n2, axis=-1)
     ni = np.sqrt(np.take_along_axis(n2, i[..., None], axis=-1))
     col = np.take_along_axis(s, i[..., None, None].repeat(3, axis=-2), axis=-1)[..., 0]
+    col = col - cos_th * (np.arange(3) == i[..., None])  # remove cos(t) e_i
     n = col / np.maximum(ni * (1.0 - cos_th), 1e-12)
     n[..., :] = n / np.linalg.norm(n, axis=-1, keepdims=True)
     vee = np.stack(

@@ -149,6 +149,7 @@ def write_table(path: Path, columns: dict, formats: dict | None = None) -> None:
         else:
             cols.append([fmt % v for v in values])
     with open(path, "w", newline="", encoding="utf-8") as fh:
-        fh.write(",".join(names) + "\n")
+        writer = csv.writer(fh, lineterminator="\n")  # quotes fields that hold commas or quotes
+        writer.writerow(names)
         if n:
-            fh.writelines(",".join(row) + "\n" for row in zip(*cols))
+            writer.writerows(zip(*cols))

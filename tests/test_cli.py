@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ads40tri
+import ads40tri.trajectory
 from ads40tri import cli
 from ads40tri.blockio import read_block, write_block
 from ads40tri.camera import Camera, CcdLine
@@ -118,3 +119,58 @@ def test_vce_of_a_group_without_redundancy_exits_2(block_dir, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert "variance component of group 'control' cannot be estimated" in err[-1]
     assert not (tmp_path / "res").exists()
+
+
+def test_simulate_force_never_replaces_a_block_that_was_not_simulated(block_dir, tmp_path, capsys):
+    import shutil
+
+    mine = tmp_path / "mine"
+    shutil.copytree(block_dir, mine)
+    shutil.rmtree(mine / "truth")
+    assert cli.main(["simulate", str(mine), "--preset", "small", "--force"]) == 2
+    assert "not written by ads40tri" in capsys.readouterr().err
+    assert (mine / "image_points.csv").is_file()
+
+
+def test_ids_with_commas_survive_a_round_trip(tmp_path):
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    ids = block.point_ids.copy()
+    ids[5] = 'P,"odd"'
+    write_block(dataclasses.replace(block, point_ids=ids), tmp_path)
+    back = read_block(tmp_path)
+    assert 'P,"odd"' in set(back.point_ids)
+
+
+def test_results_written_when_the_trajectory_misses_some_lines(tmp_path):
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    t = block.observation_times()
+    strips = []
+    for i, st in enumerate(block.strips):
+        tr = st.trajectory
+        lo, hi = t[block.observations.strip == i].min() - 0.5, t[block.observations.strip == i].max() + 0.5
+        keep = (tr.time_s >= lo) & (tr.time_s <= hi)
+        strips.append(dataclasses.replace(st, trajectory=ads40tri.trajectory.Trajectory(
+            tr.time_s[keep], tr.antenna_m[keep], tr.world_R_imu[keep], tr.source)))
+    cut = dataclasses.replace(block, strips=tuple(strips))
+    res = ads40tri.adjust(cut, quality=ads40tri.QualitySettings(blunder_detection=False))
+    out = res.write(tmp_path / "res", orientation_step=100)
+    assert (out / "orientation_S1.csv").is_file()
+
+
+def test_added_factors_count_as_observations():
+    import gtsam
+
+    from ads40tri import keys
+    from ads40tri.lm import solve
+    from ads40tri.problem import build_problem
+
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    problem = build_problem(block)
+    plain = solve(problem)
+    extra = gtsam.NonlinearFactorGraph()
+    for i in range(5):
+        extra.add(gtsam.PriorFactorPoint3(keys.point_key(10 + i), plain.state.points_m[10 + i],
+                                          gtsam.noiseModel.Isotropic.Sigma(3, 0.05)))
+    with_extra = solve(problem, extra_factors=extra)
+    assert with_extra.n_observations == plain.n_observations + 15
+    assert with_extra.redundancy == plain.redundancy + 15

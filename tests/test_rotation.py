@@ -77,3 +77,10 @@ def test_slerp_end_points_and_midpoint():
     d0 = np.linalg.norm(rot.log_so3(r0.T @ mid))
     d1 = np.linalg.norm(rot.log_so3(mid.T @ r1))
     assert abs(d0 - d1) < 1e-12
+
+
+def test_log_near_pi_off_axis():
+    for axis in (np.array([0.6, 0.0, 0.8]), np.array([0.36, 0.48, 0.8]), np.array([-0.48, 0.6, -0.64])):
+        for eps in (1e-4, 5e-4, 2e-3):
+            w = axis * (np.pi - eps)
+            np.testing.assert_allclose(rot.log_so3(rot.exp_so3(w)), w, atol=1e-7)
