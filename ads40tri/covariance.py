@@ -10,11 +10,18 @@ point), the reduced matrix over fixes and calibration is
 This is what ``gtsam.Marginals`` computes from the same linear system (a
 test checks that they agree), but without one query per point: each point
 needs only the few fixes its rays touch.
+
+The normal equations are formed from the factors' Jacobian blocks, not from
+a sparse Jacobian: ``H_pf`` as one 3x6 block per (point, fix) pair, ``H_ff``
+from per-fix sums. ``H_fp H_pp^-1 H_pf`` is formed chunk by chunk of points
+with similar fixes, one small dense product per chunk (:class:`_ChunkPlan`).
+The pattern work depends only on which points and fixes the image rows
+touch and is kept for the next call on the same observations.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -22,10 +29,11 @@ import scipy.sparse as sp
 
 from .errors import SingularDesignError
 from .factors import Linearization
-from .linear import Layout, sparse_jacobian
+from .linear import Layout
 from .problem import Problem
 
 CHUNK_POINTS = 2000  # points per vectorised block (memory: about 60 MB per 1000 fix unknowns)
+SCHUR_CHUNK = 12  # points per dense product when forming S (small products: BLAS stays single-threaded)
 
 
 @dataclass
@@ -117,13 +125,32 @@ class SchurSystem:
         return joint
 
 
-def point_blocks(problem: Problem, lin: Linearization, anchored=None) -> np.ndarray:
-    """The 3x3 blocks of ``H_pp`` of all points, (P, 3, 3) (anchored points: unit priors added)."""
-    blocks = np.zeros((problem.block.n_points, 3, 3))
+def _aggregator(index: np.ndarray, n: int) -> sp.csr_matrix:
+    """A (n, m) 0/1 matrix summing the rows with equal ``index`` (m,) in ``0..n-1``, each in row order."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(index, minlength=n), out=indptr[1:])
+    return sp.csr_matrix((np.ones(index.size), np.argsort(index, kind="stable"), indptr), shape=(n, index.size))
+
+
+def _sum_rows(agg: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
+    """``agg @ values`` for values (m, ...): sums of groups of rows, shape (n, ...)."""
+    m = values.shape[0]
+    width = int(np.prod(values.shape[1:], dtype=np.int64))
+    return np.asarray(agg @ values.reshape(m, width)).reshape((agg.shape[0],) + values.shape[1:])
+
+
+def _row_products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a_n^T b_n`` for stacks of row blocks ``a`` (n, r, i) and ``b`` (n, r, j): (n, i, j)."""
+    out = a[:, 0, :, None] * b[:, 0, None, :]
+    for row in range(1, a.shape[1]):
+        out += a[:, row, :, None] * b[:, row, None, :]
+    return out
+
+
+def _add_point_terms(blocks: np.ndarray, problem: Problem, lin: Linearization, anchored) -> np.ndarray:
+    """Add the unit priors of anchored points and the control rows to point blocks (P, 3, 3), in place."""
     if anchored is not None and len(anchored):
         blocks[np.asarray(anchored)] += np.eye(3)
-    jp = lin.image_jp
-    np.add.at(blocks, problem.block.observations.point, np.einsum("nri,nrj->nij", jp, jp))
     if lin.ctrl_w is not None:
         idx = problem.block.control.point
         d = lin.ctrl_w**2
@@ -133,12 +160,199 @@ def point_blocks(problem: Problem, lin: Linearization, anchored=None) -> np.ndar
     return blocks
 
 
+def point_blocks(problem: Problem, lin: Linearization, anchored=None) -> np.ndarray:
+    """The 3x3 blocks of ``H_pp`` of all points, (P, 3, 3) (anchored points: unit priors added)."""
+    agg = _aggregator(problem.block.observations.point, problem.block.n_points)
+    return _add_point_terms(_sum_rows(agg, _row_products(lin.image_jp, lin.image_jp)), problem, lin, anchored)
+
+
 def block_diagonal(blocks: np.ndarray) -> sp.csr_matrix:
     """A block-diagonal sparse matrix of 3x3 blocks (P, 3, 3), built without a Python loop."""
     n = blocks.shape[0]
     indptr = np.arange(0, 9 * n + 1, 3)
     indices = np.repeat(np.arange(n), 9) * 3 + np.tile([0, 1, 2], 3 * n)
     return sp.csr_matrix((blocks.reshape(-1), indices, indptr), shape=(3 * n, 3 * n))
+
+
+class _ChunkPlan:
+    """How to form ``H_fp H_pp^-1 H_pf`` from the (point, column block) pairs of ``H_pf``.
+
+    The points are sorted by the column blocks (fixes) they touch and cut
+    into chunks of ``chunk`` points. A chunk's rows of ``H_pf`` are laid out
+    densely on the union of its points' blocks (``u`` blocks, ``x`` of shape
+    (chunk, 3, 6u)), so its share of the product is one small dense matrix
+    product ``x^T (H_pp^-1 x)``; chunks of equal ``u`` form one batch.
+    Depends only on which pairs exist, not on their values.
+    """
+
+    def __init__(self, point: np.ndarray, col: np.ndarray, n_points: int, n_blocks: int, chunk: int | None = None):
+        chunk = chunk or SCHUR_CHUNK
+        n = point.size
+        n_blocks = max(n_blocks, 1)
+        self.chunk, self.size = chunk, 6 * n_blocks
+        counts = np.bincount(point, minlength=n_points)
+        first = np.cumsum(counts) - counts
+        pattern = np.full((n_points, max(int(counts.max()) if n_points else 0, 1)), n_blocks)
+        pattern[point, np.arange(n) - first[point]] = col
+        rank = np.empty(n_points, dtype=np.int64)
+        rank[np.lexsort(pattern.T[::-1])] = np.arange(n_points)  # similar patterns side by side
+        n_chunks = -(-n_points // chunk)
+        q, slot = np.divmod(rank[point], chunk)  # chunk and slot of each pair's point
+        # the chunk's union of blocks, and each pair's position in it
+        ukey, upos = np.unique(q * n_blocks + col, return_inverse=True)
+        uchunk, ucol = np.divmod(ukey, n_blocks)
+        width = np.bincount(uchunk, minlength=n_chunks)  # union size u of each chunk
+        ustart = np.cumsum(width) - width
+        upos = upos.ravel() - ustart[q]
+        corder = np.argsort(width, kind="stable")  # batches: chunks of equal u
+        sw = width[corder]
+        bstart = np.flatnonzero(np.r_[True, sw[1:] != sw[:-1]]) if n_chunks else np.zeros(0, np.int64)
+        bcount = np.diff(np.r_[bstart, n_chunks])
+        bwidth = sw[bstart]
+        local = np.empty(n_chunks, dtype=np.int64)
+        local[corder] = np.arange(n_chunks) - np.repeat(bstart, bcount)
+        batch = np.empty(n_chunks, dtype=np.int64)
+        batch[corder] = np.repeat(np.arange(bstart.size), bcount)
+        xsize = bcount * chunk * 18 * bwidth
+        xoff = np.cumsum(xsize) - xsize
+        vsize = bcount * 36 * bwidth**2
+        voff = np.cumsum(vsize) - vsize
+        # x of a batch: (chunks, chunk, 3, 6u), rows (slot, point coordinate), columns (union position, 6)
+        u6 = 6 * width[q]
+        base = xoff[batch[q]] + (local[q] * chunk + slot) * 3 * u6 + 6 * upos
+        dest = base[:, None, None] + np.arange(3)[:, None] * u6[:, None, None] + np.arange(6)
+        self.x_src = np.full(int(xsize.sum()), 18 * n, dtype=np.intp)
+        self.x_src[dest.ravel()] = np.arange(18 * n)  # x = blocks (flat, one zero appended)[x_src]
+        slot_points = np.full(n_chunks * chunk, n_points)  # padding slots: an extra zero point
+        slot_points[rank] = np.arange(n_points)
+        slot_points = slot_points.reshape(n_chunks, chunk)
+        # where the (6u, 6u) products of the chunks of each batch go in the flattened (size, size) matrix
+        idt = np.int32 if self.size**2 < 2**31 else np.intp
+        self.buckets, s_index = [], []
+        for b in np.flatnonzero(bwidth):
+            u = int(bwidth[b])
+            chunks = corder[bstart[b] : bstart[b] + bcount[b]]
+            cols = (6 * ucol[ustart[chunks][:, None] + np.arange(u)])[:, :, None] + np.arange(6)
+            cols = cols.reshape(chunks.size, 6 * u).astype(idt)
+            s_index.append((cols[:, :, None] * idt(self.size) + cols[:, None, :]).ravel())
+            self.buckets.append((u, chunks.size, int(xoff[b]), int(voff[b]), slot_points[chunks]))
+        self.s_index = np.concatenate(s_index) if s_index else np.zeros(0, idt)
+        self.n_values = int(vsize.sum())
+
+    def layout(self, blocks: np.ndarray) -> np.ndarray:
+        """The chunked dense layout of pair blocks (n, 3, 6)."""
+        return np.concatenate([blocks.ravel(), np.zeros(1)])[self.x_src]
+
+    def products(self, x: np.ndarray, hpp_inv: np.ndarray) -> np.ndarray:
+        """``H_fp H_pp^-1 H_pf`` (6 n_blocks, 6 n_blocks) from the layout ``x`` of ``H_pf``."""
+        c = self.chunk
+        hinv = np.concatenate([hpp_inv, np.zeros((1, 3, 3))])
+        values = np.empty(self.n_values)
+        for u, n, xoff, voff, slot_points in self.buckets:
+            xb = x[xoff : xoff + n * c * 18 * u].reshape(n, c, 3, 6 * u)
+            yb = np.matmul(hinv[slot_points], xb)  # the chunk's rows of W
+            out = values[voff : voff + n * 36 * u * u].reshape(n, 6 * u, 6 * u)
+            np.matmul(xb.reshape(n, 3 * c, 6 * u).swapaxes(1, 2), yb.reshape(n, 3 * c, 6 * u), out=out)
+        return np.bincount(self.s_index, values, minlength=self.size**2).reshape(self.size, self.size)
+
+
+class _PointFixBlocks:
+    """``H_pf`` as 3x6 blocks, one per (point, column block) pair, sorted by point, then block.
+
+    Column block ``b`` holds the reduced columns ``6b:6b+6`` (fix ``b``).
+    """
+
+    def __init__(self, n_points: int, n_blocks: int, point: np.ndarray, col: np.ndarray, blocks: np.ndarray,
+                 plan: _ChunkPlan | None = None):
+        self.n_points, self.n_blocks = n_points, n_blocks
+        self.point, self.col, self.blocks = point, col, blocks
+        self._plan = plan
+        self._x = None
+        self.source = None  # the CSR matrix these blocks are
+
+    @classmethod
+    def from_csr(cls, hpf: sp.csr_matrix, n_points: int) -> "_PointFixBlocks":
+        """The blocks of any ``hpf`` (3P, F), its columns padded with zeros to whole blocks."""
+        n_blocks = -(-hpf.shape[1] // 6)
+        csr = sp.csr_matrix(hpf, dtype=float)
+        padded = sp.csr_matrix((csr.data, csr.indices, csr.indptr), shape=(3 * n_points, 6 * n_blocks))
+        bsr = padded.tobsr(blocksize=(3, 6))
+        bsr.sum_duplicates()
+        point = np.repeat(np.arange(n_points), np.diff(bsr.indptr))
+        out = cls(n_points, n_blocks, point, bsr.indices.astype(np.int64), bsr.data)
+        out.source = hpf
+        return out
+
+    def csr(self, blocks: np.ndarray, n_cols: int) -> sp.csr_matrix:
+        """A (3P, n_cols) CSR matrix with ``blocks`` (n, 3, 6) at these pairs, exact zeros dropped."""
+        indptr = np.zeros(self.n_points + 1, dtype=np.int64)
+        np.cumsum(np.bincount(self.point, minlength=self.n_points), out=indptr[1:])
+        shape = (3 * self.n_points, 6 * self.n_blocks)
+        out = sp.bsr_matrix((blocks, self.col, indptr), shape=shape).tocsr()
+        if not out.data.all():
+            out.eliminate_zeros()
+        if n_cols < shape[1]:
+            out = out[:, :n_cols]
+        return sp.csr_matrix((out.data, out.indices, out.indptr), shape=(shape[0], n_cols))
+
+    def schur_products(self, hpp_inv: np.ndarray) -> np.ndarray:
+        """``H_fp H_pp^-1 H_pf`` over the column blocks, (6 n_blocks, 6 n_blocks)."""
+        if self.point.size == 0:
+            return np.zeros((6 * self.n_blocks, 6 * self.n_blocks))
+        if self._plan is None:
+            self._plan = _ChunkPlan(self.point, self.col, self.n_points, self.n_blocks)
+        if self._x is None:
+            self._x = self._plan.layout(self.blocks)
+        return self._plan.products(self._x, hpp_inv)
+
+
+class _ImageStructure:
+    """Which (point, fix) pairs the image rows touch, and how to sum their terms; values not included."""
+
+    def __init__(self, point: np.ndarray, k: np.ndarray, n_points: int, n_fixes: int):
+        n = point.size
+        self.by_point = _aggregator(point, n_points)
+        keys = np.concatenate([point * n_fixes + k, point * n_fixes + k + 1])  # fixes k and k + 1 of each row
+        order = np.argsort(keys, kind="stable")
+        sk = keys[order]
+        starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if n else np.zeros(0, np.int64)
+        self.by_pair = sp.csr_matrix((np.ones(2 * n), order, np.r_[starts, 2 * n]), shape=(starts.size, 2 * n))
+        self.pair_point, self.pair_fix = np.divmod(sk[starts], max(n_fixes, 1))
+        self.k_order = np.argsort(k, kind="stable")
+        counts = np.bincount(k, minlength=n_fixes)
+        self.k_bounds = np.r_[0, np.cumsum(counts)]
+        self.k_used = np.flatnonzero(counts)
+        self._plan = None
+        self.n_points, self.n_fixes = n_points, n_fixes
+
+    def plan(self) -> _ChunkPlan:
+        if self._plan is None:
+            self._plan = _ChunkPlan(self.pair_point, self.pair_fix, self.n_points, self.n_fixes)
+        return self._plan
+
+    def fix_sums(self, jfr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per used earlier fix ``k``: ``Jf^T Jf`` (12x12) and ``Jf^T r`` (12,) of its image rows ``[Jf, r]`` (N, 2, 13)."""
+        a = jfr[self.k_order].reshape(-1, 13)  # rows grouped by k
+        gram = np.empty((self.k_used.size, 13, 13))
+        for i, q in enumerate(self.k_used):
+            rows = a[2 * self.k_bounds[q] : 2 * self.k_bounds[q + 1]]
+            gram[i] = rows.T @ rows
+        return gram[:, :12, :12], gram[:, :12, 12]
+
+
+_STRUCTURES: list = []  # the last image structure (and its chunk plan), kept while the observations stay the same
+
+
+def _image_structure(problem: Problem) -> _ImageStructure:
+    """The structure of the problem's image rows, reused from the last call if they touch the same points and fixes."""
+    point, k = problem.block.observations.point, problem.obs_k
+    n_points, n_fixes = problem.block.n_points, problem.n_fixes
+    for key_point, key_k, np_, nk_, structure in _STRUCTURES:
+        if np_ == n_points and nk_ == n_fixes and np.array_equal(key_point, point) and np.array_equal(key_k, k):
+            return structure
+    structure = _ImageStructure(point, k, n_points, n_fixes)
+    _STRUCTURES[:] = [(np.array(point), np.array(k), n_points, n_fixes, structure)]
+    return structure
 
 
 @dataclass
@@ -150,17 +364,85 @@ class NormalEquations:
     hff: np.ndarray  # (F, F)
     g_p: np.ndarray  # (3P,)
     g_f: np.ndarray  # (F,)
+    _blocks: _PointFixBlocks | None = field(default=None, repr=False)  # hpf by (point, fix) blocks, if known
+
+    def point_fix_blocks(self) -> _PointFixBlocks:
+        """``hpf`` as (point, fix) blocks (from ``normal_equations``, else derived from ``hpf`` once)."""
+        if self._blocks is None or self._blocks.source is not self.hpf:
+            self._blocks = _PointFixBlocks.from_csr(self.hpf, self.hpp.shape[0])
+        return self._blocks
 
 
 def normal_equations(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> NormalEquations:
-    """The normal equations of a (whitened, weighted) linearization."""
-    jac, res = sparse_jacobian(problem, lin, layout, anchored)
+    """The normal equations of a (whitened, weighted) linearization.
+
+    Formed directly from the factors' Jacobian blocks: the same ``J^T J`` and
+    ``J^T r`` as with :func:`~ads40tri.linear.sparse_jacobian`.
+    """
+    n_p, n_k = layout.n_points, layout.n_fixes
     fo = layout.fix_offset
-    g = jac.T @ res
-    jac = jac.tocsc()
-    jp, jf = jac[:, :fo], jac[:, fo:]
-    return NormalEquations(point_blocks(problem, lin, anchored), (jp.T @ jf).tocsr(), (jf.T @ jf).toarray(),
-                           g[:fo], g[fo:])
+    f = layout.size - fo
+    st = _image_structure(problem)
+    jp, r = lin.image_jp, lin.image_r
+    n = r.shape[0]
+    # image rows on points: H_pp (plus anchored points and control) and g_p
+    per_point = np.empty((n, 12))
+    per_point[:, :9] = _row_products(jp, jp).reshape(n, 9)
+    per_point[:, 9:] = _row_products(jp, r[:, :, None]).reshape(n, 3)
+    per_point = _sum_rows(st.by_point, per_point)
+    hpp = _add_point_terms(np.ascontiguousarray(per_point[:, :9]).reshape(n_p, 3, 3), problem, lin, anchored)
+    g_p = np.ascontiguousarray(per_point[:, 9:]).ravel()
+    if lin.ctrl_r is not None:  # control rows (diagonal, on points)
+        w = lin.ctrl_w
+        np.add.at(g_p, 3 * problem.block.control.point[:, None] + np.arange(3), np.where(w > 0, w * lin.ctrl_r, 0.0))
+    # H_pf: a 3x6 block per (point, fix) pair, each image row touching fixes k and k + 1
+    jfr = np.empty((n, 2, 13))  # [J_k, J_k+1, r] of each image row
+    jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, 12] = lin.image_jk, lin.image_jk1, r
+    pf_rows = np.matmul(np.swapaxes(jp, 1, 2), jfr[:, :, :12])  # (n, 3, 12)
+    vals = np.empty((2, n, 3, 6))
+    vals[0], vals[1] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
+    del pf_rows
+    blocks = _sum_rows(st.by_pair, vals.reshape(2 * n, 3, 6))
+    del vals
+    pf = _PointFixBlocks(n_p, n_k, st.pair_point, st.pair_fix, blocks, st.plan())
+    # H_ff and g_f: image rows (fixes k, k + 1), GPS and IMU (fix k, calibration), priors (calibration)
+    hff = np.zeros((f, f))
+    g_f = np.zeros(f)
+    h, g = st.fix_sums(jfr)
+    del jfr
+    cols = 6 * st.k_used[:, None] + np.arange(12)
+    np.add.at(hff, (cols[:, :, None], cols[:, None, :]), h)
+    np.add.at(g_f, cols, g)
+    fixes = 6 * np.arange(n_k)[:, None] + np.arange(6)
+    for res, jfix, jcal, has_cal, off in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset - fo),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset - fo),
+    ):
+        if res is None:
+            continue
+        cols, a = fixes, jfix
+        if has_cal:
+            cols = np.concatenate([fixes, np.broadcast_to(off + np.arange(3), (n_k, 3))], axis=1)
+            a = np.concatenate([jfix, jcal], axis=2)
+        np.add.at(hff, (cols[:, :, None], cols[:, None, :]), np.einsum("nri,nrj->nij", a, a))
+        np.add.at(g_f, cols, np.einsum("nri,nr->ni", a, res))
+    for res, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset - fo), (lin.mis_r, lin.mis_j, layout.mis_offset - fo)):
+        if res is not None:
+            hff[off : off + 3, off : off + 3] += j.T @ j
+            g_f[off : off + 3] += j.T @ res
+    # anchored points: unit rows with zero residual, in H_pp only
+    pf.source = pf.csr(blocks, f)
+    return NormalEquations(hpp, pf.source, hff, g_p, g_f, pf)
+
+
+def _reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
+    """``S = H_ff - H_fp H_pp^-1 H_pf`` (symmetrised), chunk by chunk of points."""
+    s = ne.hff.copy()
+    if ne.hpp.size:
+        pf = ne.point_fix_blocks()
+        m = min(6 * pf.n_blocks, s.shape[0])
+        s[:m, :m] -= pf.schur_products(hpp_inv)[:m, :m]
+    return 0.5 * (s + s.T)
 
 
 def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
@@ -171,10 +453,12 @@ def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
     numpy.linalg.LinAlgError
         If a point block is singular.
     """
-    hpp_inv = np.linalg.inv(ne.hpp) if ne.hpp.size else ne.hpp
-    w = (block_diagonal(hpp_inv) @ ne.hpf).tocsr() if ne.hpp.size else ne.hpf
-    s = ne.hff - (ne.hpf.T @ w).toarray()
-    return hpp_inv, w, 0.5 * (s + s.T)
+    if not ne.hpp.size:
+        return ne.hpp, ne.hpf, _reduced_matrix(ne, ne.hpp)
+    hpp_inv = np.linalg.inv(ne.hpp)
+    s = _reduced_matrix(ne, hpp_inv)
+    pf = ne.point_fix_blocks()
+    return hpp_inv, pf.csr(np.matmul(hpp_inv[pf.point], pf.blocks), ne.hpf.shape[1]), s
 
 
 def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int) -> np.ndarray | None:
@@ -183,10 +467,12 @@ def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int
     d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
     hpp = ne.hpp + np.einsum("ni,ij->nij", d[:fo].reshape(-1, 3), np.eye(3))
     hff = ne.hff + np.diag(d[fo:])
-    damped = NormalEquations(hpp, ne.hpf, hff, ne.g_p, ne.g_f)
+    damped = NormalEquations(hpp, ne.hpf, hff, ne.g_p, ne.g_f, ne.point_fix_blocks() if hpp.size else None)
     try:
-        hpp_inv, w, s = reduce(damped)
-        dx_f = -sla.cho_solve(sla.cho_factor(s), ne.g_f - w.T @ ne.g_p)
+        hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
+        s = _reduced_matrix(damped, hpp_inv)
+        wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel()  # W^T g_p
+        dx_f = -sla.cho_solve(sla.cho_factor(s), ne.g_f - wt_g)
     except np.linalg.LinAlgError:
         return None
     rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3)

@@ -1,0 +1,203 @@
+"""The block-wise normal equations equal J^T J, J^T r of the sparse Jacobian.
+
+``normal_equations`` forms ``H_pp``, ``H_pf``, ``H_ff`` and the gradient
+directly from the factors' Jacobian blocks and ``reduce`` the Schur
+complement chunk by chunk of points; the reference here is the whitened
+sparse Jacobian of :func:`ads40tri.linear.sparse_jacobian` and dense algebra.
+"""
+
+import importlib
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+import ads40tri
+from ads40tri import covariance
+from ads40tri.covariance import NormalEquations, damped_step, factor_schur, normal_equations, point_blocks, reduce
+from ads40tri.factors import evaluate
+from ads40tri.linear import Layout, sparse_jacobian
+from ads40tri.problem import build_problem
+from ads40tri.robust import RobustLoss, reweight
+from ads40tri.weights import ObservationWeights
+
+RTOL = 1e-10  # relative to the largest entry of each compared matrix
+
+try:  # the LM module (``adjust`` in older trees; the package's ``adjust`` is a function)
+    _lm = importlib.import_module("ads40tri.lm")
+except ImportError:  # pragma: no cover
+    _lm = importlib.import_module("ads40tri.adjust")
+
+SWITCHES = {
+    "all": {},
+    "lever fixed": {"estimate_lever_arm": False},
+    "no imu": {"use_imu": False},
+}
+
+
+@pytest.fixture(scope="module", params=list(SWITCHES))
+def problem(request):
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=3))
+    return build_problem(ads40tri.with_switches(block, **SWITCHES[request.param]))
+
+
+def _weights_with_exclusions(problem):
+    """Some image, GPS, IMU and control factors excluded, and all rays of one point (anchored)."""
+    rng = np.random.default_rng(7)
+    obs = problem.block.observations
+    image = rng.random(len(obs)) < 0.1
+    image |= obs.point == obs.point[0]
+    weights = ObservationWeights.ones(problem).without(
+        image=image, gps=rng.random(problem.n_fixes) < 0.2, imu=rng.random(problem.n_fixes) < 0.2,
+        control=np.arange(len(problem.block.control)) == 0,
+    )
+    anchored = _lm.anchored_points(problem, weights)
+    assert obs.point[0] in anchored
+    # as the solver does: a point left with one ray loses that ray too
+    return weights.without(image=np.isin(obs.point, anchored)), anchored
+
+
+CASES = ("plain", "robust", "excluded")
+
+
+def _linearization(problem, case):
+    state = problem.initial
+    if case == "plain":
+        return evaluate(problem, state, True), None
+    if case == "robust":
+        lin = evaluate(problem, state, True, ObservationWeights.ones(problem))
+        reweight(lin, RobustLoss("huber", 0.5))
+        return lin, None
+    weights, anchored = _weights_with_exclusions(problem)
+    lin = evaluate(problem, state, True, weights)
+    reweight(lin, RobustLoss("cauchy", 2.0))
+    return lin, anchored
+
+
+def _reference(problem, lin, layout, anchored):
+    """Dense H = J^T J and g = J^T r split at the points."""
+    jac, res = sparse_jacobian(problem, lin, layout, anchored)
+    h = (jac.T @ jac).toarray()
+    g = jac.T @ res
+    fo = layout.fix_offset
+    return h[:fo, :fo], h[:fo, fo:], h[fo:, fo:], g[:fo], g[fo:], jac
+
+
+def _close(actual, expected):
+    actual = actual.toarray() if sp.issparse(actual) else np.asarray(actual)
+    expected = expected.toarray() if sp.issparse(expected) else np.asarray(expected)
+    assert actual.shape == expected.shape
+    scale = max(float(np.abs(expected).max()), 1e-300) if expected.size else 1.0
+    err = float(np.abs(actual - expected).max()) if expected.size else 0.0
+    assert err <= RTOL * scale, f"relative error {err / scale:.3g}"
+
+
+def _point_block_diagonal(hpp_dense, n_points):
+    blocks = hpp_dense.reshape(n_points, 3, n_points, 3)
+    idx = np.arange(n_points)
+    diag = blocks[idx, :, idx, :]
+    off = blocks.copy()
+    off[idx, :, idx, :] = 0.0
+    return diag, np.abs(off).max() if off.size else 0.0
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_normal_equations_equal_sparse_jacobian(problem, case):
+    layout = Layout.of(problem)
+    lin, anchored = _linearization(problem, case)
+    hpp, hpf, hff, g_p, g_f, _ = _reference(problem, lin, layout, anchored)
+    ne = normal_equations(problem, lin, layout, anchored)
+    diag, off = _point_block_diagonal(hpp, layout.n_points)
+    assert off == 0.0
+    _close(ne.hpp, diag)
+    _close(point_blocks(problem, lin, anchored), diag)
+    assert isinstance(ne.hpf, sp.csr_matrix) and ne.hpf.shape == hpf.shape
+    assert ne.hpf.has_sorted_indices and np.all(ne.hpf.data != 0)  # no explicit zeros (SchurSystem relies on it)
+    _close(ne.hpf, hpf)
+    _close(ne.hff, hff)
+    _close(ne.g_p, g_p)
+    _close(ne.g_f, g_f)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_reduce_equals_dense_schur_complement(problem, case):
+    layout = Layout.of(problem)
+    lin, anchored = _linearization(problem, case)
+    hpp, hpf, hff, _, _, _ = _reference(problem, lin, layout, anchored)
+    diag, _ = _point_block_diagonal(hpp, layout.n_points)
+    inv = np.linalg.inv(diag)
+    w_ref = covariance.block_diagonal(inv).toarray() @ hpf
+    s_ref = hff - hpf.T @ w_ref
+    s_ref = 0.5 * (s_ref + s_ref.T)
+    ne = normal_equations(problem, lin, layout, anchored)
+    for system in (ne, NormalEquations(ne.hpp, ne.hpf, ne.hff, ne.g_p, ne.g_f)):  # with and without the blocks
+        hpp_inv, w, s = reduce(system)
+        _close(hpp_inv, inv)
+        assert isinstance(w, sp.csr_matrix) and w.shape == hpf.shape and np.all(w.data != 0)
+        _close(w, w_ref)
+        _close(s, s_ref)
+        assert np.array_equal(s, s.T)
+
+
+def test_small_chunks_and_general_hpf(problem):
+    """Chunks of a few points (padding slots), and an ``hpf`` with entries in the calibration columns."""
+    layout = Layout.of(problem)
+    lin, anchored = _linearization(problem, "excluded")
+    ne = normal_equations(problem, lin, layout, anchored)
+    inv = np.linalg.inv(ne.hpp)
+    dense = ne.hpf.toarray()
+    ref = dense.T @ covariance.block_diagonal(inv).toarray() @ dense
+    pf = ne.point_fix_blocks()
+    for chunk in (1, 5, 64):
+        plan = covariance._ChunkPlan(pf.point, pf.col, pf.n_points, pf.n_blocks, chunk)
+        m = plan.size  # the fix columns (the calibration columns of H_pf are empty)
+        _close(plan.products(plan.layout(pf.blocks), inv), ref[:m, :m])
+    rng = np.random.default_rng(1)
+    general = dense.copy()
+    general[:, -3:] = rng.normal(size=(general.shape[0], 3)) * (rng.random((general.shape[0], 1)) < 0.05)
+    system = NormalEquations(ne.hpp, sp.csr_matrix(general), ne.hff, ne.g_p, ne.g_f)
+    _, w, s = reduce(system)
+    w_ref = covariance.block_diagonal(inv).toarray() @ general
+    s_ref = ne.hff - general.T @ w_ref
+    _close(w, w_ref)
+    _close(s, 0.5 * (s_ref + s_ref.T))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_damped_step_and_factor_schur(problem, case):
+    layout = Layout.of(problem)
+    lin, anchored = _linearization(problem, case)
+    hpp, hpf, hff, g_p, g_f, _ = _reference(problem, lin, layout, anchored)
+    h = np.block([[hpp, hpf], [hpf.T, hff]])
+    g = np.concatenate([g_p, g_f])
+    ne = normal_equations(problem, lin, layout, anchored)
+    diag = np.concatenate([np.einsum("nii->ni", ne.hpp).ravel(), np.diag(ne.hff)])
+    lam = 1e-3
+    dx = damped_step(ne, diag, lam, layout.n_points)
+    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
+    expected = -np.linalg.solve(h + np.diag(d), g)
+    assert np.abs(dx - expected).max() <= 1e-8 * np.abs(expected).max()
+    system = factor_schur(problem, lin, layout, anchored)
+    hpp_inv, w, s = reduce(ne)
+    s_inv = sla.cho_solve(sla.cho_factor(s), np.eye(s.shape[0]))
+    _close(system.s_inv, 0.5 * (s_inv + s_inv.T))
+    _close(system.hpp_inv, hpp_inv)
+    _close(system.w, w)
+
+
+def test_structure_reused_only_for_the_same_observations(problem):
+    layout = Layout.of(problem)
+    lin = evaluate(problem, problem.initial, True)
+    a = normal_equations(problem, lin, layout)
+    b = normal_equations(problem, lin, layout)
+    assert a.point_fix_blocks()._plan is b.point_fix_blocks()._plan
+    other = build_problem(ads40tri.simulate(ads40tri.preset("small", seed=5))[0])
+    lin_o = evaluate(other, other.initial, True)
+    ne_o = normal_equations(other, lin_o, Layout.of(other))
+    _, hpf_o, hff_o, _, _, _ = _reference(other, lin_o, Layout.of(other), None)
+    _close(ne_o.hpf, hpf_o)
+    _close(ne_o.hff, hff_o)
+    c = normal_equations(problem, lin, layout)
+    _close(c.hpf, a.hpf)
+    _close(reduce(c)[2], reduce(a)[2])
