@@ -120,12 +120,17 @@ def adjust(
         solution, run = detect_blunders(problem, quality, settings, stage, extra_factors)
     else:
         solution = solve(problem, settings, extra_factors, progress, weights=weights)
+    known = run.quality if run is not None else None  # quality at the final solution, if detection made it
     if quality.variance_components:
         solution, components = vce.estimate(problem, solution, quality, settings, stage, extra_factors)
+        known = None
     cov = None
     if settings.compute_covariances:
-        cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors)
-    return Results(problem, solution, cov, run, components, quality)
+        cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors,
+                          system=None if known is None or has_extra else known.system)
+    results = Results(problem, solution, cov, run, components, quality)
+    results._quality = known
+    return results
 
 
 def factor_graph(block) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, Problem]:

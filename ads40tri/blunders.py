@@ -56,6 +56,7 @@ class BlunderRun:
     rounds: int
     robust: Solution | None = None
     history: list = field(default_factory=list)
+    quality: Quality | None = field(default=None, repr=False)  # at the final solution, if computed there
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of the flagged factors of one kind."""
@@ -188,7 +189,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
         say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
     limit = critical_value(quality.alpha)
-    rounds, history = 0, []
+    rounds, history, q = 0, [], None
     solution = solve(problem, settings, extra_factors, weights=weights, start=start, check=robust_solution is None)
     for rounds in range(1, quality.max_snooping_rounds + 1):
         q = observation_quality(problem, solution)
@@ -201,8 +202,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
             break
         weights = exclude(problem, weights, masks, flagged_by, stage=2)
         say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
-        solution = solve(problem, coarse, extra_factors, weights=weights, start=solution.state, check=False)
-    if rounds:
         solution = solve(problem, settings, extra_factors, weights=weights, start=solution.state, check=False)
-    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history)
+        q = None
+    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q)
     return solution, run

@@ -400,7 +400,8 @@ COVARIANCE_METHODS = ("schur", "marginals")
 
 
 def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = True,
-                extra_factors: gtsam.NonlinearFactorGraph | None = None, method: str = "auto") -> Covariances:
+                extra_factors: gtsam.NonlinearFactorGraph | None = None, method: str = "auto",
+                system=None) -> Covariances:
     """Marginal covariances of all fixes, points and calibration variables.
 
     Parameters
@@ -409,6 +410,9 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         ``"schur"``: the points' Schur complement in numpy (fast, the
         default); ``"marginals"``: ``gtsam.Marginals`` on the linearized
         graph (used automatically when the user added factors); ``"auto"``.
+    system : SchurSystem, optional
+        The factored system at ``solution`` if it is at hand (e.g. from
+        :func:`ads40tri.quality.observation_quality`), to avoid factoring again.
     """
     if method not in COVARIANCE_METHODS + ("auto",):
         raise SettingsError(f"covariance method {method!r} is unknown; valid: auto, {', '.join(COVARIANCE_METHODS)}")
@@ -422,7 +426,7 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
     lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
     scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
     if method == "schur":
-        system = factor_schur(problem, lin, layout, solution.anchored)
+        system = system if system is not None else factor_schur(problem, lin, layout, solution.anchored)
         pts = system.point_covariances()
         red = system.s_inv
         fo = 6 * problem.n_fixes

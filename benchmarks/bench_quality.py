@@ -56,6 +56,7 @@ def main() -> None:
         blk, _ = ads40tri.simulate_to_folder(block, settings)
         print(f"large preset: {len(blk.observations)} image observations, {blk.n_points} points", flush=True)
         times = {"plain": [], "full": []}
+        adjust = {"plain": [], "full": []}
         peaks = {"plain": [], "full": []}
         for i in range(args.runs):
             for mode in ("plain", "full"):
@@ -64,12 +65,16 @@ def main() -> None:
                                       check=True, capture_output=True, text=True)
                 r = json.loads(proc.stdout.strip().splitlines()[-1])
                 times[mode].append(r["total_s"])
+                adjust[mode].append(r["adjust_s"])
                 peaks[mode].append(r["peak_rss_gib"])
                 print(f"run {i + 1} {mode:>5}: {r['total_s']:.1f} s (adjust {r['adjust_s']:.1f}, write {r['write_s']:.1f}), "
                       f"sigma0 {r['sigma0']:.3f}, flagged {r['flagged']}, peak {r['peak_rss_gib']:.2f} GiB", flush=True)
         plain, full = statistics.median(times["plain"]), statistics.median(times["full"])
-        print(f"median of {args.runs}: plain {plain:.1f} s, full quality {full:.1f} s, ratio {full / plain:.2f} "
-              f"(target <= 3); peak memory plain {statistics.median(peaks['plain']):.2f} GiB, "
+        pa, fa = statistics.median(adjust["plain"]), statistics.median(adjust["full"])
+        print(f"median of {args.runs}: computing only: plain {pa:.1f} s (least squares, covariances), full quality "
+              f"{fa:.1f} s, ratio {fa / pa:.2f} (target <= 3); with all result files written (the plain run then "
+              f"computes redundancy numbers for residuals.csv too): plain {plain:.1f} s, full {full:.1f} s, ratio "
+              f"{full / plain:.2f}; peak memory plain {statistics.median(peaks['plain']):.2f} GiB, "
               f"full {statistics.median(peaks['full']):.2f} GiB")
 
 
