@@ -47,6 +47,7 @@ class SchurSystem:
     _patterns: tuple | None = None
     _gathered: tuple | None = None
     _points: np.ndarray | None = None
+    _products: np.ndarray | None = None
 
     def point_patterns(self) -> tuple[np.ndarray, int]:
         """Per point, the reduced columns its row block of ``W`` touches, padded with ``F``.
@@ -101,18 +102,31 @@ class SchurSystem:
             self._points = self._point_covariances()
         return self._points
 
+    def point_products(self) -> np.ndarray:
+        """``M_i = W_i S^-1`` of every point on its own columns, (P, 3, m) (computed once).
+
+        ``-M_i`` is the cross covariance of point ``i`` with the fixes and
+        calibration it touches (columns ``point_patterns()[0][i]``).
+        """
+        if getattr(self, "_products", None) is None:
+            n = self.layout.n_points
+            idx_all, _ = self.point_patterns()
+            out = np.zeros((n, 3, idx_all.shape[1]))
+            s_pad = self.s_inv_padded()
+            for start in range(0, n, CHUNK_POINTS):
+                stop = min(n, start + CHUNK_POINTS)
+                idx, wc = self.gathered(start, stop)
+                out[start:stop] = np.einsum("nim,nmk->nik", wc, s_pad[idx[:, :, None], idx[:, None, :]], optimize=True)
+            self._products = out
+        return self._products
+
     def _point_covariances(self) -> np.ndarray:
         n = self.layout.n_points
         out = self.hpp_inv.copy()
         if n == 0 or self.w.shape[1] == 0:
             return out
-        s_pad = self.s_inv_padded()
-        for start in range(0, n, CHUNK_POINTS):
-            stop = min(n, start + CHUNK_POINTS)
-            idx, wc = self.gathered(start, stop)
-            sub = s_pad[idx[:, :, None], idx[:, None, :]]
-            out[start:stop] += np.einsum("nim,nmk,njk->nij", wc, sub, wc, optimize=True)
-        return out
+        _, wc = self._gathered_all()
+        return out + np.einsum("nik,njk->nij", self.point_products(), wc, optimize=True)
 
     def joint_points(self, points: np.ndarray) -> np.ndarray:
         """Joint covariance (3n, 3n) of the given points."""

@@ -68,7 +68,8 @@ class RowQuality:
         """Standardised residuals (prediction test for excluded rows)."""
         s = self.weight[:, None]
         r = np.clip(1.0 - s**2 * self.aqa, 1e-12, None)
-        return np.where(self.active[:, None], s * self.residual / np.sqrt(r), self.residual / np.sqrt(1.0 + self.aqa))
+        predicted = np.clip(1.0 + self.aqa, 1.0, None)  # a Q a^T >= 0; rounding may push it below
+        return np.where(self.active[:, None], s * self.residual / np.sqrt(r), self.residual / np.sqrt(predicted))
 
     @property
     def blunder_estimate(self) -> np.ndarray:
@@ -117,18 +118,18 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     q_pp = system.point_covariances()
     aqa = np.empty((n, 2))
     shift = np.empty((n, 2, 3))
-    order = np.argsort(obs.point, kind="stable")
     pidx, f = system.point_patterns()
+    m = pidx.shape[1]
+    products = system.point_products()  # (P, 3, m): W_i S^-1 on each point's own columns
+    keys = (np.arange(pidx.shape[0])[:, None] * (f + 1) + pidx).ravel()  # sorted (rows of pidx are sorted)
     for start in range(0, n, CHUNK_OBSERVATIONS):
-        sel = order[start : start + CHUNK_OBSERVATIONS]
+        sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))
         pts = obs.point[sel]
-        lo, hi = int(pts.min()), int(pts.max()) + 1
-        idx, wc = system.gathered(lo, hi)
-        idx, wc = idx[pts - lo], wc[pts - lo]  # (n, m), (n, 3, m)
         k = problem.obs_k[sel]
-        cols = 6 * k[:, None] + np.arange(12)  # reduced columns of fixes k, k+1
+        cols = 6 * k[:, None] + np.arange(12)  # reduced columns of fixes k, k+1 (always in the point's pattern)
+        pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
         # Q_pf = -W S^-1 on the 12 fix columns; Q_ff on those columns
-        q_pf = -np.einsum("nim,nmc->nic", wc, s_pad[idx[:, :, None], cols[:, None, :]], optimize=True)
+        q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
         q_ff = s_pad[cols[:, :, None], cols[:, None, :]]
         a_p = lin_plain.image_jp[sel]
         a_f = np.concatenate([lin_plain.image_jk[sel], lin_plain.image_jk1[sel]], axis=2)
