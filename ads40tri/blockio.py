@@ -440,4 +440,4 @@ def _write_calibration_table(camera: Camera, folder: Path) -> None:
                  "y_m": np.concatenate(ys)}, {"col": "%.4f", "x_m": "%.10e", "y_m": "%.10e"})
 
 
-__all__ = ["read_block", "write_block", "read_trajectory", "block_to_json", "FORMAT_VERSION", "opk_to_matrix"]
+__all__ = ["read_block", "write_block", "read_trajectory", "block_to_json", "FORMAT_VERSION"]

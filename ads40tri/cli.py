@@ -17,7 +17,7 @@ from pathlib import Path
 from . import api
 from .errors import Ads40Error, InputError, SettingsError
 from . import vce
-from .settings import ROBUST_CHOICES, AdjustmentSettings, FixSpacing, QualitySettings
+from .settings import ROBUST_CHOICES, FixSpacing, QualitySettings
 from .simulate import PRESETS, SimulationSettings, preset
 from .results import RESULTS_MARKER, check_replaceable, strict_json
 from .truthio import evaluate_results

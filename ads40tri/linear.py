@@ -133,7 +133,6 @@ def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout, anchor
     n_rows = 0
 
     def block(jac, col_start):
-        nonlocal rows, cols, vals
         m, r, c = jac.shape
         rr = n_rows + np.arange(m)[:, None, None] * r + np.arange(r)[None, :, None]
         cc = col_start[:, None, None] + np.arange(c)[None, None, :]

@@ -370,7 +370,7 @@ class Covariances:
 
     def calibration(self) -> tuple[np.ndarray, list]:
         """Joint covariance of the estimated calibration variables and their component names."""
-        names, keys_, offsets = [], [], []
+        names, keys_ = [], []
         if self.lever_arm is not None:
             names += ["lever arm x", "lever arm y", "lever arm z"]
             keys_.append(K.lever_arm_key())

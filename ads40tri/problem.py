@@ -8,7 +8,7 @@ GTSAM; the factor graph and the batch linearizer both read a :class:`Problem`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from . import fixes
 from .block import Block
 from .errors import InputError
 from .keys import KeyMap
-from .rotation import exp_so3, opk_to_matrix, se3_translation_jacobian, slerp
+from .rotation import exp_so3, se3_translation_jacobian, slerp
 from .sensor import intersect_rays, ray_directions
 
 
@@ -264,9 +264,4 @@ def build_problem(block: Block) -> Problem:
     )
 
 
-def with_state(problem: Problem, state: State) -> Problem:
-    """A copy of ``problem`` whose initial values are ``state``."""
-    return replace(problem, initial=state)
-
-
-__all__ = ["Problem", "State", "build_problem", "initial_points", "opk_to_matrix"]
+__all__ = ["Problem", "State", "build_problem", "initial_points"]

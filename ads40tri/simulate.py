@@ -19,7 +19,7 @@ cases (points are matched in the rectified Level 1 scenes).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from .errors import SettingsError
 from .fixes import fix_times, short_base_m
 from .flight import StripFlight, Wobble
 from .imaging import ground_to_image, image_to_ground
-from .rotation import exp_so3, log_so3, matrix_to_opk, opk_to_matrix
+from .rotation import exp_so3, log_so3, matrix_to_opk
 from .settings import BlockSettings, FixSpacing, StochasticModel
 from .terrain import Terrain
 from .trajectory import Trajectory
@@ -440,8 +440,3 @@ def _check_unfolded(flight: StripFlight, s: SimulationSettings, camera: Camera) 
             f"pitch wobble of {s.pitch_deg} deg is too fast for this speed and height: lines would "
             "image some points twice; lower pitch_deg"
         )
-
-
-def with_overrides(settings: SimulationSettings, **kw) -> SimulationSettings:
-    """A copy of ``settings`` with some fields replaced."""
-    return replace(settings, **kw)
