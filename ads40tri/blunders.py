@@ -191,6 +191,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     limit = critical_value(quality.alpha)
     rounds, history, q = 0, [], None
     solution = solve(problem, settings, extra_factors, weights=weights, start=start, check=robust_solution is None)
+    design = (robust_solution or solution).determinability  # analysed once, at the first solve
     for rounds in range(1, quality.max_snooping_rounds + 1):
         q = observation_quality(problem, solution)
         scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
@@ -204,5 +205,6 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
         solution = solve(problem, settings, extra_factors, weights=weights, start=solution.state, check=False)
         q = None
+    solution.determinability = design
     run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q)
     return solution, run

@@ -150,6 +150,8 @@ class Results:
                 "rmse_gsd": [None if not np.isfinite(v) else float(v / gsd) for v in rmse],
             },
             "covariances_scaled_by_sigma0": bool(cov is not None and cov.scale != 1.0),
+            "design": {"analysed": sol.determinability.analysed, "rank_defect": sol.determinability.rank_defect,
+                       "smallest_scaled_eigenvalues": [float(v) for v in sol.determinability.smallest_eigenvalues[:5]]},
             "use_gps": sw.use_gps,
             "use_imu": sw.use_imu,
             "seconds": sol.seconds,

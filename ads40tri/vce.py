@@ -114,6 +114,7 @@ def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
     settings = settings or problem.block.settings.adjustment
     groups = validate_groups(problem, quality.vce_groups)
     base = solution.weights or ObservationWeights.ones(problem)
+    design = solution.determinability
     skipped = {}
     if not quality.vce_groups:  # all groups: leave out those too weak to estimate
         q = observation_quality(problem, solution)
@@ -148,6 +149,7 @@ def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
                          start=solution.state, check=False)
     for g, r in zip(np.array(groups)[frozen], red[frozen]):
         skipped[str(g)] = float(r)
+    solution.determinability = design
     keep = ~frozen
     return solution, VarianceComponents(list(np.array(groups)[keep]), factors[keep], red[keep], it, converged, skipped,
                                         {str(g): float(f) for g, f in zip(np.array(groups)[frozen], factors[frozen])})
