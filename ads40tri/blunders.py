@@ -31,7 +31,7 @@ from .settings import AdjustmentSettings, QualitySettings
 from .weights import ObservationWeights
 
 KINDS = ("image", "gps", "imu", "control")
-ROUGH_TOLERANCE = 1e-6  # relative cost decrease that ends the robust pass and the snooping rounds
+ROUGH_TOLERANCE = 1e-6  # relative cost decrease that ends the robust pass
 
 
 @dataclass
@@ -166,9 +166,9 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         ``progress(message)`` after each stage and round.
     """
     settings = settings or problem.block.settings.adjustment
-    # the robust pass only has to separate the blunders, and each snooping round starts next to
-    # its solution: looser tolerances there; the final solve uses the block's own
-    coarse = replace(settings, relative_tolerance=max(settings.relative_tolerance, ROUGH_TOLERANCE), compute_covariances=False)
+    # the robust pass only has to separate the blunders: fewer steps and a looser tolerance there
+    coarse = replace(settings, relative_tolerance=max(settings.relative_tolerance, ROUGH_TOLERANCE),
+                     max_iterations=quality.robust_max_iterations)
     weights = ObservationWeights.ones(problem)
     flagged_by = {k: np.zeros(getattr(weights, k).size, dtype=np.int8) for k in KINDS}
     robust_solution = None
@@ -176,8 +176,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     start = None
     if quality.robust_loss != "none":
         loss = RobustLoss(quality.robust_loss, quality.robust_threshold)
-        robust_solution = solve(problem, replace(coarse, max_iterations=quality.robust_max_iterations),
-                                extra_factors, weights=weights, robust=loss)
+        robust_solution = solve(problem, coarse, extra_factors, weights=weights, robust=loss)
         lin = evaluate(problem, robust_solution.state, weights=weights)
         norms = factor_norms(lin)
         while True:  # the robust solution hardly feels a blunder: peel them off point by point

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .covariance import CHUNK_POINTS, SchurSystem, factor_schur
+from .covariance import SchurSystem, factor_schur
 from .errors import SettingsError
 from .factors import evaluate
 from .linear import Layout
@@ -189,7 +189,7 @@ def observation_quality(problem, solution) -> Quality:
     return Quality(image, gps, imu, control, np.concatenate(priors) if priors else np.zeros(0), system)
 
 
-__all__ = ["Quality", "RowQuality", "observation_quality", "noncentrality", "CHUNK_POINTS"]
+__all__ = ["Quality", "RowQuality", "observation_quality", "noncentrality", "customized_external_reliability"]
 
 
 @dataclass

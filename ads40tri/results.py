@@ -70,6 +70,8 @@ class Results:
     variance_components: object = None
     quality_settings: object = None
     _quality: object = field(default=None, repr=False)
+    _residuals: np.ndarray | None = field(default=None, repr=False)
+    _summary: dict | None = field(default=None, repr=False)
 
     def observation_quality(self):
         """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.Quality`)."""
@@ -91,9 +93,11 @@ class Results:
         return self.solution.sigma0
 
     def image_residuals_px(self) -> np.ndarray:
-        """Residuals ``projected - measured`` of every image observation, pixels, (N, 2)."""
-        lin = evaluate(self.problem, self.solution.state)
-        return lin.image_r * self.problem.block.observations.sigma_px[:, None]
+        """Residuals ``projected - measured`` of every image observation, pixels, (N, 2) (computed once)."""
+        if self._residuals is None:
+            lin = evaluate(self.problem, self.solution.state)
+            self._residuals = lin.image_r * self.problem.block.observations.sigma_px[:, None]
+        return self._residuals
 
     def point_kinds(self) -> np.ndarray:
         """``tie`` or the control kind of each point."""
@@ -109,7 +113,12 @@ class Results:
         return self.solution.state.points_m[ctrl.point[sel]] - ctrl.xyz_m[sel]
 
     def summary(self) -> dict:
-        """The content of ``summary.json``."""
+        """The content of ``summary.json`` (computed once; a copy is returned)."""
+        if self._summary is None:
+            self._summary = self._make_summary()
+        return dict(self._summary)
+
+    def _make_summary(self) -> dict:
         sol, prob = self.solution, self.problem
         gsd = prob.gsd_m()
         err = self.check_point_errors()

@@ -170,7 +170,6 @@ def test_vce_group_without_redundancy_is_refused():
     ctrl = block.control
     weights = ads40tri.ObservationWeights.ones(problem).without(control=np.arange(len(ctrl)) > 0)
     sol = solve(problem, weights=weights)
-    sol.weights = weights
     with pytest.raises(ads40tri.SettingsError, match="redundancy"):
         vce.estimate(problem, sol, QualitySettings(variance_components=True, vce_groups=("control",)))
 
