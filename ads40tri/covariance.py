@@ -449,7 +449,7 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout, ancho
     return NormalEquations(hpp, pf.source, hff, g_p, g_f, pf)
 
 
-def _reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
+def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
     """``S = H_ff - H_fp H_pp^-1 H_pf`` (symmetrised), chunk by chunk of points."""
     s = ne.hff.copy()
     if ne.hpp.size:
@@ -468,9 +468,9 @@ def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
         If a point block is singular.
     """
     if not ne.hpp.size:
-        return ne.hpp, ne.hpf, _reduced_matrix(ne, ne.hpp)
+        return ne.hpp, ne.hpf, reduced_matrix(ne, ne.hpp)
     hpp_inv = np.linalg.inv(ne.hpp)
-    s = _reduced_matrix(ne, hpp_inv)
+    s = reduced_matrix(ne, hpp_inv)
     pf = ne.point_fix_blocks()
     return hpp_inv, pf.csr(np.matmul(hpp_inv[pf.point], pf.blocks), ne.hpf.shape[1]), s
 
@@ -484,7 +484,7 @@ def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int
     damped = NormalEquations(hpp, ne.hpf, hff, ne.g_p, ne.g_f, ne.point_fix_blocks() if hpp.size else None)
     try:
         hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
-        s = _reduced_matrix(damped, hpp_inv)
+        s = reduced_matrix(damped, hpp_inv)
         wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel()  # W^T g_p
         dx_f = -sla.cho_solve(sla.cho_factor(s), ne.g_f - wt_g)
     except np.linalg.LinAlgError:

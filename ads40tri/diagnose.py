@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .covariance import block_diagonal
+from .covariance import block_diagonal, reduced_matrix
 from .keys import KeyMap
 from .linear import Layout
 
@@ -117,6 +117,36 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
         for a in range(3):
             for b in range(3):
                 blocks[:, a, b] = np.asarray(hpp[dense_idx[:, a], dense_idx[:, b]]).ravel()
+
+    def reduced(inv: np.ndarray) -> np.ndarray:
+        if not layout.n_points:
+            return h[fo:, fo:].toarray()
+        hpf = h[:fo, fo:]
+        return h[fo:, fo:].toarray() - (hpf.T @ block_diagonal(inv) @ hpf).toarray()
+
+    return explain(blocks, reduced, layout, keymap, state)
+
+
+def analyse_normal_equations(ne, layout: Layout, keymap: KeyMap, state) -> Determinability:
+    """As :func:`analyse`, from the block normal equations of the Schur engine.
+
+    ``ne`` is a :class:`ads40tri.covariance.NormalEquations` of the same
+    linearization; nothing sparse is formed.
+    """
+    return explain(ne.hpp, lambda inv: reduced_matrix(ne, inv), layout, keymap, state)
+
+
+def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) -> Determinability:
+    """Rank and null space from the points' 3x3 normal blocks and the reduced matrix.
+
+    Parameters
+    ----------
+    blocks : numpy.ndarray, shape (P, 3, 3)
+        ``H_pp`` per point.
+    reduced : callable
+        ``H_pp^-1 blocks (P, 3, 3) -> S`` dense, the points' Schur complement
+        over fixes and calibration.
+    """
     names = _variable_names(layout, keymap)
     scale_p = np.sqrt(np.maximum(np.einsum("nii->ni", blocks), 1e-300))
     scaled = blocks / (scale_p[:, :, None] * scale_p[:, None, :])
@@ -125,13 +155,10 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
     if weak_points.size:
         free = [names[i] for i in weak_points]
         return Determinability(int(weak_points.size), [], free, eig_p[weak_points])
-    n_red = layout.size - fo
+    n_red = layout.size - layout.fix_offset
     if n_red > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    inv = np.linalg.inv(blocks) if layout.n_points else blocks
-    hpp_inv = block_diagonal(inv) if layout.n_points else sp.csr_matrix((0, 0))
-    hpf = h[:fo, fo:]
-    red = h[fo:, fo:].toarray() - (hpf.T @ hpp_inv @ hpf).toarray() if layout.n_points else h[fo:, fo:].toarray()
+    red = reduced(np.linalg.inv(blocks) if layout.n_points else blocks)
     d = np.sqrt(np.maximum(np.diag(red), 1e-300))
     red_s = red / np.outer(d, d)
     w = np.linalg.eigvalsh(red_s)
@@ -143,6 +170,7 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
     result = Determinability(defect, [], [], w[: min(10, w.size)])
     if defect == 0:
         return result
+    fo = layout.fix_offset
     null_unscaled = null / d[:, None]  # directions in the reduced tangent space
     gen = _datum_generators(layout, state.world_R_fix, state.fix_centre_m, state.points_m)[fo:]
     # a datum generator lies in the null space if projecting it there keeps it whole

@@ -113,14 +113,11 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
     pts = state.points_m[problem.block.observations.point]
     r, jac = pushbroom_residuals(
         problem.obs_xy_m, problem.block.camera.focal_length_m, problem.obs_R, problem.obs_centre,
-        problem.obs_c, corr, problem.obs_k, pts, jacobians,
+        problem.obs_c, corr, problem.obs_k, pts, jacobians, row_scale=1.0 / problem.obs_sigma_m,
     )
-    w = 1.0 / problem.obs_sigma_m
-    lin = Linearization(image_r=r * w[:, None])
+    lin = Linearization(image_r=r)
     if jac is not None:
-        lin.image_jk = jac.fix_k * w[:, None, None]
-        lin.image_jk1 = jac.fix_k1 * w[:, None, None]
-        lin.image_jp = jac.point * w[:, None, None]
+        lin.image_jk, lin.image_jk1, lin.image_jp = jac.fix_k, jac.fix_k1, jac.point
     sto = problem.block.settings.stochastic
     if sw.use_gps:
         wg = 1.0 / np.asarray(sto.gps_sigma_m)

@@ -22,7 +22,7 @@ import gtsam
 import numpy as np
 
 from . import keys as K
-from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, unreached_fixes
+from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, analyse_normal_equations, unreached_fixes
 from .covariance import NormalEquations, damped_step, factor_schur, normal_equations
 from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
@@ -123,8 +123,12 @@ def anchored_points(problem: Problem, weights: ObservationWeights | None) -> np.
 
 
 def check_design(problem: Problem, lin: Linearization, layout: Layout, state: State,
-                 anchored: np.ndarray | None = None) -> Determinability:
-    """Raise :class:`SingularDesignError` if the design is not determinable."""
+                 anchored: np.ndarray | None = None, system: NormalEquations | None = None) -> Determinability:
+    """Raise :class:`SingularDesignError` if the design is not determinable.
+
+    ``system``, the normal equations of ``lin`` if already formed, makes the
+    analysis work on them instead of a sparse Jacobian.
+    """
     sw = problem.switches
     names = problem.keymap
     if not (sw.use_gps or sw.use_imu):
@@ -138,8 +142,10 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
             )
     if layout.size - layout.fix_offset > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    jac, _ = sparse_jacobian(problem, lin, layout, anchored)
-    result = analyse(jac, layout, names, state)
+    if system is not None:
+        result = analyse_normal_equations(system, layout, names, state)
+    else:
+        result = analyse(sparse_jacobian(problem, lin, layout, anchored)[0], layout, names, state)
     if result.singular:
         raise SingularDesignError(result.message(), result.datum_directions + result.free_variables)
     return result
@@ -281,16 +287,21 @@ def solve(
     state = problem.initial if start is None else start
     lin = solver.linearize(state)
     determinability = Determinability(analysed=False)
+    first_system = None  # normal equations at the start, shared by the check and the first step
     if check:  # on the least-squares weights: a robust loss may silence factors at the start
-        plain = lin if robust is None else evaluate(problem, state, True, weights)
-        determinability = check_design(problem, plain, layout, state, solver.anchored)
+        plain = lin if robust is None else evaluate(problem, state, True, solver.weights)
+        if solver.engine == "schur":
+            first_system = normal_equations(problem, plain, layout, solver.anchored)
+        determinability = check_design(problem, plain, layout, state, solver.anchored, first_system)
+        if robust is not None:
+            first_system = None
     cost = initial_cost = solver.cost(lin, state)
     lam = settings.lambda_initial
     history: list[Iteration] = []
     converged, reason = False, "iteration limit"
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
-        system = solver.linear_system(lin, state)
+        system = first_system if it == 0 and first_system is not None else solver.linear_system(lin, state)
         if isinstance(system, NormalEquations):
             diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
         else:
@@ -302,7 +313,9 @@ def solve(
             if dx is not None:
                 fix, pts, mis, lever = layout.split(dx)
                 trial = state.retract(fix, pts, mis, lever)
-                trial_cost = solver.cost(solver.linearize(trial, jacobians=False), trial)
+                # with Jacobians at once: most trials are accepted, and the next step needs them
+                trial_lin = solver.linearize(trial)
+                trial_cost = solver.cost(trial_lin, trial)
                 if np.isfinite(trial_cost) and trial_cost <= cost * (1.0 + COST_ROUNDING) + COST_ROUNDING:
                     break
             lam *= settings.lambda_factor
@@ -317,12 +330,11 @@ def solve(
                 )
         decrease = cost - trial_cost
         step_size = float(np.max(np.abs(dx * np.sqrt(diag)))) if dx.size else 0.0
-        state, cost = trial, trial_cost
+        state, cost, lin = trial, trial_cost, trial_lin
         lam = max(lam / settings.lambda_factor, LAMBDA_MIN)
         history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
         if progress is not None:
             progress(it + 1, cost, lam)
-        lin = solver.linearize(state)
         if decrease <= settings.relative_tolerance * cost or decrease <= settings.absolute_tolerance:
             converged, reason = True, "cost decrease below tolerance"
             break

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotation import exp_so3, log_so3, right_jacobian, right_jacobian_inverse, skew
+from .rotation import SMALL_ANGLE_RAD, exp_so3, log_so3, right_jacobian, right_jacobian_inverse, skew
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,10 @@ class ProjectionJacobians:
     point: np.ndarray  # (N, 2, 3) w.r.t. the ground point
 
 
+BATCH_MIN_OBSERVATIONS = 64  # from this many observations the component-wise path is used
+BATCH_CHUNK = 16384  # observations per component-wise pass
+
+
 def pushbroom_residuals(
     measured_xy: np.ndarray,
     focal_length_m: float | np.ndarray,
@@ -137,6 +141,7 @@ def pushbroom_residuals(
     k: np.ndarray,
     point: np.ndarray,
     jacobians: bool = False,
+    row_scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ProjectionJacobians | None]:
     """Residuals ``projected - measured`` in focal-plane metres, (N, 2).
 
@@ -152,13 +157,31 @@ def pushbroom_residuals(
         Ground points in the world frame, metres.
     jacobians : bool
         Also return the analytic Jacobians.
+    row_scale : numpy.ndarray, shape (N,), optional
+        Multiplier of each observation's residual and Jacobians (a whitening
+        weight, 1/metres), applied in the same pass.
+
+    Notes
+    -----
+    Two implementations of the same formulas: stacked small matrices for a
+    few observations (one factor of the graph) and, from
+    :data:`BATCH_MIN_OBSERVATIONS` on, component-wise arithmetic on
+    contiguous arrays of all observations (several times faster for a block;
+    a test checks that they agree).
     """
+    n = measured_xy.shape[0]
+    if n >= BATCH_MIN_OBSERVATIONS:
+        return _pushbroom_chunks(measured_xy, focal_length_m, obs_R, obs_centre, c, corr, k, point, jacobians, row_scale)
     rot, centre, phi = interpolate_pose(obs_R, obs_centre, c, corr, k)
     p = camera_coordinates(rot, centre, point)
     residual = collinearity(p, focal_length_m) - measured_xy
+    if row_scale is not None:
+        residual = residual * row_scale[:, None]
     if not jacobians:
         return residual, None
     a = collinearity_jacobian(p, focal_length_m)
+    if row_scale is not None:
+        a = a * row_scale[:, None, None]
     j_phi = a @ skew(p) @ right_jacobian(phi)  # d r / d phi
     j_centre = -a @ np.swapaxes(rot, -1, -2)  # d r / d X
     cc = c[:, None, None]
@@ -168,6 +191,105 @@ def pushbroom_residuals(
         [c1 * (j_phi @ corr.jr_inv[k + 1]), c1 * (j_centre @ corr.world_R_fix[k + 1])], axis=2
     )
     return residual, ProjectionJacobians(jk, jk1, -j_centre)
+
+
+def _pushbroom_chunks(measured_xy, focal_length_m, obs_R, obs_centre, c, corr, k, point, jacobians, row_scale):
+    """:func:`_pushbroom_batch` over chunks of observations (temporaries stay in cache)."""
+    n = measured_xy.shape[0]
+    residual = np.empty((n, 2))
+    jk = np.empty((n, 2, 12)) if jacobians else None
+    jp = np.empty((n, 2, 3)) if jacobians else None
+    f = np.asarray(focal_length_m, dtype=float)
+    for s in range(0, n, BATCH_CHUNK):
+        e = min(s + BATCH_CHUNK, n)
+        sl = slice(s, e)
+        fs = f[sl] if f.ndim else f
+        rs = None if row_scale is None else row_scale[sl]
+        _pushbroom_batch(measured_xy[sl], fs, obs_R[sl], obs_centre[sl], c[sl], corr, k[sl], point[sl], rs,
+                         residual[sl], None if jk is None else jk[sl], None if jp is None else jp[sl])
+    if not jacobians:
+        return residual, None
+    return residual, ProjectionJacobians(jk[:, :, :6], jk[:, :, 6:], jp)
+
+
+def _cross(a, b):
+    """Cross products of component-first vectors ``a``, ``b`` (3, N)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _so3_coefficients(th2):
+    """``sin t / t``, ``(1 - cos t) / t^2``, ``(t - sin t) / t^3`` of squared angles (N,)."""
+    small = th2 < SMALL_ANGLE_RAD**2
+    ths = np.sqrt(np.where(small, 1.0, th2))
+    s, co = np.sin(ths), np.cos(ths)
+    a = np.where(small, 1.0 - th2 / 6.0, s / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - co) / (ths * ths))
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (ths - s) / (ths * ths * ths))
+    return a, b, c
+
+
+def _row_times(row, m):
+    """Row vectors (3, N) times matrices (3, 3, N): (3, N)."""
+    return [row[0] * m[0, j] + row[1] * m[1, j] + row[2] * m[2, j] for j in range(3)]
+
+
+def _pushbroom_batch(measured_xy, focal_length_m, obs_R, obs_centre, c, corr, k, point, row_scale, residual, jk, jp):
+    """:func:`pushbroom_residuals` component-wise on (component, observation) arrays.
+
+    With ``E = Exp(phi)``, ``q = R_obs^T (P - X)`` the camera coordinates are
+    ``p = E^T q = q - a phi x q + b phi x (phi x q)``; a row vector ``u``
+    times ``[phi]x`` is ``u x phi``; ``R = R_obs E`` is never formed.
+    Writes ``residual`` (n, 2) and, if given, ``jk`` (n, 2, 12) and ``jp``
+    (n, 2, 3) in place.
+    """
+    f = np.asarray(focal_length_m, dtype=float)
+    rs = np.moveaxis(obs_R, 0, -1)  # (3, 3, N) view
+    cw = c
+    c1 = 1.0 - c
+    phi_k, phi_k1 = corr.phi[k].T, corr.phi[k + 1].T
+    phi = cw * phi_k + c1 * phi_k1  # (3, N)
+    d = cw * corr.d[k].T + c1 * corr.d[k + 1].T
+    v = (point - obs_centre).T - d  # P - X, (3, N)
+    q = [rs[0, i] * v[0] + rs[1, i] * v[1] + rs[2, i] * v[2] for i in range(3)]
+    a, b, cc = _so3_coefficients(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
+    pq = _cross(phi, q)
+    ppq = _cross(phi, pq)
+    p = [q[i] - a * pq[i] + b * ppq[i] for i in range(3)]
+    inv_z = 1.0 / p[2]
+    fz = f * inv_z if row_scale is None else f * inv_z * row_scale
+    residual[:, 0] = -f * p[0] * inv_z - measured_xy[:, 0]
+    residual[:, 1] = -f * p[1] * inv_z - measured_xy[:, 1]
+    if row_scale is not None:
+        residual *= row_scale[:, None]
+    if jk is None:
+        return
+    zero = np.zeros_like(inv_z)
+    rows = ((-fz, zero, fz * p[0] * inv_z), (zero, -fz, fz * p[1] * inv_z))  # d(x, y)/dp, scaled
+    n = c.size
+    out_k = np.empty((2, 12, n))  # [fix k (6), fix k+1 (6)] per residual row
+    out_p = np.empty((2, 3, n))
+    jinv_k, jinv_k1 = np.moveaxis(corr.jr_inv[k], 0, -1), np.moveaxis(corr.jr_inv[k + 1], 0, -1)
+    rfix_k, rfix_k1 = np.moveaxis(corr.world_R_fix[k], 0, -1), np.moveaxis(corr.world_R_fix[k + 1], 0, -1)
+    for r, arow in enumerate(rows):
+        u = _cross(arow, p)  # a [p]x
+        uk = _cross(u, phi)
+        ukk = _cross(uk, phi)
+        j_phi = [u[i] - b * uk[i] + cc * ukk[i] for i in range(3)]  # a [p]x Jr(phi)
+        # a R^T = (R a^T)^T with R = R_obs E, E a^T = a + a_ phi x a + b phi x (phi x a)
+        pa = _cross(phi, arow)
+        ppa = _cross(phi, pa)
+        ea = [arow[i] + a * pa[i] + b * ppa[i] for i in range(3)]
+        j_centre = [-(rs[i, 0] * ea[0] + rs[i, 1] * ea[1] + rs[i, 2] * ea[2]) for i in range(3)]
+        for col, (jinv, rfix, w) in enumerate(((jinv_k, rfix_k, cw), (jinv_k1, rfix_k1, c1))):
+            base = 6 * col
+            for j, val in enumerate(_row_times(j_phi, jinv)):
+                np.multiply(val, w, out=out_k[r, base + j])
+            for j, val in enumerate(_row_times(j_centre, rfix)):
+                np.multiply(val, w, out=out_k[r, base + 3 + j])
+        for i in range(3):
+            np.negative(j_centre[i], out=out_p[r, i])
+    jk[...] = np.moveaxis(out_k, -1, 0)
+    jp[...] = np.moveaxis(out_p, -1, 0)
 
 
 def intersect_rays(

@@ -126,3 +126,38 @@ def test_rotation_prior_jacobian():
     prior = exp_so3(RNG.normal(0, 0.5, 3))
     _, j = rotation_prior_residual(rot.matrix(), prior, True)
     assert_jacobian(j, numerical(lambda r: rotation_prior_residual(r.matrix(), prior)[0], rot, 3, "rot"))
+
+
+def test_pushbroom_batch_path_equals_stacked_path(monkeypatch):
+    """The component-wise path (blocks) equals the stacked small-matrix path (one factor)."""
+    from ads40tri import sensor
+
+    n, k_fixes = 300, 12
+    rng = np.random.default_rng(7)
+    fix = [random_pose() for _ in range(k_fixes)]
+    ref = [random_pose() for _ in range(k_fixes)]
+    rs, xs = zip(*(mats(p) for p in fix))
+    qs, ys = zip(*(mats(p) for p in ref))
+    corr = fix_corrections(np.stack(rs), np.stack(xs), np.stack(qs), np.stack(ys))
+    obs = [random_pose() for _ in range(n)]
+    orot = np.stack([mats(p)[0] for p in obs])
+    oc = np.stack([mats(p)[1] for p in obs])
+    local = np.column_stack([rng.normal(0, 300, n), rng.normal(0, 300, n), -rng.uniform(1500, 3000, n)])
+    pts = np.einsum("nij,nj->ni", orot, local) + oc
+    c = rng.uniform(0, 1, n)
+    k = rng.integers(0, k_fixes - 1, n)
+    meas = rng.normal(0, 0.01, (n, 2))
+    focal = rng.uniform(0.06, 0.065, n)
+    scale = rng.uniform(100, 300, n)
+    monkeypatch.setattr(sensor, "BATCH_CHUNK", 64)  # several chunks, a short last one
+    res, jac = pushbroom_residuals(meas, focal, orot, oc, c, corr, k, pts, True, row_scale=scale)
+    for i in range(n):
+        one = slice(i, i + 1)
+        r1, j1 = pushbroom_residuals(meas[one], focal[one], orot[one], oc[one], c[one], corr, k[one], pts[one],
+                                     True, row_scale=scale[one])
+        np.testing.assert_allclose(res[i], r1[0], rtol=1e-9, atol=1e-12)
+        for a, b in ((jac.fix_k, j1.fix_k), (jac.fix_k1, j1.fix_k1), (jac.point, j1.point)):
+            np.testing.assert_allclose(a[i], b[0], rtol=1e-9, atol=1e-9 * np.abs(b[0]).max())
+    res_only, none = pushbroom_residuals(meas, focal, orot, oc, c, corr, k, pts, False, row_scale=scale)
+    assert none is None
+    np.testing.assert_allclose(res_only, res, rtol=0, atol=0)
