@@ -44,7 +44,7 @@ class SchurSystem:
     w: sp.csr_matrix  # (3P, F)
     s_inv: np.ndarray  # (F, F), F = 6 K + calibration
     layout: Layout
-    _patterns: tuple | None = None
+    pairs: "_PointFixBlocks | None" = None  # W as 3x6 (point, fix) blocks, if known
     _gathered: tuple | None = None
     _points: np.ndarray | None = None
     _products: np.ndarray | None = None
@@ -52,23 +52,10 @@ class SchurSystem:
     def point_patterns(self) -> tuple[np.ndarray, int]:
         """Per point, the reduced columns its row block of ``W`` touches, padded with ``F``.
 
-        Returns ``(idx (P, m), F)``; padding points at an extra zero column.
+        Returns ``(idx (P, m), F)``, each row ascending; padding points at an
+        extra zero column.
         """
-        if getattr(self, "_patterns", None) is not None:
-            return self._patterns
-        n = self.layout.n_points
-        f = self.s_inv.shape[0]
-        agg = sp.csr_matrix((np.ones(3 * n), (np.repeat(np.arange(n), 3), np.arange(3 * n))), shape=(n, 3 * n))
-        pattern = (agg @ abs(self.w)).tocsr()
-        pattern.sort_indices()
-        counts = np.diff(pattern.indptr)
-        m = int(counts.max()) if counts.size else 0
-        idx = np.full((n, max(m, 1)), f)
-        rows = np.repeat(np.arange(n), counts)
-        pos = np.arange(pattern.indices.size) - np.repeat(pattern.indptr[:-1], counts)
-        idx[rows, pos] = pattern.indices
-        self._patterns = (idx, f)
-        return self._patterns
+        return self._gathered_all()[0], self.s_inv.shape[0]
 
     def gathered(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
         """``W`` of points ``start:stop`` on their own columns: (idx (n, m), wc (n, 3, m))."""
@@ -78,15 +65,19 @@ class SchurSystem:
     def _gathered_all(self) -> tuple[np.ndarray, np.ndarray]:
         if getattr(self, "_gathered", None) is not None:
             return self._gathered
-        idx, f = self.point_patterns()
-        n, m = idx.shape
-        coo = self.w.tocoo()
-        point, comp = coo.row // 3, coo.row % 3
-        keys = (np.arange(n)[:, None] * (f + 1) + idx).ravel()  # sorted: idx rows are sorted
-        pos = np.searchsorted(keys, point * (f + 1) + coo.col)
-        wc = np.zeros((n, 3, m))
-        wc[point, comp, pos - point * m] = coo.data
-        self._gathered = (idx, wc)
+        n, f = self.layout.n_points, self.s_inv.shape[0]
+        if self.pairs is None:
+            self.pairs = _PointFixBlocks.from_csr(self.w, n)
+        point, col, blocks = self.pairs.point, self.pairs.col, self.pairs.blocks
+        counts = np.bincount(point, minlength=n)
+        m = int(counts.max()) if counts.size else 0
+        pos = np.arange(point.size) - (np.cumsum(counts) - counts)[point]  # pairs sorted by point, then column
+        idx = np.full((n, max(m, 1), 6), f)
+        idx[point, pos] = 6 * col[:, None] + np.arange(6)
+        idx[idx >= f] = f  # columns of a last, partly used block (from_csr pads to whole blocks)
+        wc = np.zeros((n, max(m, 1), 3, 6))
+        wc[point, pos] = blocks
+        self._gathered = (idx.reshape(n, -1), np.ascontiguousarray(wc.transpose(0, 2, 1, 3)).reshape(n, 3, -1))
         return self._gathered
 
     def s_inv_padded(self) -> np.ndarray:
@@ -106,17 +97,25 @@ class SchurSystem:
         """``M_i = W_i S^-1`` of every point on its own columns, (P, 3, m) (computed once).
 
         ``-M_i`` is the cross covariance of point ``i`` with the fixes and
-        calibration it touches (columns ``point_patterns()[0][i]``).
+        calibration it touches (columns ``point_patterns()[0][i]``). Points
+        that touch the same columns share one block of ``S^-1`` and one
+        matrix product.
         """
         if getattr(self, "_products", None) is None:
-            n = self.layout.n_points
-            idx_all, _ = self.point_patterns()
-            out = np.zeros((n, 3, idx_all.shape[1]))
-            s_pad = self.s_inv_padded()
-            for start in range(0, n, CHUNK_POINTS):
-                stop = min(n, start + CHUNK_POINTS)
-                idx, wc = self.gathered(start, stop)
-                out[start:stop] = np.einsum("nim,nmk->nik", wc, s_pad[idx[:, :, None], idx[:, None, :]], optimize=True)
+            idx, wc = self._gathered_all()
+            n, m = idx.shape
+            out = np.empty_like(wc)
+            if n:
+                s_pad = self.s_inv_padded()
+                rows = np.ascontiguousarray(idx).view(np.dtype((np.void, idx.dtype.itemsize * m))).ravel()
+                _, first, group = np.unique(rows, return_index=True, return_inverse=True)
+                order = np.argsort(group.ravel(), kind="stable")
+                bounds = np.r_[0, np.cumsum(np.bincount(group.ravel(), minlength=first.size))]
+                for g, i0 in enumerate(first):
+                    members = order[bounds[g] : bounds[g + 1]]
+                    cols = idx[i0]
+                    block = s_pad[cols[:, None], cols[None, :]]
+                    out[members] = (wc[members].reshape(-1, m) @ block).reshape(-1, 3, m)
             self._products = out
         return self._products
 
@@ -126,7 +125,7 @@ class SchurSystem:
         if n == 0 or self.w.shape[1] == 0:
             return out
         _, wc = self._gathered_all()
-        return out + np.einsum("nik,njk->nij", self.point_products(), wc, optimize=True)
+        return out + np.matmul(self.point_products(), wc.transpose(0, 2, 1))
 
     def joint_points(self, points: np.ndarray) -> np.ndarray:
         """Joint covariance (3n, 3n) of the given points."""
@@ -467,12 +466,26 @@ def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
     numpy.linalg.LinAlgError
         If a point block is singular.
     """
+    hpp_inv, w, _, s = _reduce(ne)
+    return hpp_inv, w, s
+
+
+def _reduce(ne: NormalEquations):
+    """:func:`reduce`, and ``W`` also as (point, fix) blocks (None without points)."""
     if not ne.hpp.size:
-        return ne.hpp, ne.hpf, reduced_matrix(ne, ne.hpp)
+        return ne.hpp, ne.hpf, None, reduced_matrix(ne, ne.hpp)
     hpp_inv = np.linalg.inv(ne.hpp)
     s = reduced_matrix(ne, hpp_inv)
+    wb = _w_blocks(ne, hpp_inv)
+    return hpp_inv, wb.csr(wb.blocks, ne.hpf.shape[1]), wb, s
+
+
+def _w_blocks(ne: NormalEquations, hpp_inv: np.ndarray) -> "_PointFixBlocks | None":
+    """``W = H_pp^-1 H_pf`` as (point, fix) blocks, on the pairs of ``H_pf``."""
+    if not ne.hpp.size:
+        return None
     pf = ne.point_fix_blocks()
-    return hpp_inv, pf.csr(np.matmul(hpp_inv[pf.point], pf.blocks), ne.hpf.shape[1]), s
+    return _PointFixBlocks(pf.n_points, pf.n_blocks, pf.point, pf.col, np.matmul(hpp_inv[pf.point], pf.blocks))
 
 
 def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int) -> np.ndarray | None:
@@ -504,7 +517,7 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=
     """
     ne = normal_equations(problem, lin, layout, anchored)
     try:
-        hpp_inv, w, s = reduce(ne)
+        hpp_inv, w, wb, s = _reduce(ne)
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: a point's normal matrix is singular") from None
     try:
@@ -512,4 +525,4 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: the reduced normal matrix is not positive definite") from None
     s_inv = sla.cho_solve(factor, np.eye(s.shape[0]))
-    return SchurSystem(hpp_inv, w, 0.5 * (s_inv + s_inv.T), layout)
+    return SchurSystem(hpp_inv, w, 0.5 * (s_inv + s_inv.T), layout, wb)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .covariance import block_diagonal, reduced_matrix
@@ -22,6 +23,7 @@ from .linear import Layout
 RANK_TOLERANCE = 5e-7  # eigenvalue below this (unit-diagonal scaling, relative) counts as zero
 POINT_TOLERANCE = 1e-9  # same, for the 3x3 block of a point
 MAX_DENSE_UNKNOWNS = 6000  # largest reduced system analysed densely
+BOUND_MIN_UNKNOWNS = 1500  # from this size a determinable system is recognised by eigenvalue bounds
 DATUM_NAMES = ("translation x", "translation y", "translation z", "rotation about x",
                "rotation about y", "rotation about z", "scale")
 
@@ -42,6 +44,9 @@ class Determinability:
         Smallest eigenvalues of the scaled reduced normal matrix.
     analysed : bool
         False if the system was too large for the dense analysis.
+    eigenvalue_bound : float, optional
+        For a large determinable system: a lower bound of the smallest
+        scaled eigenvalue, found instead of the eigenvalues themselves.
     """
 
     rank_defect: int = 0
@@ -49,6 +54,7 @@ class Determinability:
     free_variables: list = field(default_factory=list)
     smallest_eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0))
     analysed: bool = True
+    eigenvalue_bound: float | None = None
 
     @property
     def singular(self) -> bool:
@@ -161,6 +167,10 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
     red = reduced(np.linalg.inv(blocks) if layout.n_points else blocks)
     d = np.sqrt(np.maximum(np.diag(red), 1e-300))
     red_s = red / np.outer(d, d)
+    if red_s.shape[0] >= BOUND_MIN_UNKNOWNS:
+        bounds = _smallest_eigenvalue_bound(red_s)
+        if bounds is not None and bounds[0] >= RANK_TOLERANCE * max(bounds[1], 1.0):
+            return Determinability(0, [], [], np.zeros(0), eigenvalue_bound=bounds[0])
     w = np.linalg.eigvalsh(red_s)
     if w[0] >= RANK_TOLERANCE * max(w[-1], 1.0):  # determinable: no need for the eigenvectors
         return Determinability(0, [], [], w[: min(10, w.size)])
@@ -192,6 +202,25 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
         top = order[weight[order] > 0.05 * weight.max()]
         result.free_variables = [names[layout.n_points + i] for i in top]
     return result
+
+
+def _smallest_eigenvalue_bound(s: np.ndarray) -> tuple[float, float] | None:
+    """Bounds ``(lo, hi)`` with ``lo <= lambda_min(S)`` and ``lambda_max(S) <= hi``.
+
+    ``lo = 1 / trace(S^-1)`` from a Cholesky factor (``trace(S^-1)`` is the
+    sum of all ``1 / lambda``); ``hi`` is the largest absolute row sum
+    (Gershgorin). About a third of the cost of a symmetric eigenvalue
+    decomposition. None if ``S`` is not positive definite.
+    """
+    try:
+        low = sla.cholesky(s, lower=True)
+    except np.linalg.LinAlgError:
+        return None
+    inv, info = sla.lapack.dtrtri(low, lower=1)
+    if info != 0:
+        return None
+    trace = float(np.einsum("ij,ij->", inv, inv))
+    return 1.0 / trace, float(np.abs(s).sum(axis=1).max())
 
 
 def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:

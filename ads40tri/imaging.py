@@ -91,20 +91,23 @@ def ground_to_image(
     inside = (g_lo >= 0) & (g_hi <= 0)  # NaN (point behind the camera) compares False
     lo = np.full(n, float(lo_b))
     hi = np.full(n, float(hi_b))
+    active = np.nonzero(inside)[0]  # problems still iterating (the others keep their t)
     for _ in range(max_iterations):
-        g, _ = _line_condition(pose_fn, camera, line, point, t)
-        gp, _ = _line_condition(pose_fn, camera, line, point, t + DERIVATIVE_STEP_S)
-        gm, _ = _line_condition(pose_fn, camera, line, point, t - DERIVATIVE_STEP_S)
-        rate = (gp - gm) / (2 * DERIVATIVE_STEP_S)
-        lo = np.where(g > 0, t, lo)
-        hi = np.where(g <= 0, t, hi)
-        newton = t - g / np.where(rate < 0, rate, -1e-300)
-        bad = ~np.isfinite(newton) | (newton <= lo) | (newton >= hi) | (rate >= 0)
-        t_new = np.where(bad, 0.5 * (lo + hi), newton)
-        done = (np.abs(g) < ROOT_TOLERANCE_M) | (hi - lo < TIME_TOLERANCE_S)
-        t = np.where(done | ~inside, t, t_new)
-        if np.all(done | ~inside):
+        if not active.size:
             break
+        ln, pt, ta = line[active], point[active], t[active]
+        g, _ = _line_condition(pose_fn, camera, ln, pt, ta)
+        gp, _ = _line_condition(pose_fn, camera, ln, pt, ta + DERIVATIVE_STEP_S)
+        gm, _ = _line_condition(pose_fn, camera, ln, pt, ta - DERIVATIVE_STEP_S)
+        rate = (gp - gm) / (2 * DERIVATIVE_STEP_S)
+        la = np.where(g > 0, ta, lo[active])
+        ha = np.where(g <= 0, ta, hi[active])
+        lo[active], hi[active] = la, ha
+        newton = ta - g / np.where(rate < 0, rate, -1e-300)
+        bad = ~np.isfinite(newton) | (newton <= la) | (newton >= ha) | (rate >= 0)
+        done = (np.abs(g) < ROOT_TOLERANCE_M) | (ha - la < TIME_TOLERANCE_S)
+        t[active] = np.where(done, ta, np.where(bad, 0.5 * (la + ha), newton))
+        active = active[~done]
     g, xy = _line_condition(pose_fn, camera, line, point, t)
     gp, _ = _line_condition(pose_fn, camera, line, point, t + DERIVATIVE_STEP_S)
     gm, _ = _line_condition(pose_fn, camera, line, point, t - DERIVATIVE_STEP_S)

@@ -34,7 +34,7 @@ from .settings import BlockSettings, FixSpacing, StochasticModel
 from .terrain import Terrain
 from .trajectory import Trajectory
 
-PRESETS = ("demo", "small", "large")
+PRESETS = ("demo", "small", "large", "huge")
 
 
 @dataclass(frozen=True)
@@ -98,11 +98,13 @@ class SimulationSettings:
 
 
 def preset(name: str, **overrides) -> SimulationSettings:
-    """Settings of a named preset (``demo``, ``small``, ``large``) with overrides."""
+    """Settings of a named preset (``demo``, ``small``, ``large``, ``huge``) with overrides."""
     base = {
         "demo": dict(n_strips=3, strip_length_m=4000.0, tie_across=9, n_check=12),
         "small": dict(n_strips=2, strip_length_m=3000.0, tie_across=7, n_check=8),
         "large": dict(n_strips=8, strip_length_m=12000.0, tie_across=25, tie_per_short_base=6.0, n_check=40),
+        # dense matching: about 2.3e5 tie points and 1.0e6 image observations
+        "huge": dict(n_strips=10, strip_length_m=20000.0, tie_across=60, tie_per_short_base=12.0, n_check=40),
     }
     if name not in base:
         raise SettingsError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")

@@ -90,3 +90,31 @@ def test_wide_fix_spacing_without_gps_imu_is_analysed_not_crashed():
     det = sol.determinability
     assert det.analysed and det.rank_defect == 0
     assert det.smallest_eigenvalues[0] > 1e-5
+
+
+def test_eigenvalue_bounds_enclose_the_spectrum():
+    from ads40tri.diagnose import _smallest_eigenvalue_bound
+
+    rng = np.random.default_rng(3)
+    for n in (5, 60, 300):
+        a = rng.normal(size=(n, n))
+        s = a @ a.T + 1e-3 * np.eye(n)
+        lo, hi = _smallest_eigenvalue_bound(s)
+        w = np.linalg.eigvalsh(s)
+        assert 0 < lo <= w[0] * (1 + 1e-9) and hi >= w[-1] * (1 - 1e-9)
+    assert _smallest_eigenvalue_bound(-np.eye(4)) is None
+
+
+def test_large_system_path_agrees_with_the_dense_analysis(monkeypatch):
+    """The bound path (used for large reduced systems) accepts a good design and hands a singular one on."""
+    from ads40tri import diagnose
+
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1))
+    dense = solve(build_problem(block), settings=None).determinability
+    monkeypatch.setattr(diagnose, "BOUND_MIN_UNKNOWNS", 1)
+    fast = solve(build_problem(block)).determinability
+    assert dense.rank_defect == fast.rank_defect == 0
+    assert fast.eigenvalue_bound is not None and 0 < fast.eigenvalue_bound <= dense.smallest_eigenvalues[0]
+    free_block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1, control_layout="none", n_check=0, **SMOOTH))
+    msg, _ = singular_message(ads40tri.with_switches(free_block, **NO_GPS_IMU))
+    assert "rank defect 7" in msg

@@ -1,0 +1,94 @@
+"""Benchmark: the ``huge`` preset (10^6 image observations), adjusted and with covariances.
+
+Simulates the block into a folder once (timed), then runs the adjustment
+``--runs`` times, each in a fresh process (so the peak memory is that run's
+own): read the block, place the fixes and intersect the points
+(``prepare``), Levenberg-Marquardt to convergence with the design check
+(``adjust``), then the covariances of all points, fixes and calibration
+variables (``covariances``). Prints one line per run and the medians.
+
+    python benchmarks/bench_huge.py [--runs 3] [--seed 1] [--preset huge]
+
+Targets (issue: scale): adjustment (prepare + LM) at most 60 s, covariances
+at most 30 s more, peak memory at most 6 GiB, on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def child(block: str) -> None:
+    import numpy as np
+
+    import ads40tri
+    from ads40tri.lm import covariances, solve
+
+    t0 = time.perf_counter()
+    blk = ads40tri.read_block(block)
+    t1 = time.perf_counter()
+    problem = ads40tri.prepare(blk)
+    t2 = time.perf_counter()
+    sol = solve(problem)
+    t3 = time.perf_counter()
+    cov = covariances(problem, sol)
+    t4 = time.perf_counter()
+    print(json.dumps({
+        "read_s": t1 - t0, "prepare_s": t2 - t1, "lm_s": t3 - t2, "adjust_s": t3 - t1, "covariances_s": t4 - t3,
+        "iterations": len(sol.iterations), "converged": sol.converged, "sigma0": sol.sigma0,
+        "observations": len(blk.observations), "points": blk.n_points, "fixes": problem.n_fixes,
+        "points_with_sigmas": int(np.all(np.einsum("nii->ni", cov.points) > 0, axis=1).sum()),
+        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    }))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--preset", default="huge")
+    p.add_argument("--child", metavar="BLOCK", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.child:
+        child(args.child)
+        return
+    import ads40tri
+
+    with tempfile.TemporaryDirectory() as tmp:
+        block = Path(tmp) / args.preset
+        t0 = time.perf_counter()
+        blk, _ = ads40tri.simulate(ads40tri.preset(args.preset, seed=args.seed))
+        t1 = time.perf_counter()
+        block.mkdir()
+        ads40tri.write_block(blk, block)
+        t2 = time.perf_counter()
+        print(f"simulated preset {args.preset!r} in {t1 - t0:.1f} s (written in {t2 - t1:.1f} s): "
+              f"{len(blk.observations)} image observations, {blk.n_points} points", flush=True)
+        del blk
+        runs = []
+        for i in range(args.runs):
+            proc = subprocess.run([sys.executable, __file__, "--child", str(block)],
+                                  check=True, capture_output=True, text=True)
+            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            runs.append(r)
+            print(f"run {i + 1}: read {r['read_s']:.1f} s, adjust {r['adjust_s']:.1f} s (prepare {r['prepare_s']:.1f}, "
+                  f"LM {r['lm_s']:.1f}, {r['iterations']} iterations, converged {r['converged']}), "
+                  f"covariances {r['covariances_s']:.1f} s ({r['points_with_sigmas']} of {r['points']} points), "
+                  f"sigma0 {r['sigma0']:.4f}, {r['fixes']} fixes, "
+                  f"peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+        med = {k: statistics.median(r[k] for r in runs) for k in ("read_s", "adjust_s", "covariances_s", "peak_rss_gib")}
+        print(f"median of {len(runs)}: adjust {med['adjust_s']:.1f} s (target 60), covariances "
+              f"{med['covariances_s']:.1f} s (target 30), peak memory {med['peak_rss_gib']:.2f} GiB (target 6); "
+              f"reading the block files {med['read_s']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
