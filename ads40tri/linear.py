@@ -188,17 +188,6 @@ def hessian_diagonal(jac: sp.csr_matrix) -> np.ndarray:
     return np.asarray(jac.multiply(jac).sum(axis=0)).ravel()
 
 
-def damping_graph(layout: Layout, diag: np.ndarray, lam: float) -> gtsam.GaussianFactorGraph:
-    """LM damping factors ``sqrt(lam * diag(H))`` per variable (Marquardt scaling)."""
-    gfg = gtsam.GaussianFactorGraph()
-    scale = np.sqrt(lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0)))
-    offset = 0
-    for key, d in zip(layout.keys(), layout.dims()):
-        gfg.add(gtsam.JacobianFactor(key, np.diag(scale[offset : offset + d]), np.zeros(d), gtsam.noiseModel.Unit.Create(d)))
-        offset += d
-    return gfg
-
-
 def ordering(layout: Layout, extra_keys=()) -> gtsam.Ordering:
     """Elimination order: points, fixes, calibration, then any other keys."""
     order = gtsam.Ordering()
@@ -211,8 +200,3 @@ def ordering(layout: Layout, extra_keys=()) -> gtsam.Ordering:
             order.push_back(key)
             known.add(key)
     return order
-
-
-def stack_delta(delta: gtsam.VectorValues, layout: Layout) -> np.ndarray:
-    """A ``gtsam.VectorValues`` as a stacked vector in :class:`Layout` order."""
-    return np.concatenate([np.asarray(delta.at(key)) for key in layout.keys()])

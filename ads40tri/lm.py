@@ -6,10 +6,11 @@ whole model in one vectorised pass (:mod:`ads40tri.factors`) and solves the
 Marquardt-damped normal equations, by default by the points' Schur
 complement in numpy (``schur`` engine: 3x3 point blocks eliminated, the
 reduced system over fixes and calibration by Cholesky); with factors a user
-added, the model becomes ``gtsam.JacobianFactor``s, the user's factors are
-linearized by GTSAM, and GTSAM's multifrontal Cholesky solves both in a
-points-first ordering (``gtsam`` engine). Covariances come from the same
-Schur complement, or from ``gtsam.Marginals`` with added factors.
+added, the points those factors do not touch are still eliminated in numpy,
+and GTSAM solves the reduced system together with the touched points and the
+user's factors, linearized by GTSAM (``gtsam`` engine, :mod:`ads40tri.reduced`).
+Covariances come from the same Schur complement, or from ``gtsam.Marginals``
+with added factors.
 """
 
 from __future__ import annotations
@@ -22,12 +23,13 @@ import gtsam
 import numpy as np
 
 from . import keys as K
+from . import reduced
 from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, analyse_normal_equations, unreached_fixes
 from .covariance import NormalEquations, damped_step, factor_schur, normal_equations
 from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
-from .linear import Layout, damping_graph, gaussian_graph, hessian_diagonal, ordering, sparse_jacobian, stack_delta
+from .linear import Layout, gaussian_graph, hessian_diagonal, sparse_jacobian
 from .problem import Problem, State
 from .robust import RobustLoss, reweight, robust_cost
 from .weights import ObservationWeights
@@ -180,7 +182,7 @@ class _Solver:
                 f"an added factor uses {problem.keymap.name(unknown[0])}, which is not a variable "
                 "of the model; optimise the graph from build_graph() with a GTSAM optimizer instead"
             )
-        self.order = ordering(layout)
+        self.touched = reduced.touched_points(self.extra, layout.n_points) if self.extra is not None else np.zeros(0, np.int64)
         self.last_failure = ""
 
     def extra_rows(self) -> int:
@@ -202,13 +204,13 @@ class _Solver:
         return total
 
     def linear_system(self, lin: Linearization, state: State):
-        """Normal equations (numpy Schur engine) or, with added factors, a GTSAM linear graph."""
+        """Normal equations (numpy Schur engine) or, with added factors, the reduced system for GTSAM."""
         if self.engine == "schur":
             return normal_equations(self.problem, lin, self.layout, self.anchored)
-        gfg = gaussian_graph(self.problem, lin, self.layout, self.anchored)
+        extra = gtsam.GaussianFactorGraph()
         if self.extra is not None:
-            gfg.push_back(self.extra.linearize(state_to_values(self.problem, state)))
-        return gfg
+            extra = self.extra.linearize(state_to_values(self.problem, state))
+        return reduced.linear_system(self.problem, lin, self.layout, self.anchored, extra, self.touched)
 
     def step(self, system, diag: np.ndarray, lam: float) -> np.ndarray | None:
         """The damped step, or None where the system is indeterminate."""
@@ -217,14 +219,13 @@ class _Solver:
             if dx is None:
                 self.last_failure = "the reduced normal equations (fixes and calibration)"
             return dx
-        gfg = system
-        damped = gtsam.GaussianFactorGraph()
-        damped.push_back(gfg)
-        damped.push_back(damping_graph(self.layout, diag, lam))
         try:
-            return stack_delta(damped.optimize(self.order), self.layout)
+            return reduced.damped_step(system, diag, lam, self.layout)
         except RuntimeError as exc:
             self.last_failure = indeterminate_variable(exc, self.problem)
+            return None
+        except np.linalg.LinAlgError:
+            self.last_failure = "the normal equations of a point"
             return None
 
 

@@ -81,3 +81,55 @@ def test_user_factor_is_included_in_the_adjustment(tiny_problem):
     assert np.linalg.norm(sol.state.points_m[0] - target) < 0.01
     plain = solve(problem)
     assert np.linalg.norm(plain.state.points_m[0] - target) > 1.0
+
+
+@pytest.mark.slow
+def test_small_preset_custom_factor_path_equals_batch_path():
+    """The whole ``small`` preset: GTSAM's LM on the CustomFactor graph and the batch engine agree."""
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    problem = build_problem(block)
+    assert len(block.observations) > 500  # the component-wise path of the sensor model is the one used
+    ours = solve(problem)
+    graph = build_graph(problem)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(50)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, state_to_values(problem, problem.initial), params).optimize()
+    theirs = values_to_state(problem, result)
+    assert graph.error(result) == pytest.approx(ours.cost, rel=COST_RTOL)
+    assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < POINT_ATOL_GSD
+
+
+def test_reduced_gtsam_step_equals_the_step_of_the_whole_graph(tiny_problem):
+    """Points eliminated in numpy, the rest in GTSAM: the same LM step as every factor in GTSAM."""
+    from ads40tri import reduced
+    from ads40tri.linear import hessian_diagonal, sparse_jacobian
+
+    problem = tiny_problem
+    state = perturbed(problem)
+    layout = Layout.of(problem)
+    lin = evaluate(problem, state, jacobians=True)
+    values = state_to_values(problem, state)
+    extra = gtsam.NonlinearFactorGraph()
+    for i in (0, 3):  # user factors on two points (kept in GTSAM) and on a fix
+        extra.add(gtsam.PriorFactorPoint3(keys.point_key(i), state.points_m[i] + 0.3, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    extra.add(gtsam.PriorFactorPose3(keys.fix_key(1), values.atPose3(keys.fix_key(1)),
+                                     gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
+    extra_lin = extra.linearize(values)
+    diag = hessian_diagonal(sparse_jacobian(problem, lin, layout)[0])
+    lam = 1e-3
+    touched = reduced.touched_points(extra, layout.n_points)
+    assert touched.tolist() == [0, 3]
+    ours = reduced.damped_step(reduced.linear_system(problem, lin, layout, np.zeros(0, int), extra_lin, touched),
+                               diag, lam, layout)
+    whole = gaussian_graph(problem, lin, layout)
+    whole.push_back(extra_lin)
+    offset = 0
+    for key, d in zip(layout.keys(), layout.dims()):
+        scale = np.sqrt(lam * np.maximum(diag[offset : offset + d], 1e-12 * max(float(diag.max()), 1.0)))
+        whole.add(gtsam.JacobianFactor(key, np.diag(scale), np.zeros(d), gtsam.noiseModel.Unit.Create(d)))
+        offset += d
+    delta = whole.optimize(ordering(layout))
+    theirs = np.concatenate([np.asarray(delta.at(key)) for key in layout.keys()])
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())

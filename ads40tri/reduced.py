@@ -1,0 +1,159 @@
+"""The model's linear system handed to GTSAM as a reduced system, with factors a user added.
+
+A user's factors (``extra_factors``) are linearized by GTSAM, so a step that
+includes them is solved by GTSAM. The image observations still do not go
+to GTSAM one by one: every point that no added factor touches is
+eliminated in numpy (the per-point Schur complement of
+:mod:`ads40tri.covariance`), and GTSAM receives
+
+- the reduced system over fixes and calibration, ``S dx_f = -(g_f - W^T g_p)``,
+  as one ``gtsam.HessianFactor`` per variable (its diagonal block) and one
+  per pair of variables that ``S`` couples (the off-diagonal block);
+- the image and control rows of the points an added factor touches, as
+  ``gtsam.JacobianFactor``s (those points stay variables of GTSAM's system);
+- the added factors, linearized at the current values.
+
+GTSAM eliminates that graph; the eliminated points are recovered by
+back-substitution, ``dx_p = -H_pp^-1 (g_p + H_pf dx_f)``. The result is the
+same step as with every factor in GTSAM (a test checks it), at a cost that
+grows with the number of fixes, not of observations.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from . import keys as K
+from .covariance import NormalEquations, normal_equations, reduced_matrix
+from .factors import Linearization
+from .linear import Layout
+from .problem import Problem
+
+
+@dataclass
+class ReducedSystem:
+    """Normal equations of the eliminated part and GTSAM's share of one linearization."""
+
+    ne: NormalEquations  # image rows of untouched points, GPS/IMU, priors (touched points: unit blocks)
+    graph: gtsam.GaussianFactorGraph  # touched points' rows and the added factors, linearized
+    touched: np.ndarray  # (T,) indices of the points an added factor touches
+
+
+def touched_points(extra: gtsam.NonlinearFactorGraph, n_points: int) -> np.ndarray:
+    """Indices of the points whose keys appear in the added factors."""
+    out = set()
+    for key in extra.keyVector():
+        if gtsam.Symbol(key).chr() == ord(K.POINT) and gtsam.Symbol(key).index() < n_points:
+            out.add(int(gtsam.Symbol(key).index()))
+    return np.array(sorted(out), dtype=np.int64)
+
+
+def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored: np.ndarray,
+                  extra_linear: gtsam.GaussianFactorGraph, touched: np.ndarray) -> ReducedSystem:
+    """Split one linearization between numpy (eliminated points) and GTSAM (touched points, added factors)."""
+    obs = problem.block.observations
+    ctrl = problem.block.control
+    graph = gtsam.GaussianFactorGraph()
+    graph.push_back(extra_linear)
+    held = np.zeros(problem.block.n_points, bool)
+    held[touched] = True
+    rows = held[obs.point]
+    part = copy.copy(lin)
+    if rows.any():
+        keep = ~rows[:, None]
+        part.image_r = lin.image_r * keep
+        part.image_jp = lin.image_jp * keep[:, :, None]
+        part.image_jk = lin.image_jk * keep[:, :, None]
+        part.image_jk1 = lin.image_jk1 * keep[:, :, None]
+        unit2 = gtsam.noiseModel.Unit.Create(2)
+        for j in np.nonzero(rows)[0]:
+            k = int(problem.obs_k[j])
+            graph.add(gtsam.JacobianFactor(K.point_key(int(obs.point[j])), lin.image_jp[j], K.fix_key(k),
+                                           lin.image_jk[j], K.fix_key(k + 1), lin.image_jk1[j], -lin.image_r[j], unit2))
+    if lin.ctrl_r is not None and len(ctrl):
+        crow = held[ctrl.point]
+        if crow.any():
+            part.ctrl_w = lin.ctrl_w * ~crow[:, None]
+            part.ctrl_r = lin.ctrl_r * ~crow[:, None]
+            for j in np.nonzero(crow)[0]:
+                sel = np.nonzero(lin.ctrl_w[j] > 0)[0]
+                if sel.size:
+                    graph.add(gtsam.JacobianFactor(K.point_key(int(ctrl.point[j])), np.diag(lin.ctrl_w[j])[sel],
+                                                   -lin.ctrl_r[j][sel], gtsam.noiseModel.Unit.Create(sel.size)))
+    anchored = np.asarray(anchored, dtype=np.int64)
+    for i in anchored[held[anchored]]:
+        graph.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    ne = normal_equations(problem, part, layout, anchored[~held[anchored]])
+    if touched.size:
+        ne.hpp[touched] = np.eye(3)  # nothing of theirs is eliminated here; keeps H_pp invertible
+        ne.g_p.reshape(-1, 3)[touched] = 0.0
+    return ReducedSystem(ne, graph, touched)
+
+
+def reduced_factors(s: np.ndarray, g: np.ndarray, keys: list[int], dims: list[int]) -> gtsam.GaussianFactorGraph:
+    """``0.5 x^T S x + g^T x`` as unary and pairwise ``gtsam.HessianFactor``s over ``keys``.
+
+    The diagonal blocks go to one factor per variable, each non-zero
+    off-diagonal block to a factor of its pair (with zero diagonal blocks):
+    the factors sum to the whole quadratic, which GTSAM's elimination needs,
+    not each factor being positive definite on its own.
+    """
+    starts = np.r_[0, np.cumsum(dims)]
+    gfg = gtsam.GaussianFactorGraph()
+    n = len(keys)
+    for a in range(n):
+        sa = slice(starts[a], starts[a + 1])
+        gfg.add(gtsam.HessianFactor(keys[a], s[sa, sa], -g[sa], 0.0))
+    if n < 2:
+        return gfg
+    mags = np.add.reduceat(np.add.reduceat(np.abs(s), starts[:-1], axis=0), starts[:-1], axis=1)
+    ia, ib = np.nonzero(np.triu(mags, 1) > 0)
+    for a, b in zip(ia.tolist(), ib.tolist()):
+        sa, sb = slice(starts[a], starts[a + 1]), slice(starts[b], starts[b + 1])
+        gfg.add(gtsam.HessianFactor(keys[a], keys[b], np.zeros((dims[a], dims[a])), s[sa, sb], np.zeros(dims[a]),
+                                    np.zeros((dims[b], dims[b])), np.zeros(dims[b]), 0.0))
+    return gfg
+
+
+def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Layout) -> np.ndarray:
+    """The LM step ``(H + lam diag(H)) dx = -g`` over all variables, stacked in :class:`Layout` order.
+
+    Raises
+    ------
+    RuntimeError
+        From GTSAM, if the damped system is indeterminate.
+    numpy.linalg.LinAlgError
+        If an eliminated point's block is singular.
+    """
+    ne, touched = system.ne, system.touched
+    fo = layout.fix_offset
+    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
+    d_p = d[:fo].reshape(-1, 3).copy()
+    d_p[touched] = 0.0  # damped in GTSAM, below
+    hpp = ne.hpp + d_p[:, :, None] * np.eye(3)
+    hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
+    damped = NormalEquations(hpp, ne.hpf, ne.hff + np.diag(d[fo:]), ne.g_p, ne.g_f,
+                             ne.point_fix_blocks() if hpp.size else None)
+    s = reduced_matrix(damped, hpp_inv)
+    wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel() if hpp.size else 0.0
+    red_keys = layout.keys()[layout.n_points:]
+    red_dims = layout.dims()[layout.n_points:]
+    gfg = reduced_factors(s, ne.g_f - wt_g, red_keys, red_dims)
+    gfg.push_back(system.graph)
+    for i in touched:
+        scale = np.sqrt(d[3 * i : 3 * i + 3])
+        gfg.add(gtsam.JacobianFactor(K.point_key(int(i)), np.diag(scale), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    order = gtsam.Ordering()
+    for key in K.point_keys(touched) + red_keys:
+        order.push_back(key)
+    delta = gfg.optimize(order)
+    dx_f = np.concatenate([np.asarray(delta.at(key)) for key in red_keys]) if red_keys else np.zeros(0)
+    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3) if hpp.size else np.zeros((0, 3))
+    dx_p = -np.einsum("nij,nj->ni", hpp_inv, rhs_p)
+    for i in touched:
+        dx_p[i] = np.asarray(delta.at(K.point_key(int(i))))
+    return np.concatenate([dx_p.ravel(), dx_f])
