@@ -13,6 +13,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import InputError
+from .frames import LocalFrame
 from .rotation import opk_to_matrix
 from .settings import BlockSettings
 from .trajectory import Trajectory
@@ -167,6 +168,9 @@ class Block:
         Stochastic model, fix spacing, switches and LM settings.
     source : str
         Folder or file the block came from.
+    frame : LocalFrame or None
+        The mapping CRS and the local frame of the block's coordinates
+        (:mod:`ads40tri.frames`); None for a block in a local Cartesian frame only.
     """
 
     name: str
@@ -178,6 +182,7 @@ class Block:
     control: ControlPoints
     settings: BlockSettings = field(default_factory=BlockSettings)
     source: str = "block"
+    frame: LocalFrame | None = field(default=None, compare=False)
 
     @property
     def strip_names(self) -> tuple:

@@ -20,6 +20,7 @@ import numpy as np
 from .block import CONTROL_KINDS, Block, Calibration, ControlPoints, ImageObservations, Strip
 from .camera import Camera, CcdLine
 from .errors import InputError, SettingsError
+from . import frameio
 from .rotation import matrix_to_opk, opk_to_matrix, quaternion_to_matrix
 from .settings import (AdjustmentSettings, QualitySettings, BlockSettings, FixSpacing, ModelSwitches, StochasticModel,
                        settings_from_dict)
@@ -133,9 +134,15 @@ def _calibration_table(path: Path) -> dict:
     return out
 
 
-def read_trajectory(path: Path) -> Trajectory:
-    """Read ``trajectory_<strip>.csv``: time, antenna x, y, z and attitude (opk or quaternion)."""
+def read_trajectory(path: Path, frame=None) -> Trajectory:
+    """Read ``trajectory_<strip>.csv``: time, antenna x, y, z and attitude (opk or quaternion).
+
+    A geographic file (latitude, longitude, roll, pitch, heading) is read
+    into the local frame of ``frame`` (:mod:`ads40tri.frameio`).
+    """
     header = _header(path)
+    if frameio.is_geographic(header):
+        return frameio.read_geographic_trajectory(path, frame)
     if all(c in header for c in OPK_COLUMNS):
         cols = read_table(path, {**TRAJECTORY_COLUMNS, **{c: float for c in OPK_COLUMNS}})
         rot = opk_to_matrix(np.column_stack([cols[c] for c in OPK_COLUMNS]))
@@ -170,7 +177,15 @@ def _check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
                          f"{float(t[i - 1])!r}", path, int(rows[i]))
 
 
-def _strips(data: dict, folder: Path, path: Path) -> tuple:
+def _trajectory_files(data: dict, folder: Path, path: Path) -> list:
+    """The trajectory file of every strip in ``block.json``."""
+    strips = _get(data, "strips", "block", path, list)
+    return [folder / _optional(st, "trajectory", f"strips[{i}]", path, str,
+                               f"trajectory_{_get(st, 'name', f'strips[{i}]', path, str)}.csv")
+            for i, st in enumerate(strips)]
+
+
+def _strips(data: dict, folder: Path, path: Path, frame=None) -> tuple:
     strips = []
     for i, st in enumerate(_get(data, "strips", "block", path, list)):
         where = f"strips[{i}]"
@@ -184,7 +199,7 @@ def _strips(data: dict, folder: Path, path: Path) -> tuple:
             raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
         epoch = _optional(st, "epoch_s", where, path, float, 0.0)
         first = _optional(st, "first_line_time_s", where, path, float, 0.0)
-        traj = read_trajectory(folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"))
+        traj = read_trajectory(folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"), frame)
         line_times = None
         if "line_times" in st:
             line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows)
@@ -298,7 +313,7 @@ def _second(keys: np.ndarray, first: int, row: list) -> int:
     return row[int(same[1])]
 
 
-def _control(folder: Path, point_ids: np.ndarray) -> ControlPoints:
+def _control(folder: Path, point_ids: np.ndarray, frame=None) -> ControlPoints:
     path = folder / CONTROL_POINTS
     if not path.exists():
         return ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
@@ -322,7 +337,10 @@ def _control(folder: Path, point_ids: np.ndarray) -> ControlPoints:
         again = _second(cols["point_id"].astype(str)[:, None], i, row)
         raise InputError(f"point {cols['point_id'][i]} is listed twice (again in row {again})", path, row[i])
     idx = np.array([lookup[p] for p in cols["point_id"]], dtype=np.int64)
-    return ControlPoints(idx, np.column_stack([cols["x"], cols["y"], cols["z"]]), sig, cols["kind"])
+    xyz = np.column_stack([cols["x"], cols["y"], cols["z"]])
+    if frameio.control_in_mapping(frame):
+        xyz = frameio.control_to_local(frame, xyz, cols["point_id"], path, cols["_row"])
+    return ControlPoints(idx, xyz, sig, cols["kind"])
 
 
 def read_block(folder) -> Block:
@@ -344,14 +362,16 @@ def read_block(folder) -> Block:
     version = data.get("format_version") if isinstance(data, dict) else None
     if version != FORMAT_VERSION:
         raise InputError(f"format_version is {version!r}; this version of ads40tri reads {FORMAT_VERSION}", path)
+    frame = frameio.read_frame(data, path, lambda: _trajectory_files(data, folder, path))
     camera = _camera(data, folder, path)
-    strips = _strips(data, folder, path)
+    strips = _strips(data, folder, path, frame)
     cal = _get(data, "calibration", "block", path)
     calibration = Calibration(_vector3(cal, "lever_arm_m", "calibration", path), _vector3(cal, "misalignment_deg", "calibration", path))
     settings = _settings(data, path)
     point_ids, obs = _observations(folder, camera, strips, settings.stochastic.image_sigma_px)
-    control = _control(folder, point_ids)
-    block = Block(str(data.get("name", folder.name)), camera, strips, calibration, point_ids, obs, control, settings, str(folder))
+    control = _control(folder, point_ids, frame)
+    block = Block(str(data.get("name", folder.name)), camera, strips, calibration, point_ids, obs, control, settings,
+                  str(folder), frame)
     block.check_consistency()
     return block
 
@@ -379,7 +399,7 @@ def block_to_json(block: Block) -> dict:
     }
     if any(ln.has_table for ln in cam.lines):
         camera["calibration_table"] = CALIBRATION_TABLE
-    return {
+    out = {
         "format_version": FORMAT_VERSION,
         "name": block.name,
         "frame": "local Cartesian (east, north, up), metres",
@@ -394,6 +414,9 @@ def block_to_json(block: Block) -> dict:
         "adjustment": asdict(s.adjustment),
         "quality": asdict(s.quality),
     }
+    if block.frame is not None:
+        out[frameio.SECTION] = frameio.frame_to_json(block.frame)
+    return out
 
 
 def write_block(block: Block, folder: Path) -> None:
@@ -402,12 +425,15 @@ def write_block(block: Block, folder: Path) -> None:
     (folder / BLOCK_FILE).write_text(json.dumps(block_to_json(block), indent=2) + "\n", encoding="utf-8")
     for st in block.strips:
         tr = st.trajectory
-        opk = matrix_to_opk(tr.world_R_imu)
-        write_table(folder / f"trajectory_{st.name}.csv",
-                    {"time_s": tr.time_s, "x_m": tr.antenna_m[:, 0], "y_m": tr.antenna_m[:, 1], "z_m": tr.antenna_m[:, 2],
-                     "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2]},
-                    {"time_s": "%.6f", "x_m": "%.6f", "y_m": "%.6f", "z_m": "%.6f",
-                     "omega_deg": "%.10f", "phi_deg": "%.10f", "kappa_deg": "%.10f"})
+        if block.frame is not None:  # latitude, longitude, height, roll, pitch, heading
+            frameio.write_geographic_trajectory(folder / f"trajectory_{st.name}.csv", tr, block.frame)
+        else:
+            opk = matrix_to_opk(tr.world_R_imu)
+            write_table(folder / f"trajectory_{st.name}.csv",
+                        {"time_s": tr.time_s, "x_m": tr.antenna_m[:, 0], "y_m": tr.antenna_m[:, 1], "z_m": tr.antenna_m[:, 2],
+                         "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2]},
+                        {"time_s": "%.6f", "x_m": "%.6f", "y_m": "%.6f", "z_m": "%.6f",
+                         "omega_deg": "%.10f", "phi_deg": "%.10f", "kappa_deg": "%.10f"})
         if st.line_times_s is not None:
             write_table(folder / f"line_times_{st.name}.csv",
                         {"row": np.arange(st.line_times_s.size), "time_s": st.line_times_s}, {"time_s": "%.9f"})
@@ -420,10 +446,14 @@ def write_block(block: Block, folder: Path) -> None:
                 {"row": "%.7f", "col": "%.7f", "sigma_px": "%.4f"})
     ctrl = block.control
     if len(ctrl):
+        xyz, formats = ctrl.xyz_m, {k: "%.4f" for k in ("x", "y", "z", "sx", "sy", "sz")}
+        if frameio.control_in_mapping(block.frame):  # in the mapping CRS
+            xyz = frameio.control_to_mapping(block.frame, xyz)
+            formats.update(x=frameio.mapping_format(block.frame), y=frameio.mapping_format(block.frame))
         write_table(folder / CONTROL_POINTS,
-                    {"point_id": block.point_ids[ctrl.point], "x": ctrl.xyz_m[:, 0], "y": ctrl.xyz_m[:, 1], "z": ctrl.xyz_m[:, 2],
+                    {"point_id": block.point_ids[ctrl.point], "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
                      "sx": ctrl.sigma_m[:, 0], "sy": ctrl.sigma_m[:, 1], "sz": ctrl.sigma_m[:, 2], "kind": ctrl.kind},
-                    {k: "%.4f" for k in ("x", "y", "z", "sx", "sy", "sz")})
+                    formats)
 
 
 def _write_calibration_table(camera: Camera, folder: Path) -> None:

@@ -245,6 +245,10 @@ class Results:
                          "extrapolated": np.where(extra, "true", "false")},
                         {"time_s": "%.6f", "x": "%.4f", "y": "%.4f", "z": "%.4f",
                          "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
+        if block.frame is not None:  # the same results in the mapping CRS and geographic terms
+            from .frameio import write_mapping_results
+
+            write_mapping_results(self, folder, orientation_step)
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state
