@@ -80,6 +80,9 @@ class SimulationSettings:
     image_blunder_px: tuple = (5.0, 50.0)  # size range of image blunders, pixels (random direction)
     control_blunders: int = 0  # number of full control points given a blunder
     control_blunder_m: tuple = (0.5, 2.0)  # size range of control blunders, metres (random direction)
+    crs: str = ""  # mapping CRS (EPSG:CODE or WKT) to simulate the block on the real earth in; "": a flat frame
+    crs_heights: str = ""  # "ellipsoidal" adds ellipsoidal heights to a 2D crs
+    earth_centre_deg: tuple = ()  # (lat, lon) of the block's centre on the earth; (): the middle of the crs's area
 
     def __post_init__(self):
         if self.n_strips < 1 or self.tie_across < 2:
@@ -330,6 +333,9 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     ties = np.vstack([_pattern_points(rng, s, camera, f[0], terrain, f[1], period, i) for i, f in enumerate(infos)])
     ctrl_xyz, ctrl_kind, ctrl_ids = _control_positions(s, swath, terrain)
     points = np.vstack([ctrl_xyz, ties])
+    frame = None
+    if s.crs:  # the same block on the real earth, in the local frame of the crs (ads40tri.earth)
+        infos, points, frame = _on_earth(s, infos, points, swath)
     ids = ctrl_ids + [f"P{i + 1:05d}" for i in range(len(ties))]
     obs = _observe(rng, s, camera, infos, points)
     # keep points with at least two rays, renumbered in order
@@ -392,11 +398,22 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     block = Block(
         name=f"simulated-{s.seed}", camera=camera, strips=tuple(strips), calibration=cal_prior,
         point_ids=np.array(ids, dtype=object), observations=observations, control=control,
-        settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated",
+        settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated", frame=frame,
     )
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
                   blunder_px, ctrl_blunder)
     return block, truth
+
+
+def _on_earth(s: SimulationSettings, infos: list, points: np.ndarray, swath: float):
+    """Flights and points of the flat design placed on the earth; the block's local frame."""
+    from .earth import placement
+
+    centre = (0.5 * s.strip_length_m, 0.5 * (s.n_strips - 1) * (1.0 - s.side_overlap) * swath)
+    earth = placement(s.crs, s.crs_heights, tuple(s.earth_centre_deg), centre)
+    span = (-s.trajectory_margin_s, s.trajectory_margin_s)
+    infos = [(earth.flight(f[0], span[0], f[1] + span[1]),) + tuple(f[1:]) for f in infos]
+    return infos, earth.points(points), earth.frame
 
 
 def _image_blunders(rng, s: SimulationSettings, n: int) -> np.ndarray:
