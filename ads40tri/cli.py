@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import api
 from .errors import Ads40Error, InputError, SettingsError
+from .frames import HEIGHT_CHOICES, mapping_crs
 from . import vce
 from .settings import ROBUST_CHOICES, FixSpacing, QualitySettings
 from .simulate import PRESETS, SimulationSettings, preset
@@ -54,6 +55,11 @@ def _simulation_settings(args) -> SimulationSettings:
         over["image_sigma_px"] = args.image_sigma_px
     if args.strips is not None:
         over["n_strips"] = args.strips
+    if args.crs is not None:  # refused here with the option's name if it is unknown or lacks heights
+        mapping_crs(args.crs, args.heights or "", "--crs")
+        over.update(crs=args.crs, crs_heights=args.heights or "")
+    elif args.heights is not None:
+        raise SettingsError("--heights needs --crs (the CRS the heights are added to)")
     return preset(args.preset, **over)
 
 
@@ -65,6 +71,10 @@ def cmd_simulate(args) -> dict:
     info = {"block": str(args.out), "strips": len(block.strips), "points": block.n_points,
             "image_observations": len(block.observations), "gsd_m": truth.gsd_m,
             "seconds": time.perf_counter() - t0}
+    if block.frame is not None:
+        info.update(crs=block.frame.settings.crs, crs_name=block.frame.crs.name, origin_lat_lon_h=list(block.frame.origin))
+        _say(f"on the earth in {block.frame.label}, local frame origin at latitude {block.frame.origin[0]:.6f}, "
+             f"longitude {block.frame.origin[1]:.6f} degrees")
     _say(f"wrote {args.out}: {info['strips']} strips, {info['points']} points, "
          f"{info['image_observations']} image observations")
     return info
@@ -232,7 +242,7 @@ def cmd_demo(args) -> dict:
     _check_output(out, args.force, DEMO_MARKER)
     out.mkdir(parents=True, exist_ok=True)
     sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
-                             image_sigma_px=None, strips=None, force=True)
+                             image_sigma_px=None, strips=None, force=True, crs=None, heights=None)
     cmd_simulate(sim)
     adj = build_parser().parse_args(["adjust", str(out / "block"), "-o", str(out / "results"), "--force"])
     summary = cmd_adjust(adj)
@@ -256,6 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--image-sigma-px", type=float, help="image noise, pixels")
     s.add_argument("--strips", type=int, help="number of strips")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="any simulation setting (repeatable)")
+    s.add_argument("--crs", metavar="EPSG:CODE", help="simulate on the real earth in this mapping CRS (EPSG code or WKT)")
+    s.add_argument("--heights", choices=HEIGHT_CHOICES, help="add ellipsoidal heights to a 2D --crs")
     s.add_argument("--force", action="store_true", help="replace an existing folder")
     s.set_defaults(func=cmd_simulate)
 

@@ -22,7 +22,7 @@ than a micrometre and a microradian.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pyproj
@@ -69,7 +69,7 @@ class EarthPlacement:
         """
         lat, lon, h = self.geographic(flat_xyz)
         try:
-            self.frame.check_area(lat.ravel(), lon.ravel(), what)
+            self.frame.check_area(lat.ravel(), lon.ravel(), what, hint="")
         except InputError as exc:
             raise SettingsError(f"the simulated block does not fit: {exc.detail}; choose another "
                                 "earth_centre_deg or a smaller block") from None
@@ -159,10 +159,11 @@ def placement(crs: str, heights: str, centre_deg: tuple, flat_centre_m, where: s
     crs3 = mapping_crs(crs, heights, where)
     lat, lon = _centre(crs3, centre_deg, where)
     settings = FrameSettings(crs=crs, heights=heights, origin=(lat, lon, 0.0))
-    try:
-        frame = local_frame(settings, where=where)
-    except InputError as exc:
-        raise SettingsError(f"earth_centre_deg: {exc.detail}") from None
+    probe = local_frame(replace(settings, allow_outside_area=True), where=where)
+    if probe.outside_area(lat, lon):
+        raise SettingsError(f"earth_centre_deg ({lat}, {lon}) is outside the area of use of {probe.label}: "
+                            f"{probe.area_text()}; expected a centre inside it")
+    frame = local_frame(settings, where=where)
     ell = crs3.ellipsoid
     tm = pyproj.Transformer.from_pipeline(
         f"+proj=tmerc +lat_0={lat!r} +lon_0={lon!r} +k_0=1 +x_0=0 +y_0=0 "

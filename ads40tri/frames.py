@@ -143,8 +143,8 @@ def mapping_crs(text: str, heights: str = "", where: str = "crs") -> pyproj.CRS:
     if heights != "ellipsoidal":
         raise SettingsError(
             f"{where} {label} is 2D: it has no vertical component, and control points and trajectories need "
-            f"heights; state heights 'ellipsoidal' (heights above the {crs.ellipsoid.name} ellipsoid) or name a "
-            f"3D CRS such as {CRS_EXAMPLES[1]}")
+            f"heights; give heights 'ellipsoidal' (heights above the {crs.ellipsoid.name} ellipsoid: mapping.heights "
+            f"in block.json, --heights on the command line) or name a 3D CRS such as {CRS_EXAMPLES[1]}")
     return crs.to_3d()
 
 
@@ -342,7 +342,8 @@ class LocalFrame:
         return (f"longitude {a.west:.2f} .. {a.east:.2f}, latitude {a.south:.2f} .. {a.north:.2f} degrees "
                 f"({a.name.rstrip('.')})")
 
-    def check_area(self, lat_deg, lon_deg, what: str, path=None, rows=None) -> None:
+    def check_area(self, lat_deg, lon_deg, what: str, path=None, rows=None,
+                   hint: str = " (or mapping.allow_outside_area true)") -> None:
         """Raise :class:`InputError` at the first position outside the area of use (unless allowed).
 
         Parameters
@@ -355,6 +356,8 @@ class LocalFrame:
             The file they came from.
         rows : numpy.ndarray, optional
             The file row of each position.
+        hint : str
+            Appended to the expectation in the message.
         """
         if self.settings.allow_outside_area:
             return
@@ -364,8 +367,7 @@ class LocalFrame:
         i = int(np.argmax(out))
         lat, lon = np.atleast_1d(lat_deg)[i], np.atleast_1d(lon_deg)[i]
         raise InputError(f"{what} at latitude {lat:.6f}, longitude {lon:.6f} degrees is outside the area of use "
-                         f"of {self.label}: {self.area_text()}; expected a position inside it (or "
-                         "allow_outside_area true)", path, None if rows is None else int(np.atleast_1d(rows)[i]))
+                         f"of {self.label}: {self.area_text()}; expected a position inside it{hint}", path, None if rows is None else int(np.atleast_1d(rows)[i]))
 
 
 def local_frame(settings: FrameSettings, centre: tuple | None = None, where: str = "mapping") -> LocalFrame:
