@@ -35,6 +35,7 @@ from .terrain import Terrain
 from .trajectory import Trajectory
 
 PRESETS = ("demo", "small", "large")
+EDGE_MARGIN_PX = 2.0  # noise-free observations keep this far inside the scene, so that image noise cannot push them out
 
 
 @dataclass(frozen=True)
@@ -227,7 +228,8 @@ def _observe(rng, s, camera, strips_info, points):
             line = np.full(cand.size, li)
             res = ground_to_image(flight.poses, cam, line, points[cand], guess, (0.0, scan_s))
             row = res.time_s / period_s
-            ok = res.ok & (row >= 0) & (row <= n_rows - 1) & (res.col >= 0) & (res.col <= ln.pixels - 1)
+            m = EDGE_MARGIN_PX
+            ok = res.ok & (row >= m) & (row <= n_rows - 1 - m) & (res.col >= m) & (res.col <= ln.pixels - 1 - m)
             sel = np.nonzero(ok)[0]
             out["point"].append(cand[sel])
             out["strip"].append(np.full(sel.size, i))
