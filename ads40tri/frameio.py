@@ -306,3 +306,21 @@ def _mapping_json(frame: LocalFrame) -> dict:
 def with_frame_settings(frame: LocalFrame, **changes) -> LocalFrame:
     """The same frame with some :class:`FrameSettings` replaced (e.g. a diagnostic switch)."""
     return local_frame(replace(frame.settings, **changes))
+
+
+def ignore_local_level_rotation(block):
+    """DIAGNOSTIC: the block as read with ``mapping.local_level_rotation = false``.
+
+    Every IMU attitude is taken as given against the local frame instead of
+    its sample's own local-level frame: the classic error this module
+    exists to avoid (about 0.45 degrees at 50 km from the origin). Use it
+    only to show what the rotation is worth.
+    """
+    frame = block.frame
+    off = with_frame_settings(frame, local_level_rotation=False)
+    strips = []
+    for st in block.strips:
+        tr = st.trajectory
+        level = frame.local_to_level_attitude(tr.antenna_m, tr.world_R_imu)
+        strips.append(replace(st, trajectory=Trajectory(tr.time_s, tr.antenna_m, level, tr.source)))
+    return replace(block, strips=tuple(strips), frame=off)
