@@ -16,7 +16,9 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
   ``v = projected - measured``;
 - ``orientation_<strip>.csv``: the adjusted pose of every Level 0 line (or
   every n-th), ``strip, row, time_s, x, y, z, omega_deg, phi_deg, kappa_deg,
-  extrapolated``.
+  extrapolated``;
+- for a block with a mapping CRS, also ``mapping.json``, ``points_mapping.csv``
+  and ``geographic_orientation_<strip>.csv`` (:mod:`ads40tri.frameio`).
 """
 
 from __future__ import annotations

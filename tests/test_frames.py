@@ -6,6 +6,8 @@ ECEF on the ellipsoid, the east-north-up rotation), independent of pyproj.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -137,9 +139,11 @@ def pixels_in_ecef(lat, lon, h, level_R, point_lat, point_lon, point_h, camera):
 def test_one_pose_in_two_descriptions_projects_alike():
     """A pose 50 km from the origin, as lat/lon/h + roll/pitch/heading and in the local frame."""
     frame, camera = frame_of("utm"), nominal_camera()
-    lat, lon, h = 50.0 + 0.3, 9.5 + 0.4, 2900.0
+    lat, lon, h = 50.0 + 0.35, 9.5 + 0.45, 2900.0
+    assert abs(np.linalg.norm(frame.geographic_to_local(lat, lon, 0.0)[:2]) - DISTANCE_M) < 1000.0
     level = level_R_body(np.full(4, 2.0), np.full(4, -1.5), np.full(4, 73.0), "NED")
-    ground = (np.array([50.303, 50.3, 50.2995, 50.301]), np.array([10.4, 9.906, 9.894, 9.9]), np.full(4, 400.0))
+    ground = (lat + np.array([0.003, 0.0, -0.0005, 0.001]), lon + np.array([0.006, 0.006, -0.006, 0.0]),
+              np.full(4, 400.0))
     in_ecef = pixels_in_ecef(lat, lon, h, level, *ground, camera)
     local_R = frame.level_to_local_attitude(lat, lon, level)
     centre = np.broadcast_to(frame.geographic_to_local(lat, lon, h), (4, 3))
@@ -147,22 +151,29 @@ def test_one_pose_in_two_descriptions_projects_alike():
     in_local = collinearity(p, camera.focal_length_m) / camera.pixel_pitch_m
     assert np.all(p[:, 2] < 0)
     assert np.abs(in_local - in_ecef).max() < PROJECTION_ATOL_PX
+    # the test sees the rotation: without it the same pose images the points tens of pixels off
+    off = local_frame(replace(frame.settings, local_level_rotation=False))
+    p_off = camera_coordinates(off.level_to_local_attitude(lat, lon, level), centre, frame.geographic_to_local(*ground))
+    assert np.abs(collinearity(p_off, camera.focal_length_m) / camera.pixel_pitch_m - in_ecef).max() > 50.0
 
 
 def test_simulated_points_project_alike_through_geographic_poses():
-    """The simulator's true poses, described in geographic/local-level terms, image its points alike."""
+    """The simulator's true poses, in a local frame 50 km away and in geographic terms, image its points alike."""
     block, truth = ads40tri.simulate(ads40tri.preset("small", seed=5, strip_length_m=12000.0, crs="EPSG:25832",
                                                      crs_heights="ellipsoidal", earth_centre_deg=(50.0, 10.5)))
-    frame, obs = block.frame, block.observations
+    sim, obs = block.frame, block.observations
+    far = local_frame(replace(sim.settings, origin=(50.0 - 0.35, 10.5 - 0.45, 0.0)))  # the block 50 km away
     sel = np.nonzero(obs.strip == 0)[0][::7]
     t = block.strips[0].row_to_time(truth.row_noise_free[sel])
-    local_R, centre = truth.flights[0].poses(t)
-    points = truth.points_m[obs.point[sel]]
-    p = camera_coordinates(local_R, centre, points)
+    sim_R, sim_centre = truth.flights[0].poses(t)
+    lat, lon, h = sim.local_to_geographic(sim_centre)  # description 1: geographic and local level
+    level = sim.local_to_level_attitude(sim_centre, sim_R)
+    ground = sim.local_to_geographic(truth.points_m[obs.point[sel]])
+    centre, local_R = far.geographic_to_local(lat, lon, h), far.level_to_local_attitude(lat, lon, level)
+    assert np.linalg.norm(centre[:, :2], axis=1).min() > 0.9 * DISTANCE_M
+    p = camera_coordinates(local_R, centre, far.geographic_to_local(*ground))  # description 2: the local frame
     in_local = collinearity(p, block.camera.focal_length_m) / block.camera.pixel_pitch_m
-    lat, lon, h = frame.local_to_geographic(centre)
-    level = frame.local_to_level_attitude(centre, local_R)
-    in_ecef = pixels_in_ecef(lat, lon, h, level, *frame.local_to_geographic(points), block.camera)
+    in_ecef = pixels_in_ecef(lat, lon, h, level, *ground, block.camera)
     assert sel.size > 50 and np.abs(in_local - in_ecef).max() < PROJECTION_ATOL_PX
 
 
