@@ -33,6 +33,7 @@ import numpy as np
 
 from .errors import InputError, SettingsError
 from .frames import FrameSettings, LocalFrame, block_centre, body_angles, level_R_body, local_frame
+from .orientation import line_poses
 from .tables import read_header, read_table, write_table
 from .trajectory import Trajectory
 
@@ -261,8 +262,6 @@ def write_mapping_results(results, folder: Path, orientation_step: int = 1) -> N
     orientation_step : int
         Every n-th Level 0 line, as for ``orientation_<strip>.csv``.
     """
-    from .orientation import line_poses
-
     prob, state = results.problem, results.solution.state
     block, frame = prob.block, prob.block.frame
     (folder / MAPPING_FILE).write_text(json.dumps(_mapping_json(frame), indent=2) + "\n", encoding="utf-8")

@@ -35,6 +35,7 @@ import numpy as np
 from .lm import Covariances, Solution
 from .errors import ResultsExistError
 from .factors import evaluate
+from .frameio import write_mapping_results
 from .orientation import line_poses
 from .qc import quality_summary, write_quality_tables
 from .problem import Problem
@@ -248,8 +249,6 @@ class Results:
                         {"time_s": "%.6f", "x": "%.4f", "y": "%.4f", "z": "%.4f",
                          "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
         if block.frame is not None:  # the same results in the mapping CRS and geographic terms
-            from .frameio import write_mapping_results
-
             write_mapping_results(self, folder, orientation_step)
 
     def _write_fixes(self, folder: Path) -> None:

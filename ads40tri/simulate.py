@@ -25,6 +25,7 @@ import numpy as np
 
 from .block import Block, Calibration, ControlPoints, ImageObservations, Strip
 from .camera import Camera, nominal_camera
+from .earth import placement
 from .errors import SettingsError
 from .fixes import fix_times, short_base_m
 from .flight import StripFlight, Wobble
@@ -409,8 +410,6 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
 
 def _on_earth(s: SimulationSettings, infos: list, points: np.ndarray, swath: float):
     """Flights and points of the flat design placed on the earth; the block's local frame."""
-    from .earth import placement
-
     centre = (0.5 * s.strip_length_m, 0.5 * (s.n_strips - 1) * (1.0 - s.side_overlap) * swath)
     earth = placement(s.crs, s.crs_heights, tuple(s.earth_centre_deg), centre)
     span = (-s.trajectory_margin_s, s.trajectory_margin_s)

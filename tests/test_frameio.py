@@ -228,3 +228,21 @@ def test_simulate_crs_command(tmp_path, capsys):
     assert block.frame.settings.local_level == "NED" and block.frame.crs.is_geographic
     header, _ = read_rows(tmp_path / "sim" / "control_points.csv")
     assert header[:4] == ["point_id", "x", "y", "z"]
+
+
+def test_local_trajectories_need_an_origin(small_block_dir, tmp_path, capsys):
+    """A block in local coordinates may name its CRS, but must then say where its origin is."""
+    folder = tmp_path / "block"
+    shutil.copytree(small_block_dir, folder)
+    path = folder / "block.json"
+    data = json.loads(path.read_text())
+    data["mapping"] = {"crs": "EPSG:4937", "control": "local"}
+    path.write_text(json.dumps(data))
+    code, err = run_cli(["adjust", folder, "-o", tmp_path / "results"], capsys)
+    assert_one_line_error(code, err, "block.json", "mapping.origin is needed", "[lat_deg, lon_deg, h_m]")
+    data["mapping"]["origin"] = [48.0, 11.0, 0.0]
+    path.write_text(json.dumps(data))
+    local, framed = ads40tri.read_block(small_block_dir), ads40tri.read_block(folder)
+    assert framed.frame.origin == (48.0, 11.0, 0.0)
+    assert np.array_equal(local.control.xyz_m, framed.control.xyz_m)
+    same_trajectories(local, framed, atol_m=1e-12)
