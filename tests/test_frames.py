@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pyproj
 import pytest
 
 import ads40tri
@@ -203,3 +204,13 @@ def test_frame_settings_refuse_unknown_choices():
         FrameSettings("EPSG:4937", local_level="XYZ")
     with pytest.raises(SettingsError, match="origin must be"):
         FrameSettings("EPSG:4937", origin=(95.0, 0.0, 0.0))
+
+
+def test_wkt_names_the_same_crs_as_its_code():
+    wkt = pyproj.CRS("EPSG:25832").to_wkt()
+    by_code, by_wkt = frame_of("utm"), local_frame(FrameSettings(wkt, "ellipsoidal", FRAMES["utm"][2]))
+    local = ring_local()
+    assert np.abs(by_code.local_to_mapping(local) - by_wkt.local_to_mapping(local)).max() < FORMULA_ATOL_M
+    assert by_wkt.label == "(ETRS89 / UTM zone 32N)"
+    with pytest.raises(SettingsError, match="the WKT is not a valid CRS definition"):
+        mapping_crs('PROJCRS["broken"', "ellipsoidal", "mapping.crs")
