@@ -16,7 +16,9 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
   ``v = projected - measured``;
 - ``orientation_<strip>.csv``: the adjusted pose of every Level 0 line (or
   every n-th), ``strip, row, time_s, x, y, z, omega_deg, phi_deg, kappa_deg,
-  extrapolated``.
+  extrapolated``;
+- for a block with a mapping CRS, also ``mapping.json``, ``points_mapping.csv``
+  and ``geographic_orientation_<strip>.csv`` (:mod:`ads40tri.frameio`).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from .lm import Covariances, Solution
 from .errors import ResultsExistError
 from .factors import evaluate
+from .frameio import write_mapping_results
 from .orientation import line_poses
 from .qc import quality_summary, write_quality_tables
 from .problem import Problem
@@ -246,6 +249,8 @@ class Results:
                          "extrapolated": np.where(extra, "true", "false")},
                         {"time_s": "%.6f", "x": "%.4f", "y": "%.4f", "z": "%.4f",
                          "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
+        if block.frame is not None:  # the same results in the mapping CRS and geographic terms
+            write_mapping_results(self, folder, orientation_step)
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state
