@@ -76,7 +76,9 @@ def main() -> None:
         runs = []
         for i in range(args.runs):
             proc = subprocess.run([sys.executable, __file__, "--child", str(block)],
-                                  check=True, capture_output=True, text=True)
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                sys.exit(f"a benchmark run failed:\n{proc.stderr.strip()}")
             r = json.loads(proc.stdout.strip().splitlines()[-1])
             runs.append(r)
             print(f"run {i + 1}: read {r['read_s']:.1f} s, adjust {r['adjust_s']:.1f} s (prepare {r['prepare_s']:.1f}, "

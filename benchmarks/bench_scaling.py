@@ -148,7 +148,9 @@ def main() -> None:
                 if engine == "customfactor" and n_obs > args.customfactor_max:
                     continue
                 proc = subprocess.run([sys.executable, __file__, "--child", str(folder), engine],
-                                      check=True, capture_output=True, text=True)
+                                      capture_output=True, text=True)
+                if proc.returncode != 0:
+                    sys.exit(f"{engine} on block {name} failed:\n{proc.stderr.strip()}")
                 r = json.loads(proc.stdout.strip().splitlines()[-1])
                 r["size"] = name
                 r["per_iteration_s"] = r["seconds"] / max(r["iterations"], 1)
