@@ -22,6 +22,7 @@ control ``(C, 3)`` (NaN where a coordinate is not observed).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ from scipy import stats
 
 from .covariance import SchurSystem, factor_schur
 from .errors import SettingsError
-from .factors import evaluate
+from .factors import apply_factor_scales, evaluate
 from .linear import Layout
 
 CHUNK_OBSERVATIONS = 20000  # observations per vectorised block
@@ -171,9 +172,10 @@ def observation_quality(problem, solution) -> Quality:
 
     layout = Layout.of(problem)
     weights = solution.weights or ObservationWeights.ones(problem)
-    lin_w = evaluate(problem, solution.state, True, weights)
-    system = factor_schur(problem, lin_w, layout, solution.anchored)
     lin = evaluate(problem, solution.state, True)
+    lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
+    apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
+    system = factor_schur(problem, lin_w, layout, solution.anchored)
     fo6 = 6 * problem.n_fixes
     lever = fo6 if layout.lever else None
     mis = fo6 + (3 if layout.lever else 0) if layout.misalignment else None
