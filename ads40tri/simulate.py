@@ -1,6 +1,7 @@
 """The block simulator: realistic ADS40-class blocks with known truth.
 
-A simulated block has N strips of alternating heading with side overlap over
+A simulated block has N strips of alternating heading (or, with
+``headings="same"``, all flown east) with side overlap over
 a smooth terrain, aircraft motion (roll, pitch, yaw wobble, speed and height
 variations), a true lever arm and misalignment that differ from the a
 priori ones, GPS/IMU errors, tie points laid out by a 1-D pattern across
@@ -36,6 +37,7 @@ from .terrain import Terrain
 from .trajectory import Trajectory
 
 PRESETS = ("demo", "small", "large", "huge")
+HEADINGS = ("alternating", "same")  # strips fly back and forth, or all in the heading of the first
 EDGE_MARGIN_PX = 2.0  # noise-free observations keep this far inside the scene, so that image noise cannot push them out
 
 
@@ -45,7 +47,8 @@ class SimulationSettings:
 
     seed: int = 1  # random seed; the same seed gives identical blocks
     ideal: bool = False  # plant only errors the stochastic model describes exactly
-    n_strips: int = 3  # number of strips, alternating heading
+    n_strips: int = 3  # number of strips
+    headings: str = "alternating"  # "alternating" (east, west, east, ...) or "same" (all east)
     strip_length_m: float = 4000.0  # length of the ground covered by all lines
     flying_height_m: float = 2500.0  # above the mean terrain
     ground_speed_m_s: float = 70.0  # nominal ground speed
@@ -91,6 +94,8 @@ class SimulationSettings:
             raise SettingsError("n_strips must be >= 1 and tie_across >= 2")
         if not 0.0 <= self.side_overlap < 0.9:
             raise SettingsError(f"side_overlap must be in [0, 0.9), got {self.side_overlap}")
+        if self.headings not in HEADINGS:
+            raise SettingsError(f"headings {self.headings!r} is unknown; valid: {', '.join(HEADINGS)}")
         if self.control_layout not in ("corners", "none"):
             raise SettingsError(f"control_layout {self.control_layout!r} is unknown; valid: corners, none")
         for f in ("image_sigma_px", "flying_height_m", "ground_speed_m_s", "strip_length_m"):
@@ -139,10 +144,11 @@ class Truth:
 def _flight(rng, s: SimulationSettings, i: int, camera: Camera, swath: float, z_abs: float) -> tuple:
     tans = np.tan(np.radians(camera.view_angles_deg()))
     h = s.flying_height_m
-    heading = 0.0 if i % 2 == 0 else np.pi
+    backward = s.headings == "alternating" and i % 2 == 1
+    heading = np.pi if backward else 0.0
     d = np.array([np.cos(heading), np.sin(heading), 0.0])
     y = i * (1.0 - s.side_overlap) * swath
-    ground_start = 0.0 if i % 2 == 0 else s.strip_length_m
+    ground_start = s.strip_length_m if backward else 0.0
     start = np.array([ground_start, y, z_abs]) - h * tans.max() * d
     scan_length = s.strip_length_m + h * (tans.max() - tans.min())
     deg = np.radians
