@@ -194,11 +194,18 @@ def _summary_text(s: dict) -> str:
         g = cp["rmse_gsd"]
         lines.append(f"check points ({cp['count']}): RMSE x {r[0]:.3f} y {r[1]:.3f} z {r[2]:.3f} m "
                      f"({g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD)")
-    for key, unit in (("misalignment_deg", "deg"), ("lever_arm_m", "m")):
+    verdicts = {p["name"]: p["verdict"] for p in s.get("determinability", {}).get("parameters", [])}
+    for key, unit, comps in (("misalignment_deg", "deg", ("omega", "phi", "kappa")), ("lever_arm_m", "m", "xyz")):
         c = s[key]
         if c["estimated"]:
-            vals = ", ".join(f"{v:.4f}" + ("" if e is None else f"±{e:.4f}") for v, e in zip(c["values"], c["sigmas"]))
-            lines.append(f"{key.split('_')[0].replace('lever', 'lever arm')} ({unit}): {vals}")
+            name = key.split('_')[0].replace('lever', 'lever arm')
+            vals = ", ".join(f"{v:.4f}" + ("" if e is None else f"±{e:.4f}")
+                             + (f" ({verdicts[f'{name} {n}']})" if verdicts.get(f"{name} {n}", "determined") != "determined" else "")
+                             for v, e, n in zip(c["values"], c["sigmas"], comps))
+            lines.append(f"{name} ({unit}): {vals}")
+    for p in s.get("determinability", {}).get("parameters", []):
+        if p["verdict"] != "determined":
+            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]}; see summary.json 'determinability'")
     for w in s.get("calibration_correlations", {}).get("warnings", []):
         lines.append(f"warning: {w['a']} and {w['b']} correlate with rho = {w['rho']:+.3f} (weakly determined)")
     vc = s.get("variance_components")

@@ -9,9 +9,9 @@ copy of the folder anywhere) and writes two files into it:
 
 Sections (see :data:`SECTIONS`): settings, sigma0 and degrees of freedom,
 residual statistics per observation group, residuals per strip and CCD line,
-the blunder list, variance components, calibration with sigmas and
-correlations, check points (metres and GSD), precision and reliability, and
-the figures. Both files are written completely or not at all.
+the blunder list, variance components, calibration with sigmas, its
+determinability (a verdict next to each estimate) and correlations, check
+points (metres and GSD), precision and reliability, and the figures. Both files are written completely or not at all.
 """
 
 from __future__ import annotations
@@ -227,10 +227,29 @@ def _calibration_table(data: ResultsData) -> Table:
     return Table(["variable", "component", "value", "sigma", "a priori sigma", "unit", "estimated"], rows)
 
 
+def determinability_items(data: ResultsData) -> list:
+    """The ``determinability`` of ``summary.json``: a table with the verdict next to each estimate, then the reasons."""
+    det = data.summary.get("determinability")
+    if not det:
+        return ["Determinability: not assessed (calibration not estimated or no covariances)."]
+    params = det.get("parameters") or []
+    rows = [[p["name"], _f(p.get("estimate"), ".5f"), _f(p.get("sigma"), ".5f"), _f(p.get("prior_sigma"), ".5f"),
+             p.get("unit", ""), _f(p.get("sigma_over_prior"), ".2f"), _f(p.get("sigma_with_free_gps_shift"), ".5f"),
+             p.get("verdict", NA)] for p in params]
+    items = [Table(["component", "estimate", "sigma", "prior sigma", "unit", "sigma / prior",
+                    "sigma, GPS free to shift", "verdict"], rows, "determinability of the calibration")]
+    for p in params:
+        if p.get("verdict") != "determined":
+            items.append(f"{p['name']} ({p['verdict']}, estimate {_f(p.get('estimate'), '.5f')} {p.get('unit', '')}): "
+                         + "; ".join(p.get("reasons") or []))
+    items.append("sigma / prior on the a priori covariance: near 1 the estimate is its prior, not a result of the data.")
+    return items
+
+
 def calibration_section(data: ResultsData) -> Section:
-    """Misalignment and lever arm with sigmas, their correlation matrix and warnings."""
+    """Misalignment and lever arm with sigmas, their determinability, correlation matrix and warnings."""
     items = [_calibration_table(data), "Misalignment: omega, phi, kappa of sensor_R_imu, sigmas about the IMU axes; "
-             "lever arm in the sensor frame."]
+             "lever arm in the sensor frame.", *determinability_items(data)]
     cc = data.summary.get("calibration_correlations")
     if not cc:
         return Section(SECTIONS[6], items + ["No correlations (calibration not estimated or no covariances)."])

@@ -5,7 +5,9 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
 
 - ``summary.json``: sigma0, convergence, counts, calibration with sigmas,
   check points, GSD, fix spacing, quality (blunders, reliability,
-  variance components, precision, calibration correlations);
+  variance components, precision, calibration correlations) and
+  ``determinability``: per calibration component its estimate, sigma, prior
+  sigma, verdict and reasons (:mod:`ads40tri.determinability`);
 - ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, n_active_rays, kind`` (``n_active_rays``
   leaves out flagged rays);
 - ``fixes.csv``: ``strip, index, time_s, x, y, z, omega_deg, phi_deg,
@@ -32,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .determinability import summary_section as determinability_section
 from .lm import Covariances, Solution
 from .errors import ResultsExistError
 from .factors import evaluate
@@ -177,6 +180,7 @@ class Results:
                          "switches": asdict(sw),
                          "quality": asdict(self.quality_settings) if self.quality_settings is not None else None},
             **quality_summary(self),
+            **determinability_section(self),
         }
 
     def fix_corrections(self):
