@@ -205,7 +205,7 @@ def _summary_text(s: dict) -> str:
             lines.append(f"{name} ({unit}): {vals}")
     for p in s.get("determinability", {}).get("parameters", []):
         if p["verdict"] != "determined":
-            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]}; see summary.json 'determinability'")
+            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
     for w in s.get("calibration_correlations", {}).get("warnings", []):
         lines.append(f"warning: {w['a']} and {w['b']} correlate with rho = {w['rho']:+.3f} (weakly determined)")
     vc = s.get("variance_components")

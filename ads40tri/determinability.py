@@ -149,7 +149,6 @@ class Context:
     max_up_tilt_deg: float  # largest angle between the sensor z axis and the world z axis over all fixes
     world_R_fix: np.ndarray  # (K, 3, 3)
     fix_strip_names: np.ndarray  # (K,) strip name of each fix
-    n_fixes: int
 
 
 def calibration_variables(problem, state) -> list:
@@ -190,8 +189,17 @@ def gps_shift(problem, lin, layout: Layout, gps_weight=None) -> Nuisance | None:
     return Nuisance("GPS shift", b, np.einsum("kri,krj->ij", jt, jt))
 
 
-def with_nuisances_free(s_inv: np.ndarray, nuisances: list) -> np.ndarray | None:
-    """The joint covariance (F, F) with the nuisances added as free unknowns (Woodbury; None if none)."""
+NUISANCE_RCOND = 1e-9  # relative cut-off of the pseudo-inverse when a freed nuisance is itself undetermined
+
+
+def variances_with_nuisances_free(s_inv: np.ndarray, nuisances: list, columns: np.ndarray) -> np.ndarray | None:
+    """Variances of ``columns`` of the joint covariance with the nuisances added as free unknowns (None if none).
+
+    ``s_inv + S^-1 B (C - B^T S^-1 B)^+ B^T S^-1`` (the inverse of the
+    bordered normal matrix); the pseudo-inverse keeps components that stay
+    estimable right even when a nuisance cannot be told from a datum motion
+    (a GPS shift in a block without control moves the block with it).
+    """
     if not nuisances:
         return None
     b = np.concatenate([n.b for n in nuisances], axis=1)
@@ -202,10 +210,9 @@ def with_nuisances_free(s_inv: np.ndarray, nuisances: list) -> np.ndarray | None
         c[off : off + m, off : off + m] = n.c
         off += m
     sb = s_inv @ b
-    try:
-        return s_inv + sb @ np.linalg.solve(c - b.T @ sb, sb.T)
-    except np.linalg.LinAlgError:
-        return None
+    inner = np.linalg.pinv(c - b.T @ sb, rcond=NUISANCE_RCOND, hermitian=True)
+    rows = sb[columns]
+    return np.diag(s_inv)[columns] + np.einsum("ci,ij,cj->c", rows, inner, rows)
 
 
 FIX_QUANTITIES = ("x", "y", "z", "attitude about sensor x", "attitude about sensor y", "attitude about sensor z")
@@ -248,7 +255,7 @@ def context(problem, state) -> Context:
         h = heading[names == strip]
         headings[strip] = float(np.degrees(np.arctan2(np.sin(h).mean(), np.cos(h).mean())))
     tilt = np.degrees(np.arccos(np.clip(r[:, 2, 2], -1.0, 1.0)))
-    return Context(headings, float(tilt.max()) if tilt.size else 0.0, r, names, problem.n_fixes)
+    return Context(headings, float(tilt.max()) if tilt.size else 0.0, r, names)
 
 
 def heading_spread_deg(headings: dict) -> float:
@@ -262,8 +269,7 @@ def heading_spread_deg(headings: dict) -> float:
 
 def _lever_arm_case(a: ComponentAssessment, ctx: Context) -> list:
     """The seed's cases of the lever arm: x/y need opposite headings, z hardly ever separates from the heights."""
-    free = a.prior_share_free
-    if free is None or free < WEAK_SHARE:
+    if a.prior_share_free is None or a.prior_share_free < WEAK_SHARE:
         return []
     if a.prior_share >= PRIOR_ONLY_SHARE:
         tail = f"nothing else ties the fixes to the ground, so the estimate is its prior (sigma {a.sigma:.4f} m)"
@@ -271,22 +277,20 @@ def _lever_arm_case(a: ComponentAssessment, ctx: Context) -> list:
         tail = (f"its sigma {a.sigma:.4f} m comes from the control points and its prior; with the GPS frame free to "
                 f"shift against the ground it would be {a.sigma_free:.4f} m (prior {a.prior_sigma:.4f} m), so any "
                 "GPS offset would go into it")
-    if a.component in ("x", "y"):
-        spread = heading_spread_deg(ctx.headings_deg)
-        if spread < ONE_HEADING_DEG:
-            shown = ", ".join(f"{s} {round(h) + 0:d}" for s, h in ctx.headings_deg.items())
-            return [f"all {len(ctx.headings_deg)} strips are flown in one heading (degrees: {shown}), no strip of "
-                    f"opposite heading: the lever arm {a.component} moves every GPS antenna by the same world-frame "
-                    "vector, which cannot be told from a shift of all fixes (ORIMA paper, section 3.5.2: strips with "
-                    "different kappa, preferably by 180 degrees); " + tail]
-        return [f"strips differ in heading by {spread:.0f} degrees, yet the lever arm {a.component} hardly "
-                "separates from a common shift of the GPS positions; " + tail]
-    if a.component == "z":
+    if a.component == "z" and ctx.max_up_tilt_deg < UP_TILT_DEG:
         return [f"the sensor z axis points up in every strip (tilt at most {ctx.max_up_tilt_deg:.1f} degrees): the "
                 "lever arm z moves every GPS antenna by the same height, so it cannot be told from the fix heights "
                 "or a GPS height offset, in any heading (ORIMA paper, section 3.5.2: the dependency in Z can hardly "
-                "be resolved); " + tail]
-    return []
+                "be resolved)", tail]
+    spread = heading_spread_deg(ctx.headings_deg)
+    if a.component in ("x", "y") and spread < ONE_HEADING_DEG:
+        shown = ", ".join(f"{s} {round(h) + 0:d}" for s, h in ctx.headings_deg.items())
+        return [f"no strip of opposite heading (all {len(ctx.headings_deg)} strips fly one heading, degrees: {shown}): "
+                f"the lever arm {a.component} moves every GPS antenna by the same world-frame vector, which cannot be "
+                "told from a shift of all fixes (ORIMA paper, section 3.5.2: strips with different kappa, preferably "
+                "by 180 degrees)", tail]
+    return [f"the lever arm {a.component} hardly separates from a common shift of the GPS positions, although "
+            f"the strips differ in heading by up to {spread:.0f} degrees", tail]
 
 
 def _misalignment_case(a: ComponentAssessment, ctx: Context) -> list:
@@ -304,24 +308,26 @@ KNOWN_CASES = {"lever arm": _lever_arm_case, "misalignment": _misalignment_case}
 
 
 def _verdict(a: ComponentAssessment, known: list) -> tuple[str, list]:
-    """The verdict and its reasons, worst reason first."""
+    """The verdict and its reasons, the basis of the verdict first."""
     pct = 100.0 * a.prior_share
+    correlated = [f"correlated with {n} (rho {r:+.2f})" for n, r in a.correlations]
     if a.prior_share >= PRIOR_ONLY_SHARE:
         return VERDICTS[2], [f"determined by the prior only: its posterior sigma is {np.sqrt(a.prior_share):.2f} "
-                             f"of the prior sigma (the prior carries {pct:.0f}% of the information)"] + known
-    if a.prior_share_free is not None and a.prior_share_free >= PRIOR_ONLY_SHARE:
-        return VERDICTS[2], ["not determinable from the GPS/IMU geometry: by the prior only once the GPS may "
-                             "shift against the ground"] + known
+                             f"of the prior sigma (the prior carries {pct:.0f}% of the information)"] + known + correlated
+    free = a.prior_share_free
+    if free is not None and free >= PRIOR_ONLY_SHARE:
+        basis = known or [f"not determinable from the GPS/IMU geometry: with the GPS free to shift against the "
+                          f"ground the prior would carry {100 * free:.0f}% of the information"]
+        return VERDICTS[2], basis + correlated
     reasons = list(known)
     if a.prior_share >= WEAK_SHARE:
         reasons.insert(0, f"the prior still carries {pct:.0f}% of the information (posterior sigma "
                           f"{np.sqrt(a.prior_share):.2f} of the prior sigma)")
-    if a.prior_share_free is not None and a.prior_share_free >= WEAK_SHARE and not known:
-        reasons.append(f"with the GPS free to shift against the ground the prior would carry "
-                       f"{100 * a.prior_share_free:.0f}% of the information")
-    reasons += [f"correlated with {n} (rho {r:+.2f})" for n, r in a.correlations]
-    if reasons:
-        return VERDICTS[1], reasons
+    if free is not None and free >= WEAK_SHARE and not known:
+        reasons.append(f"with the GPS free to shift against the ground the prior would carry {100 * free:.0f}% "
+                       "of the information")
+    if reasons or correlated:
+        return VERDICTS[1], reasons + correlated
     share = f"{pct:.0f}%" if pct >= 1.0 else "less than 1%"
     return VERDICTS[0], [f"determined by the data: the prior carries {share} of the information"]
 
@@ -377,30 +383,40 @@ def assess(problem, state, s_inv: np.ndarray, scale: float, nuisances: list,
         Effects freed for the comparison figures.
     """
     ctx = context(problem, state)
-    free = with_nuisances_free(s_inv, nuisances)
     variables = calibration_variables(problem, state)
-    cal_cols = np.concatenate([v.columns for v in variables]) if variables else np.zeros(0, int)
-    cal_names = [f"{v.name} {c}" for v in variables for c in v.components]
-    sd = np.sqrt(np.diag(s_inv))
-    out = []
+    cols = np.concatenate([v.columns for v in variables]) if variables else np.zeros(0, int)
+    names = [f"{v.name} {c}" for v in variables for c in v.components]
+    free = variances_with_nuisances_free(s_inv, nuisances, cols)
+    out, i = [], 0
     for var in variables:
-        for i, comp in enumerate(var.components):
-            col = int(var.columns[i])
-            prior = float(var.prior_sigma[i])
-            share = float(s_inv[col, col] / prior**2)
-            share_free = None if free is None else float(free[col, col] / prior**2)
-            a = ComponentAssessment(
-                var.name, comp, var.unit, float(var.estimate[i]), float(np.sqrt(scale * s_inv[col, col]) * var.to_unit),
-                prior * var.to_unit, share, share_free,
-                None if free is None else float(np.sqrt(scale * free[col, col]) * var.to_unit))
-            rho_cal = s_inv[col, cal_cols] / (sd[col] * sd[cal_cols])
-            corr = [(n, float(r)) for n, r, c in zip(cal_names, rho_cal, cal_cols) if c != col and abs(r) > CORRELATION_LIMIT]
-            corr += fix_correlation_summary(fix_correlations(s_inv, col, ctx.world_R_fix), ctx.fix_strip_names)
-            a.correlations = sorted(corr, key=lambda t: -abs(t[1]))
+        for j, comp in enumerate(var.components):
+            a = _component(var, j, s_inv, scale, None if free is None else float(free[i]))
+            a.correlations = _correlations(s_inv, int(cols[i]), cols, names, ctx)
             known = KNOWN_CASES.get(var.name, lambda *_: [])(a, ctx)
             a.verdict, a.reasons = _verdict(a, known)
             out.append(a)
+            i += 1
     return CalibrationDeterminability(out, ctx.headings_deg, scale != 1.0, [n.name for n in nuisances], stage)
+
+
+def _component(var: CalibrationVariable, j: int, s_inv: np.ndarray, scale: float, free_var: float | None):
+    """The sigmas and shares of component ``j`` of ``var`` (``free_var``: its variance with the nuisances free)."""
+    col = int(var.columns[j])
+    prior = float(var.prior_sigma[j])
+    var_post = float(s_inv[col, col])
+    return ComponentAssessment(
+        var.name, var.components[j], var.unit, float(var.estimate[j]), float(np.sqrt(scale * var_post) * var.to_unit),
+        prior * var.to_unit, var_post / prior**2, None if free_var is None else free_var / prior**2,
+        None if free_var is None else float(np.sqrt(scale * free_var) * var.to_unit))
+
+
+def _correlations(s_inv: np.ndarray, col: int, cols: np.ndarray, names: list, ctx: Context) -> list:
+    """``(name, rho)`` above the limit with the other calibration components and the fixes, strongest first."""
+    sd = np.sqrt(np.diag(s_inv))
+    rho = s_inv[col, cols] / (sd[col] * sd[cols])
+    out = [(n, float(r)) for n, r, c in zip(names, rho, cols) if c != col and abs(r) > CORRELATION_LIMIT]
+    out += fix_correlation_summary(fix_correlations(s_inv, col, ctx.world_R_fix), ctx.fix_strip_names)
+    return sorted(out, key=lambda t: -abs(t[1]))
 
 
 def _nuisances(problem, lin, layout: Layout, gps_weight=None) -> list:
