@@ -216,15 +216,17 @@ def vce_section(data: ResultsData) -> Section:
 def _calibration_table(data: ResultsData) -> Table:
     rows = []
     sto = (data.summary.get("settings") or {}).get("stochastic") or {}
+    verdicts = {p["name"]: p["verdict"] for p in (data.summary.get("determinability") or {}).get("parameters", [])}
     for key, names, unit, prior in (("misalignment_deg", ("omega", "phi", "kappa"), "deg", "misalignment_sigma_deg"),
                                     ("lever_arm_m", ("x", "y", "z"), "m", "lever_arm_sigma_m")):
         c = data.summary.get(key) or {}
         sig = c.get("sigmas") or [None] * 3
         pri = sto.get(prior) or [None] * 3
         for i, n in enumerate(names):
-            rows.append([key.rsplit("_", 1)[0].replace("_", " "), n, _f(c.get("values", [None] * 3)[i], ".5f"),
-                         _f(sig[i], ".5f"), _f(pri[i], ".5f"), unit, str(c.get("estimated", NA))])
-    return Table(["variable", "component", "value", "sigma", "a priori sigma", "unit", "estimated"], rows)
+            variable = key.rsplit("_", 1)[0].replace("_", " ")
+            rows.append([variable, n, _f(c.get("values", [None] * 3)[i], ".5f"), _f(sig[i], ".5f"), _f(pri[i], ".5f"),
+                         unit, str(c.get("estimated", NA)), verdicts.get(f"{variable} {n}", "")])
+    return Table(["variable", "component", "value", "sigma", "a priori sigma", "unit", "estimated", "verdict"], rows)
 
 
 def determinability_items(data: ResultsData) -> list:

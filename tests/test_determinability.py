@@ -187,6 +187,9 @@ def test_summary_report_and_command_line_show_the_section(one_heading, tmp_path)
         row = next(line for line in text.splitlines() if line.startswith(p["name"] + " "))
         assert f"{p['estimate']:.5f}" in row and row.rstrip().endswith(p["verdict"])
     assert "no strip of opposite heading" in text
+    table = [line.split() for line in text.splitlines() if line.startswith("lever arm  ") and " True " in line]
+    assert [row[2] for row in table] == ["x", "y", "z"]  # the calibration table: verdict in the last column
+    assert all(" ".join(row[-2:]) == "not determinable" for row in table)
     assert "determinability of the calibration" in (folder / "report.html").read_text()
     line = next(x for x in cli._summary_text(summary).splitlines() if x.startswith("lever arm (m)"))
     assert line.count("(not determinable)") == 3
@@ -200,3 +203,33 @@ def test_bad_headings_setting_lists_the_valid_values(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "headings 'north' is unknown; valid: alternating, same" in err
     assert not (tmp_path / "b").exists()
+
+
+def test_fix_correlations_are_in_the_world_frame_and_summarised_per_strip():
+    """Fix centres ``X_k = g_k - a`` (world), two fixes flown east and two west, in body-frame tangents.
+
+    With sigma_a = 0.05 m and sigma_g = 0.01 m every fix coordinate
+    correlates with the same lever arm coordinate by
+    ``-sigma_a / sqrt(sigma_a^2 + sigma_g^2) = -0.981``, in either heading.
+    """
+    sig_a, sig_g = 0.05, 0.01
+    rz = np.diag([-1.0, -1.0, 1.0])  # heading 180 degrees
+    world_R_fix = np.array([np.eye(3), np.eye(3), rz, rz])
+    k = world_R_fix.shape[0]
+    n_ind = 6 * k + 3  # independent: attitude and g per fix, then a
+    j = np.zeros((6 * k + 3, n_ind))
+    for i in range(k):
+        j[6 * i : 6 * i + 3, 6 * i : 6 * i + 3] = np.eye(3)  # attitude
+        j[6 * i + 3 : 6 * i + 6, 6 * i + 3 : 6 * i + 6] = world_R_fix[i].T  # v = R^T (g - a)
+        j[6 * i + 3 : 6 * i + 6, 6 * k :] = -world_R_fix[i].T
+    j[6 * k :, 6 * k :] = np.eye(3)
+    sd = np.r_[np.tile(np.r_[np.full(3, 1e-4), np.full(3, sig_g)], k), np.full(3, sig_a)]
+    s_inv = j @ np.diag(sd**2) @ j.T
+    expected = -sig_a / np.hypot(sig_a, sig_g)
+    strips = np.array(["S1", "S1", "S2", "S2"], dtype=object)
+    for axis, comp in enumerate("xyz"):
+        rho = det.fix_correlations(s_inv, 6 * k + axis, world_R_fix)
+        np.testing.assert_allclose(rho[:, axis], expected, atol=1e-12)
+        np.testing.assert_allclose(np.delete(rho, axis, axis=1), 0.0, atol=1e-12)
+        summary = det.fix_correlation_summary(rho, strips)
+        assert [t for t, _ in summary] == [f"fix {comp} of strip S1 (2 of 2 fixes)", f"fix {comp} of strip S2 (2 of 2 fixes)"]
