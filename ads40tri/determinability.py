@@ -49,10 +49,16 @@ PRIOR_ONLY_SHARE = 0.8
 
 The data then add less than a quarter of the prior's information
 (``1 / 0.8 - 1 = 0.25``); the posterior sigma is at least 0.89 of the prior
-sigma. On the simulated blocks of the tests a free component sits at 0.99
-and the weakest determined one at 0.6, so the limit is far from both."""
+sigma. On the acceptance blocks of the tests (``demo`` at 1,500 m) a lever
+arm x/y flown in one heading sits at 0.98-0.99 with the GPS free to shift
+(the yaw and roll wobble allow at least 0.93), and the same block with
+opposite headings at 0.07 and 0.24, so the limit is far from both."""
 WEAK_SHARE = 0.5
-"""Prior's share at or above which a component is only weakly determined: the prior knows as much as the data."""
+"""Prior's share at or above which a component is only weakly determined: the prior knows as much as the data.
+
+The lever arm y of the ``demo`` block at 2,500 m with opposite headings sits
+at 0.6 (tied to the misalignment omega: a shift across the flight and a roll
+move the footprint alike), the same block at 1,500 m at 0.24."""
 CORRELATION_LIMIT = CORRELATION_WARNING
 """|rho| above which a correlation is reported (the warning limit of :mod:`ads40tri.precision`)."""
 ONE_HEADING_DEG = 30.0
@@ -352,7 +358,7 @@ class CalibrationDeterminability:
 
     def as_dict(self) -> dict:
         """The ``determinability`` section of ``summary.json``."""
-        return {"stage": self.stage, "scaled_by_sigma0": self.scaled_by_sigma0, "headings_deg": self.headings_deg,
+        return {"assessed": True, "stage": self.stage, "scaled_by_sigma0": self.scaled_by_sigma0, "headings_deg": self.headings_deg,
                 "freed_for_comparison": self.nuisances,
                 "thresholds": {"prior_only_share": PRIOR_ONLY_SHARE, "weak_share": WEAK_SHARE,
                                "correlation": CORRELATION_LIMIT, "one_heading_deg": ONE_HEADING_DEG},
@@ -476,9 +482,12 @@ def before_solving(problem) -> CalibrationDeterminability | None:
 
 
 def summary_section(results) -> dict:
-    """``{"determinability": ...}`` for ``summary.json`` (empty without covariances or calibration)."""
+    """``{"determinability": ...}`` for ``summary.json``; ``assessed`` false (and why) without covariances or calibration."""
     found = of_results(results)
-    return {} if found is None else {"determinability": found.as_dict()}
+    if found is not None:
+        return {"determinability": found.as_dict()}
+    why = "covariances were not computed" if results.covariances is None else "no calibration variable is estimated"
+    return {"determinability": {"assessed": False, "reason": why, "parameters": []}}
 
 
 __all__ = ["VERDICTS", "PRIOR_ONLY_SHARE", "WEAK_SHARE", "CORRELATION_LIMIT", "CalibrationVariable", "Nuisance",

@@ -232,8 +232,9 @@ def _calibration_table(data: ResultsData) -> Table:
 def determinability_items(data: ResultsData) -> list:
     """The ``determinability`` of ``summary.json``: a table with the verdict next to each estimate, then the reasons."""
     det = data.summary.get("determinability")
-    if not det:
-        return ["Determinability: not assessed (calibration not estimated or no covariances)."]
+    if not det or not det.get("assessed", True):
+        why = (det or {}).get("reason", "calibration not estimated or no covariances")
+        return [f"Determinability: not assessed ({why})."]
     params = det.get("parameters") or []
     rows = [[p["name"], _f(p.get("estimate"), ".5f"), _f(p.get("sigma"), ".5f"), _f(p.get("prior_sigma"), ".5f"),
              p.get("unit", ""), _f(p.get("sigma_over_prior"), ".2f"), _f(p.get("sigma_with_free_gps_shift"), ".5f"),

@@ -233,3 +233,14 @@ def test_fix_correlations_are_in_the_world_frame_and_summarised_per_strip():
         np.testing.assert_allclose(np.delete(rho, axis, axis=1), 0.0, atol=1e-12)
         summary = det.fix_correlation_summary(rho, strips)
         assert [t for t, _ in summary] == [f"fix {comp} of strip S1 (2 of 2 fixes)", f"fix {comp} of strip S2 (2 of 2 fixes)"]
+
+
+def test_without_covariances_the_section_says_why(tmp_path):
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=3))
+    settings = ads40tri.AdjustmentSettings(compute_covariances=False)
+    results = ads40tri.adjust(block, settings=settings, quality=NO_DETECTION)
+    section = results.summary()["determinability"]
+    assert section == {"assessed": False, "reason": "covariances were not computed", "parameters": []}
+    folder = results.write(tmp_path / "results", orientation_step=50)
+    write_report(folder)
+    assert "Determinability: not assessed (covariances were not computed)." in (folder / "report.txt").read_text()
