@@ -21,6 +21,7 @@ from .linear import Layout
 
 RANK_TOLERANCE = 5e-7  # eigenvalue below this (unit-diagonal scaling, relative) counts as zero
 POINT_TOLERANCE = 1e-9  # same, for the 3x3 block of a point
+REDUCED_FLOOR = 1e-12  # reduced diagonal below this fraction of the unreduced one counts as eliminated
 MAX_DENSE_UNKNOWNS = 6000  # largest reduced system analysed densely
 DATUM_NAMES = ("translation x", "translation y", "translation z", "rotation about x",
                "rotation about y", "rotation about z", "scale")
@@ -128,12 +129,7 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
     n_red = layout.size - fo
     if n_red > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    inv = np.linalg.inv(blocks) if layout.n_points else blocks
-    hpp_inv = block_diagonal(inv) if layout.n_points else sp.csr_matrix((0, 0))
-    hpf = h[:fo, fo:]
-    red = h[fo:, fo:].toarray() - (hpf.T @ hpp_inv @ hpf).toarray() if layout.n_points else h[fo:, fo:].toarray()
-    d = np.sqrt(np.maximum(np.diag(red), 1e-300))
-    red_s = red / np.outer(d, d)
+    red_s, d = _scaled_reduced(h, blocks, layout)
     w = np.linalg.eigvalsh(red_s)
     if w[0] >= RANK_TOLERANCE * max(w[-1], 1.0):  # determinable: no need for the eigenvectors
         return Determinability(0, [], [], w[: min(10, w.size)])
@@ -164,6 +160,46 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
         top = order[weight[order] > 0.05 * weight.max()]
         result.free_variables = [names[layout.n_points + i] for i in top]
     return result
+
+
+def _scaled_reduced(h, blocks: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Reduced normal matrix (points eliminated), scaled to unit diagonal, and the scale ``d``."""
+    fo = layout.fix_offset
+    red = h[fo:, fo:].toarray()
+    if layout.n_points:
+        hpf = h[:fo, fo:]
+        red = red - (hpf.T @ block_diagonal(np.linalg.inv(blocks)) @ hpf).toarray()
+    # a column the points' elimination empties entirely is scaled by its own diagonal (a clean zero)
+    d = np.sqrt(np.maximum(np.diag(red), np.maximum(REDUCED_FLOOR * h.diagonal()[fo:], 1e-300)))
+    return red / np.outer(d, d), d
+
+
+def reduced_normal_matrix(jac: sp.csr_matrix, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The scaled reduced normal matrix of the whitened Jacobian ``jac``.
+
+    Parameters
+    ----------
+    jac : scipy.sparse.csr_matrix
+        Whitened Jacobian over :class:`~ads40tri.linear.Layout` columns.
+    layout : Layout
+        Column layout (points first).
+
+    Returns
+    -------
+    red_s : numpy.ndarray, shape (U, U)
+        ``D^-1 (H_ff - H_fp H_pp^-1 H_pf) D^-1`` over fixes and calibration
+        (unit diagonal, dimensionless).
+    d : numpy.ndarray, shape (U,)
+        The scale: sqrt of the unscaled diagonal (1/rad or 1/m per column).
+    """
+    h = (jac.T @ jac).tocsr()
+    fo = layout.fix_offset
+    idx = np.arange(fo).reshape(-1, 3)
+    blocks = np.zeros((layout.n_points, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            blocks[:, a, b] = np.asarray(h[idx[:, a], idx[:, b]]).ravel()
+    return _scaled_reduced(h, blocks, layout)
 
 
 def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:
