@@ -1,4 +1,4 @@
-"""Command line: ``ads40tri simulate | adjust | evaluate | demo``.
+"""Command line: ``ads40tri simulate | adjust | evaluate | report | demo | sweep``.
 
 Thin shims over :mod:`ads40tri.api`. ``--json`` prints one JSON object to
 stdout; human messages go to stderr. Errors in the input print one line
@@ -240,6 +240,24 @@ def cmd_demo(args) -> dict:
     return summary
 
 
+def cmd_sweep(args) -> dict:
+    from .sweep import run_sweep_file
+    from .sweepconfig import EXAMPLE
+
+    if args.example:
+        print(EXAMPLE, end="")
+        return {"example": True}
+    if args.config is None:
+        raise SettingsError("sweep needs a CONFIG file (ads40tri sweep --example prints one)")
+    if args.workers is not None and args.workers < 1:
+        raise SettingsError(f"--workers must be at least 1, got {args.workers}")
+    summary = run_sweep_file(args.config, args.output, args.workers, args.scheduler,
+                             False if args.no_plot else None, progress=not args.json or sys.stderr.isatty())
+    _say(f"{summary['computed']} computed, {summary['skipped']} already in {summary['csv']} "
+         f"({summary['singular']} singular, {summary['errors']} failed)")
+    return summary
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ads40tri", description="Triangulation of three-line pushbroom imagery.")
     p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
@@ -294,6 +312,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=1)
     d.add_argument("--force", action="store_true", help="replace an existing output folder")
     d.set_defaults(func=cmd_demo)
+    w = sub.add_parser("sweep", parents=[common], help="run a grid of simulated adjustments into a CSV")
+    w.add_argument("config", nargs="?", help="sweep config (JSON with # comments, or TOML)")
+    w.add_argument("--example", action="store_true", help="print a commented example config and exit")
+    w.add_argument("-o", "--output", help="CSV file (default: the config's output)")
+    w.add_argument("--workers", type=int, help="processes in parallel (default: the config's)")
+    w.add_argument("--scheduler", help="address of a Dask distributed scheduler, e.g. tcp://host:8786")
+    w.add_argument("--no-plot", action="store_true", help="do not write the plot")
+    w.set_defaults(func=cmd_sweep)
     return p
 
 
