@@ -45,6 +45,7 @@ COLUMNS = (
     "check_rmse_x_m", "check_rmse_y_m", "check_rmse_z_m", "n_check",
     "fix_sigma_position_m", "fix_sigma_attitude_deg", "run_time_s",
 )  # the CSV header, in this order
+DASK_CONNECT_TIMEOUT_S = 20  # how long to try to reach a Dask scheduler, seconds
 SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")  # one BLAS thread per worker
 
 
@@ -268,7 +269,7 @@ def _dask(tasks, scheduler: str):
     except ImportError:
         raise SettingsError("a Dask scheduler needs the optional extra: pip install 'ads40tri[dask]'") from None
     try:
-        client = Client(scheduler, timeout="20s", set_as_default=False)
+        client = Client(scheduler, timeout=f"{DASK_CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError) as exc:
         raise InputError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
     try:

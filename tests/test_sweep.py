@@ -1,0 +1,136 @@
+"""Sweeps: tidy rows, resume after an interruption, determinism, config errors, Dask."""
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from ads40tri.cli import main
+from ads40tri.errors import SettingsError
+from ads40tri.sweep import COLUMNS, read_rows, run_sweep
+from ads40tri.sweepconfig import EXAMPLE, config_from_dict, read_config
+
+SMALL_GRID = {"fix_spacing": [1.0, 4.0], "gps_imu": ["standard", "none"]}  # 4 cells
+VOLATILE = ("run_time_s",)  # the only column that may differ between runs
+
+
+def config(tmp_path, **over):
+    data = {"preset": "small", "seeds": [1, 2], "output": "s.csv", "workers": 1, "plot": False, "grid": SMALL_GRID}
+    data.update(over)
+    return config_from_dict(data, "test", tmp_path)
+
+
+def stable(rows):
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
+
+
+class Stop(Exception):
+    pass
+
+
+def test_rows_are_tidy_and_name_a_singular_design(tmp_path):
+    cfg = config(tmp_path, grid={"fix_spacing": [1.0], "gps_imu": ["none"], "control": ["none"],
+                                 "flight": ["smooth"]}, seeds=[1])
+    rows = run_sweep(cfg, progress=False)
+    assert len(rows) == 1 and tuple(rows[0]) == COLUMNS
+    row = rows[0]
+    # no control, no GPS/IMU: only the datum is free, and the row says so instead of failing
+    assert row["status"] == "singular" and row["rank_defect"] == "7" and "datum defect" in row["message"]
+
+
+def test_interrupted_sweep_resumes_without_recomputing(tmp_path):
+    full = run_sweep(config(tmp_path, output="full.csv"), progress=False)
+    assert len(full) == 8 and all(r["status"] == "ok" for r in full)
+    cfg = config(tmp_path)
+
+    def stop_after_three(done, total):
+        if done == 3:
+            raise Stop
+
+    with pytest.raises(Stop):
+        run_sweep(cfg, progress=stop_after_three)
+    assert len(read_rows(cfg.output)) == 3
+    computed = []
+    rows = run_sweep(cfg, progress=lambda d, t: computed.append(t))
+    assert computed and computed[0] == 5  # only the tasks that were missing
+    assert stable(rows) == stable(full)  # deterministic per seed, in the same order
+
+
+def test_killed_command_leaves_a_complete_csv_and_restarts(tmp_path):
+    cfg_path = tmp_path / "sweep.json"
+    cfg_path.write_text(EXAMPLE)
+    out = tmp_path / "sweep_example.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "ads40tri.cli", "sweep", str(cfg_path), "--workers", "1",
+                             "--no-plot"], stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(read_rows(out)) < 4:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    partial = read_rows(out)  # a complete CSV: header and whole rows
+    assert 4 <= len(partial) < 24
+    assert main(["sweep", str(cfg_path), "--workers", "2", "--no-plot"]) == 0
+    rows = read_rows(out)
+    assert len(rows) == 24
+    kept = {(r["cell"], r["seed"]): r["run_time_s"] for r in partial}
+    assert all(kept[(r["cell"], r["seed"])] == r["run_time_s"] for r in rows if (r["cell"], r["seed"]) in kept)
+
+
+def test_example_config_is_accepted_as_it_is(tmp_path):
+    (tmp_path / "ex.json").write_text(EXAMPLE)
+    cfg = read_config(tmp_path / "ex.json")
+    assert len(cfg.tasks()) == 24 and cfg.output == tmp_path / "sweep_example.csv"
+
+
+@pytest.mark.parametrize("bad, words", [
+    ({"grid": {"fix_spacing": [1.0], "gps_imu": ["std"]}}, ["grid.gps_imu", "'std'", "none, standard"]),
+    ({"grid": {"fix_spacing_unit": "feet"}}, ["grid.fix_spacing_unit", "short_base, seconds, metres"]),
+    ({"grid": {"fix_spcing": [1.0]}}, ["grid.fix_spcing", "fix_spacing"]),
+    ({"grid": {}, "preset": "tiny"}, ["preset", "demo, small, large"]),
+    ({"grid": {"control": ["edges"]}}, ["grid.control", "corners, none"]),
+    ({"grid": {"fix_spacing": [-1]}}, ["grid.fix_spacing", "positive"]),
+    ({"grid": {}, "simulation": {"seed": 3}}, ["simulation.seed"]),
+    ({"seeds": [1]}, ["grid", "is missing"]),
+])
+def test_malformed_config_names_the_key_and_the_valid_values(tmp_path, capsys, bad, words):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({**bad, "output": "never.csv"}))
+    with pytest.raises(SettingsError):
+        read_config(path)
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err and str(path) in err
+    assert all(w in err for w in words), err
+    assert not (tmp_path / "never.csv").exists()
+
+
+def test_cli_prints_the_example(capsys):
+    assert main(["sweep", "--example"]) == 0
+    assert capsys.readouterr().out == EXAMPLE
+
+
+def test_sweep_on_a_local_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    cfg = replace(config(tmp_path, grid={"fix_spacing": [1.0], "gps_imu": ["standard", "none"]}))
+    reference = run_sweep(replace(cfg, output=tmp_path / "inline.csv"), progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        rows = run_sweep(cfg, scheduler=cluster.scheduler_address, progress=False)
+    assert stable(rows) == stable(reference)
+    with open(cfg.output, newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == 4
+
+
+def test_unreachable_scheduler_is_a_clean_error(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr("ads40tri.sweep.DASK_CONNECT_TIMEOUT_S", 2)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"grid": {}, "seeds": 1, "output": "x.csv"}))
+    assert main(["sweep", str(path), "--scheduler", "tcp://127.0.0.1:9", "--no-plot"]) == 2
+    assert "Dask scheduler" in capsys.readouterr().err
+    assert Path(tmp_path / "x.csv").exists() is False
