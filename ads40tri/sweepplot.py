@@ -56,6 +56,7 @@ def _series(rows: list[dict], column: str):
 def plot_sweep(rows: list[dict], panels=PANELS, logy: bool = True):
     """A figure of the sweep rows (as read by :func:`ads40tri.sweep.read_rows` or returned by a run)."""
     import matplotlib.pyplot as plt
+    import matplotlib.ticker as mticker
 
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), squeeze=False)
     unit = rows[0]["fix_spacing_unit"] if rows else "short_base"
@@ -70,6 +71,9 @@ def plot_sweep(rows: list[dict], panels=PANELS, logy: bool = True):
                 ax.plot(singular, np.zeros(len(singular)), "x", color=colour, ms=9, mew=2,
                         transform=ax.get_xaxis_transform(), clip_on=False)
         ax.set_xscale("log")
+        ticks = sorted({_num(r["fix_spacing"]) for r in rows})
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        ax.xaxis.set_minor_locator(mticker.NullLocator())
         if logy:
             ax.set_yscale("log")
         ax.set_xlabel(f"fix spacing ({unit.replace('_', ' ')})")

@@ -1,0 +1,114 @@
+"""Summaries of sweep rows: means over seeds and the seed's fix-spacing claims.
+
+Precision columns of a sweep are scaled by sigma0 (the package's default
+for covariances); ``a priori`` values divide that back out, so they show
+the geometry alone, without the model error a too-wide spacing adds.
+All lengths here are in GSD of each row's block.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+SHORT_BASE_TOLERANCE = 0.10  # the seed's claim: the short base is within 10 % of the best height precision
+MIN_COMPARED_SPACING = 0.5  # ... among non-singular spacings of at least this many short bases
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+@dataclass(frozen=True)
+class SpacingLine:
+    """Means over seeds for one spacing of one group (lengths in GSD)."""
+
+    spacing: float  # fix spacing in the sweep's unit
+    n_ok: int  # seeds that adjusted
+    n_singular: int  # seeds whose design was singular
+    sigma_z: float  # mean tie-point sigma z, scaled by sigma0
+    sigma_z_apriori: float  # the same divided by sigma0
+    rmse_z: float  # mean check-point RMSE z
+    sigma0: float  # mean sigma0
+    min_eigenvalue: float  # mean smallest eigenvalue of the design analysis
+
+
+def spacing_lines(rows: list[dict]) -> list[SpacingLine]:
+    """One :class:`SpacingLine` per spacing of ``rows`` (rows of one group), by increasing spacing."""
+    out = []
+    for x in sorted({_num(r["fix_spacing"]) for r in rows}):
+        sel = [r for r in rows if _num(r["fix_spacing"]) == x]
+        ok = [r for r in sel if r["status"] == "ok"]
+
+        def mean(f):
+            vals = np.array([f(r) for r in ok], float)
+            vals = vals[np.isfinite(vals)]
+            return float(vals.mean()) if vals.size else math.nan
+
+        gsd = lambda r: _num(r["gsd_m"])  # noqa: E731
+        out.append(SpacingLine(
+            x, len(ok), sum(r["status"] == "singular" for r in sel),
+            mean(lambda r: _num(r["point_sigma_z_m"]) / gsd(r)),
+            mean(lambda r: _num(r["point_sigma_z_m"]) / _num(r["sigma0"]) / gsd(r)),
+            mean(lambda r: _num(r["check_rmse_z_m"]) / gsd(r)), mean(lambda r: _num(r["sigma0"])),
+            mean(lambda r: _num(r["min_eigenvalue"]))))
+    return out
+
+
+def grouped(rows: list[dict], keys=("gps_imu", "flight")) -> dict:
+    """Rows grouped by the values of ``keys`` (a tuple of values per group)."""
+    out: dict = {}
+    for r in rows:
+        out.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return out
+
+
+@dataclass(frozen=True)
+class SpacingVerdict:
+    """The seed's claims checked on one group of a sweep."""
+
+    short_base_sigma_z: float  # mean height sigma at 1 short base (GSD, scaled by sigma0)
+    best_sigma_z: float  # best among non-singular spacings >= MIN_COMPARED_SPACING
+    best_spacing: float  # where it is
+    short_base_within_tolerance: bool  # short base within SHORT_BASE_TOLERANCE of the best
+    singular_spacings: tuple  # spacings where at least one seed was singular
+    wide_singular: bool  # some spacing above 1 short base singular
+
+
+def verdict(lines: list[SpacingLine], column: str = "sigma_z") -> SpacingVerdict:
+    """Check the seed's claims (section 3.2) on the spacing lines of one group."""
+    cand = [ln for ln in lines if ln.spacing >= MIN_COMPARED_SPACING and ln.n_singular == 0
+            and math.isfinite(getattr(ln, column))]
+    sb = [ln for ln in lines if abs(ln.spacing - 1.0) < 1e-9]
+    sb_value = getattr(sb[0], column) if sb else math.nan
+    best = min(cand, key=lambda ln: getattr(ln, column)) if cand else None
+    best_value = getattr(best, column) if best else math.nan
+    singular = tuple(ln.spacing for ln in lines if ln.n_singular)
+    return SpacingVerdict(sb_value, best_value, best.spacing if best else math.nan,
+                          bool(sb_value <= (1 + SHORT_BASE_TOLERANCE) * best_value),
+                          singular, any(s > 1.0 for s in singular))
+
+
+def table_text(rows: list[dict], keys=("gps_imu", "flight")) -> str:
+    """A plain-text table of the spacing lines of every group, with the verdicts."""
+    lines = []
+    for key, sel in grouped(rows, keys).items():
+        lines.append(", ".join(f"{k}={v}" for k, v in zip(keys, key)))
+        lines.append("  spacing  ok sing  sigma_z  sigma_z/s0  rmse_z   sigma0   min_eig")
+        sl = spacing_lines(sel)
+        for ln in sl:
+            lines.append(f"  {ln.spacing:7.2f} {ln.n_ok:3d} {ln.n_singular:4d} {ln.sigma_z:8.3f} {ln.sigma_z_apriori:10.3f} "
+                         f"{ln.rmse_z:8.3f} {ln.sigma0:8.2f} {ln.min_eigenvalue:9.2e}")
+        v = verdict(sl)
+        lines.append(f"  short base sigma_z {v.short_base_sigma_z:.3f} GSD, best (>= {MIN_COMPARED_SPACING}x, "
+                     f"non-singular) {v.best_sigma_z:.3f} at {v.best_spacing:g}x: within 10 %: "
+                     f"{v.short_base_within_tolerance}; singular at {list(v.singular_spacings) or 'none'}")
+    return "\n".join(lines)
+
+
+__all__ = ["SpacingLine", "SpacingVerdict", "grouped", "spacing_lines", "table_text", "verdict"]
