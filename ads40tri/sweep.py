@@ -10,9 +10,10 @@ precision and the run time. A singular design is a result (``status`` is
 
 Tasks run in this process, in a pool of processes, or on a Dask
 distributed scheduler given by address (optional extra ``dask``). The CSV
-is rewritten completely after every finished task, to a temporary file
-that replaces the old one, so an interruption leaves the last complete
-version; a run with the same output skips the tasks already in it. Rows
+is rewritten completely (at most once a second, and at the end or on an
+exception) to a temporary file that replaces the old one, so an
+interruption leaves a complete version (a hard kill loses at most the last
+second of finished tasks); a run with the same output skips the tasks already in it. Rows
 are sorted by cell and seed, and a task's result depends only on its cell
 and seed, so the CSV does not depend on the number of workers (but for
 ``run_time_s``).
@@ -45,6 +46,7 @@ COLUMNS = (
     "check_rmse_x_m", "check_rmse_y_m", "check_rmse_z_m", "n_check",
     "fix_sigma_position_m", "fix_sigma_attitude_deg", "run_time_s",
 )  # the CSV header, in this order
+CSV_WRITE_INTERVAL_S = 1.0  # rewrite the CSV at most this often (and at the end, and on an interruption)
 DASK_CONNECT_TIMEOUT_S = 20  # how long to try to reach a Dask scheduler, seconds
 SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")  # one BLAS thread per worker
 
@@ -322,11 +324,18 @@ def run_sweep(config: SweepConfig, workers: int | None = None, scheduler: str | 
     bar = Progress(len(todo), progress)
     results = {"inline": lambda: _inline(todo), "processes": lambda: _processes(todo, workers),
                "dask": lambda: _dask(todo, scheduler)}[executor]()
-    for row in results:
-        rows.append({c: _format(row.get(c)) for c in COLUMNS})
-        rows.sort(key=lambda r: _sort_key(r, order))
-        write_rows(path, rows)
-        bar.step()
+    written, last = len(rows), time.perf_counter()
+    try:
+        for row in results:
+            rows.append({c: _format(row.get(c)) for c in COLUMNS})
+            rows.sort(key=lambda r: _sort_key(r, order))
+            if time.perf_counter() - last >= CSV_WRITE_INTERVAL_S:
+                write_rows(path, rows)
+                written, last = len(rows), time.perf_counter()
+            bar.step()
+    finally:  # at the end, and on an interruption: keep every finished task
+        if len(rows) != written:
+            write_rows(path, rows)
     return rows
 
 
