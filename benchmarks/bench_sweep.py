@@ -3,17 +3,21 @@
 The grid: 5 fix spacings (0.5x-2x the short base) x GPS/IMU standard and
 twice as noisy x 5 image noise levels = 50 cells, each over seeds 1-5:
 250 simulations and adjustments with covariances. The whole sweep runs
-once in a pool of 1 process and once in a pool of 2 (both from scratch,
-into separate CSVs), and the script checks that the two CSVs agree (but
+in a pool of 1 process and in a pool of 2 (both from scratch, into
+separate CSVs), alternately, ``--repeat`` times; the fastest time of each
+is kept (the machine may be shared: the load average before each run is
+printed). The script checks that the two CSVs agree (but
 for run times), that 2 workers take at most 10 minutes, and reports the
 speed-up.
 
-    python benchmarks/bench_sweep.py [--workers 1 2] [--seeds 5] [--out DIR]
+    python benchmarks/bench_sweep.py [--workers 1 2] [--seeds 5] [--repeat 2] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -36,26 +40,53 @@ def timed_sweep(out: Path, workers: int, seeds: int) -> tuple[float, list]:
     return time.perf_counter() - t0, rows
 
 
+def _burn(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def machine_speedup(workers: int = 2, n: int = 4_000_000) -> float:
+    """Speed-up of a pure CPU loop in ``workers`` processes over 1: what the machine offers right now."""
+    ctx = multiprocessing.get_context("spawn")
+    times = []
+    for w in (1, workers):
+        with ctx.Pool(w) as pool:
+            pool.map(_burn, [1000] * w)  # start the workers before timing
+            t0 = time.perf_counter()
+            pool.map(_burn, [n] * (2 * workers))
+            times.append(time.perf_counter() - t0)
+    return times[0] / times[1]
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=2, help="alternate rounds; the fastest of each is kept")
     ap.add_argument("--out", type=Path, default=None, help="folder for the CSVs (default: a temporary one)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
         times, tables = {}, {}
-        for w in args.workers:
-            times[w], rows = timed_sweep(out, w, args.seeds)
-            tables[w] = [{k: v for k, v in r.items() if k != "run_time_s"} for r in rows]
-            ok = sum(r["status"] == "ok" for r in rows)
-            print(f"{w} worker(s): {len(rows)} adjustments in {times[w]:.1f} s "
-                  f"({times[w] / len(rows):.3f} s each, {ok} ok)")
+        for rep in range(args.repeat):
+            for w in args.workers:
+                load = os.getloadavg()[0]
+                seconds, rows = timed_sweep(out, w, args.seeds)
+                times[w] = min(times.get(w, seconds), seconds)
+                tables[w] = [{k: v for k, v in r.items() if k != "run_time_s"} for r in rows]
+                ok = sum(r["status"] == "ok" for r in rows)
+                print(f"round {rep + 1}, {w} worker(s): {len(rows)} adjustments in {seconds:.1f} s "
+                      f"({seconds / len(rows):.3f} s each, {ok} ok; load average before {load:.2f})")
+    capacity = machine_speedup()
+    print(f"a pure CPU loop in 2 processes runs {capacity:.2f}x faster than in 1 right now "
+          "(below 1.9: the machine is shared, and the sweep's speed-up is bounded by this)")
     first = args.workers[0]
     same = all(tables[w] == tables[first] for w in args.workers)
     print(f"CSVs identical across worker counts (but run times): {same}")
-    result = {"seconds": times, "identical": same}
+    result = {"seconds": times, "identical": same, "machine_speedup": capacity}
     if 2 in times:
         print(f"2 workers: {times[2]:.1f} s, limit {LIMIT_S:.0f} s: {'PASS' if times[2] <= LIMIT_S else 'FAIL'}")
     if 1 in times and 2 in times:
