@@ -251,8 +251,12 @@ def cmd_sweep(args) -> dict:
         raise SettingsError("sweep needs a CONFIG file (ads40tri sweep --example prints one)")
     if args.workers is not None and args.workers < 1:
         raise SettingsError(f"--workers must be at least 1, got {args.workers}")
-    summary = run_sweep_file(args.config, args.output, args.workers, args.scheduler,
-                             False if args.no_plot else None, progress=not args.json or sys.stderr.isatty())
+    try:
+        summary = run_sweep_file(args.config, args.output, args.workers, args.scheduler,
+                                 False if args.no_plot else None, progress=True)
+    except KeyboardInterrupt:
+        _say("\ninterrupted: the finished tasks are in the CSV; run the same command again to resume")
+        raise SystemExit(130) from None
     _say(f"{summary['computed']} computed, {summary['skipped']} already in {summary['csv']} "
          f"({summary['singular']} singular, {summary['errors']} failed)")
     return summary

@@ -115,6 +115,8 @@ def run_task(task: dict) -> dict:
             row.update(_results_row(results))
     except Ads40Error as exc:
         row.update(status="error", message=" ".join(str(exc).split()))
+    except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # e.g. from GTSAM: one cell fails, not the sweep
+        row.update(status="error", message=f"{type(exc).__name__}: " + " ".join(str(exc).split()))
     row["run_time_s"] = time.perf_counter() - started
     return row
 
