@@ -182,7 +182,9 @@ class DesignAnalysis:
     directions : list of WeakDirection
         The smallest eigenvalues, smallest first, with their eigenvectors in words.
     determinability : Determinability
-        The explanation of :func:`ads40tri.diagnose.analyse` (datum and free variables).
+        What the solver's own check (:func:`ads40tri.diagnose.analyse`, on the
+        normal matrix) reports; on badly conditioned designs it can differ
+        from the rank above, which eliminates the points from the Jacobian.
     influence : ObservationInfluence
         Weights of each observation on its two fixes.
     """
@@ -208,7 +210,7 @@ class DesignAnalysis:
     @property
     def determinable_with_datum(self) -> bool:
         """True if only the datum is undetermined."""
-        return self.rank_defect == len(self.determinability.datum_directions) and self.extra_defect == 0
+        return self.extra_defect == 0
 
     def text(self) -> str:
         """A multi-line report: table, rank, weak directions."""

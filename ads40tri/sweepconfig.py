@@ -200,7 +200,20 @@ def config_from_dict(data: dict, where: str = "sweep config", base: Path | None 
         if reserved:
             raise _fail(where, "simulation." + sorted(reserved)[0], "is set by the grid or seeds; set it there")
         out["simulation"] = {k: tuple(v) if isinstance(v, list) else v for k, v in sim.items()}
+        _check_simulation(where, out.get("preset", SweepConfig.preset), out["simulation"])
     return SweepConfig(**out)
+
+
+def _check_simulation(where: str, preset_name: str, sim: dict) -> None:
+    """Build the preset with the overrides once, so that a bad value fails before anything runs."""
+    from .simulate import preset
+
+    try:
+        preset(preset_name, **sim)
+    except SettingsError as exc:
+        raise _fail(where, "simulation", exc.detail) from None
+    except (TypeError, ValueError) as exc:
+        raise _fail(where, "simulation", f"a value has the wrong type ({exc})") from None
 
 
 def _strip_comments(text: str) -> str:

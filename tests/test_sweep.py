@@ -97,6 +97,7 @@ def test_example_config_is_accepted_as_it_is(tmp_path):
     ({"grid": {"fix_spacing": [-1]}}, ["grid.fix_spacing", "positive"]),
     ({"grid": {}, "simulation": {"seed": 3}}, ["simulation.seed"]),
     ({"seeds": [1]}, ["grid", "is missing"]),
+    ({"grid": {}, "simulation": {"side_overlap": 0.95}}, ["simulation", "side_overlap"]),
 ])
 def test_malformed_config_names_the_key_and_the_valid_values(tmp_path, capsys, bad, words):
     path = tmp_path / "bad.json"
