@@ -9,7 +9,8 @@ precision and the run time. A singular design is a result (``status`` is
 ``singular``, the defect and its explanation are in the row), not a crash.
 
 Tasks run in this process, in a pool of processes, or on a Dask
-distributed scheduler given by address (optional extra ``dask``). The CSV
+distributed scheduler given by address (optional extra ``dask``; its
+workers need ads40tri installed, the CSV is written here). The CSV
 is rewritten completely (at most once a second, and at the end or on an
 exception) to a temporary file that replaces the old one, so an
 interruption leaves a complete version (a hard kill loses at most the last
