@@ -296,7 +296,9 @@ def _reduced_spectrum(jac, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.n
         jf[rows] -= q @ (q.T @ jf[rows])
     full = np.sqrt((jac[:, fo:].multiply(jac[:, fo:])).sum(axis=0)).A1
     d = np.maximum(np.linalg.norm(jf, axis=0), np.sqrt(REDUCED_FLOOR) * full).clip(1e-300)
-    _, s, vt = np.linalg.svd(jf / d, full_matrices=False)
+    short = jf.shape[0] < jf.shape[1]  # fewer rows than unknowns: the missing singular values are zeros
+    _, s, vt = np.linalg.svd(jf / d, full_matrices=short)
+    s = np.concatenate([s, np.zeros(vt.shape[0] - s.size)])
     return s[::-1] ** 2, vt[::-1].T, d
 
 
