@@ -22,6 +22,7 @@ from .linear import Layout
 
 RANK_TOLERANCE = 5e-7  # eigenvalue below this (unit-diagonal scaling, relative) counts as zero
 POINT_TOLERANCE = 1e-9  # same, for the 3x3 block of a point
+REDUCED_FLOOR = 1e-12  # reduced diagonal below this fraction of the unreduced one counts as eliminated
 MAX_DENSE_UNKNOWNS = 6000  # largest reduced system analysed densely
 BOUND_MIN_UNKNOWNS = 1500  # from this size a determinable system is recognised by eigenvalue bounds
 DATUM_NAMES = ("translation x", "translation y", "translation z", "rotation about x",
@@ -124,13 +125,7 @@ def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determ
             for b in range(3):
                 blocks[:, a, b] = np.asarray(hpp[dense_idx[:, a], dense_idx[:, b]]).ravel()
 
-    def reduced(inv: np.ndarray) -> np.ndarray:
-        if not layout.n_points:
-            return h[fo:, fo:].toarray()
-        hpf = h[:fo, fo:]
-        return h[fo:, fo:].toarray() - (hpf.T @ block_diagonal(inv) @ hpf).toarray()
-
-    return explain(blocks, reduced, layout, keymap, state)
+    return explain(blocks, lambda inv: _sparse_reduced(h, inv, layout), layout, keymap, state)
 
 
 def analyse_normal_equations(ne, layout: Layout, keymap: KeyMap, state) -> Determinability:
@@ -139,7 +134,7 @@ def analyse_normal_equations(ne, layout: Layout, keymap: KeyMap, state) -> Deter
     ``ne`` is a :class:`ads40tri.covariance.NormalEquations` of the same
     linearization; nothing sparse is formed.
     """
-    return explain(ne.hpp, lambda inv: reduced_matrix(ne, inv), layout, keymap, state)
+    return explain(ne.hpp, lambda inv: (reduced_matrix(ne, inv), np.diag(ne.hff)), layout, keymap, state)
 
 
 def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) -> Determinability:
@@ -150,8 +145,9 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
     blocks : numpy.ndarray, shape (P, 3, 3)
         ``H_pp`` per point.
     reduced : callable
-        ``H_pp^-1 blocks (P, 3, 3) -> S`` dense, the points' Schur complement
-        over fixes and calibration.
+        ``H_pp^-1 blocks (P, 3, 3) -> (S, diag(H_ff))``: the points' Schur
+        complement over fixes and calibration (dense) and the diagonal of
+        the unreduced matrix.
     """
     names = _variable_names(layout, keymap)
     scale_p = np.sqrt(np.maximum(np.einsum("nii->ni", blocks), 1e-300))
@@ -164,9 +160,8 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
     n_red = layout.size - layout.fix_offset
     if n_red > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    red = reduced(np.linalg.inv(blocks) if layout.n_points else blocks)
-    d = np.sqrt(np.maximum(np.diag(red), 1e-300))
-    red_s = red / np.outer(d, d)
+    red, unreduced = reduced(np.linalg.inv(blocks) if layout.n_points else blocks)
+    red_s, d = _scale_reduced(red, unreduced)
     if red_s.shape[0] >= BOUND_MIN_UNKNOWNS:
         bounds = _smallest_eigenvalue_bound(red_s)
         if bounds is not None and bounds[0] >= RANK_TOLERANCE * max(bounds[1], 1.0):
@@ -221,6 +216,55 @@ def _smallest_eigenvalue_bound(s: np.ndarray) -> tuple[float, float] | None:
         return None
     trace = float(np.einsum("ij,ij->", inv, inv))
     return 1.0 / trace, float(np.abs(s).sum(axis=1).max())
+
+
+def _sparse_reduced(h, inv: np.ndarray, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Reduced normal matrix (points eliminated) of a sparse ``H`` and the diagonal of ``H_ff``."""
+    fo = layout.fix_offset
+    red = h[fo:, fo:].toarray()
+    if layout.n_points:
+        hpf = h[:fo, fo:]
+        red = red - (hpf.T @ block_diagonal(inv) @ hpf).toarray()
+    return red, h.diagonal()[fo:]
+
+
+def _scale_reduced(red: np.ndarray, unreduced: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reduced matrix scaled to unit diagonal, and the scale ``d``.
+
+    A column the points' elimination empties entirely (diagonal below
+    :data:`REDUCED_FLOOR` of its unreduced one) is scaled by that floor,
+    so that it shows as a clean zero.
+    """
+    d = np.sqrt(np.maximum(np.diag(red), np.maximum(REDUCED_FLOOR * unreduced, 1e-300)))
+    return red / np.outer(d, d), d
+
+
+def reduced_normal_matrix(jac: sp.csr_matrix, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The scaled reduced normal matrix of the whitened Jacobian ``jac``.
+
+    Parameters
+    ----------
+    jac : scipy.sparse.csr_matrix
+        Whitened Jacobian over :class:`~ads40tri.linear.Layout` columns.
+    layout : Layout
+        Column layout (points first).
+
+    Returns
+    -------
+    red_s : numpy.ndarray, shape (U, U)
+        ``D^-1 (H_ff - H_fp H_pp^-1 H_pf) D^-1`` over fixes and calibration
+        (unit diagonal, dimensionless).
+    d : numpy.ndarray, shape (U,)
+        The scale: sqrt of the unscaled diagonal (1/rad or 1/m per column).
+    """
+    h = (jac.T @ jac).tocsr()
+    fo = layout.fix_offset
+    idx = np.arange(fo).reshape(-1, 3)
+    blocks = np.zeros((layout.n_points, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            blocks[:, a, b] = np.asarray(h[idx[:, a], idx[:, b]]).ravel()
+    return _scale_reduced(*_sparse_reduced(h, np.linalg.inv(blocks) if layout.n_points else blocks, layout))
 
 
 def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:
