@@ -115,7 +115,6 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     """a Q a^T of every image row and the shift of its point per unit blunder."""
     obs = problem.block.observations
     n = len(obs)
-    s_pad = system.s_inv_padded()
     q_pp = system.point_covariances()
     aqa = np.empty((n, 2))
     shift = np.empty((n, 2, 3))
@@ -123,6 +122,10 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     m = pidx.shape[1]
     products = system.point_products()  # (P, 3, m): W_i S^-1 on each point's own columns
     keys = (np.arange(pidx.shape[0])[:, None] * (f + 1) + pidx).ravel()  # sorted (rows of pidx are sorted)
+    # Q_ff on the 12 columns of fixes k, k + 1, once per earlier fix k
+    n_k = problem.n_fixes
+    blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
+    q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6]) if n_k > 1 else None
     for start in range(0, n, CHUNK_OBSERVATIONS):
         sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))
         pts = obs.point[sel]
@@ -131,7 +134,7 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
         pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
         # Q_pf = -W S^-1 on the 12 fix columns; Q_ff on those columns
         q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
-        q_ff = s_pad[cols[:, :, None], cols[:, None, :]]
+        q_ff = q_fix_pairs[k]
         a_p = lin_plain.image_jp[sel]
         a_f = np.concatenate([lin_plain.image_jk[sel], lin_plain.image_jk1[sel]], axis=2)
         # Q_{p,local} a^T: shift of the point per unit whitened blunder
