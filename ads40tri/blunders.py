@@ -188,8 +188,12 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
         say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
     limit = critical_value(quality.alpha)
+    # the least-squares adjustments of snooping start near their solution and converge within two
+    # steps; after a step that lowers the cost by less than snooping_tolerance (1e-6) the next one
+    # lowered it by less than 1e-10 (measured on the large preset)
+    ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
     rounds, history, q = 0, [], None
-    solution = solve(problem, settings, extra_factors, weights=weights, start=start, check=robust_solution is None)
+    solution = solve(problem, ls, extra_factors, weights=weights, start=start, check=robust_solution is None)
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
     for rounds in range(1, quality.max_snooping_rounds + 1):
         q = observation_quality(problem, solution)
@@ -202,7 +206,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
             break
         weights = exclude(problem, weights, masks, flagged_by, stage=2)
         say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
-        solution = solve(problem, settings, extra_factors, weights=weights, start=solution.state, check=False)
+        solution = solve(problem, ls, extra_factors, weights=weights, start=solution.state, check=False)
         q = None
     solution.determinability = design
     run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q)

@@ -124,10 +124,11 @@ class QualitySettings:
     robust_loss: str = "cauchy"  # huber | cauchy | tukey | welsch | none (snooping only)
     robust_threshold: float | None = None  # threshold in sigmas; None: the loss's usual value
     prefilter_sigma: float = 6.0  # after the robust pass, exclude factors whose whitened norm exceeds this
-    robust_max_iterations: int = 8  # IRLS steps of the robust pass (it only has to separate the blunders)
+    robust_max_iterations: int = 5  # IRLS steps of the robust pass (it only has to separate the blunders)
     alpha: float = 0.001  # size of the two-sided w-test
     power: float = 0.8  # power for the minimal detectable blunder
     max_snooping_rounds: int = 25  # data snooping rounds at most
+    snooping_tolerance: float = 1e-6  # relative cost decrease that ends each least-squares adjustment of snooping
     use_posterior_sigma0: bool = False  # divide w by the estimated sigma0 (tau test) instead of the a priori 1
     variance_components: bool = False  # estimate variance factors of the observation groups
     vce_groups: tuple = ()  # groups to estimate (e.g. "image:N", "gps"); empty: all groups
@@ -145,6 +146,7 @@ class QualitySettings:
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise SettingsError(f"{name} must be a non-negative whole number, got {value!r}")
         _positive("vce_tolerance", self.vce_tolerance)
+        _positive("snooping_tolerance", self.snooping_tolerance)
         _positive("prefilter_sigma", self.prefilter_sigma)
         for name in ("alpha", "power"):
             value = getattr(self, name)

@@ -14,13 +14,15 @@ values:
   ``gtsam.LevenbergMarquardtOptimizer`` (only up to ``--customfactor-max``
   observations: it costs tens of microseconds per observation and call).
 
-Reported per run: wall time of the solve, iterations, time per iteration,
+Reported per run (for the batch engine the median of ``--repeat`` runs):
+wall time of the solve, iterations, time per iteration,
 final cost (half the sum of squared whitened residuals), peak memory. Then
 the speed-ups, the relative cost differences, the exponent of time per
 iteration against observations (least squares on the log-log values), and
 a log-log plot.
 
-    python benchmarks/bench_scaling.py [--sizes 1e4,1e5,1e6] [--plot scaling.png]
+    python benchmarks/bench_scaling.py [--sizes 1e4,1e5,1e6] [--engines batch,scipy,customfactor]
+                                       [--repeat 3] [--plot scaling.png]
 
 Targets (issue: scale): batch faster than scipy at every size and at least
 3x at 10^6, costs within 1e-6 relative, exponent of the batch engine's time
@@ -117,6 +119,7 @@ def main() -> None:
     p.add_argument("--engines", default=",".join(ENGINES))
     p.add_argument("--customfactor-max", type=float, default=2e4, help="largest block for the CustomFactor graph")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--repeat", type=int, default=3, help="runs of the batch engine per block (the median is kept)")
     p.add_argument("--plot", default="scaling.png")
     p.add_argument("--child", nargs=2, metavar=("BLOCK", "ENGINE"), help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -147,11 +150,14 @@ def main() -> None:
             for engine in engines:
                 if engine == "customfactor" and n_obs > args.customfactor_max:
                     continue
-                proc = subprocess.run([sys.executable, __file__, "--child", str(folder), engine],
-                                      capture_output=True, text=True)
-                if proc.returncode != 0:
-                    sys.exit(f"{engine} on block {name} failed:\n{proc.stderr.strip()}")
-                r = json.loads(proc.stdout.strip().splitlines()[-1])
+                runs = []
+                for _ in range(args.repeat if engine == "batch" else 1):
+                    proc = subprocess.run([sys.executable, __file__, "--child", str(folder), engine],
+                                          capture_output=True, text=True)
+                    if proc.returncode != 0:
+                        sys.exit(f"{engine} on block {name} failed:\n{proc.stderr.strip()}")
+                    runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+                r = sorted(runs, key=lambda x: x["seconds"])[len(runs) // 2]  # the median run
                 r["size"] = name
                 r["per_iteration_s"] = r["seconds"] / max(r["iterations"], 1)
                 rows.append(r)
