@@ -55,8 +55,8 @@ def test_values_round_trip(tiny_problem):
     np.testing.assert_allclose(back.lever_arm_m, state.lever_arm_m, atol=1e-12)
 
 
-def test_gtsam_levenberg_marquardt_gives_the_same_solution(tiny_problem):
-    problem = tiny_problem
+def gtsam_and_batch_solutions(problem):
+    """The CustomFactor graph optimised by GTSAM's LM, and the batch engine's solution."""
     ours = solve(problem)
     graph = build_graph(problem)
     params = gtsam.LevenbergMarquardtParams()
@@ -64,8 +64,13 @@ def test_gtsam_levenberg_marquardt_gives_the_same_solution(tiny_problem):
     params.setAbsoluteErrorTol(1e-12)
     params.setMaxIterations(50)
     result = gtsam.LevenbergMarquardtOptimizer(graph, state_to_values(problem, problem.initial), params).optimize()
-    theirs = values_to_state(problem, result)
-    assert graph.error(result) == pytest.approx(ours.cost, rel=COST_RTOL)
+    return graph.error(result), values_to_state(problem, result), ours
+
+
+def test_gtsam_levenberg_marquardt_gives_the_same_solution(tiny_problem):
+    problem = tiny_problem
+    cost, theirs, ours = gtsam_and_batch_solutions(problem)
+    assert cost == pytest.approx(ours.cost, rel=COST_RTOL)
     gsd = problem.gsd_m()
     assert np.abs(theirs.points_m - ours.state.points_m).max() / gsd < POINT_ATOL_GSD
     np.testing.assert_allclose(theirs.lever_arm_m, ours.state.lever_arm_m, atol=1e-5)
@@ -89,15 +94,8 @@ def test_small_preset_custom_factor_path_equals_batch_path():
     block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
     problem = build_problem(block)
     assert len(block.observations) > 500  # the component-wise path of the sensor model is the one used
-    ours = solve(problem)
-    graph = build_graph(problem)
-    params = gtsam.LevenbergMarquardtParams()
-    params.setRelativeErrorTol(1e-12)
-    params.setAbsoluteErrorTol(1e-12)
-    params.setMaxIterations(50)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, state_to_values(problem, problem.initial), params).optimize()
-    theirs = values_to_state(problem, result)
-    assert graph.error(result) == pytest.approx(ours.cost, rel=COST_RTOL)
+    cost, theirs, ours = gtsam_and_batch_solutions(problem)
+    assert cost == pytest.approx(ours.cost, rel=COST_RTOL)
     assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < POINT_ATOL_GSD
 
 
