@@ -193,7 +193,8 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     # lowered it by less than 1e-10 (measured on the large preset)
     ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
     rounds, history, q = 0, [], None
-    solution = solve(problem, ls, extra_factors, weights=weights, start=start, check=robust_solution is None)
+    first = ls if start is not None else settings  # without the robust pass it starts at the initial values
+    solution = solve(problem, first, extra_factors, weights=weights, start=start, check=robust_solution is None)
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
     for rounds in range(1, quality.max_snooping_rounds + 1):
         q = observation_quality(problem, solution)

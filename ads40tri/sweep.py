@@ -3,7 +3,8 @@
 Each task (one cell of the grid and one seed) simulates a block with the
 cell's settings, adjusts it and returns one row: the settings, the number
 of fixes, the rank defect and the smallest eigenvalue of the design
-analysis, sigma0, the RMS of the tie points' a posteriori sigmas (from the
+analysis (for reduced systems of 1500 unknowns and more, which are
+certified by bounds, its lower bound), sigma0, the RMS of the tie points' a posteriori sigmas (from the
 marginal covariances, scaled by sigma0), the check-point RMSE, the RMS fix
 precision and the run time. A singular design is a result (``status`` is
 ``singular``, the defect and its explanation are in the row), not a crash.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import multiprocessing
 import os
@@ -152,6 +154,8 @@ def _results_row(results) -> dict:
     else:
         pos = att = math.nan
     eig = det.smallest_eigenvalues
+    if not eig.size and det.eigenvalue_bound is not None:  # a large system: certified by a lower bound
+        eig = np.array([det.eigenvalue_bound])
     return dict(status="ok", message="", redundancy=sol.redundancy, rank_defect=det.rank_defect,
                 min_eigenvalue=float(eig[0]) if eig.size else math.nan, sigma0=sol.sigma0,
                 converged=bool(sol.converged), point_sigma_x_m=sig[0], point_sigma_y_m=sig[1],
@@ -202,6 +206,42 @@ def read_rows(path: Path) -> list[dict]:
             return [dict(r) for r in reader]
     except UnicodeDecodeError:
         raise InputError("not a sweep CSV (not UTF-8 text); choose another output", path) from None
+
+
+def settings_path(path: Path) -> Path:
+    """The file next to a sweep CSV that records the settings shared by all its rows."""
+    return path.with_name(path.name + ".settings.json")
+
+
+def _check_same_settings(path: Path, rows: list[dict], extra: dict) -> None:
+    """Refuse to add rows to a CSV made with other shared settings; record them for a new CSV.
+
+    The grid columns tell the cells apart, but the preset, the fix spacing
+    unit, the simulation overrides and blunder detection hold for the whole
+    sweep: rows made with others would be taken as done, or mixed in.
+    """
+    side = settings_path(path)
+    wanted = json.loads(json.dumps(extra, sort_keys=True))
+    if rows:
+        if side.exists():
+            try:
+                stored = json.loads(side.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                raise InputError("the settings record of this sweep CSV is unreadable; choose another output",
+                                 side) from None
+        else:  # a CSV without its record: compare what its columns show
+            stored = dict(wanted, preset=rows[0]["preset"], unit=rows[0]["fix_spacing_unit"])
+        differs = sorted(k for k in wanted if stored.get(k) != wanted[k])
+        if differs:
+            raise InputError(
+                f"the CSV was made with other sweep settings ({', '.join(differs)}: "
+                f"{', '.join(f'{stored.get(k)!r} there, {wanted[k]!r} now' for k in differs)}); "
+                "give another output to start a new sweep", path)
+        if side.exists():
+            return
+    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(wanted, sort_keys=True, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, side)
 
 
 def _sort_key(row: dict, order: dict) -> tuple:
@@ -316,11 +356,12 @@ def run_sweep(config: SweepConfig, workers: int | None = None, scheduler: str | 
     if path.exists() and path.is_dir():
         raise InputError("the sweep output is a folder; give a CSV file name", path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rows = read_rows(path)
-    done = {(r["cell"], str(r["seed"])) for r in rows}
-    order = {cell_key(c): i for i, c in enumerate(config.grid.cells())}
     extra = dict(preset=config.preset, unit=config.grid.fix_spacing_unit, simulation=dict(config.simulation),
                  blunder_detection=config.blunder_detection)
+    rows = read_rows(path)
+    _check_same_settings(path, rows, extra)
+    done = {(r["cell"], str(r["seed"])) for r in rows}
+    order = {cell_key(c): i for i, c in enumerate(config.grid.cells())}
     todo = [{**t, **extra} for t in config.tasks() if (cell_key(t["cell"]), str(t["seed"])) not in done]
     workers = config.workers if workers is None else workers
     executor = executor or ("dask" if scheduler else "processes" if workers > 1 and len(todo) > 1 else "inline")

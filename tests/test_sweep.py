@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from ads40tri.cli import main
-from ads40tri.errors import SettingsError
+from ads40tri.errors import InputError, SettingsError
 from ads40tri.sweep import COLUMNS, read_rows, run_sweep
 from ads40tri.sweepconfig import EXAMPLE, config_from_dict, read_config
 
@@ -135,3 +135,15 @@ def test_unreachable_scheduler_is_a_clean_error(tmp_path, capsys, monkeypatch):
     assert main(["sweep", str(path), "--scheduler", "tcp://127.0.0.1:9", "--no-plot"]) == 2
     assert "Dask scheduler" in capsys.readouterr().err
     assert Path(tmp_path / "x.csv").exists() is False
+
+
+def test_resuming_with_other_shared_settings_is_refused(tmp_path):
+    """Rows of another preset or other simulation overrides are not taken as done, nor mixed in."""
+    cfg = config(tmp_path, output="shared.csv")
+    run_sweep(cfg, progress=False)
+    before = (tmp_path / "shared.csv").read_bytes()
+    for changed in (replace(cfg, preset="demo"), replace(cfg, simulation={"image_sigma_px": 0.5})):
+        with pytest.raises(InputError, match="other sweep settings"):
+            run_sweep(changed, progress=False)
+    assert (tmp_path / "shared.csv").read_bytes() == before
+    assert len(run_sweep(cfg, progress=False)) == len(read_rows(tmp_path / "shared.csv"))
