@@ -16,14 +16,11 @@ at most 30 s more, peak memory at most 6 GiB, on a 2-core machine.
 from __future__ import annotations
 
 import argparse
-import json
-import resource
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _runs import emit, medians, run_child
 
 
 def child(block: str) -> None:
@@ -41,13 +38,12 @@ def child(block: str) -> None:
     t3 = time.perf_counter()
     cov = covariances(problem, sol)
     t4 = time.perf_counter()
-    print(json.dumps({
+    emit({
         "read_s": t1 - t0, "prepare_s": t2 - t1, "lm_s": t3 - t2, "adjust_s": t3 - t1, "covariances_s": t4 - t3,
         "iterations": len(sol.iterations), "converged": sol.converged, "sigma0": sol.sigma0,
         "observations": len(blk.observations), "points": blk.n_points, "fixes": problem.n_fixes,
         "points_with_sigmas": int(np.all(np.einsum("nii->ni", cov.points) > 0, axis=1).sum()),
-        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-    }))
+    })
 
 
 def main() -> None:
@@ -75,18 +71,14 @@ def main() -> None:
         del blk
         runs = []
         for i in range(args.runs):
-            proc = subprocess.run([sys.executable, __file__, "--child", str(block)],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                sys.exit(f"a benchmark run failed:\n{proc.stderr.strip()}")
-            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            r = run_child(__file__, block)
             runs.append(r)
             print(f"run {i + 1}: read {r['read_s']:.1f} s, adjust {r['adjust_s']:.1f} s (prepare {r['prepare_s']:.1f}, "
                   f"LM {r['lm_s']:.1f}, {r['iterations']} iterations, converged {r['converged']}), "
                   f"covariances {r['covariances_s']:.1f} s ({r['points_with_sigmas']} of {r['points']} points), "
                   f"sigma0 {r['sigma0']:.4f}, {r['fixes']} fixes, "
                   f"peak {r['peak_rss_gib']:.2f} GiB", flush=True)
-        med = {k: statistics.median(r[k] for r in runs) for k in ("read_s", "adjust_s", "covariances_s", "peak_rss_gib")}
+        med = medians(runs, ("read_s", "adjust_s", "covariances_s", "peak_rss_gib"))
         print(f"median of {len(runs)}: adjust {med['adjust_s']:.1f} s (target 60), covariances "
               f"{med['covariances_s']:.1f} s (target 30), peak memory {med['peak_rss_gib']:.2f} GiB (target 6); "
               f"reading the block files {med['read_s']:.1f} s")

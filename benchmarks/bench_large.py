@@ -12,14 +12,11 @@ Targets (issue: end-to-end adjustment): at most 180 s and 4 GiB.
 from __future__ import annotations
 
 import argparse
-import json
-import resource
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _runs import emit, medians, run_child
 
 
 def child(block: str, out: str) -> None:
@@ -32,12 +29,11 @@ def child(block: str, out: str) -> None:
     t2 = time.perf_counter()
     res.write(out)
     t3 = time.perf_counter()
-    print(json.dumps({
+    emit({
         "read_s": t1 - t0, "adjust_s": t2 - t1, "lm_s": res.solution.seconds, "write_s": t3 - t2,
         "wall_s": t3 - t0, "iterations": len(res.solution.iterations), "sigma0": res.sigma0,
         "observations": len(blk.observations), "points": blk.n_points,
-        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-    }))
+    })
 
 
 def main() -> None:
@@ -60,14 +56,12 @@ def main() -> None:
         runs = []
         for i in range(args.runs):
             out = Path(tmp) / f"results{i}"
-            proc = subprocess.run([sys.executable, __file__, "--child", str(block), str(out)],
-                                  check=True, capture_output=True, text=True)
-            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            r = run_child(__file__, block, out)
             runs.append(r)
             print(f"run {i + 1}: wall {r['wall_s']:.1f} s (read {r['read_s']:.1f}, adjust {r['adjust_s']:.1f} "
                   f"of which LM {r['lm_s']:.1f}, write {r['write_s']:.1f}), {r['iterations']} iterations, "
                   f"sigma0 {r['sigma0']:.3f}, peak {r['peak_rss_gib']:.2f} GiB", flush=True)
-        med = {k: statistics.median(r[k] for r in runs) for k in ("wall_s", "adjust_s", "lm_s", "peak_rss_gib")}
+        med = medians(runs, ("wall_s", "adjust_s", "lm_s", "peak_rss_gib"))
         print(f"median of {len(runs)}: wall {med['wall_s']:.1f} s, adjust {med['adjust_s']:.1f} s, "
               f"LM {med['lm_s']:.1f} s, peak memory {med['peak_rss_gib']:.2f} GiB "
               f"(targets: 180 s, 4 GiB)")

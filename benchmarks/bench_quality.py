@@ -13,14 +13,11 @@ Target: full run at most 3 times the plain one.
 from __future__ import annotations
 
 import argparse
-import json
-import resource
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _runs import emit, medians, run_child
 
 
 def child(block: str, out: str, mode: str) -> None:
@@ -35,9 +32,8 @@ def child(block: str, out: str, mode: str) -> None:
     t1 = time.perf_counter()
     res.write(out, orientation_step=100)
     t2 = time.perf_counter()
-    print(json.dumps({"adjust_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0, "sigma0": res.sigma0,
-                      "flagged": int(res.summary()["blunders_flagged"]),
-                      "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}))
+    emit({"adjust_s": t1 - t0, "write_s": t2 - t1, "total_s": t2 - t0, "sigma0": res.sigma0,
+          "flagged": int(res.summary()["blunders_flagged"])})
 
 
 def main() -> None:
@@ -55,27 +51,21 @@ def main() -> None:
         settings = ads40tri.preset("large", seed=1, image_blunder_fraction=0.02, control_blunders=2)
         blk, _ = ads40tri.simulate_to_folder(block, settings)
         print(f"large preset: {len(blk.observations)} image observations, {blk.n_points} points", flush=True)
-        times = {"plain": [], "full": []}
-        adjust = {"plain": [], "full": []}
-        peaks = {"plain": [], "full": []}
+        runs = {"plain": [], "full": []}
         for i in range(args.runs):
             for mode in ("plain", "full"):
-                out = Path(tmp) / f"{mode}{i}"
-                proc = subprocess.run([sys.executable, __file__, "--child", str(block), str(out), mode],
-                                      check=True, capture_output=True, text=True)
-                r = json.loads(proc.stdout.strip().splitlines()[-1])
-                times[mode].append(r["total_s"])
-                adjust[mode].append(r["adjust_s"])
-                peaks[mode].append(r["peak_rss_gib"])
+                r = run_child(__file__, block, Path(tmp) / f"{mode}{i}", mode)
+                runs[mode].append(r)
                 print(f"run {i + 1} {mode:>5}: {r['total_s']:.1f} s (adjust {r['adjust_s']:.1f}, write {r['write_s']:.1f}), "
                       f"sigma0 {r['sigma0']:.3f}, flagged {r['flagged']}, peak {r['peak_rss_gib']:.2f} GiB", flush=True)
-        plain, full = statistics.median(times["plain"]), statistics.median(times["full"])
-        pa, fa = statistics.median(adjust["plain"]), statistics.median(adjust["full"])
+        med = {mode: medians(rs, ("total_s", "adjust_s", "peak_rss_gib")) for mode, rs in runs.items()}
+        plain, full = med["plain"]["total_s"], med["full"]["total_s"]
+        pa, fa = med["plain"]["adjust_s"], med["full"]["adjust_s"]
         print(f"median of {args.runs}: computing only: plain {pa:.1f} s (least squares, covariances), full quality "
               f"{fa:.1f} s, ratio {fa / pa:.2f} (target <= 3); with all result files written (the plain run then "
               f"computes redundancy numbers for residuals.csv too): plain {plain:.1f} s, full {full:.1f} s, ratio "
-              f"{full / plain:.2f}; peak memory plain {statistics.median(peaks['plain']):.2f} GiB, "
-              f"full {statistics.median(peaks['full']):.2f} GiB")
+              f"{full / plain:.2f}; peak memory plain {med['plain']['peak_rss_gib']:.2f} GiB, "
+              f"full {med['full']['peak_rss_gib']:.2f} GiB")
 
 
 if __name__ == "__main__":

@@ -32,15 +32,13 @@ per iteration at most 1.15.
 from __future__ import annotations
 
 import argparse
-import json
-import resource
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from _runs import emit, run_child
 
 SIZES = {
     "1e4": ("large", dict(n_strips=4, strip_length_m=6000.0, tie_across=12, tie_per_short_base=4.0)),
@@ -63,7 +61,6 @@ def child(block: str, engine: str) -> None:
         sol = solve(problem, check=False)
         cost, iterations = sol.cost, len(sol.iterations)
     elif engine == "scipy":
-        sys.path.insert(0, str(Path(__file__).parent))
         from scipy_baseline import solve_baseline
 
         out, _ = solve_baseline(problem)
@@ -80,11 +77,8 @@ def child(block: str, engine: str) -> None:
         result = opt.optimize()
         cost, iterations = float(graph.error(result)), int(opt.iterations())
     seconds = time.perf_counter() - t0
-    print(json.dumps({
-        "engine": engine, "seconds": seconds, "iterations": iterations, "cost": cost,
-        "observations": len(problem.block.observations),
-        "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-    }))
+    emit({"engine": engine, "seconds": seconds, "iterations": iterations, "cost": cost,
+          "observations": len(problem.block.observations)})
 
 
 def fitted_exponent(n: list, t: list) -> float:
@@ -152,11 +146,7 @@ def main() -> None:
                     continue
                 runs = []
                 for _ in range(args.repeat if engine == "batch" else 1):
-                    proc = subprocess.run([sys.executable, __file__, "--child", str(folder), engine],
-                                          capture_output=True, text=True)
-                    if proc.returncode != 0:
-                        sys.exit(f"{engine} on block {name} failed:\n{proc.stderr.strip()}")
-                    runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+                    runs.append(run_child(__file__, folder, engine))
                 r = sorted(runs, key=lambda x: x["seconds"])[len(runs) // 2]  # the median run
                 r["size"] = name
                 r["per_iteration_s"] = r["seconds"] / max(r["iterations"], 1)
