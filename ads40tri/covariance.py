@@ -32,7 +32,6 @@ from .factors import Linearization
 from .linear import Layout
 from .problem import Problem
 
-CHUNK_POINTS = 2000  # points per vectorised block (memory: about 60 MB per 1000 fix unknowns)
 SCHUR_CHUNK = 12  # points per dense product when forming S (small products: BLAS stays single-threaded)
 
 
@@ -56,11 +55,6 @@ class SchurSystem:
         extra zero column.
         """
         return self._gathered_all()[0], self.s_inv.shape[0]
-
-    def gathered(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """``W`` of points ``start:stop`` on their own columns: (idx (n, m), wc (n, 3, m))."""
-        idx, wc = self._gathered_all()
-        return idx[start:stop], wc[start:stop]
 
     def _gathered_all(self) -> tuple[np.ndarray, np.ndarray]:
         if getattr(self, "_gathered", None) is not None:

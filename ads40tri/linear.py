@@ -61,17 +61,25 @@ class Layout:
         return self.mis_offset + (3 if self.misalignment else 0)
 
     def keys(self) -> list[int]:
-        """Keys in elimination order: points first (a Schur complement), then fixes."""
-        out = K.point_keys(np.arange(self.n_points)) + K.fix_keys(np.arange(self.n_fixes))
+        """Keys in elimination order: points first (a Schur complement), then :meth:`reduced_keys`."""
+        return K.point_keys(np.arange(self.n_points)) + self.reduced_keys()
+
+    def dims(self) -> list[int]:
+        """Tangent dimension of each key of :meth:`keys`."""
+        return [3] * self.n_points + self.reduced_dims()
+
+    def reduced_keys(self) -> list[int]:
+        """Keys of the reduced system (points eliminated): fixes, then lever arm and misalignment."""
+        out = K.fix_keys(np.arange(self.n_fixes))
         if self.lever:
             out.append(K.lever_arm_key())
         if self.misalignment:
             out.append(K.misalignment_key())
         return out
 
-    def dims(self) -> list[int]:
-        """Tangent dimension of each key of :meth:`keys`."""
-        return [3] * self.n_points + [6] * self.n_fixes + [3] * (int(self.lever) + int(self.misalignment))
+    def reduced_dims(self) -> list[int]:
+        """Tangent dimension of each key of :meth:`reduced_keys`."""
+        return [6] * self.n_fixes + [3] * (int(self.lever) + int(self.misalignment))
 
     def split(self, x: np.ndarray):
         """Split a stacked tangent vector into (fixes (K,6), points (P,3), mis (3,), lever (3,))."""

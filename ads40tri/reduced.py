@@ -140,8 +140,7 @@ def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Lay
                              ne.point_fix_blocks() if hpp.size else None)
     s = reduced_matrix(damped, hpp_inv)
     wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel() if hpp.size else 0.0
-    red_keys = layout.keys()[layout.n_points:]
-    red_dims = layout.dims()[layout.n_points:]
+    red_keys, red_dims = layout.reduced_keys(), layout.reduced_dims()
     gfg = reduced_factors(s, ne.g_f - wt_g, red_keys, red_dims)
     gfg.push_back(system.graph)
     for i in touched:
