@@ -58,6 +58,13 @@ class Determinability:
     eigenvalue_bound: float | None = None
 
     @property
+    def smallest(self) -> float:
+        """The smallest scaled eigenvalue, or its certified lower bound for a large system (NaN if unknown)."""
+        if self.smallest_eigenvalues.size:
+            return float(self.smallest_eigenvalues[0])
+        return float(self.eigenvalue_bound) if self.eigenvalue_bound is not None else float("nan")
+
+    @property
     def singular(self) -> bool:
         return self.rank_defect > 0
 

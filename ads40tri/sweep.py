@@ -153,11 +153,8 @@ def _results_row(results) -> dict:
         att = math.degrees(math.sqrt(float(np.mean(np.einsum("kii->k", cov.fixes[:, :3, :3])))))
     else:
         pos = att = math.nan
-    eig = det.smallest_eigenvalues
-    if not eig.size and det.eigenvalue_bound is not None:  # a large system: certified by a lower bound
-        eig = np.array([det.eigenvalue_bound])
     return dict(status="ok", message="", redundancy=sol.redundancy, rank_defect=det.rank_defect,
-                min_eigenvalue=float(eig[0]) if eig.size else math.nan, sigma0=sol.sigma0,
+                min_eigenvalue=det.smallest, sigma0=sol.sigma0,
                 converged=bool(sol.converged), point_sigma_x_m=sig[0], point_sigma_y_m=sig[1],
                 point_sigma_z_m=sig[2], check_rmse_x_m=rmse[0], check_rmse_y_m=rmse[1], check_rmse_z_m=rmse[2],
                 n_check=int(err.shape[0]), fix_sigma_position_m=pos, fix_sigma_attitude_deg=att)

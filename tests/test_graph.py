@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import ads40tri
-from ads40tri import keys
+from ads40tri import keys, sensor
 from ads40tri.lm import solve
 from ads40tri.factors import evaluate
 from ads40tri.graph import build_graph, state_to_values, values_to_state
@@ -93,7 +93,7 @@ def test_small_preset_custom_factor_path_equals_batch_path():
     """The whole ``small`` preset: GTSAM's LM on the CustomFactor graph and the batch engine agree."""
     block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
     problem = build_problem(block)
-    assert len(block.observations) > 500  # the component-wise path of the sensor model is the one used
+    assert len(block.observations) >= sensor.BATCH_MIN_OBSERVATIONS  # the batch engine takes the component-wise path
     cost, theirs, ours = gtsam_and_batch_solutions(problem)
     assert cost == pytest.approx(ours.cost, rel=COST_RTOL)
     assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < POINT_ATOL_GSD
