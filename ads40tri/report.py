@@ -19,14 +19,13 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
+from .atomic import write_texts
 from .plots import PLOTS, ResultsData, read_results_folder
 
 SECTIONS = ("Settings", "Sigma0 and degrees of freedom", "Residual statistics per group",
@@ -430,25 +429,6 @@ def render_html(sections: list, figures: dict, folder: Path, summary: dict) -> s
     return "\n".join(parts + ["</body></html>\n"])
 
 
-def _write_all(files: dict) -> list:
-    """Write ``{path: text}`` through temporary files in the same folder, renamed at the end."""
-    tmps = {}
-    try:
-        for path, text in files.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-            tmps[path] = Path(tmp)
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            os.chmod(tmp, 0o644)
-        for path, tmp in tmps.items():
-            os.replace(tmp, path)
-    except BaseException:
-        for tmp in tmps.values():
-            tmp.unlink(missing_ok=True)
-        raise
-    return list(files)
-
-
 def write_report(results_folder) -> list:
     """Write ``report.html`` and ``report.txt`` into a results folder.
 
@@ -472,7 +452,7 @@ def write_report(results_folder) -> list:
     data = read_results_folder(folder)
     sections = build_sections(data)
     figures = {name: figure_png_base64(plot(data)) for name, plot in PLOTS.items()}
-    return _write_all({folder / REPORT_FILES[0]: render_html(sections, figures, folder, data.summary),
+    return write_texts({folder / REPORT_FILES[0]: render_html(sections, figures, folder, data.summary),
                        folder / REPORT_FILES[1]: render_text(sections, folder, data.summary)})
 
 

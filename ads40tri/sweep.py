@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_texts
 from .errors import Ads40Error, InputError, SettingsError, SingularDesignError
 from .sweepconfig import SMOOTH_FLIGHT, TURBULENT_FACTORS, SweepConfig, SweepGrid, read_config
 
@@ -180,12 +181,7 @@ def write_rows(path: Path, rows: list[dict]) -> None:
     writer.writerow(COLUMNS)
     for row in rows:
         writer.writerow([_format(row.get(c)) for c in COLUMNS])
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_texts({path: buf.getvalue()})
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -236,9 +232,7 @@ def _check_same_settings(path: Path, rows: list[dict], extra: dict) -> None:
                 "give another output to start a new sweep", path)
         if side.exists():
             return
-    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(wanted, sort_keys=True, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, side)
+    write_texts({side: json.dumps(wanted, sort_keys=True, indent=1) + "\n"})
 
 
 def _sort_key(row: dict, order: dict) -> tuple:
