@@ -120,18 +120,20 @@ def _datum_generators(layout: Layout, world_R_fix, fix_centre, points) -> np.nda
     return gen
 
 
+def _sparse_normal(jac: sp.csr_matrix, layout: Layout) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``H = J^T J`` (sparse) and its 3x3 point blocks (P, 3, 3)."""
+    h = (jac.T @ jac).tocsr()
+    idx = np.arange(layout.fix_offset).reshape(-1, 3)
+    blocks = np.zeros((layout.n_points, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            blocks[:, a, b] = np.asarray(h[idx[:, a], idx[:, b]]).ravel()
+    return h, blocks
+
+
 def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determinability:
     """Rank and null-space explanation of the whitened Jacobian ``jac``."""
-    h = (jac.T @ jac).tocsr()
-    fo = layout.fix_offset
-    hpp = h[:fo, :fo]
-    blocks = np.zeros((layout.n_points, 3, 3))
-    if layout.n_points:
-        dense_idx = np.arange(fo).reshape(-1, 3)
-        for a in range(3):
-            for b in range(3):
-                blocks[:, a, b] = np.asarray(hpp[dense_idx[:, a], dense_idx[:, b]]).ravel()
-
+    h, blocks = _sparse_normal(jac, layout)
     return explain(blocks, lambda inv: _sparse_reduced(h, inv, layout), layout, keymap, state)
 
 
@@ -264,13 +266,7 @@ def reduced_normal_matrix(jac: sp.csr_matrix, layout: Layout) -> tuple[np.ndarra
     d : numpy.ndarray, shape (U,)
         The scale: sqrt of the unscaled diagonal (1/rad or 1/m per column).
     """
-    h = (jac.T @ jac).tocsr()
-    fo = layout.fix_offset
-    idx = np.arange(fo).reshape(-1, 3)
-    blocks = np.zeros((layout.n_points, 3, 3))
-    for a in range(3):
-        for b in range(3):
-            blocks[:, a, b] = np.asarray(h[idx[:, a], idx[:, b]]).ravel()
+    h, blocks = _sparse_normal(jac, layout)
     return _scale_reduced(*_sparse_reduced(h, np.linalg.inv(blocks) if layout.n_points else blocks, layout))
 
 
