@@ -314,8 +314,9 @@ def solve(
             if dx is not None:
                 fix, pts, mis, lever = layout.split(dx)
                 trial = state.retract(fix, pts, mis, lever)
-                # with Jacobians at once: most trials are accepted, and the next step needs them
-                trial_lin = solver.linearize(trial)
+                # the first trial with Jacobians at once (most are accepted, and the next step needs them);
+                # after a rejection the damping is larger and a trial more likely to fail: residuals first
+                trial_lin = solver.linearize(trial, jacobians=tries == 1)
                 trial_cost = solver.cost(trial_lin, trial)
                 if np.isfinite(trial_cost) and trial_cost <= cost * (1.0 + COST_ROUNDING) + COST_ROUNDING:
                     break
@@ -331,7 +332,7 @@ def solve(
                 )
         decrease = cost - trial_cost
         step_size = float(np.max(np.abs(dx * np.sqrt(diag)))) if dx.size else 0.0
-        state, cost, lin = trial, trial_cost, trial_lin
+        state, cost, lin = trial, trial_cost, trial_lin if tries == 1 else solver.linearize(trial)
         lam = max(lam / settings.lambda_factor, LAMBDA_MIN)
         history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
         if progress is not None:
