@@ -314,9 +314,17 @@ class _PointFixBlocks:
 
 
 class _ImageStructure:
-    """Which (point, fix) pairs the image rows touch, and how to sum their terms; values not included."""
+    """Which (point, column block) pairs the image rows touch, and how to sum their terms; values not included.
 
-    def __init__(self, point: np.ndarray, k: np.ndarray, n_points: int, n_fixes: int):
+    Column blocks are 6 reduced columns wide: block ``b < n_fixes`` is fix
+    ``b``; with camera parameters (``cam_cols`` (L, p), the reduced columns
+    each CCD line's rows touch) further blocks hold those columns. The fix
+    sums are grouped by (earlier fix, CCD line) when there are camera
+    parameters, by earlier fix otherwise.
+    """
+
+    def __init__(self, point: np.ndarray, k: np.ndarray, n_points: int, n_fixes: int,
+                 line: np.ndarray | None = None, cam_cols: np.ndarray | None = None):
         n = point.size
         self.by_point = _aggregator(point, n_points)
         keys = np.concatenate([point * n_fixes + k, point * n_fixes + k + 1])  # fixes k and k + 1 of each row
@@ -324,41 +332,99 @@ class _ImageStructure:
         sk = keys[order]
         starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if n else np.zeros(0, np.int64)
         self.by_pair = sp.csr_matrix((np.ones(2 * n), order, np.r_[starts, 2 * n]), shape=(starts.size, 2 * n))
-        self.pair_point, self.pair_fix = np.divmod(sk[starts], max(n_fixes, 1))
-        self.k_order = np.argsort(k, kind="stable")
-        counts = np.bincount(k, minlength=n_fixes)
+        self.fix_pair_point, self.fix_pair_block = np.divmod(sk[starts], max(n_fixes, 1))
+        self.cam_cols = cam_cols
+        n_lines = 1 if cam_cols is None else cam_cols.shape[0]
+        group = k * n_lines + (0 if cam_cols is None else line)
+        self.k_order = np.argsort(group, kind="stable")
+        counts = np.bincount(group, minlength=n_fixes * n_lines)
         self.k_bounds = np.r_[0, np.cumsum(counts)]
-        self.k_used = np.flatnonzero(counts)
+        self.k_used = np.flatnonzero(counts)  # used groups: fix k_used // L, line k_used % L
+        self.n_lines = n_lines
+        self.n_blocks = n_fixes
+        self.pair_point, self.pair_fix = self.fix_pair_point, self.fix_pair_block
+        self.merge = None
+        if cam_cols is not None and cam_cols.size:
+            self._camera_pairs(point, line, n_points, n_fixes)
         self._plan = None
         self.n_points, self.n_fixes = n_points, n_fixes
 
+    def _camera_pairs(self, point, line, n_points, n_fixes):
+        """(point, block) pairs of the camera columns, merged with the fix pairs."""
+        n_lines, p = self.cam_cols.shape
+        pl, inverse = np.unique(point * n_lines + line, return_inverse=True)
+        self.by_point_line = _aggregator(inverse.ravel(), pl.size)
+        pl_point, pl_line = np.divmod(pl, n_lines)
+        col = self.cam_cols[pl_line]  # (n_pl, p) reduced columns
+        block, pos = np.divmod(col, 6)
+        self.n_blocks = int(max(n_fixes, block.max() + 1))
+        ckey = pl_point[:, None] * self.n_blocks + block
+        uk, cidx = np.unique(ckey, return_inverse=True)
+        self.cam_index, self.cam_pos, self.n_cam_pairs = cidx.reshape(ckey.shape), pos, uk.size
+        cam_point, cam_block = np.divmod(uk, self.n_blocks)
+        all_point = np.concatenate([self.fix_pair_point, cam_point])
+        all_block = np.concatenate([self.fix_pair_block, cam_block])
+        self.merge = np.lexsort((all_block, all_point))
+        self.pair_point, self.pair_fix = all_point[self.merge], all_block[self.merge]
+
+    def camera_blocks(self, pc: np.ndarray) -> np.ndarray:
+        """3x6 blocks of the camera pairs from the rows' ``J_p^T J_x`` (N, 3, p)."""
+        vals = _sum_rows(self.by_point_line, pc)  # (n_pl, 3, p)
+        n_pl, _, p = vals.shape
+        flat = ((self.cam_index[:, None, :] * 3 + np.arange(3)[None, :, None]) * 6 + self.cam_pos[:, None, :])
+        out = np.bincount(flat.ravel(), vals.ravel(), minlength=self.n_cam_pairs * 18)
+        return out.reshape(self.n_cam_pairs, 3, 6)
+
+    def group_columns(self, n_cols_fix: int = 12) -> np.ndarray:
+        """Reduced columns of the used fix-sum groups: fixes k, k + 1 (and the line's camera columns)."""
+        k, ln = np.divmod(self.k_used, self.n_lines)
+        cols = 6 * k[:, None] + np.arange(n_cols_fix)
+        if self.cam_cols is not None and self.cam_cols.size:
+            cols = np.concatenate([cols, self.cam_cols[ln]], axis=1)
+        return cols
+
     def plan(self) -> _ChunkPlan:
         if self._plan is None:
-            self._plan = _ChunkPlan(self.pair_point, self.pair_fix, self.n_points, self.n_fixes)
+            self._plan = _ChunkPlan(self.pair_point, self.pair_fix, self.n_points, self.n_blocks)
         return self._plan
 
     def fix_sums(self, jfr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per used earlier fix ``k``: ``Jf^T Jf`` (12x12) and ``Jf^T r`` (12,) of its image rows ``[Jf, r]`` (N, 2, 13)."""
-        a = jfr[self.k_order].reshape(-1, 13)  # rows grouped by k
-        gram = np.empty((self.k_used.size, 13, 13))
+        """Per used group: ``Jf^T Jf`` and ``Jf^T r`` of its image rows ``[Jf, r]`` (N, 2, c + 1)."""
+        width = jfr.shape[2]
+        a = jfr[self.k_order].reshape(-1, width)  # rows grouped
+        gram = np.empty((self.k_used.size, width, width))
         for i, q in enumerate(self.k_used):
             rows = a[2 * self.k_bounds[q] : 2 * self.k_bounds[q + 1]]
             gram[i] = rows.T @ rows
-        return gram[:, :12, :12], gram[:, :12, 12]
+        return gram[:, :-1, :-1], gram[:, :-1, -1]
 
 
 _STRUCTURES: list = []  # the last image structure (and its chunk plan), kept while the observations stay the same
 
 
-def _image_structure(problem: Problem) -> _ImageStructure:
-    """The structure of the problem's image rows, reused from the last call if they touch the same points and fixes."""
+def camera_columns(problem: Problem, layout: Layout) -> np.ndarray | None:
+    """Reduced columns (L, p) of the camera parameters each CCD line's image rows touch (None: none)."""
+    ex = layout.extra
+    if ex is None or ex.n_camera == 0:
+        return None
+    lines = np.arange(len(problem.block.camera.lines))
+    return layout.extra_offset - layout.fix_offset + ex.camera.columns(lines)
+
+
+def _image_structure(problem: Problem, layout: Layout) -> _ImageStructure:
+    """The structure of the problem's image rows, reused from the last call if they touch the same columns."""
     point, k = problem.block.observations.point, problem.obs_k
     n_points, n_fixes = problem.block.n_points, problem.n_fixes
-    for key_point, key_k, np_, nk_, structure in _STRUCTURES:
-        if np_ == n_points and nk_ == n_fixes and np.array_equal(key_point, point) and np.array_equal(key_k, k):
+    cam = camera_columns(problem, layout)
+    line = problem.block.observations.line if cam is not None else None
+    for key_point, key_k, np_, nk_, key_cam, key_line, structure in _STRUCTURES:
+        if (np_ == n_points and nk_ == n_fixes and np.array_equal(key_point, point) and np.array_equal(key_k, k)
+                and (key_cam is None) == (cam is None)
+                and (cam is None or (np.array_equal(key_cam, cam) and np.array_equal(key_line, line)))):
             return structure
-    structure = _ImageStructure(point, k, n_points, n_fixes)
-    _STRUCTURES[:] = [(np.array(point), np.array(k), n_points, n_fixes, structure)]
+    structure = _ImageStructure(point, k, n_points, n_fixes, line, cam)
+    _STRUCTURES[:] = [(np.array(point), np.array(k), n_points, n_fixes, None if cam is None else cam.copy(),
+                       None if line is None else np.array(line), structure)]
     return structure
 
 
@@ -386,12 +452,14 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout, ancho
     Formed directly from the factors' Jacobian blocks: the same ``J^T J`` and
     ``J^T r`` as with :func:`~ads40tri.linear.sparse_jacobian`.
     """
-    n_p, n_k = layout.n_points, layout.n_fixes
+    n_p = layout.n_points
     fo = layout.fix_offset
     f = layout.size - fo
-    st = _image_structure(problem)
+    st = _image_structure(problem, layout)
     jp, r = lin.image_jp, lin.image_r
+    jx = lin.image_jx if st.merge is not None else None
     n = r.shape[0]
+    xo = layout.extra_offset - fo
     # image rows on points: H_pp (plus anchored points and control) and g_p
     per_point = np.empty((n, 12))
     per_point[:, :9] = _row_products(jp, jp).reshape(n, 9)
@@ -403,43 +471,67 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout, ancho
         w = lin.ctrl_w
         np.add.at(g_p, 3 * problem.block.control.point[:, None] + np.arange(3), np.where(w > 0, w * lin.ctrl_r, 0.0))
     # H_pf: a 3x6 block per (point, fix) pair, each image row touching fixes k and k + 1
-    jfr = np.empty((n, 2, 13))  # [J_k, J_k+1, r] of each image row
-    jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, 12] = lin.image_jk, lin.image_jk1, r
+    p = 0 if jx is None else jx.shape[2]
+    jfr = np.empty((n, 2, 13 + p))  # [J_k, J_k+1, (J_x,) r] of each image row
+    jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, -1] = lin.image_jk, lin.image_jk1, r
+    if p:
+        jfr[:, :, 12:-1] = jx
     pf_rows = np.matmul(np.swapaxes(jp, 1, 2), jfr[:, :, :12])  # (n, 3, 12)
     vals = np.empty((2, n, 3, 6))
     vals[0], vals[1] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
     del pf_rows
     blocks = _sum_rows(st.by_pair, vals.reshape(2 * n, 3, 6))
     del vals
-    pf = _PointFixBlocks(n_p, n_k, st.pair_point, st.pair_fix, blocks, st.plan())
+    if p:  # the camera columns' pairs, merged in (sorted by point, then block)
+        blocks = np.concatenate([blocks, st.camera_blocks(_row_products(jp, jx))])[st.merge]
+    pf = _PointFixBlocks(n_p, st.n_blocks, st.pair_point, st.pair_fix, blocks, st.plan())
     # H_ff and g_f: image rows (fixes k, k + 1), GPS and IMU (fix k, calibration), priors (calibration)
     hff = np.zeros((f, f))
     g_f = np.zeros(f)
     h, g = st.fix_sums(jfr)
     del jfr
-    cols = 6 * st.k_used[:, None] + np.arange(12)
+    cols = st.group_columns()
     np.add.at(hff, (cols[:, :, None], cols[:, None, :]), h)
     np.add.at(g_f, cols, g)
-    fixes = 6 * np.arange(n_k)[:, None] + np.arange(6)
-    for res, jfix, jcal, has_cal, off in (
-        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset - fo),
-        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset - fo),
-    ):
-        if res is None:
-            continue
-        cols, a = fixes, jfix
-        if has_cal:
-            cols = np.concatenate([fixes, np.broadcast_to(off + np.arange(3), (n_k, 3))], axis=1)
-            a = np.concatenate([jfix, jcal], axis=2)
+    for cols, a, res in fix_rows(lin, layout):
         np.add.at(hff, (cols[:, :, None], cols[:, None, :]), np.einsum("nri,nrj->nij", a, a))
         np.add.at(g_f, cols, np.einsum("nri,nr->ni", a, res))
-    for res, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset - fo), (lin.mis_r, lin.mis_j, layout.mis_offset - fo)):
+    for res, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset - fo), (lin.mis_r, lin.mis_j, layout.mis_offset - fo),
+                        (lin.x_prior_r, lin.x_prior_j, xo)):
         if res is not None:
-            hff[off : off + 3, off : off + 3] += j.T @ j
-            g_f[off : off + 3] += j.T @ res
+            m = j.shape[1]
+            hff[off : off + m, off : off + m] += j.T @ j
+            g_f[off : off + m] += j.T @ res
     # anchored points: unit rows with zero residual, in H_pp only
     pf.source = pf.csr(blocks, f)
     return NormalEquations(hpp, pf.source, hff, g_p, g_f, pf)
+
+
+def fix_rows(lin: Linearization, layout: Layout) -> list:
+    """The GPS and IMU rows as ``(reduced columns (K, c), whitened Jacobian (K, 3, c), residual (K, 3))``.
+
+    Each row touches its fix and the calibration variables it depends on
+    (lever arm or misalignment, datum, strip GPS).
+    """
+    fo = layout.fix_offset
+    n_k = layout.n_fixes
+    fixes = 6 * np.arange(n_k)[:, None] + np.arange(6)
+    out = []
+    for res, jfix, jcal, has_cal, off, jx, xc in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset - fo, lin.gps_jx, lin.gps_xcols),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset - fo, lin.imu_jx, lin.imu_xcols),
+    ):
+        if res is None:
+            continue
+        cols, a = [fixes], [jfix]
+        if has_cal:
+            cols.append(np.broadcast_to(off + np.arange(3), (n_k, 3)))
+            a.append(jcal)
+        if jx is not None:
+            cols.append(layout.extra_offset - fo + xc)
+            a.append(jx)
+        out.append((np.concatenate(cols, axis=1), np.concatenate(a, axis=2), res))
+    return out
 
 
 def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:

@@ -92,6 +92,7 @@ def _variable_names(layout: Layout, keymap: KeyMap) -> list[str]:
         names.append("lever arm")
     if layout.misalignment:
         names.append("misalignment")
+    names += [keymap.name(key) for key, _ in layout.extra_keys()]
     return names
 
 
@@ -272,7 +273,7 @@ def reduced_normal_matrix(jac: sp.csr_matrix, layout: Layout) -> tuple[np.ndarra
 
 def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:
     """Norm of the non-datum null space per reduced variable (fix, lever, mis)."""
-    dims = [6] * layout.n_fixes + [3] * (int(layout.lever) + int(layout.misalignment))
+    dims = layout.reduced_dims()
     u, s, _ = np.linalg.svd(rest, full_matrices=False)
     u = u[:, s > 1e-8 * max(s.max(), 1e-300)]
     out, off = [], 0

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import addparams
 from .problem import Problem, State
 from .rotation import log_so3, right_jacobian_inverse, skew
 from .sensor import fix_corrections, pushbroom_residuals
@@ -65,6 +66,11 @@ class Linearization:
     ``lever_r``/``lever_j``, ``mis_r``/``mis_j`` (3,), (3, 3). Groups that
     are switched off are ``None``. Jacobian fields are ``None`` when only
     residuals were asked for.
+
+    Additional parameters (:mod:`ads40tri.addparams`), columns relative to
+    the start of their group: ``image_jx`` (N, 2, p) on ``image_xcols``
+    (N, p), ``gps_jx`` (K, 3, p) on ``gps_xcols``, ``imu_jx`` on
+    ``imu_xcols``, and their priors ``x_prior_r`` (q,), ``x_prior_j`` (q, q).
     """
 
     image_r: np.ndarray
@@ -83,12 +89,24 @@ class Linearization:
     lever_j: np.ndarray | None = None
     mis_r: np.ndarray | None = None
     mis_j: np.ndarray | None = None
+    image_jx: np.ndarray | None = None
+    image_xcols: np.ndarray | None = None
+    gps_jx: np.ndarray | None = None
+    gps_xcols: np.ndarray | None = None
+    imu_jx: np.ndarray | None = None
+    imu_xcols: np.ndarray | None = None
+    x_prior_r: np.ndarray | None = None
+    x_prior_j: np.ndarray | None = None
     robust_cost: float | None = None  # cost under a robust loss, when one is used
+
+    def prior_residuals(self) -> tuple:
+        """Whitened residuals of all priors (lever arm, misalignment, additional parameters)."""
+        return tuple(r for r in (self.lever_r, self.mis_r, self.x_prior_r) if r is not None)
 
     def cost(self) -> float:
         """GTSAM's error: half the sum of squared whitened residuals."""
         total = 0.0
-        for r in (self.image_r, self.gps_r, self.imu_r, self.ctrl_r, self.lever_r, self.mis_r):
+        for r in (self.image_r, self.gps_r, self.imu_r, self.ctrl_r, self.lever_r, self.mis_r, self.x_prior_r):
             if r is not None:
                 total += float(np.sum(r * r))
         return 0.5 * total
@@ -109,25 +127,46 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
         Multipliers of the whitened factors (0 excludes one).
     """
     sw = problem.switches
+    ap = problem.params
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
-    pts = state.points_m[problem.block.observations.point]
+    obs = problem.block.observations
+    pts = state.points_m[obs.point]
+    row_scale = 1.0 / problem.obs_sigma_m
+    measured, focal, cam = problem.obs_xy_m, problem.block.camera.focal_length_m, None
+    if ap is not None:
+        measured, focal, cam = addparams.image_terms(ap, state.extra, problem.block.camera, obs.line, problem.obs_xy_m)
     r, jac = pushbroom_residuals(
-        problem.obs_xy_m, problem.block.camera.focal_length_m, problem.obs_R, problem.obs_centre,
-        problem.obs_c, corr, problem.obs_k, pts, jacobians, row_scale=1.0 / problem.obs_sigma_m,
+        measured, focal, problem.obs_R, problem.obs_centre,
+        problem.obs_c, corr, problem.obs_k, pts, jacobians, row_scale=row_scale,
     )
     lin = Linearization(image_r=r)
     if jac is not None:
         lin.image_jk, lin.image_jk1, lin.image_jp = jac.fix_k, jac.fix_k1, jac.point
+        if cam is not None:
+            lin.image_jx, lin.image_xcols = addparams.image_jacobian(cam, r, measured, row_scale), cam.cols
     sto = problem.block.settings.stochastic
     if sw.use_gps:
         wg = 1.0 / np.asarray(sto.gps_sigma_m)
-        r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, problem.gps_antenna_m, jacobians)
+        if ap is None:
+            r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, problem.gps_antenna_m, jacobians)
+        else:
+            r, jf, jl, jx, cx = addparams.gps_terms(ap, state.extra, state.world_R_fix, state.fix_centre_m,
+                                                     state.lever_arm_m, problem.gps_antenna_m, problem.fix_strip,
+                                                     problem.fix_time_s, jacobians)
+            if jacobians and jx.shape[2]:
+                lin.gps_jx, lin.gps_xcols = jx * wg[:, None], cx
         lin.gps_r = r * wg
         if jacobians:
             lin.gps_jfix, lin.gps_jlever = jf * wg[:, None], jl * wg[:, None]
     if sw.use_imu:
         wi = 1.0 / np.radians(np.asarray(sto.imu_sigma_deg))
-        r, jf, jm = imu_residuals(state.world_R_fix, state.sensor_R_imu, problem.imu_R, jacobians)
+        if ap is None:
+            r, jf, jm = imu_residuals(state.world_R_fix, state.sensor_R_imu, problem.imu_R, jacobians)
+        else:
+            r, jf, jm, jx, cx = addparams.imu_terms(ap, state.extra, state.world_R_fix, state.sensor_R_imu,
+                                                     problem.imu_R, jacobians)
+            if jacobians and jx.shape[2]:
+                lin.imu_jx, lin.imu_xcols = jx * wi[:, None], cx
         lin.imu_r = r * wi
         if jacobians:
             lin.imu_jfix, lin.imu_jmis = jf * wi[:, None], jm * wi[:, None]
@@ -144,6 +183,8 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
         r, j = rotation_prior_residual(state.sensor_R_imu, problem.prior_R_imu, jacobians)
         lin.mis_r = r * wm
         lin.mis_j = j * wm[:, None] if jacobians else None
+    if ap is not None:
+        lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
     if weights is not None:
         apply_factor_scales(lin, weights.image, weights.gps, weights.imu, weights.control)
     return lin
@@ -151,9 +192,9 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
 
 def apply_factor_scales(lin: Linearization, image, gps, imu, control) -> None:
     """Multiply each factor's whitened residual and Jacobian by a scale, in place."""
-    for names, s in ((("image_r", "image_jk", "image_jk1", "image_jp"), image),
-                     (("gps_r", "gps_jfix", "gps_jlever"), gps),
-                     (("imu_r", "imu_jfix", "imu_jmis"), imu),
+    for names, s in ((("image_r", "image_jk", "image_jk1", "image_jp", "image_jx"), image),
+                     (("gps_r", "gps_jfix", "gps_jlever", "gps_jx"), gps),
+                     (("imu_r", "imu_jfix", "imu_jmis", "imu_jx"), imu),
                      (("ctrl_r", "ctrl_w"), control)):
         for name in names:
             arr = getattr(lin, name)

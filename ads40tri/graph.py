@@ -15,6 +15,7 @@ import gtsam
 import numpy as np
 
 from . import keys as K
+from .errors import SettingsError
 from .factors import control_weights, gps_residuals, imu_residuals
 from .problem import Problem, State
 from .sensor import fix_corrections, pushbroom_residuals
@@ -32,6 +33,15 @@ def state_to_values(problem: Problem, state: State) -> gtsam.Values:
         values.insert(K.misalignment_key(), gtsam.Rot3(state.sensor_R_imu))
     if sw.use_gps and sw.estimate_lever_arm:
         values.insert(K.lever_arm_key(), np.asarray(state.lever_arm_m, float))
+    ap, ex = problem.params, state.extra
+    if ap is not None and ex is not None:
+        if ap.n_camera:
+            values.insert(K.camera_key(), np.asarray(ex.camera, float))
+        if ap.datum:
+            values.insert(K.datum_key(), gtsam.Similarity3(gtsam.Rot3(ex.datum_R), np.asarray(ex.datum_t, float),
+                                                           float(ex.datum_scale)))
+        for i in range(len(ap.strip_names) if ap.per_strip else 0):
+            values.insert(K.strip_gps_key(i), np.asarray(ex.strip[i], float))
     return values
 
 
@@ -44,7 +54,18 @@ def values_to_state(problem: Problem, values: gtsam.Values, like: State | None =
     pts = np.array([values.atPoint3(k) for k in K.point_keys(np.arange(problem.block.n_points))])
     mis = values.atRot3(K.misalignment_key()).matrix() if values.exists(K.misalignment_key()) else like.sensor_R_imu
     lever = values.atPoint3(K.lever_arm_key()) if values.exists(K.lever_arm_key()) else like.lever_arm_m
-    return State(rot, centre, pts.reshape(-1, 3), np.array(mis), np.array(lever, float))
+    extra = like.extra
+    ap = problem.params
+    if ap is not None and extra is not None:
+        cam = values.atVector(K.camera_key()) if values.exists(K.camera_key()) else extra.camera
+        r, t, s = extra.datum_R, extra.datum_t, extra.datum_scale
+        if values.exists(K.datum_key()):
+            sim = values.atSimilarity3(K.datum_key())
+            r, t, s = sim.rotation().matrix(), np.asarray(sim.translation()), float(sim.scale())
+        strip = np.array([values.atVector(K.strip_gps_key(i)) if values.exists(K.strip_gps_key(i)) else extra.strip[i]
+                          for i in range(extra.strip.shape[0])]).reshape(extra.strip.shape)
+        extra = type(extra)(np.array(cam, float), r, t, s, strip)
+    return State(rot, centre, pts.reshape(-1, 3), np.array(mis), np.array(lever, float), extra)
 
 
 def _pose(values, key):
@@ -144,7 +165,20 @@ def control_factor(problem: Problem, j: int) -> gtsam.NonlinearFactor | None:
 
 
 def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
-    """The whole model as a ``gtsam.NonlinearFactorGraph`` (keys: :mod:`ads40tri.keys`)."""
+    """The whole model as a ``gtsam.NonlinearFactorGraph`` (keys: :mod:`ads40tri.keys`).
+
+    Raises
+    ------
+    SettingsError
+        If the block estimates additional parameters (self-calibration,
+        datum, strip GPS): their factors exist only in the batch model.
+    """
+    if problem.params is not None:
+        raise SettingsError(
+            "build_graph models fixes, points, lever arm and misalignment; the block also estimates "
+            + ", ".join(problem.params.labels()[:3]) + " ...: adjust it with ads40tri.adjust, and add factors "
+            "of your own there (extra_factors)"
+        )
     graph = gtsam.NonlinearFactorGraph()
     for j in range(len(problem.block.observations)):
         graph.add(pushbroom_factor(problem, j))

@@ -7,6 +7,9 @@ letter      GTSAM type  meaning                                    index
 ``p``       Point3      tie, control or check point (world frame)  point index
 ``m``       Rot3        misalignment ``sensor_R_imu`` (boresight)   0
 ``l``       Point3      GPS lever arm in the sensor frame          0
+``c``       Vector      camera self-calibration parameters         0
+``d``       Similarity3 datum ground -> GPS frame (eq. 18)          0
+``g``       Vector      GPS shift (and drift) of one strip         strip index
 ==========  ==========  =========================================  ============
 
 Indices are positions in the block's arrays (``Block.fix_*``, ``Block.point_ids``).
@@ -24,8 +27,12 @@ FIX = "f"
 POINT = "p"
 MISALIGNMENT = "m"
 LEVER_ARM = "l"
+CAMERA = "c"
+DATUM = "d"
+STRIP_GPS = "g"
 
-_LETTERS = {FIX: "fix", POINT: "point", MISALIGNMENT: "misalignment", LEVER_ARM: "lever arm"}
+_LETTERS = {FIX: "fix", POINT: "point", MISALIGNMENT: "misalignment", LEVER_ARM: "lever arm",
+            CAMERA: "camera calibration", DATUM: "datum transformation", STRIP_GPS: "strip GPS"}
 
 
 def fix_key(index: int) -> int:
@@ -46,6 +53,21 @@ def misalignment_key() -> int:
 def lever_arm_key() -> int:
     """Key of the GPS lever arm."""
     return gtsam.symbol(LEVER_ARM, 0)
+
+
+def camera_key() -> int:
+    """Key of the camera's self-calibration parameters."""
+    return gtsam.symbol(CAMERA, 0)
+
+
+def datum_key() -> int:
+    """Key of the datum transformation."""
+    return gtsam.symbol(DATUM, 0)
+
+
+def strip_gps_key(strip: int) -> int:
+    """Key of the GPS shift/drift of strip ``strip``."""
+    return gtsam.symbol(STRIP_GPS, int(strip))
 
 
 def fix_keys(indices: np.ndarray) -> list[int]:
@@ -72,11 +94,17 @@ class KeyMap:
         Index of each fix within its strip (0-based).
     point_ids : tuple of str
         User point id of each point index.
+    strip_names : tuple of str
+        Strip names in order (for the strip GPS keys).
+    extra_labels : tuple of str
+        Names of the additional parameters' columns (``addparams``).
     """
 
     fix_strip_names: tuple
     fix_local_index: tuple
     point_ids: tuple
+    strip_names: tuple = ()
+    extra_labels: tuple = ()
 
     def name(self, key: int) -> str:
         """Return a readable name such as ``"fix 3 of strip S2"`` or ``"point P17"``."""
@@ -86,6 +114,8 @@ class KeyMap:
             return f"fix {self.fix_local_index[index]} of strip {self.fix_strip_names[index]}"
         if letter == POINT and index < len(self.point_ids):
             return f"point {self.point_ids[index]}"
+        if letter == STRIP_GPS and index < len(self.strip_names):
+            return f"GPS shift/drift of strip {self.strip_names[index]}"
         if letter in _LETTERS:
             return _LETTERS[letter]
         return f"variable {sym.string()}"

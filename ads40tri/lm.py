@@ -104,9 +104,8 @@ def count_observations(lin: Linearization) -> int:
         if r is not None:
             active = np.any(j.reshape(j.shape[0], -1) != 0, axis=1) if j is not None else np.ones(r.shape[0], bool)
             n += int(active.sum()) * r.shape[1]
-    for r in (lin.lever_r, lin.mis_r):
-        if r is not None:
-            n += r.size
+    for r in lin.prior_residuals():
+        n += r.size
     if lin.ctrl_w is not None:
         n += int(np.count_nonzero(lin.ctrl_w))
     return n
@@ -313,7 +312,7 @@ def solve(
             dx = solver.step(system, diag, lam)
             if dx is not None:
                 fix, pts, mis, lever = layout.split(dx)
-                trial = state.retract(fix, pts, mis, lever)
+                trial = state.retract(fix, pts, mis, lever, layout.extra_tangent(dx), layout.extra)
                 # the first trial with Jacobians at once (most are accepted, and the next step needs them);
                 # after a rejection the damping is larger and a trial more likely to fail: residuals first
                 trial_lin = solver.linearize(trial, jacobians=tries == 1)
@@ -367,6 +366,9 @@ class Covariances:
         Fix centre covariances rotated to the world frame, m^2.
     lever_arm, misalignment : numpy.ndarray or None
         3x3 covariances (m^2, rad^2) if estimated.
+    extra : numpy.ndarray or None
+        Covariance (q, q) of the additional parameters
+        (:mod:`ads40tri.addparams`, in their units), if any are estimated.
     scale : float
         Factor applied (sigma0^2 or 1).
     method : str
@@ -381,9 +383,15 @@ class Covariances:
     scale: float
     method: str = "schur"
     source: object = field(repr=False, default=None)
+    extra: np.ndarray | None = None
+    layout: Layout | None = field(repr=False, default=None)
 
     def calibration(self) -> tuple[np.ndarray, list]:
-        """Joint covariance of the estimated calibration variables and their component names."""
+        """Joint covariance of all estimated calibration variables and their component names.
+
+        Lever arm, misalignment, then the additional parameters, in the
+        layout's column order.
+        """
         names, keys_ = [], []
         if self.lever_arm is not None:
             names += ["lever arm x", "lever arm y", "lever arm z"]
@@ -391,6 +399,10 @@ class Covariances:
         if self.misalignment is not None:
             names += ["misalignment x", "misalignment y", "misalignment z"]
             keys_.append(K.misalignment_key())
+        lay = self.layout
+        if lay is not None and lay.extra is not None:
+            names += lay.extra.labels()
+            keys_ += [key for key, _ in lay.extra_keys()]
         if not names:
             return np.zeros((0, 0)), names
         if self.method == "schur":
@@ -448,6 +460,8 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         lever = red[fo : fo + 3, fo : fo + 3] if layout.lever else None
         off = fo + (3 if layout.lever else 0)
         mis = red[off : off + 3, off : off + 3] if layout.misalignment else None
+        xo = layout.extra_offset - layout.fix_offset
+        extra = red[xo:, xo:] if layout.n_extra else None
         source = system
     else:
         gfg = gaussian_graph(problem, lin, layout, solution.anchored)
@@ -459,6 +473,11 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         fx = np.array([source.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
         lever = source.marginalCovariance(K.lever_arm_key()) if layout.lever else None
         mis = source.marginalCovariance(K.misalignment_key()) if layout.misalignment else None
+        extra = None
+        if layout.n_extra:
+            xkeys = [key for key, _ in layout.extra_keys()]
+            joint = source.jointMarginalCovariance(gtsam.KeyVector(xkeys))
+            extra = np.block([[joint.at(a, b) for b in xkeys] for a in xkeys])
     pts = pts.reshape(-1, 3, 3)
     pts[solution.anchored] = np.nan  # points whose rays were all excluded have no precision
     r = state.world_R_fix
@@ -466,4 +485,5 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
     return Covariances(
         pts * scale, fx * scale, pos_world * scale,
         None if lever is None else lever * scale, None if mis is None else mis * scale, scale, method, source,
+        None if extra is None else extra * scale, layout,
     )

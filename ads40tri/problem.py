@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import fixes
+from .addparams import AdditionalParameters, Values
 from .block import Block
 from .errors import InputError
 from .keys import KeyMap
@@ -36,6 +37,9 @@ class State:
         Misalignment.
     lever_arm_m : numpy.ndarray, shape (3,)
         Lever arm, sensor frame, metres.
+    extra : addparams.Values or None
+        Additional parameters (self-calibration, datum, strip GPS); None
+        when the block estimates none.
     """
 
     world_R_fix: np.ndarray
@@ -43,22 +47,30 @@ class State:
     points_m: np.ndarray
     sensor_R_imu: np.ndarray
     lever_arm_m: np.ndarray
+    extra: Values | None = None
 
-    def retract(self, d_fix: np.ndarray, d_points: np.ndarray, d_mis: np.ndarray, d_lever: np.ndarray) -> "State":
+    def retract(self, d_fix: np.ndarray, d_points: np.ndarray, d_mis: np.ndarray, d_lever: np.ndarray,
+                d_extra: np.ndarray | None = None, params: AdditionalParameters | None = None) -> "State":
         """Apply tangent steps as ``gtsam.Values.retract`` does.
 
         ``d_fix`` (K, 6) is ``[w, v]`` per fix (Pose3 Expmap:
         ``R Exp(w)``, ``X + R V(w) v``); points and the lever arm add; the
-        misalignment moves as ``M Exp(d_mis)``.
+        misalignment moves as ``M Exp(d_mis)``; ``d_extra`` moves the
+        additional parameters described by ``params``
+        (:meth:`ads40tri.addparams.Values.retract`).
         """
         w, v = d_fix[:, :3], d_fix[:, 3:]
         step = np.einsum("nij,nj->ni", self.world_R_fix @ se3_translation_jacobian(w), v)
+        extra = self.extra
+        if extra is not None and d_extra is not None and d_extra.size:
+            extra = extra.retract(params, d_extra)
         return State(
             self.world_R_fix @ exp_so3(w),
             self.fix_centre_m + step,
             self.points_m + d_points,
             self.sensor_R_imu @ exp_so3(d_mis),
             self.lever_arm_m + d_lever,
+            extra,
         )
 
 
@@ -92,6 +104,7 @@ class Problem:
     prior_lever_arm_m: np.ndarray  # (3,)
     initial: State
     keymap: KeyMap
+    params: AdditionalParameters | None = None  # additional parameters estimated (None: none)
 
     @property
     def n_fixes(self) -> int:
@@ -250,9 +263,14 @@ def build_problem(block: Block) -> Problem:
         sel = fix_strip == i
         gps[sel], imu[sel] = s.trajectory.interpolate(fix_time[sel], "an orientation fix")
     cal = block.calibration
-    initial = State(ref_R.copy(), ref_centre.copy(), points, cal.sensor_R_imu.copy(), np.array(cal.lever_arm_m, float))
+    params = AdditionalParameters.of(block)
+    if params.size == 0:
+        params = None
+    initial = State(ref_R.copy(), ref_centre.copy(), points, cal.sensor_R_imu.copy(), np.array(cal.lever_arm_m, float),
+                    None if params is None else Values.zero(params))
     keymap = KeyMap(
-        tuple(block.strip_names[i] for i in fix_strip), tuple(int(v) for v in fix_local), tuple(block.point_ids)
+        tuple(block.strip_names[i] for i in fix_strip), tuple(int(v) for v in fix_local), tuple(block.point_ids),
+        tuple(block.strip_names), () if params is None else tuple(params.labels()),
     )
     return Problem(
         block=block, fix_strip=fix_strip, fix_local=fix_local, fix_time_s=fix_time,
@@ -260,7 +278,7 @@ def build_problem(block: Block) -> Problem:
         fix_ref_R=ref_R, fix_ref_centre=ref_centre, gps_antenna_m=gps, imu_R=imu,
         obs_time_s=t, obs_k=k, obs_c=c, obs_R=obs_R, obs_centre=obs_centre, obs_xy_m=obs_xy,
         obs_sigma_m=obs.sigma_px * cam.pixel_pitch_m, prior_R_imu=cal.sensor_R_imu,
-        prior_lever_arm_m=np.asarray(cal.lever_arm_m, float), initial=initial, keymap=keymap,
+        prior_lever_arm_m=np.asarray(cal.lever_arm_m, float), initial=initial, keymap=keymap, params=params,
     )
 
 

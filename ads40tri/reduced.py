@@ -30,7 +30,7 @@ import numpy as np
 from . import keys as K
 from .covariance import NormalEquations, normal_equations, reduced_matrix
 from .factors import Linearization
-from .linear import Layout
+from .linear import ExtraColumns, Layout, add_linear_factor, quadratic_factors
 from .problem import Problem
 
 
@@ -69,11 +69,16 @@ def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored
         part.image_jp = lin.image_jp * keep[:, :, None]
         part.image_jk = lin.image_jk * keep[:, :, None]
         part.image_jk1 = lin.image_jk1 * keep[:, :, None]
-        unit2 = gtsam.noiseModel.Unit.Create(2)
+        if lin.image_jx is not None:
+            part.image_jx = lin.image_jx * keep[:, :, None]
+        extra = ExtraColumns(layout)
         for j in np.nonzero(rows)[0]:
             k = int(problem.obs_k[j])
-            graph.add(gtsam.JacobianFactor(K.point_key(int(obs.point[j])), lin.image_jp[j], K.fix_key(k),
-                                           lin.image_jk[j], K.fix_key(k + 1), lin.image_jk1[j], -lin.image_r[j], unit2))
+            terms = [(K.point_key(int(obs.point[j])), lin.image_jp[j]), (K.fix_key(k), lin.image_jk[j]),
+                     (K.fix_key(k + 1), lin.image_jk1[j])]
+            if lin.image_jx is not None:
+                terms += extra.terms(lin.image_jx[j], lin.image_xcols[j])
+            add_linear_factor(graph, terms, -lin.image_r[j])
     if lin.ctrl_r is not None and len(ctrl):
         crow = held[ctrl.point]
         if crow.any():
@@ -92,31 +97,6 @@ def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored
         ne.hpp[touched] = np.eye(3)  # nothing of theirs is eliminated here; keeps H_pp invertible
         ne.g_p.reshape(-1, 3)[touched] = 0.0
     return ReducedSystem(ne, graph, touched)
-
-
-def reduced_factors(s: np.ndarray, g: np.ndarray, keys: list[int], dims: list[int]) -> gtsam.GaussianFactorGraph:
-    """``0.5 x^T S x + g^T x`` as unary and pairwise ``gtsam.HessianFactor``s over ``keys``.
-
-    The diagonal blocks go to one factor per variable, each non-zero
-    off-diagonal block to a factor of its pair (with zero diagonal blocks):
-    the factors sum to the whole quadratic, which GTSAM's elimination needs,
-    not each factor being positive definite on its own.
-    """
-    starts = np.r_[0, np.cumsum(dims)]
-    gfg = gtsam.GaussianFactorGraph()
-    n = len(keys)
-    for a in range(n):
-        sa = slice(starts[a], starts[a + 1])
-        gfg.add(gtsam.HessianFactor(keys[a], s[sa, sa], -g[sa], 0.0))
-    if n < 2:
-        return gfg
-    mags = np.add.reduceat(np.add.reduceat(np.abs(s), starts[:-1], axis=0), starts[:-1], axis=1)
-    ia, ib = np.nonzero(np.triu(mags, 1) > 0)
-    for a, b in zip(ia.tolist(), ib.tolist()):
-        sa, sb = slice(starts[a], starts[a + 1]), slice(starts[b], starts[b + 1])
-        gfg.add(gtsam.HessianFactor(keys[a], keys[b], np.zeros((dims[a], dims[a])), s[sa, sb], np.zeros(dims[a]),
-                                    np.zeros((dims[b], dims[b])), np.zeros(dims[b]), 0.0))
-    return gfg
 
 
 def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Layout) -> np.ndarray:
@@ -141,7 +121,7 @@ def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Lay
     s = reduced_matrix(damped, hpp_inv)
     wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel() if hpp.size else 0.0
     red_keys, red_dims = layout.reduced_keys(), layout.reduced_dims()
-    gfg = reduced_factors(s, ne.g_f - wt_g, red_keys, red_dims)
+    gfg = quadratic_factors(s, ne.g_f - wt_g, red_keys, red_dims)
     gfg.push_back(system.graph)
     for i in touched:
         scale = np.sqrt(d[3 * i : 3 * i + 3])

@@ -90,9 +90,8 @@ def robust_cost(lin, loss: RobustLoss) -> float:
     for e in factor_norms(lin).values():
         if e is not None:
             total += float(np.sum(loss.rho(e)))
-    for r in (lin.lever_r, lin.mis_r):
-        if r is not None:
-            total += 0.5 * float(np.sum(r * r))
+    for r in lin.prior_residuals():
+        total += 0.5 * float(np.sum(r * r))
     return total
 
 

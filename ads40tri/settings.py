@@ -15,6 +15,7 @@ from .errors import SettingsError
 
 FIX_SPACING_MODES = ("auto", "seconds", "metres")
 FIX_COVER_MODES = ("observations", "scan")
+STRIP_GPS_MODELS = ("none", "shift", "shift+drift")
 
 
 def _positive(name: str, values, allow_zero: bool = False) -> None:
@@ -35,6 +36,15 @@ class StochasticModel:
     imu_sigma_deg: tuple = (0.005, 0.005, 0.008)  # IMU attitude at a fix about IMU x, y, z, degrees
     lever_arm_sigma_m: tuple = (0.05, 0.05, 0.05)  # prior on the lever arm, sensor x, y, z, metres
     misalignment_sigma_deg: tuple = (0.05, 0.05, 0.05)  # prior on the misalignment, degrees
+    datum_shift_sigma_m: tuple = (1.0, 1.0, 1.0)  # prior on the datum shift X0 (eq. 18), world x, y, z, metres
+    datum_rotation_sigma_deg: tuple = (0.01, 0.01, 0.01)  # prior on the datum rotation, degrees
+    datum_scale_sigma_ppm: float = 100.0  # prior on the datum scale, parts per million
+    strip_gps_shift_sigma_m: tuple = (0.5, 0.5, 0.5)  # prior on each strip's GPS shift, metres
+    strip_gps_drift_sigma_m_s: tuple = (0.01, 0.01, 0.01)  # prior on each strip's GPS drift, metres per second
+    camera_offset_sigma_m: float = 2e-5  # prior on the line offsets (self-calibration), focal-plane metres
+    camera_focal_sigma_m: float = 1e-4  # prior on the focal length correction, metres
+    camera_rotation_sigma_rad: float = 2e-4  # prior on the line rotation in the focal plane, radians
+    camera_bending_sigma_m: float = 2e-5  # prior on the line bending at the line ends, metres
 
     def __post_init__(self):
         for f in fields(self):
@@ -86,6 +96,16 @@ class ModelSwitches:
     estimate_lever_arm: bool = True  # lever arm is a variable (with its prior)
     estimate_misalignment: bool = True  # misalignment is a variable (with its prior)
     interpolate_with_trajectory: bool = True  # shape between fixes from GPS/IMU (eq. 5); else plain eq. 3 (always plain with GPS and IMU off)
+    estimate_datum: bool = False  # a similarity between the GPS frame and the ground (eq. 18), with its prior
+    strip_gps: str = "none"  # per-strip GPS errors: none | shift | shift+drift (linear in time), with priors
+    self_calibration: tuple = ()  # camera parameters to estimate (ads40tri.selfcal names), with priors
+
+    def __post_init__(self):
+        from .selfcal import parse_selection
+
+        if self.strip_gps not in STRIP_GPS_MODELS:
+            raise SettingsError(f"strip_gps {self.strip_gps!r} is unknown; valid: {', '.join(STRIP_GPS_MODELS)}")
+        object.__setattr__(self, "self_calibration", parse_selection(self.self_calibration))
 
 
 @dataclass(frozen=True)

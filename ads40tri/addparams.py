@@ -1,0 +1,263 @@
+"""Additional parameters: camera self-calibration, datum transformation, strip GPS errors.
+
+These variables sit after the lever arm and misalignment in the stacked
+tangent vector (:class:`ads40tri.linear.Layout`), in this order:
+
+``camera`` (``selfcal.CameraParameters.size``)
+    Corrections of the focal plane (:mod:`ads40tri.selfcal`), metres or
+    radians; they enter every image observation.
+``datum`` (7)
+    The similarity ``T(p) = s (R p + t)`` from the ground (world) frame to
+    the GPS frame (seed eq. 18: ``X_gps = X0 + lambda R X_ground`` with
+    ``lambda = s``, ``X0 = s t``). Tangent ``[w, u, l]`` as
+    ``gtsam.Similarity3``: ``R Exp(w)``, and to first order ``s t`` moves by
+    ``s R u`` and ``log s`` by ``l``. It enters the GPS observations
+    (``T(X_k + R_k a)``) and the IMU observations (``R R_k M``): the GPS/IMU
+    system delivers position and attitude in its own frame.
+``strip GPS`` (3 or 6 per strip)
+    A shift (metres) and optionally a drift (metres per second) of each
+    strip's GPS positions in the GPS frame: the GPS observation of fix ``k``
+    becomes ``T(X_k + R_k a) + shift + drift (t_k - t_ref)``, with ``t_ref``
+    the middle of the strip's scan.
+
+All have Gaussian priors at zero correction (identity datum) whose sigmas
+are in :class:`ads40tri.settings.StochasticModel`. Residuals and Jacobians
+here are whitened and vectorised like those of :mod:`ads40tri.factors`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotation import exp_so3, log_so3, right_jacobian_inverse, skew
+from .selfcal import CameraParameters, corrections
+
+DATUM_SIZE = 7
+DATUM_LABELS = ("datum rotation x", "datum rotation y", "datum rotation z",
+                "datum shift x", "datum shift y", "datum shift z", "datum scale")
+
+
+@dataclass(frozen=True)
+class AdditionalParameters:
+    """Which additional parameters a block estimates and where their columns are.
+
+    Column positions are relative to the start of the group in the layout.
+    """
+
+    camera: CameraParameters
+    datum: bool
+    strip_gps: str  # none | shift | shift+drift
+    strip_names: tuple
+    strip_ref_time_s: np.ndarray  # (S,) reference time of each strip's drift, seconds from the strip epoch
+
+    @classmethod
+    def of(cls, block) -> "AdditionalParameters":
+        sw = block.settings.switches
+        names = tuple(sw.self_calibration)
+        ref = np.array([0.5 * (float(s.row_to_time(0.0)) + float(s.row_to_time(s.n_rows - 1.0))) for s in block.strips])
+        strip_gps = sw.strip_gps if sw.use_gps else "none"
+        return cls(CameraParameters(names, block.camera.line_names), bool(sw.estimate_datum and (sw.use_gps or sw.use_imu)),
+                   strip_gps, tuple(block.strip_names), ref)
+
+    @property
+    def n_camera(self) -> int:
+        return self.camera.size
+
+    @property
+    def datum_offset(self) -> int:
+        return self.n_camera
+
+    @property
+    def strip_offset(self) -> int:
+        return self.datum_offset + (DATUM_SIZE if self.datum else 0)
+
+    @property
+    def per_strip(self) -> int:
+        return {"none": 0, "shift": 3, "shift+drift": 6}[self.strip_gps]
+
+    @property
+    def size(self) -> int:
+        return self.strip_offset + self.per_strip * len(self.strip_names)
+
+    def strip_columns(self, strip: np.ndarray) -> np.ndarray:
+        """Columns (n, per_strip) of the GPS parameters of each given strip."""
+        return self.strip_offset + np.asarray(strip)[:, None] * self.per_strip + np.arange(self.per_strip)
+
+    def labels(self) -> list[str]:
+        """One readable name per column."""
+        out = self.camera.labels()
+        if self.datum:
+            out += list(DATUM_LABELS)
+        parts = ("shift x", "shift y", "shift z", "drift x", "drift y", "drift z")[: self.per_strip]
+        for name in self.strip_names:
+            out += [f"GPS {p} of strip {name}" for p in parts]
+        return out
+
+    def units(self) -> list[str]:
+        """The unit of each column's value."""
+        from .selfcal import UNITS
+
+        out = [UNITS[n] for n in self.camera.common]
+        out += [UNITS[n] for n in self.camera.per_line] * len(self.camera.line_names)
+        if self.datum:
+            out += ["rad"] * 3 + ["m"] * 3 + ["1"]
+        out += (["m"] * 3 + ["m/s"] * 3)[: self.per_strip] * len(self.strip_names)
+        return out
+
+    def prior_sigmas(self, sto) -> np.ndarray:
+        """A priori sigma of each column (datum: rotation rad, shift m, log scale)."""
+        cam = {"offset_x": sto.camera_offset_sigma_m, "offset_y": sto.camera_offset_sigma_m,
+               "focal": sto.camera_focal_sigma_m, "focal_per_line": sto.camera_focal_sigma_m,
+               "rotation": sto.camera_rotation_sigma_rad, "bending": sto.camera_bending_sigma_m}
+        out = [cam[n] for n in self.camera.common] + [cam[n] for n in self.camera.per_line] * len(self.camera.line_names)
+        if self.datum:
+            out += list(np.radians(sto.datum_rotation_sigma_deg)) + list(sto.datum_shift_sigma_m)
+            out += [sto.datum_scale_sigma_ppm * 1e-6]
+        strip = list(sto.strip_gps_shift_sigma_m) + list(sto.strip_gps_drift_sigma_m_s)
+        out += strip[: self.per_strip] * len(self.strip_names)
+        return np.asarray(out, dtype=float)
+
+
+@dataclass(frozen=True)
+class Values:
+    """Values of the additional parameters.
+
+    ``camera`` (n_camera,) as :mod:`ads40tri.selfcal`; ``datum_R``,
+    ``datum_t``, ``datum_scale`` the similarity ``T(p) = s (R p + t)``;
+    ``strip`` (S, per_strip) shift (m) then drift (m/s) per strip.
+    """
+
+    camera: np.ndarray
+    datum_R: np.ndarray
+    datum_t: np.ndarray
+    datum_scale: float
+    strip: np.ndarray
+
+    @classmethod
+    def zero(cls, params: AdditionalParameters) -> "Values":
+        return cls(np.zeros(params.n_camera), np.eye(3), np.zeros(3), 1.0,
+                   np.zeros((len(params.strip_names), params.per_strip)))
+
+    def retract(self, params: AdditionalParameters, d: np.ndarray) -> "Values":
+        """Apply a tangent step (see the module docstring for the datum's chart)."""
+        if d is None or d.size == 0:
+            return self
+        cam = self.camera + d[: params.n_camera]
+        r, t, s = self.datum_R, self.datum_t, self.datum_scale
+        if params.datum:
+            w, u, lam = d[params.datum_offset : params.datum_offset + 3], d[params.datum_offset + 3 : params.datum_offset + 6], d[params.datum_offset + 6]
+            r, t, s = r @ exp_so3(w), np.exp(-lam) * (t + r @ u), s * float(np.exp(lam))
+        strip = self.strip + d[params.strip_offset :].reshape(self.strip.shape)
+        return Values(cam, r, t, s, strip)
+
+    def datum_shift_m(self) -> np.ndarray:
+        """``X0 = s t`` of eq. 18, metres."""
+        return self.datum_scale * self.datum_t
+
+    def datum_vector(self) -> np.ndarray:
+        """``[Log(R) (rad), X0 (m), log s]``: the datum as its prior sees it."""
+        return np.concatenate([log_so3(self.datum_R), self.datum_shift_m(), [np.log(self.datum_scale)]])
+
+
+def image_terms(params: AdditionalParameters, values: Values, camera, line: np.ndarray, xy0: np.ndarray):
+    """Corrected measured coordinates (N, 2) and focal lengths (N,) of the image observations.
+
+    Returns ``(measured, focal, corrections)``; without camera parameters
+    the a priori values and ``None``.
+    """
+    if params.n_camera == 0:
+        return xy0, camera.focal_length_m, None
+    c = corrections(params.camera, values.camera, camera, line, xy0[:, 1])
+    return xy0 + np.column_stack([c.dx, c.dy]), c.focal_m, c
+
+
+def image_jacobian(c, residual_w: np.ndarray, measured: np.ndarray, row_scale: np.ndarray) -> np.ndarray:
+    """Whitened ``d r / d camera`` (N, 2, p) on ``c.cols`` from whitened residuals ``projected - measured``."""
+    jac = -c.jac * row_scale[:, None, None]
+    if c.focal_col >= 0:  # projected = -f p_xy / p_z scales with f
+        jac[:, :, c.focal_col] = (residual_w + measured * row_scale[:, None]) / c.focal_m[:, None]
+    return jac
+
+
+def gps_terms(params: AdditionalParameters, values: Values, world_R_fix, fix_centre, lever_arm, antenna,
+              fix_strip, fix_time, jacobians=False):
+    """GPS residuals with datum and strip terms (K, 3) and Jacobians (fix, lever, additional).
+
+    Returns ``(r, j_fix (K,3,6), j_lever (K,3,3), j_add (K,3,p), cols (K,p))``.
+    """
+    q = fix_centre + np.einsum("kij,j->ki", world_R_fix, lever_arm)
+    sr = values.datum_scale * values.datum_R
+    r = q @ sr.T + values.datum_shift_m() - antenna
+    dt = fix_time - params.strip_ref_time_s[fix_strip]
+    if params.per_strip:
+        r = r + values.strip[fix_strip, :3]
+        if params.per_strip == 6:
+            r = r + values.strip[fix_strip, 3:] * dt[:, None]
+    if not jacobians:
+        return r, None, None, None, None
+    j_fix = sr @ np.concatenate([-world_R_fix @ skew(lever_arm), world_R_fix], axis=2)
+    j_lever = sr @ world_R_fix
+    k = q.shape[0]
+    blocks, cols = [], []
+    if params.datum:
+        jd = np.empty((k, 3, DATUM_SIZE))
+        jd[:, :, :3] = -sr @ skew(q)
+        jd[:, :, 3:6] = sr
+        jd[:, :, 6] = q @ sr.T
+        blocks.append(jd)
+        cols.append(np.broadcast_to(params.datum_offset + np.arange(DATUM_SIZE), (k, DATUM_SIZE)))
+    if params.per_strip:
+        js = np.zeros((k, 3, params.per_strip))
+        js[:, :, :3] = np.eye(3)
+        if params.per_strip == 6:
+            js[:, :, 3:] = np.eye(3) * dt[:, None, None]
+        blocks.append(js)
+        cols.append(params.strip_columns(fix_strip))
+    j_add = np.concatenate(blocks, axis=2) if blocks else np.zeros((k, 3, 0))
+    c = np.concatenate(cols, axis=1) if cols else np.zeros((k, 0), np.int64)
+    return r, j_fix, j_lever, j_add, c
+
+
+def imu_terms(params: AdditionalParameters, values: Values, world_R_fix, sensor_R_imu, imu_R, jacobians=False):
+    """IMU residuals ``Log(R_imu^T R_d R_k M)`` (K, 3) and Jacobians (fix, misalignment, datum rotation)."""
+    body = world_R_fix @ sensor_R_imu
+    r = log_so3(np.swapaxes(imu_R, -1, -2) @ values.datum_R @ body)
+    if not jacobians:
+        return r, None, None, None, None
+    jr_inv = right_jacobian_inverse(r)
+    j_rot = jr_inv @ sensor_R_imu.T
+    j_fix = np.concatenate([j_rot, np.zeros_like(j_rot)], axis=2)
+    k = r.shape[0]
+    if params.datum:
+        j_add = jr_inv @ np.swapaxes(body, -1, -2)
+        cols = np.broadcast_to(params.datum_offset + np.arange(3), (k, 3))
+    else:
+        j_add, cols = np.zeros((k, 3, 0)), np.zeros((k, 0), np.int64)
+    return r, j_fix, jr_inv, j_add, cols
+
+
+def prior_terms(params: AdditionalParameters, values: Values, sto, jacobians=False):
+    """Whitened prior residuals (q,) and Jacobian (q, q) of all additional parameters."""
+    sig = params.prior_sigmas(sto)
+    q = params.size
+    r = np.empty(q)
+    r[: params.n_camera] = values.camera
+    j = np.eye(q) if jacobians else None
+    if params.datum:
+        o = params.datum_offset
+        v = values.datum_vector()
+        r[o : o + 7] = v
+        if jacobians:
+            j[o : o + 3, o : o + 3] = right_jacobian_inverse(v[:3])
+            j[o + 3 : o + 6, o + 3 : o + 6] = values.datum_scale * values.datum_R
+    r[params.strip_offset :] = values.strip.ravel()
+    r = r / sig
+    if jacobians:
+        j = j / sig[:, None]
+    return r, j
+
+
+__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
+           "imu_terms", "prior_terms"]

@@ -1,0 +1,101 @@
+"""Additional parameters (self-calibration, datum, strip GPS): Jacobians and normal equations."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ads40tri.covariance import normal_equations
+from ads40tri.factors import evaluate
+from ads40tri.linear import Layout, sparse_jacobian
+from ads40tri.problem import build_problem
+from ads40tri.simulate import preset, simulate
+
+
+def _with_models(block, **switches):
+    st = block.settings
+    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
+
+
+@pytest.fixture(scope="module")
+def problem():
+    block, _ = simulate(preset("small", seed=3))
+    block = _with_models(block, estimate_datum=True, strip_gps="shift+drift", self_calibration="all")
+    return build_problem(block)
+
+
+def _moved(problem, rng):
+    """A state away from the initial one, with non-zero additional parameters."""
+    st = problem.initial
+    lay = Layout.of(problem)
+    dx = np.zeros(lay.size)
+    dx[lay.fix_offset :] = rng.normal(0.0, 1e-3, lay.size - lay.fix_offset)
+    ex = lay.extra
+    d = rng.normal(0.0, 1.0, ex.size) * ex.prior_sigmas(problem.block.settings.stochastic)
+    dx[lay.extra_offset :] = d
+    fix, pts, mis, lever = lay.split(dx)
+    return st.retract(fix, pts, mis, lever, lay.extra_tangent(dx), ex)
+
+
+def _stacked(problem, lin, layout):
+    return sparse_jacobian(problem, lin, layout)[1]
+
+
+def test_extra_jacobians_match_numerical_derivatives(problem):
+    rng = np.random.default_rng(0)
+    lay = Layout.of(problem)
+    state = _moved(problem, rng)
+    lin = evaluate(problem, state, True)
+    jac = sparse_jacobian(problem, lin, lay)[0].toarray()
+    cols = list(range(lay.extra_offset, lay.size)) + [lay.fix_offset + 6 * 3 + i for i in range(6)]
+    cols += [lay.lever_offset + i for i in range(3)] + [lay.mis_offset + i for i in range(3)]
+    sig = np.ones(lay.size)
+    sig[lay.extra_offset :] = lay.extra.prior_sigmas(problem.block.settings.stochastic)
+    worst = 0.0
+    for c in cols:
+        h = 1e-4 * sig[c] if c >= lay.extra_offset else 1e-6
+        e = np.zeros(lay.size)
+        e[c] = h
+        plus, minus = [], []
+        for sgn, out in ((1, plus), (-1, minus)):
+            fix, pts, mis, lever = lay.split(sgn * e)
+            s2 = state.retract(fix, pts, mis, lever, lay.extra_tangent(sgn * e), lay.extra)
+            out.append(_stacked(problem, evaluate(problem, s2, True), lay))
+        num = (plus[0] - minus[0]) / (2 * h)
+        scale = max(np.abs(num).max(), 1e-3)
+        worst = max(worst, np.abs(num - jac[:, c]).max() / scale)
+    assert worst < 1e-5, worst
+
+
+def test_normal_equations_with_extra_parameters_equal_jtj(problem):
+    rng = np.random.default_rng(1)
+    lay = Layout.of(problem)
+    lin = evaluate(problem, _moved(problem, rng), True)
+    jac, r = sparse_jacobian(problem, lin, lay)
+    h = (jac.T @ jac).toarray()
+    g = jac.T @ r
+    ne = normal_equations(problem, lin, lay)
+    fo = lay.fix_offset
+    scale = np.abs(h).max()
+    assert np.abs(ne.hff - h[fo:, fo:]).max() < 1e-9 * scale
+    assert np.abs(ne.hpf.toarray() - h[:fo, fo:]).max() < 1e-9 * scale
+    assert np.abs(ne.g_f - g[fo:]).max() < 1e-9 * np.abs(g).max()
+    assert np.abs(ne.g_p - g[:fo]).max() < 1e-9 * np.abs(g).max()
+
+
+def test_extra_covariances_equal_gtsam_marginals_and_gtsam_engine_agrees(problem):
+    from ads40tri import lm
+
+    sol = lm.solve(problem)
+    assert sol.converged
+    a = lm.covariances(problem, sol, method="schur")
+    b = lm.covariances(problem, sol, method="marginals")
+    ca, names = a.calibration()
+    cb, _ = b.calibration()
+    assert len(names) == ca.shape[0] == 6 + Layout.of(problem).n_extra
+    rel = np.abs(ca - cb).max() / np.abs(np.diag(ca)).max()
+    assert rel < 1e-8, rel
+    assert np.abs(a.points - b.points).max() < 1e-8 * np.abs(a.points).max()
+    sol_g = lm.solve(problem, engine="gtsam")
+    assert abs(sol_g.cost - sol.cost) < 1e-6 * sol.cost
+    assert np.abs(sol_g.state.extra.camera - sol.state.extra.camera).max() < 1e-9
