@@ -55,6 +55,12 @@ def _simulation_settings(args) -> SimulationSettings:
         over["image_sigma_px"] = args.image_sigma_px
     if args.strips is not None:
         over["n_strips"] = args.strips
+    if args.datum_error:
+        over["datum_error"] = True
+    if args.strip_gps_error is not None:  # refused by SimulationSettings, listing the valid values
+        over["strip_gps_error"] = args.strip_gps_error
+    if args.camera_error:
+        over["camera_error"] = True
     if args.crs is not None:  # refused here with the option's name if it is unknown or lacks heights
         mapping_crs(args.crs, args.heights or "", "--crs")
         over.update(crs=args.crs, crs_heights=args.heights or "")
@@ -249,7 +255,8 @@ def cmd_demo(args) -> dict:
     _check_output(out, args.force, DEMO_MARKER)
     out.mkdir(parents=True, exist_ok=True)
     sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
-                             image_sigma_px=None, strips=None, force=True, crs=None, heights=None)
+                             image_sigma_px=None, strips=None, force=True, crs=None, heights=None,
+                             datum_error=False, strip_gps_error=None, camera_error=False)
     cmd_simulate(sim)
     adj = build_parser().parse_args(["adjust", str(out / "block"), "-o", str(out / "results"), "--force"])
     summary = cmd_adjust(adj)
@@ -297,6 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="any simulation setting (repeatable)")
     s.add_argument("--crs", metavar="EPSG:CODE", help="simulate on the real earth in this mapping CRS (EPSG code or WKT)")
     s.add_argument("--heights", choices=HEIGHT_CHOICES, help="add ellipsoidal heights to a 2D --crs")
+    s.add_argument("--datum-error", action="store_true", help="plant a similarity between the GPS and the ground frame")
+    s.add_argument("--strip-gps-error", metavar="shift|shift+drift", help="plant a GPS shift (and drift) per strip")
+    s.add_argument("--camera-error", action="store_true", help="image with a true camera that differs from the nominal")
     s.add_argument("--force", action="store_true", help="replace an existing folder")
     s.set_defaults(func=cmd_simulate)
 

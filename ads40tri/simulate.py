@@ -31,6 +31,8 @@ from .errors import SettingsError
 from .fixes import fix_times, short_base_m
 from .flight import StripFlight, Wobble
 from .imaging import ground_to_image, image_to_ground
+from .planted import (CAMERA_STREAM, DATUM_STREAM, STRIP_GPS_ERRORS, STRIP_GPS_STREAM, Datum, draw_camera, draw_datum,
+                      draw_strip_gps, planted_rng, true_camera, with_trajectory_errors)
 from .rotation import exp_so3, log_so3, matrix_to_opk
 from .settings import BlockSettings, FixSpacing, StochasticModel
 from .terrain import Terrain
@@ -88,6 +90,18 @@ class SimulationSettings:
     crs: str = ""  # mapping CRS (EPSG:CODE or WKT) to simulate the block on the real earth in; "": a flat frame
     crs_heights: str = ""  # "ellipsoidal" adds ellipsoidal heights to a 2D crs
     earth_centre_deg: tuple = ()  # (lat, lon) of the block's centre on the earth; (): the middle of the crs's area
+    datum_error: bool = False  # plant a similarity between the GPS and the ground frame (ads40tri.planted)
+    datum_shift_m: tuple = (0.30, 0.20, 0.25)  # magnitudes of the datum's X0 components, metres (random signs)
+    datum_rotation_urad: tuple = (30.0, 25.0, 40.0)  # magnitudes of the datum's rotation vector, microradians
+    datum_scale_ppm: float = 25.0  # magnitude of the datum's scale error, parts per million
+    strip_gps_error: str = ""  # "", "shift" or "shift+drift": strip-wise GPS errors (GPS frame)
+    strip_gps_shift_m: float = 0.15  # sigma per axis of the strip-wise GPS shifts, metres
+    strip_gps_drift_m_s: float = 0.002  # sigma per axis of the strip-wise GPS drifts, metres per second
+    camera_error: bool = False  # image with a true camera that differs from the nominal one the block carries
+    camera_focal_m: float = 30e-6  # magnitude of the true common focal-length error, metres
+    camera_offset_m: tuple = (5e-6, 10e-6)  # range of the true per-line offset_x, offset_y magnitudes, metres
+    camera_rotation_rad: float = 20e-6  # magnitude of the true per-line rotation in the focal plane, radians
+    camera_bending_m: float = 3e-6  # magnitude of the true per-line bending at the line ends, metres
 
     def __post_init__(self):
         if self.n_strips < 1 or self.tie_across < 2:
@@ -105,6 +119,23 @@ class SimulationSettings:
             raise SettingsError("true_sigma_factors needs 3 positive factors (image, GPS, IMU)")
         if not 0.0 <= self.image_blunder_fraction < 0.5:
             raise SettingsError(f"image_blunder_fraction must be in [0, 0.5), got {self.image_blunder_fraction}")
+        self._check_planted()
+
+    def _check_planted(self):
+        if self.strip_gps_error not in STRIP_GPS_ERRORS:
+            raise SettingsError(f"strip_gps_error {self.strip_gps_error!r} is unknown; valid: "
+                                f"{', '.join(repr(v) for v in STRIP_GPS_ERRORS)}")
+        for f in ("datum_shift_m", "datum_rotation_urad"):
+            v = getattr(self, f)
+            if len(v) != 3 or min(v) < 0:
+                raise SettingsError(f"{f} needs 3 magnitudes >= 0, got {list(v)}")
+        for f in ("datum_scale_ppm", "strip_gps_shift_m", "strip_gps_drift_m_s", "camera_focal_m",
+                  "camera_rotation_rad", "camera_bending_m"):
+            if not getattr(self, f) >= 0:
+                raise SettingsError(f"{f} must be >= 0, got {getattr(self, f)}")
+        lo_hi = self.camera_offset_m
+        if len(lo_hi) != 2 or not 0 <= lo_hi[0] <= lo_hi[1]:
+            raise SettingsError(f"camera_offset_m needs (min, max) with 0 <= min <= max, metres; got {list(lo_hi)}")
 
 
 def preset(name: str, **overrides) -> SimulationSettings:
@@ -139,6 +170,10 @@ class Truth:
     terrain: Terrain | None = None  # the true ground surface
     image_blunder_px: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) planted blunder size, 0 = none
     control_blunder_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (C,) planted blunder size, 0 = none
+    datum: Datum = field(default_factory=Datum.identity)  # planted ground -> GPS similarity (identity: none)
+    strip_gps: dict = field(default_factory=dict)  # strip name -> planted StripGpsError (zeros: none)
+    camera_values: np.ndarray = field(default_factory=lambda: np.zeros(0))  # planted selfcal.ALL values (zeros: none)
+    camera: Camera | None = None  # the true camera that made the observations
 
 
 def _flight(rng, s: SimulationSettings, i: int, camera: Camera, swath: float, z_abs: float) -> tuple:
@@ -330,7 +365,8 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     """Simulate a block; returns the block (what a user has) and the truth."""
     rng = np.random.default_rng(s.seed)  # geometry
     noise = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 7919, int(s.noise_seed is not None)])
-    camera = nominal_camera()
+    camera = nominal_camera()  # what the block carries; designs the flights and the tie points
+    camera_values, imaging = _plant_camera(s, camera)  # the camera that makes the observations
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
     gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
     period = gsd / s.ground_speed_m_s
@@ -348,7 +384,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     if s.crs:  # the same block on the real earth, in the local frame of the crs (ads40tri.earth)
         infos, points, frame = _on_earth(s, infos, points, swath)
     ids = ctrl_ids + [f"P{i + 1:05d}" for i in range(len(ties))]
-    obs = _observe(rng, s, camera, infos, points)
+    obs = _observe(rng, s, imaging, infos, points)
     # keep points with at least two rays, renumbered in order
     rays = np.bincount(obs["point"], minlength=len(points))
     keep = rays >= 2
@@ -361,12 +397,12 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     obs["points_m"] = points
     order = np.lexsort((obs["line"], obs["strip"], obs["point"]))
     obs = {k: (v[order] if k != "points_m" else v) for k, v in obs.items()}
-    row, col = _add_image_noise(noise, s, camera, obs, infos)
+    row, col = _add_image_noise(noise, s, imaging, obs, infos)
     # blunders from a stream of their own: the same block with and without them differs only there
     blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
     angle = blunders.uniform(0.0, 2 * np.pi, row.size)
-    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, camera)
+    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, imaging)
     cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
     cal_true = Calibration(
         cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
@@ -392,6 +428,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
             antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
         name = f"S{i + 1}"
         strips.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
+    strips, datum, strip_gps = _plant_trajectory_errors(s, strips)
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])
     ctrl_idx = np.nonzero(ctrl_sel)[0]
     kinds = np.array(["full" if ids[j].startswith("C") else "check" for j in ctrl_idx], dtype=object)
@@ -412,8 +449,34 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated", frame=frame,
     )
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
-                  blunder_px, ctrl_blunder)
+                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging)
     return block, truth
+
+
+def _planted_seed(s: SimulationSettings) -> int:
+    return s.seed if s.noise_seed is None else s.noise_seed
+
+
+def _plant_camera(s: SimulationSettings, camera: Camera) -> tuple[np.ndarray, Camera]:
+    """True values of the planted camera parameters (zeros: none) and the camera that images."""
+    rng = planted_rng(_planted_seed(s), CAMERA_STREAM)
+    values = draw_camera(rng, camera, s.camera_focal_m, s.camera_offset_m, s.camera_rotation_rad, s.camera_bending_m)
+    if not s.camera_error:
+        return np.zeros_like(values), camera
+    return values, true_camera(camera, values)
+
+
+def _plant_trajectory_errors(s: SimulationSettings, strips: list) -> tuple:
+    """Strips with the datum and strip-wise GPS errors planted in their trajectories (local frame)."""
+    seed = _planted_seed(s)
+    datum = Datum.identity()
+    if s.datum_error:
+        datum = draw_datum(planted_rng(seed, DATUM_STREAM), s.datum_shift_m, s.datum_rotation_urad, s.datum_scale_ppm)
+    strip_gps = draw_strip_gps(planted_rng(seed, STRIP_GPS_STREAM), strips, s.strip_gps_error, s.strip_gps_shift_m,
+                               s.strip_gps_drift_m_s)
+    if not s.datum_error and not s.strip_gps_error:
+        return tuple(strips), datum, strip_gps
+    return with_trajectory_errors(strips, datum, strip_gps), datum, strip_gps
 
 
 def _on_earth(s: SimulationSettings, infos: list, points: np.ndarray, swath: float):

@@ -1,7 +1,9 @@
 """The ``truth/`` folder of a simulated block, and evaluation against it.
 
 ``truth/points.csv`` (``point_id, x, y, z``), ``truth/calibration.json``
-(lever arm, misalignment), ``truth/trajectory_<strip>.csv`` (true sensor
+(lever arm, misalignment, and the planted systematic errors of
+:mod:`ads40tri.planted`, identity or zeros when none was planted:
+``"datum"``, ``"strip_gps"`` per strip, ``"camera"``), ``truth/trajectory_<strip>.csv`` (true sensor
 poses: ``time_s, x, y, z, omega_deg, phi_deg, kappa_deg``) and
 ``truth/image_points_noise_free.csv`` (the exact rows and columns).
 """
@@ -14,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .block import Block
+from .planted import StripGpsError, camera_parameters, reference_time_s
 from .errors import InputError
 from .rotation import log_so3, matrix_to_opk, opk_to_matrix
 from .simulate import Truth
@@ -32,6 +35,7 @@ def write_truth(block: Block, truth: Truth, folder: Path) -> None:
     cal = {"lever_arm_m": [float(v) for v in truth.calibration.lever_arm_m],
            "misalignment_deg": [float(v) for v in truth.calibration.misalignment_deg],
            "gsd_m": truth.gsd_m, "seed": truth.settings.seed, "ideal": truth.settings.ideal}
+    cal.update(_planted_truth(block, truth))
     (folder / "calibration.json").write_text(json.dumps(cal, indent=2) + "\n", encoding="utf-8")
     for st, flight in zip(block.strips, truth.flights):
         t0, t1 = st.trajectory.span
@@ -49,6 +53,17 @@ def write_truth(block: Block, truth: Truth, folder: Path) -> None:
                  "line": np.array(block.camera.line_names, dtype=object)[obs.line],
                  "row": truth.row_noise_free, "col": truth.col_noise_free},
                 {"row": "%.9f", "col": "%.9f"})
+
+
+def _planted_truth(block: Block, truth: Truth) -> dict:
+    """The planted systematic errors as written to ``calibration.json`` (identity / zeros when none)."""
+    params = camera_parameters(block.camera)
+    values = truth.camera_values if truth.camera_values.size == params.size else np.zeros(params.size)
+    strip_gps = {}
+    for st in block.strips:
+        err = truth.strip_gps.get(st.name) or StripGpsError(np.zeros(3), np.zeros(3), reference_time_s(st))
+        strip_gps[st.name] = err.as_dict()
+    return {"datum": truth.datum.as_dict(), "strip_gps": strip_gps, "camera": params.as_dict(values)}
 
 
 def _truth_folder(path: Path) -> Path:
