@@ -284,18 +284,48 @@ def _observe(rng, s, camera, strips_info, points):
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def _add_image_noise(rng, s, camera, obs, strips_info):
-    """Noisy rows and cols, the noise white and isotropic in the focal plane.
+def _kept_observations(rng, s, camera, strips_info, points):
+    """Observations of the points with at least two rays, ordered by point, strip, line.
+
+    Returns the observations (``"point"`` still indexes ``points``) and the
+    mask of the points kept.
+    """
+    obs = _observe(rng, s, camera, strips_info, points)
+    keep = np.bincount(obs["point"], minlength=len(points)) >= 2
+    sel = keep[obs["point"]]
+    order = np.lexsort((obs["line"][sel], obs["strip"][sel], obs["point"][sel]))
+    return {k: v[sel][order] for k, v in obs.items()}, keep
+
+
+def _image_noise_draws(rng, s, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """White image noise (pixels) along and across the line of ``n`` observations."""
+    sigma = s.image_sigma_px * s.true_sigma_factors[0]
+    nx = rng.normal(0.0, sigma, n)
+    ny = rng.normal(0.0, sigma, n)
+    return nx, ny
+
+
+def _matched_noise(rng, s, obs, nominal, drawn):
+    """Noise of ``obs``: that drawn for the same (point, strip, line) in ``nominal``, fresh from ``rng`` otherwise."""
+    def key(o):
+        return (o["point"] * 1000 + o["strip"]) * 100 + o["line"]
+
+    k, k0 = key(obs), key(nominal)
+    at = np.clip(np.searchsorted(k0, k), 0, max(k0.size - 1, 0))
+    found = (k0[at] == k) if k0.size else np.zeros(k.size, bool)
+    fresh = _image_noise_draws(rng, s, k.size)
+    return tuple(np.where(found, d[at], f) if k0.size else f for d, f in zip(drawn, fresh))
+
+
+def _add_image_noise(nxy, s, camera, obs, strips_info):
+    """Noisy rows and cols, the noise ``nxy`` (pixels, along and across the line) in the focal plane.
 
     Points are matched in the rectified Level 1 scenes and referred back to
     Level 0 (seed, section 2.2), so their noise is isotropic in the image
     geometry, not in Level 0 rows, whose ground spacing varies with the
     aircraft's pitch rate and speed.
     """
-    n = obs["row"].size
-    sigma = s.image_sigma_px * s.true_sigma_factors[0]
-    nx = rng.normal(0.0, sigma, n)
-    ny = rng.normal(0.0, sigma, n)
+    nx, ny = nxy
     pitch = camera.pixel_pitch_m
     period = np.array([info[2] for info in strips_info])[obs["strip"]]
     # a time error dt moves the projection along x by rate * dt
@@ -384,20 +414,19 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     if s.crs:  # the same block on the real earth, in the local frame of the crs (ads40tri.earth)
         infos, points, frame = _on_earth(s, infos, points, swath)
     ids = ctrl_ids + [f"P{i + 1:05d}" for i in range(len(ties))]
-    obs = _observe(rng, s, imaging, infos, points)
-    # keep points with at least two rays, renumbered in order
-    rays = np.bincount(obs["point"], minlength=len(points))
-    keep = rays >= 2
-    new_index = np.cumsum(keep) - 1
-    sel = keep[obs["point"]]
-    obs = {k: v[sel] for k, v in obs.items()}
-    obs["point"] = new_index[obs["point"]]
+    obs, keep = _kept_observations(rng, s, imaging, infos, points)
+    if s.camera_error:  # the noise of the observations the nominal camera would make, from the same stream
+        nominal, _ = _kept_observations(rng, s, camera, infos, points)
+        drawn = _image_noise_draws(noise, s, nominal["point"].size)
+        fresh = planted_rng(_planted_seed(s), CAMERA_STREAM + 1)
+        nxy = _matched_noise(fresh, s, obs, nominal, drawn)
+    else:
+        nxy = _image_noise_draws(noise, s, obs["point"].size)
+    obs["point"] = (np.cumsum(keep) - 1)[obs["point"]]  # kept points renumbered in order
     points = points[keep]
     ids = [pid for pid, k in zip(ids, keep) if k]
     obs["points_m"] = points
-    order = np.lexsort((obs["line"], obs["strip"], obs["point"]))
-    obs = {k: (v[order] if k != "points_m" else v) for k, v in obs.items()}
-    row, col = _add_image_noise(noise, s, imaging, obs, infos)
+    row, col = _add_image_noise(nxy, s, imaging, obs, infos)
     # blunders from a stream of their own: the same block with and without them differs only there
     blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
