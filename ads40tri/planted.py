@@ -32,6 +32,7 @@ import numpy as np
 
 from .block import Strip
 from .camera import Camera
+from .errors import SettingsError
 from .rotation import exp_so3
 from .selfcal import ALL, CameraParameters, adjusted_camera
 
@@ -221,5 +222,66 @@ def true_camera(camera: Camera, values: np.ndarray) -> Camera:
     return adjusted_camera(camera, camera_parameters(camera), values)
 
 
-__all__ = ["Datum", "STRIP_GPS_ERRORS", "StripGpsError", "camera_parameters", "draw_camera", "draw_datum",
-           "draw_strip_gps", "planted_rng", "reference_time_s", "true_camera", "with_trajectory_errors"]
+def noise_seed(s) -> int:
+    """The seed of the random errors of settings ``s`` (``noise_seed``, else ``seed``)."""
+    return s.seed if s.noise_seed is None else s.noise_seed
+
+
+def plant_camera(s, camera: Camera) -> tuple[np.ndarray, Camera]:
+    """True values of the planted camera parameters (zeros: none) and the camera that images.
+
+    ``s`` is a :class:`ads40tri.simulate.SimulationSettings`; ``camera`` the nominal camera.
+    """
+    rng = planted_rng(noise_seed(s), CAMERA_STREAM)
+    values = draw_camera(rng, camera, s.camera_focal_m, s.camera_offset_m, s.camera_rotation_rad, s.camera_bending_m)
+    if not s.camera_error:
+        return np.zeros_like(values), camera
+    return values, true_camera(camera, values)
+
+
+def plant_trajectory_errors(s, strips) -> tuple:
+    """Strips with the datum and strip-wise GPS errors of settings ``s`` in their trajectories.
+
+    Returns the strips (tuple), the :class:`Datum` and the
+    ``{strip name: StripGpsError}`` (identity and zeros for none). The
+    trajectories are in the block's local frame (also for a block on the
+    earth, whose flights the simulator places there before this).
+    """
+    seed = noise_seed(s)
+    datum = Datum.identity()
+    if s.datum_error:
+        datum = draw_datum(planted_rng(seed, DATUM_STREAM), s.datum_shift_m, s.datum_rotation_urad, s.datum_scale_ppm)
+    strip_gps = draw_strip_gps(planted_rng(seed, STRIP_GPS_STREAM), strips, s.strip_gps_error, s.strip_gps_shift_m,
+                               s.strip_gps_drift_m_s)
+    if not s.datum_error and not s.strip_gps_error:
+        return tuple(strips), datum, strip_gps
+    return with_trajectory_errors(strips, datum, strip_gps), datum, strip_gps
+
+
+def check_settings(s) -> None:
+    """Refuse bad planted-error fields of a :class:`ads40tri.simulate.SimulationSettings`.
+
+    Raises
+    ------
+    SettingsError
+        Naming the field and its valid values.
+    """
+    if s.strip_gps_error not in STRIP_GPS_ERRORS:
+        raise SettingsError(f"strip_gps_error {s.strip_gps_error!r} is unknown; valid: "
+                            f"{', '.join(repr(v) for v in STRIP_GPS_ERRORS)}")
+    for f in ("datum_shift_m", "datum_rotation_urad"):
+        v = getattr(s, f)
+        if len(v) != 3 or min(v) < 0:
+            raise SettingsError(f"{f} needs 3 magnitudes >= 0, got {list(v)}")
+    for f in ("datum_scale_ppm", "strip_gps_shift_m", "strip_gps_drift_m_s", "camera_focal_m",
+              "camera_rotation_rad", "camera_bending_m"):
+        if not getattr(s, f) >= 0:
+            raise SettingsError(f"{f} must be >= 0, got {getattr(s, f)}")
+    lo_hi = s.camera_offset_m
+    if len(lo_hi) != 2 or not 0 <= lo_hi[0] <= lo_hi[1]:
+        raise SettingsError(f"camera_offset_m needs (min, max) with 0 <= min <= max, metres; got {list(lo_hi)}")
+
+
+__all__ = ["Datum", "STRIP_GPS_ERRORS", "StripGpsError", "camera_parameters", "check_settings", "draw_camera",
+           "draw_datum", "draw_strip_gps", "noise_seed", "plant_camera", "plant_trajectory_errors", "planted_rng",
+           "reference_time_s", "true_camera", "with_trajectory_errors"]

@@ -31,8 +31,8 @@ from .errors import SettingsError
 from .fixes import fix_times, short_base_m
 from .flight import StripFlight, Wobble
 from .imaging import ground_to_image, image_to_ground
-from .planted import (CAMERA_STREAM, DATUM_STREAM, STRIP_GPS_ERRORS, STRIP_GPS_STREAM, Datum, draw_camera, draw_datum,
-                      draw_strip_gps, planted_rng, true_camera, with_trajectory_errors)
+from .planted import (CAMERA_STREAM, Datum, check_settings, noise_seed, plant_camera, plant_trajectory_errors,
+                      planted_rng)
 from .rotation import exp_so3, log_so3, matrix_to_opk
 from .settings import BlockSettings, FixSpacing, StochasticModel
 from .terrain import Terrain
@@ -119,23 +119,7 @@ class SimulationSettings:
             raise SettingsError("true_sigma_factors needs 3 positive factors (image, GPS, IMU)")
         if not 0.0 <= self.image_blunder_fraction < 0.5:
             raise SettingsError(f"image_blunder_fraction must be in [0, 0.5), got {self.image_blunder_fraction}")
-        self._check_planted()
-
-    def _check_planted(self):
-        if self.strip_gps_error not in STRIP_GPS_ERRORS:
-            raise SettingsError(f"strip_gps_error {self.strip_gps_error!r} is unknown; valid: "
-                                f"{', '.join(repr(v) for v in STRIP_GPS_ERRORS)}")
-        for f in ("datum_shift_m", "datum_rotation_urad"):
-            v = getattr(self, f)
-            if len(v) != 3 or min(v) < 0:
-                raise SettingsError(f"{f} needs 3 magnitudes >= 0, got {list(v)}")
-        for f in ("datum_scale_ppm", "strip_gps_shift_m", "strip_gps_drift_m_s", "camera_focal_m",
-                  "camera_rotation_rad", "camera_bending_m"):
-            if not getattr(self, f) >= 0:
-                raise SettingsError(f"{f} must be >= 0, got {getattr(self, f)}")
-        lo_hi = self.camera_offset_m
-        if len(lo_hi) != 2 or not 0 <= lo_hi[0] <= lo_hi[1]:
-            raise SettingsError(f"camera_offset_m needs (min, max) with 0 <= min <= max, metres; got {list(lo_hi)}")
+        check_settings(self)  # the planted errors' fields (ads40tri.planted)
 
 
 def preset(name: str, **overrides) -> SimulationSettings:
@@ -396,7 +380,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     rng = np.random.default_rng(s.seed)  # geometry
     noise = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 7919, int(s.noise_seed is not None)])
     camera = nominal_camera()  # what the block carries; designs the flights and the tie points
-    camera_values, imaging = _plant_camera(s, camera)  # the camera that makes the observations
+    camera_values, imaging = plant_camera(s, camera)  # the camera that makes the observations
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
     gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
     period = gsd / s.ground_speed_m_s
@@ -418,7 +402,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     if s.camera_error:  # the noise of the observations the nominal camera would make, from the same stream
         nominal, _ = _kept_observations(rng, s, camera, infos, points)
         drawn = _image_noise_draws(noise, s, nominal["point"].size)
-        fresh = planted_rng(_planted_seed(s), CAMERA_STREAM + 1)
+        fresh = planted_rng(noise_seed(s), CAMERA_STREAM + 1)  # observations only the true camera makes
         nxy = _matched_noise(fresh, s, obs, nominal, drawn)
     else:
         nxy = _image_noise_draws(noise, s, obs["point"].size)
@@ -457,7 +441,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
             antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
         name = f"S{i + 1}"
         strips.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
-    strips, datum, strip_gps = _plant_trajectory_errors(s, strips)
+    strips, datum, strip_gps = plant_trajectory_errors(s, strips)
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])
     ctrl_idx = np.nonzero(ctrl_sel)[0]
     kinds = np.array(["full" if ids[j].startswith("C") else "check" for j in ctrl_idx], dtype=object)
@@ -480,32 +464,6 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
                   blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging)
     return block, truth
-
-
-def _planted_seed(s: SimulationSettings) -> int:
-    return s.seed if s.noise_seed is None else s.noise_seed
-
-
-def _plant_camera(s: SimulationSettings, camera: Camera) -> tuple[np.ndarray, Camera]:
-    """True values of the planted camera parameters (zeros: none) and the camera that images."""
-    rng = planted_rng(_planted_seed(s), CAMERA_STREAM)
-    values = draw_camera(rng, camera, s.camera_focal_m, s.camera_offset_m, s.camera_rotation_rad, s.camera_bending_m)
-    if not s.camera_error:
-        return np.zeros_like(values), camera
-    return values, true_camera(camera, values)
-
-
-def _plant_trajectory_errors(s: SimulationSettings, strips: list) -> tuple:
-    """Strips with the datum and strip-wise GPS errors planted in their trajectories (local frame)."""
-    seed = _planted_seed(s)
-    datum = Datum.identity()
-    if s.datum_error:
-        datum = draw_datum(planted_rng(seed, DATUM_STREAM), s.datum_shift_m, s.datum_rotation_urad, s.datum_scale_ppm)
-    strip_gps = draw_strip_gps(planted_rng(seed, STRIP_GPS_STREAM), strips, s.strip_gps_error, s.strip_gps_shift_m,
-                               s.strip_gps_drift_m_s)
-    if not s.datum_error and not s.strip_gps_error:
-        return tuple(strips), datum, strip_gps
-    return with_trajectory_errors(strips, datum, strip_gps), datum, strip_gps
 
 
 def _on_earth(s: SimulationSettings, infos: list, points: np.ndarray, swath: float):
