@@ -16,6 +16,11 @@ control errors white with the stated sigmas. Otherwise GPS and IMU errors
 are slowly varying (sums of sinusoids with periods longer than the fix
 interval) plus white noise. Image noise is white in the focal plane in both
 cases (points are matched in the rectified Level 1 scenes).
+
+Systematic errors the adjustment may estimate (a datum between the GPS and
+the ground frame, strip-wise GPS shifts and drifts, a true camera that
+differs from the nominal one) are planted by :mod:`ads40tri.planted`, each
+from a random stream of its own.
 """
 
 from __future__ import annotations
