@@ -16,6 +16,11 @@ control errors white with the stated sigmas. Otherwise GPS and IMU errors
 are slowly varying (sums of sinusoids with periods longer than the fix
 interval) plus white noise. Image noise is white in the focal plane in both
 cases (points are matched in the rectified Level 1 scenes).
+
+Systematic errors the adjustment may estimate (a datum between the GPS and
+the ground frame, strip-wise GPS shifts and drifts, a true camera that
+differs from the nominal one) are planted by :mod:`ads40tri.planted`, each
+from a random stream of its own.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from .errors import SettingsError
 from .fixes import fix_times, short_base_m
 from .flight import StripFlight, Wobble
 from .imaging import ground_to_image, image_to_ground
+from .planted import (CAMERA_STREAM, Datum, check_settings, noise_seed, plant_camera, plant_trajectory_errors,
+                      planted_rng)
 from .rotation import exp_so3, log_so3, matrix_to_opk
 from .settings import BlockSettings, FixSpacing, StochasticModel
 from .terrain import Terrain
@@ -88,6 +95,18 @@ class SimulationSettings:
     crs: str = ""  # mapping CRS (EPSG:CODE or WKT) to simulate the block on the real earth in; "": a flat frame
     crs_heights: str = ""  # "ellipsoidal" adds ellipsoidal heights to a 2D crs
     earth_centre_deg: tuple = ()  # (lat, lon) of the block's centre on the earth; (): the middle of the crs's area
+    datum_error: bool = False  # plant a similarity between the GPS and the ground frame (ads40tri.planted)
+    datum_shift_m: tuple = (0.30, 0.20, 0.25)  # magnitudes of the datum's X0 components, metres (random signs)
+    datum_rotation_urad: tuple = (30.0, 25.0, 40.0)  # magnitudes of the datum's rotation vector, microradians
+    datum_scale_ppm: float = 25.0  # magnitude of the datum's scale error, parts per million
+    strip_gps_error: str = ""  # "", "shift" or "shift+drift": strip-wise GPS errors (GPS frame)
+    strip_gps_shift_m: float = 0.15  # sigma per axis of the strip-wise GPS shifts, metres
+    strip_gps_drift_m_s: float = 0.002  # sigma per axis of the strip-wise GPS drifts, metres per second
+    camera_error: bool = False  # image with a true camera that differs from the nominal one the block carries
+    camera_focal_m: float = 30e-6  # magnitude of the true common focal-length error, metres
+    camera_offset_m: tuple = (5e-6, 10e-6)  # range of the true per-line offset_x, offset_y magnitudes, metres
+    camera_rotation_rad: float = 20e-6  # magnitude of the true per-line rotation in the focal plane, radians
+    camera_bending_m: float = 3e-6  # magnitude of the true per-line bending at the line ends, metres
 
     def __post_init__(self):
         if self.n_strips < 1 or self.tie_across < 2:
@@ -105,6 +124,7 @@ class SimulationSettings:
             raise SettingsError("true_sigma_factors needs 3 positive factors (image, GPS, IMU)")
         if not 0.0 <= self.image_blunder_fraction < 0.5:
             raise SettingsError(f"image_blunder_fraction must be in [0, 0.5), got {self.image_blunder_fraction}")
+        check_settings(self)  # the planted errors' fields (ads40tri.planted)
 
 
 def preset(name: str, **overrides) -> SimulationSettings:
@@ -139,6 +159,10 @@ class Truth:
     terrain: Terrain | None = None  # the true ground surface
     image_blunder_px: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) planted blunder size, 0 = none
     control_blunder_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (C,) planted blunder size, 0 = none
+    datum: Datum = field(default_factory=Datum.identity)  # planted ground -> GPS similarity (identity: none)
+    strip_gps: dict = field(default_factory=dict)  # strip name -> planted StripGpsError (zeros: none)
+    camera_values: np.ndarray = field(default_factory=lambda: np.zeros(0))  # planted selfcal.ALL values (zeros: none)
+    camera: Camera | None = None  # the true camera that made the observations
 
 
 def _flight(rng, s: SimulationSettings, i: int, camera: Camera, swath: float, z_abs: float) -> tuple:
@@ -249,18 +273,48 @@ def _observe(rng, s, camera, strips_info, points):
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def _add_image_noise(rng, s, camera, obs, strips_info):
-    """Noisy rows and cols, the noise white and isotropic in the focal plane.
+def _kept_observations(rng, s, camera, strips_info, points):
+    """Observations of the points with at least two rays, ordered by point, strip, line.
+
+    Returns the observations (``"point"`` still indexes ``points``) and the
+    mask of the points kept.
+    """
+    obs = _observe(rng, s, camera, strips_info, points)
+    keep = np.bincount(obs["point"], minlength=len(points)) >= 2
+    sel = keep[obs["point"]]
+    order = np.lexsort((obs["line"][sel], obs["strip"][sel], obs["point"][sel]))
+    return {k: v[sel][order] for k, v in obs.items()}, keep
+
+
+def _image_noise_draws(rng, s, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """White image noise (pixels) along and across the line of ``n`` observations."""
+    sigma = s.image_sigma_px * s.true_sigma_factors[0]
+    nx = rng.normal(0.0, sigma, n)
+    ny = rng.normal(0.0, sigma, n)
+    return nx, ny
+
+
+def _matched_noise(rng, s, obs, nominal, drawn):
+    """Noise of ``obs``: that drawn for the same (point, strip, line) in ``nominal``, fresh from ``rng`` otherwise."""
+    def key(o):
+        return (o["point"] * 1000 + o["strip"]) * 100 + o["line"]
+
+    k, k0 = key(obs), key(nominal)
+    at = np.clip(np.searchsorted(k0, k), 0, max(k0.size - 1, 0))
+    found = (k0[at] == k) if k0.size else np.zeros(k.size, bool)
+    fresh = _image_noise_draws(rng, s, k.size)
+    return tuple(np.where(found, d[at], f) if k0.size else f for d, f in zip(drawn, fresh))
+
+
+def _add_image_noise(nxy, s, camera, obs, strips_info):
+    """Noisy rows and cols, the noise ``nxy`` (pixels, along and across the line) in the focal plane.
 
     Points are matched in the rectified Level 1 scenes and referred back to
     Level 0 (seed, section 2.2), so their noise is isotropic in the image
     geometry, not in Level 0 rows, whose ground spacing varies with the
     aircraft's pitch rate and speed.
     """
-    n = obs["row"].size
-    sigma = s.image_sigma_px * s.true_sigma_factors[0]
-    nx = rng.normal(0.0, sigma, n)
-    ny = rng.normal(0.0, sigma, n)
+    nx, ny = nxy
     pitch = camera.pixel_pitch_m
     period = np.array([info[2] for info in strips_info])[obs["strip"]]
     # a time error dt moves the projection along x by rate * dt
@@ -330,7 +384,8 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     """Simulate a block; returns the block (what a user has) and the truth."""
     rng = np.random.default_rng(s.seed)  # geometry
     noise = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 7919, int(s.noise_seed is not None)])
-    camera = nominal_camera()
+    camera = nominal_camera()  # what the block carries; designs the flights and the tie points
+    camera_values, imaging = plant_camera(s, camera)  # the camera that makes the observations
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
     gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
     period = gsd / s.ground_speed_m_s
@@ -348,25 +403,24 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     if s.crs:  # the same block on the real earth, in the local frame of the crs (ads40tri.earth)
         infos, points, frame = _on_earth(s, infos, points, swath)
     ids = ctrl_ids + [f"P{i + 1:05d}" for i in range(len(ties))]
-    obs = _observe(rng, s, camera, infos, points)
-    # keep points with at least two rays, renumbered in order
-    rays = np.bincount(obs["point"], minlength=len(points))
-    keep = rays >= 2
-    new_index = np.cumsum(keep) - 1
-    sel = keep[obs["point"]]
-    obs = {k: v[sel] for k, v in obs.items()}
-    obs["point"] = new_index[obs["point"]]
+    obs, keep = _kept_observations(rng, s, imaging, infos, points)
+    if s.camera_error:  # the noise of the observations the nominal camera would make, from the same stream
+        nominal, _ = _kept_observations(rng, s, camera, infos, points)
+        drawn = _image_noise_draws(noise, s, nominal["point"].size)
+        fresh = planted_rng(noise_seed(s), CAMERA_STREAM + 1)  # observations only the true camera makes
+        nxy = _matched_noise(fresh, s, obs, nominal, drawn)
+    else:
+        nxy = _image_noise_draws(noise, s, obs["point"].size)
+    obs["point"] = (np.cumsum(keep) - 1)[obs["point"]]  # kept points renumbered in order
     points = points[keep]
     ids = [pid for pid, k in zip(ids, keep) if k]
     obs["points_m"] = points
-    order = np.lexsort((obs["line"], obs["strip"], obs["point"]))
-    obs = {k: (v[order] if k != "points_m" else v) for k, v in obs.items()}
-    row, col = _add_image_noise(noise, s, camera, obs, infos)
+    row, col = _add_image_noise(nxy, s, imaging, obs, infos)
     # blunders from a stream of their own: the same block with and without them differs only there
     blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
     angle = blunders.uniform(0.0, 2 * np.pi, row.size)
-    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, camera)
+    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, imaging)
     cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
     cal_true = Calibration(
         cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
@@ -392,6 +446,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
             antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
         name = f"S{i + 1}"
         strips.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
+    strips, datum, strip_gps = plant_trajectory_errors(s, strips)
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])
     ctrl_idx = np.nonzero(ctrl_sel)[0]
     kinds = np.array(["full" if ids[j].startswith("C") else "check" for j in ctrl_idx], dtype=object)
@@ -412,7 +467,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated", frame=frame,
     )
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
-                  blunder_px, ctrl_blunder)
+                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging)
     return block, truth
 
 
