@@ -534,6 +534,18 @@ def fix_rows(lin: Linearization, layout: Layout) -> list:
     return out
 
 
+def prior_information(lin: Linearization, layout: Layout) -> np.ndarray:
+    """The calibration priors' share ``J^T J`` of the reduced normal matrix (F, F)."""
+    fo = layout.fix_offset
+    out = np.zeros((layout.size - fo, layout.size - fo))
+    for j, off in ((lin.lever_j, layout.lever_offset - fo), (lin.mis_j, layout.mis_offset - fo),
+                   (lin.x_prior_j, layout.extra_offset - fo)):
+        if j is not None:
+            m = j.shape[1]
+            out[off : off + m, off : off + m] += j.T @ j
+    return out
+
+
 def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
     """``S = H_ff - H_fp H_pp^-1 H_pf`` (symmetrised), chunk by chunk of points."""
     s = ne.hff.copy()

@@ -48,6 +48,9 @@ class Determinability:
     eigenvalue_bound : float, optional
         For a large determinable system: a lower bound of the smallest
         scaled eigenvalue, found instead of the eigenvalues themselves.
+    held_by_priors : int
+        Near-null directions that the calibration priors alone determine
+        (not counted in ``rank_defect``).
     """
 
     rank_defect: int = 0
@@ -56,6 +59,7 @@ class Determinability:
     smallest_eigenvalues: np.ndarray = field(default_factory=lambda: np.zeros(0))
     analysed: bool = True
     eigenvalue_bound: float | None = None
+    held_by_priors: int = 0  # near-null directions that only the calibration priors determine
 
     @property
     def smallest(self) -> float:
@@ -132,22 +136,26 @@ def _sparse_normal(jac: sp.csr_matrix, layout: Layout) -> tuple[sp.csr_matrix, n
     return h, blocks
 
 
-def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state) -> Determinability:
-    """Rank and null-space explanation of the whitened Jacobian ``jac``."""
+def analyse(jac: sp.csr_matrix, layout: Layout, keymap: KeyMap, state, prior=None) -> Determinability:
+    """Rank and null-space explanation of the whitened Jacobian ``jac``.
+
+    ``prior``, the priors' share of the reduced normal matrix (F, F), lets
+    directions that the priors hold count as determined (see :func:`explain`).
+    """
     h, blocks = _sparse_normal(jac, layout)
-    return explain(blocks, lambda inv: _sparse_reduced(h, inv, layout), layout, keymap, state)
+    return explain(blocks, lambda inv: _sparse_reduced(h, inv, layout), layout, keymap, state, prior)
 
 
-def analyse_normal_equations(ne, layout: Layout, keymap: KeyMap, state) -> Determinability:
+def analyse_normal_equations(ne, layout: Layout, keymap: KeyMap, state, prior=None) -> Determinability:
     """As :func:`analyse`, from the block normal equations of the Schur engine.
 
     ``ne`` is a :class:`ads40tri.covariance.NormalEquations` of the same
     linearization; nothing sparse is formed.
     """
-    return explain(ne.hpp, lambda inv: (reduced_matrix(ne, inv), np.diag(ne.hff)), layout, keymap, state)
+    return explain(ne.hpp, lambda inv: (reduced_matrix(ne, inv), np.diag(ne.hff)), layout, keymap, state, prior)
 
 
-def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) -> Determinability:
+def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, prior=None) -> Determinability:
     """Rank and null space from the points' 3x3 normal blocks and the reduced matrix.
 
     Parameters
@@ -158,6 +166,12 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
         ``H_pp^-1 blocks (P, 3, 3) -> (S, diag(H_ff))``: the points' Schur
         complement over fixes and calibration (dense) and the diagonal of
         the unreduced matrix.
+    prior : numpy.ndarray, shape (F, F), optional
+        The calibration priors' part of ``S``. A near-null direction that
+        gets most of its information from the priors (the weak directions
+        of a self-calibration, held by the priors of the parameters and of
+        the misalignment) is determined, if weakly; it is counted in
+        ``held_by_priors``, not in the rank defect.
     """
     names = _variable_names(layout, keymap)
     scale_p = np.sqrt(np.maximum(np.einsum("nii->ni", blocks), 1e-300))
@@ -180,9 +194,18 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state) 
     if w[0] >= RANK_TOLERANCE * max(w[-1], 1.0):  # determinable: no need for the eigenvectors
         return Determinability(0, [], [], w[: min(10, w.size)])
     w, v = np.linalg.eigh(red_s)
-    null = v[:, w < RANK_TOLERANCE * max(w[-1], 1.0)]
+    small = w < RANK_TOLERANCE * max(w[-1], 1.0)
+    held = 0
+    if prior is not None:
+        ps = prior / np.outer(d, d)
+        share = np.einsum("ij,ik,kj->j", v[:, small], ps, v[:, small]) / np.maximum(w[small], 1e-300)
+        by_prior = np.zeros(w.size, bool)
+        by_prior[np.nonzero(small)[0]] = share > 0.5
+        held = int(by_prior.sum())
+        small &= ~by_prior
+    null = v[:, small]
     defect = null.shape[1]
-    result = Determinability(defect, [], [], w[: min(10, w.size)])
+    result = Determinability(defect, [], [], w[: min(10, w.size)], held_by_priors=held)
     if defect == 0:
         return result
     fo = layout.fix_offset

@@ -25,7 +25,7 @@ import numpy as np
 from . import keys as K
 from . import reduced
 from .diagnose import Determinability, MAX_DENSE_UNKNOWNS, analyse, analyse_normal_equations, unreached_fixes
-from .covariance import NormalEquations, damped_step, factor_schur, normal_equations
+from .covariance import NormalEquations, damped_step, factor_schur, normal_equations, prior_information
 from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
@@ -143,10 +143,11 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
             )
     if layout.size - layout.fix_offset > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
+    prior = prior_information(lin, layout)
     if system is not None:
-        result = analyse_normal_equations(system, layout, names, state)
+        result = analyse_normal_equations(system, layout, names, state, prior)
     else:
-        result = analyse(sparse_jacobian(problem, lin, layout, anchored)[0], layout, names, state)
+        result = analyse(sparse_jacobian(problem, lin, layout, anchored)[0], layout, names, state, prior)
     if result.singular:
         raise SingularDesignError(result.message(), result.datum_directions + result.free_variables)
     return result
