@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .covariance import SchurSystem, factor_schur
+from .covariance import SchurSystem, factor_schur, fix_rows
 from .errors import SettingsError
 from .factors import apply_factor_scales, evaluate
 from .linear import Layout
@@ -126,17 +126,22 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     n_k = problem.n_fixes
     blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
     q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6]) if n_k > 1 else None
+    cam = lin_plain.image_jx is not None
+    xo = system.layout.extra_offset - system.layout.fix_offset
     for start in range(0, n, CHUNK_OBSERVATIONS):
         sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))
         pts = obs.point[sel]
         k = problem.obs_k[sel]
         cols = 6 * k[:, None] + np.arange(12)  # reduced columns of fixes k, k+1 (always in the point's pattern)
-        pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
-        # Q_pf = -W S^-1 on the 12 fix columns; Q_ff on those columns
-        q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
-        q_ff = q_fix_pairs[k]
-        a_p = lin_plain.image_jp[sel]
         a_f = np.concatenate([lin_plain.image_jk[sel], lin_plain.image_jk1[sel]], axis=2)
+        if cam:  # and the camera parameters of the row's CCD line
+            cols = np.concatenate([cols, xo + lin_plain.image_xcols[sel]], axis=1)
+            a_f = np.concatenate([a_f, lin_plain.image_jx[sel]], axis=2)
+        pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
+        # Q_pf = -W S^-1 on the row's reduced columns; Q_ff on those columns
+        q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
+        q_ff = system.s_inv[cols[:, :, None], cols[:, None, :]] if cam else q_fix_pairs[k]
+        a_p = lin_plain.image_jp[sel]
         # Q_{p,local} a^T: shift of the point per unit whitened blunder
         qa = np.einsum("nij,nrj->nri", q_pp[pts], a_p) + np.einsum("nic,nrc->nri", q_pf, a_f)
         fa = np.einsum("nci,nrc->nri", q_pf, a_p) + np.einsum("ncd,nrd->nrc", q_ff, a_f)
@@ -145,14 +150,8 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     return RowQuality(lin_plain.image_r, weights.image, aqa, shift)
 
 
-def _fix_rows(r, j_fix, j_cal, cal_offset, system, weight) -> RowQuality:
-    """Rows of GPS or IMU factors: fix k (6 columns) and a calibration variable (3 or none)."""
-    k = r.shape[0]
-    cols = 6 * np.arange(k)[:, None] + np.arange(6)
-    a = j_fix
-    if cal_offset is not None:
-        cols = np.concatenate([cols, np.broadcast_to(cal_offset + np.arange(3), (k, 3))], axis=1)
-        a = np.concatenate([j_fix, j_cal], axis=2)
+def _fix_rows(cols, a, r, system, weight) -> RowQuality:
+    """Rows of GPS or IMU factors on their reduced columns ``cols`` (fix k and the calibration they touch)."""
     q = system.s_inv[cols[:, :, None], cols[:, None, :]]
     aqa = np.einsum("nrc,ncd,nrd->nr", a, q, a)
     return RowQuality(r, weight, aqa)
@@ -179,17 +178,19 @@ def observation_quality(problem, solution) -> Quality:
     lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
     apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
     system = factor_schur(problem, lin_w, layout, solution.anchored)
-    fo6 = 6 * problem.n_fixes
-    lever = fo6 if layout.lever else None
-    mis = fo6 + (3 if layout.lever else 0) if layout.misalignment else None
+    fo = layout.fix_offset
     image = _image_rows(problem, lin, system, weights)
-    gps = _fix_rows(lin.gps_r, lin.gps_jfix, lin.gps_jlever, lever, system, weights.gps) if lin.gps_r is not None else None
-    imu = _fix_rows(lin.imu_r, lin.imu_jfix, lin.imu_jmis, mis, system, weights.imu) if lin.imu_r is not None else None
+    rows = iter(fix_rows(lin, layout))
+    gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None
+    imu = _fix_rows(*next(rows), system, weights.imu) if lin.imu_r is not None else None
     control = _control_rows(problem, lin, system, weights.control) if lin.ctrl_r is not None else None
     priors = []
-    for j, off in ((lin.lever_j, lever), (lin.mis_j, mis)):
+    for j, off in ((lin.lever_j, layout.lever_offset - fo if layout.lever else None),
+                   (lin.mis_j, layout.mis_offset - fo if layout.misalignment else None),
+                   (lin.x_prior_j, layout.extra_offset - fo if layout.n_extra else None)):
         if j is not None and off is not None:
-            q = system.s_inv[off : off + 3, off : off + 3]
+            m = j.shape[1]
+            q = system.s_inv[off : off + m, off : off + m]
             priors.append(1.0 - np.einsum("ri,ij,rj->r", j, q, j))
     return Quality(image, gps, imu, control, np.concatenate(priors) if priors else np.zeros(0), system)
 
@@ -257,6 +258,10 @@ def customized_external_reliability(problem, solution, points, quality: Quality 
     obs = problem.block.observations
     cols_f = 6 * problem.obs_k[:, None] + np.arange(12)  # (N, 12)
     a_f = np.concatenate([lin.image_jk, lin.image_jk1], axis=2)  # (N, 2, 12)
+    if lin.image_jx is not None:  # and the camera parameters of each row's CCD line
+        lay = system.layout
+        cols_f = np.concatenate([cols_f, lay.extra_offset - lay.fix_offset + lin.image_xcols], axis=1)
+        a_f = np.concatenate([a_f, lin.image_jx], axis=2)
     factor = (q.image.weight**2)[:, None] * q.image.mdb(noncentrality(alpha, power))  # Delta x = s^2 MDB Q a^T
     n = len(obs)
     shift = np.full((n, 2), np.nan)

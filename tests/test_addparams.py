@@ -99,3 +99,13 @@ def test_extra_covariances_equal_gtsam_marginals_and_gtsam_engine_agrees(problem
     sol_g = lm.solve(problem, engine="gtsam")
     assert abs(sol_g.cost - sol.cost) < 1e-6 * sol.cost
     assert np.abs(sol_g.state.extra.camera - sol.state.extra.camera).max() < 1e-9
+
+
+def test_redundancy_numbers_sum_to_the_redundancy_with_extra_parameters(problem):
+    from ads40tri import lm
+    from ads40tri.quality import observation_quality
+
+    sol = lm.solve(problem)
+    q = observation_quality(problem, sol)
+    assert abs(q.total_redundancy() - sol.redundancy) < 1e-6 * sol.redundancy
+    assert q.priors.size == 6 + Layout.of(problem).n_extra
