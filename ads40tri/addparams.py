@@ -259,5 +259,74 @@ def prior_terms(params: AdditionalParameters, values: Values, sto, jacobians=Fal
     return r, j
 
 
-__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
+def reported(params: AdditionalParameters, values: Values, cov: np.ndarray | None):
+    """Values (q,) and covariance (q, q) in reported terms: the datum as ``[Log R, X0, log s]``.
+
+    The other parameters are reported as they are estimated. ``cov`` is the
+    covariance in the tangent space (``Covariances.extra``) or None.
+    """
+    v = np.concatenate([values.camera, values.datum_vector() if params.datum else np.zeros(0), values.strip.ravel()])
+    if cov is None:
+        return v, None
+    j = np.eye(params.size)
+    if params.datum:
+        o = params.datum_offset
+        j[o : o + 3, o : o + 3] = right_jacobian_inverse(v[o : o + 3])
+        j[o + 3 : o + 6, o + 3 : o + 6] = values.datum_scale * values.datum_R
+    return v, j @ cov @ j.T
+
+
+def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarray | None, sto) -> dict:
+    """The ``additional_parameters`` section of ``summary.json``: each parameter with its sigma.
+
+    Camera values in metres (radians for rotations), the datum rotation in
+    radians, its shift ``X0`` in metres and its scale in ppm, strip shifts
+    in metres and drifts in metres per second. ``parameters`` lists them
+    all flat, with the prior sigma and the correlations above 0.9.
+    """
+    v, c = reported(params, values, cov)
+    sig = np.sqrt(np.diag(c)) if c is not None else np.full(v.size, np.nan)
+    prior = params.prior_sigmas(sto)
+    labels, units = params.labels(), params.units()
+
+    def item(i, factor=1.0):
+        return {"value": float(v[i] * factor), "sigma": float(sig[i] * factor) if np.isfinite(sig[i]) else None}
+
+    out: dict = {}
+    if params.n_camera:
+        cam = params.camera
+        out["camera"] = {n: item(cam.index(n)) for n in cam.common}
+        out["camera"]["lines"] = {ln: {n: item(cam.index(n, i)) for n in cam.per_line}
+                                  for i, ln in enumerate(cam.line_names)}
+    if params.datum:
+        o = params.datum_offset
+        out["datum"] = {
+            "rotation_rad": {"values": [float(x) for x in v[o : o + 3]], "sigmas": [float(x) for x in sig[o : o + 3]]},
+            "shift_m": {"values": [float(x) for x in v[o + 3 : o + 6]], "sigmas": [float(x) for x in sig[o + 3 : o + 6]]},
+            "scale_ppm": {"value": float(np.expm1(v[o + 6]) * 1e6), "sigma": float(sig[o + 6] * 1e6)},
+        }
+    if params.per_strip:
+        out["strip_gps"] = {}
+        for i, name in enumerate(params.strip_names):
+            cols = params.strip_columns(np.array([i]))[0]
+            entry = {"shift_m": {"values": [float(x) for x in v[cols[:3]]], "sigmas": [float(x) for x in sig[cols[:3]]]}}
+            if params.per_strip == 6:
+                entry["drift_m_s"] = {"values": [float(x) for x in v[cols[3:]]], "sigmas": [float(x) for x in sig[cols[3:]]]}
+            entry["reference_time_s"] = float(params.strip_ref_time_s[i])
+            out["strip_gps"][name] = entry
+    corr = c / np.outer(sig, sig) if c is not None else None
+    flat = []
+    for i, name in enumerate(labels):
+        high = []
+        if corr is not None:
+            high = [{"with": labels[j], "correlation": float(corr[i, j])}
+                    for j in np.argsort(-np.abs(corr[i])) if j != i and abs(corr[i, j]) > 0.9]
+        flat.append({"name": name, "value": float(v[i]), "sigma": float(sig[i]) if np.isfinite(sig[i]) else None,
+                     "unit": units[i] if not name.endswith("scale") else "log scale", "prior_sigma": float(prior[i]),
+                     "correlations_above_0.9": high})
+    out["parameters"] = flat
+    return out
+
+
+__all__ = ["reported", "summary_section", "AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
            "imu_terms", "prior_terms"]

@@ -86,6 +86,17 @@ def _vector3(data: dict, key: str, where: str, path: Path) -> np.ndarray:
 
 
 def _camera(data: dict, folder: Path, path: Path) -> Camera:
+    if isinstance(data.get("camera"), str):  # a camera file of its own (e.g. an adjusted camera)
+        cam_path = folder / data["camera"]
+        if not cam_path.is_file():
+            raise InputError(f"camera file {data['camera']!r} does not exist (block.json names it as the camera)", path)
+        try:
+            inner = json.loads(cam_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"not valid JSON: {exc}", cam_path) from None
+        if not isinstance(inner, dict) or not isinstance(inner.get("camera"), dict):
+            raise InputError('expected an object with a "camera" section', cam_path)
+        return _camera(inner, cam_path.parent, cam_path)
     cam = _get(data, "camera", "block", path)
     f = _get(cam, "focal_length_m", "camera", path, float)
     pitch = _get(cam, "pixel_pitch_m", "camera", path, float)
@@ -387,10 +398,8 @@ def _strip_json(st: Strip) -> dict:
     return out
 
 
-def block_to_json(block: Block) -> dict:
-    """The ``block.json`` content of a block."""
-    cam = block.camera
-    s = block.settings
+def camera_to_json(cam: Camera, table: str = CALIBRATION_TABLE) -> dict:
+    """The ``camera`` section of ``block.json`` (``table``: the file name of its per-pixel table, if it has one)."""
     camera = {
         "focal_length_m": cam.focal_length_m,
         "pixel_pitch_m": cam.pixel_pitch_m,
@@ -398,7 +407,29 @@ def block_to_json(block: Block) -> dict:
                    "stagger_px": ln.stagger_px} for ln in cam.lines],
     }
     if any(ln.has_table for ln in cam.lines):
-        camera["calibration_table"] = CALIBRATION_TABLE
+        camera["calibration_table"] = table
+    return camera
+
+
+ADJUSTED_CAMERA = "adjusted_camera.json"
+
+
+def write_camera_file(cam: Camera, path: Path) -> None:
+    """A camera file ``{"camera": ...}`` and its table beside it (``<stem>_table.csv``).
+
+    A block reads it when ``block.json`` gives ``"camera": "<file name>"``.
+    """
+    path = Path(path)
+    table = f"{path.stem}_table.csv"
+    text = json.dumps({"format_version": FORMAT_VERSION, "camera": camera_to_json(cam, table)}, indent=2)
+    path.write_text(text + "\n", encoding="utf-8")
+    _write_calibration_table(cam, path.parent, table)
+
+
+def block_to_json(block: Block) -> dict:
+    """The ``block.json`` content of a block."""
+    s = block.settings
+    camera = camera_to_json(block.camera)
     out = {
         "format_version": FORMAT_VERSION,
         "name": block.name,
@@ -456,7 +487,7 @@ def write_block(block: Block, folder: Path) -> None:
                     formats)
 
 
-def _write_calibration_table(camera: Camera, folder: Path) -> None:
+def _write_calibration_table(camera: Camera, folder: Path, name: str = CALIBRATION_TABLE) -> None:
     """Per-pixel tables of the lines that have one (nominal lines get a table too)."""
     if not any(ln.has_table for ln in camera.lines):
         return
@@ -465,7 +496,7 @@ def _write_calibration_table(camera: Camera, folder: Path) -> None:
         c = ln.table_cols if ln.has_table else np.array([0.0, ln.pixels - 1.0])
         x, y = camera.col_to_focal(np.full(c.size, i), c)
         names.append(np.full(c.size, ln.name, dtype=object)), cols.append(c), xs.append(x), ys.append(y)
-    write_table(folder / CALIBRATION_TABLE,
+    write_table(folder / name,
                 {"line": np.concatenate(names), "col": np.concatenate(cols), "x_m": np.concatenate(xs),
                  "y_m": np.concatenate(ys)}, {"col": "%.4f", "x_m": "%.10e", "y_m": "%.10e"})
 

@@ -18,6 +18,7 @@ from . import api
 from .errors import Ads40Error, InputError, SettingsError
 from .frames import HEIGHT_CHOICES, mapping_crs
 from . import vce
+from .selfcal import PARAMETER_NAMES
 from .settings import ROBUST_CHOICES, FixSpacing, QualitySettings
 from .simulate import PRESETS, SimulationSettings, preset
 from .results import RESULTS_MARKER, check_replaceable, strict_json
@@ -108,6 +109,14 @@ def _block_with_options(args):
     block = api.load_block(args.block)
     st = block.settings
     sw = replace(st.switches, use_gps=st.switches.use_gps and not args.no_gps, use_imu=st.switches.use_imu and not args.no_imu)
+    models = {}  # the command line wins over the block file
+    if args.self_calibration is not None:
+        models["self_calibration"] = args.self_calibration
+    if args.datum:
+        models["estimate_datum"] = True
+    if args.strip_gps is not None:
+        models["strip_gps"] = args.strip_gps
+    sw = replace(sw, **models) if models else sw
     fs = _fix_spacing(args.fix_spacing, st.fix_spacing) if args.fix_spacing else st.fix_spacing
     adj = st.adjustment
     changes = {}
@@ -209,6 +218,15 @@ def _summary_text(s: dict) -> str:
                              + (f" ({verdicts[f'{name} {n}']})" if verdicts.get(f"{name} {n}", "determined") != "determined" else "")
                              for v, e, n in zip(c["values"], c["sigmas"], comps))
             lines.append(f"{name} ({unit}): {vals}")
+    extra = s.get("additional_parameters", {}).get("parameters", [])
+    if extra:
+        lines.append(f"additional parameters ({len(extra)}): summary.json, 'additional_parameters'")
+        datum = s["additional_parameters"].get("datum")
+        if datum is not None:
+            rot, sh, sc = datum["rotation_rad"], datum["shift_m"], datum["scale_ppm"]
+            lines.append("datum: rotation (urad) " + ", ".join(f"{v * 1e6:.1f}±{e * 1e6:.1f}" for v, e in zip(rot["values"], rot["sigmas"]))
+                         + "; shift (m) " + ", ".join(f"{v:.3f}±{e:.3f}" for v, e in zip(sh["values"], sh["sigmas"]))
+                         + f"; scale {sc['value']:.1f}±{sc['sigma']:.1f} ppm")
     for p in s.get("determinability", {}).get("parameters", []):
         if p["verdict"] != "determined":
             lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
@@ -234,6 +252,10 @@ def cmd_evaluate(args) -> dict:
         g = e["rmse_gsd"]
         _say(f"{kind:>10} points ({e['count']}): RMSE {g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD (x / y / z)")
     for key, e in ev.get("calibration", {}).items():
+        if key == "additional_parameters":
+            if e["count"]:
+                _say(f"additional parameters ({e['count']}): largest |error/sigma| {e['max_abs_error_over_sigma']:.2f}")
+            continue
         _say(f"{key}: error/sigma " + ", ".join(f"{v:+.2f}" for v in e["error_over_sigma"]))
     for name, e in ev["orientation"].items():
         _say(f"orientation {name}: position RMS {', '.join(f'{v:.3f}' for v in e['position_rms_m'])} m, "
@@ -316,6 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--force", action="store_true", help="replace an existing results folder")
     a.add_argument("--no-gps", action="store_true", help="leave out the GPS observations")
     a.add_argument("--no-imu", action="store_true", help="leave out the IMU observations")
+    a.add_argument("--self-calibration", metavar="NAMES|all|none",
+                   help="camera parameters to estimate, comma-separated: " + ", ".join(PARAMETER_NAMES))
+    a.add_argument("--datum", action="store_true", help="estimate a datum transformation GPS frame -> ground (eq. 18)")
+    a.add_argument("--strip-gps", metavar="none|shift|shift+drift", help="estimate a GPS shift (and drift) per strip")
     a.add_argument("--fix-spacing", help="auto, <seconds>s or <metres>m")
     a.add_argument("--max-iterations", type=int)
     a.add_argument("--no-covariances", action="store_true")

@@ -1,9 +1,11 @@
 """Determinability of the calibration variables: which are fixed by the data, which by their priors.
 
 After an adjustment (or before, from the initial values: :func:`before_solving`)
-every component of every estimated calibration variable (today the lever arm
-x, y, z in the sensor frame and the misalignment omega, phi, kappa about the
-IMU axes) gets
+every component of every estimated calibration variable (the lever arm x, y,
+z in the sensor frame, the misalignment omega, phi, kappa about the IMU axes,
+and the additional parameters of :mod:`ads40tri.addparams`: camera
+parameters per kind and line, the datum rotation, shift and scale, each
+strip's GPS shift and drift) gets
 
 - its posterior sigma and its prior sigma, and the *prior's share* of its
   information, ``(sigma_post / sigma_prior)^2`` on the a priori (unscaled)
@@ -19,17 +21,19 @@ IMU axes) gets
 - a verdict (:data:`VERDICTS`) with the reasons in words, naming the seed's
   known cases (ORIMA paper, section 3.5): the lever arm x/y needs strips of
   opposite heading, the lever arm z can hardly be separated from the GPS
-  heights and the fix heights, the misalignment is tied to the fix attitudes.
+  heights and the fix heights, the misalignment is tied to the fix attitudes,
+  the datum rests on the number and spread of the control points, the common
+  parts of the camera parameters are the misalignment's.
 
-Design for more calibration variables (a datum transformation, strip GPS
-errors, self-calibration): a variable is a :class:`CalibrationVariable`
+Design: a variable is a :class:`CalibrationVariable`
 (components, units, prior sigmas, columns in the joint covariance of fixes
 and calibration); a free effect the model does not estimate is a
 :class:`Nuisance` (its whitened Jacobian columns against fixes and
 calibration). :func:`assess` only works on these two lists, so a new variable
 adds an entry to :func:`calibration_variables` and, if it has a known case,
-a reason function to :data:`KNOWN_CASES`. A nuisance that a new variable
-estimates (the datum translation) is then simply not added.
+a reason function to :data:`KNOWN_CASES`. A nuisance that a variable
+estimates (the GPS shift, estimated by a datum or strip GPS shifts) is then
+not added.
 """
 
 from __future__ import annotations
@@ -155,6 +159,7 @@ class Context:
     max_up_tilt_deg: float  # largest angle between the sensor z axis and the world z axis over all fixes
     world_R_fix: np.ndarray  # (K, 3, 3)
     fix_strip_names: np.ndarray  # (K,) strip name of each fix
+    control: dict = field(default_factory=dict)  # counts of control points observing xy and z, their spread
 
 
 def calibration_variables(problem, state) -> list:
@@ -171,6 +176,48 @@ def calibration_variables(problem, state) -> list:
         out.append(CalibrationVariable("misalignment", ("omega", "phi", "kappa"), "deg", float(np.degrees(1.0)),
                                        matrix_to_opk(state.sensor_R_imu), np.radians(np.asarray(sto.misalignment_sigma_deg, float)),
                                        off + np.arange(3)))
+    out += _additional_variables(problem, state, layout)
+    return out
+
+
+def _additional_variables(problem, state, layout: Layout) -> list:
+    """Camera, datum and strip GPS variables (:mod:`ads40tri.addparams`), one per kind of parameter."""
+    ap = layout.extra
+    if ap is None:
+        return []
+    from .addparams import reported
+
+    sto = problem.block.settings.stochastic
+    base = layout.extra_offset - layout.fix_offset
+    values, _ = reported(ap, state.extra, None)
+    prior = ap.prior_sigmas(sto)
+    out = []
+    cam = ap.camera
+    for name in cam.common:
+        i = cam.index(name)
+        out.append(CalibrationVariable(f"camera {name}", ("common",), "um", 1e6, values[[i]] * 1e6, prior[[i]],
+                                       base + np.array([i])))
+    for name in cam.per_line:
+        idx = np.array([cam.index(name, li) for li in range(len(cam.line_names))])
+        unit, to = ("urad", 1e6) if name == "rotation" else ("um", 1e6)
+        out.append(CalibrationVariable(f"camera {name}", tuple(f"line {n}" for n in cam.line_names), unit, to,
+                                       values[idx] * to, prior[idx], base + idx))
+    if ap.datum:
+        o = ap.datum_offset
+        xyz = ("x", "y", "z")
+        out.append(CalibrationVariable("datum rotation", xyz, "urad", 1e6, values[o : o + 3] * 1e6, prior[o : o + 3],
+                                       base + o + np.arange(3)))
+        out.append(CalibrationVariable("datum shift", xyz, "m", 1.0, values[o + 3 : o + 6], prior[o + 3 : o + 6],
+                                       base + o + 3 + np.arange(3)))
+        out.append(CalibrationVariable("datum scale", ("lambda",), "ppm", 1e6, np.expm1(values[[o + 6]]) * 1e6,
+                                       prior[[o + 6]], base + o + np.array([6])))
+    for i, strip in enumerate(ap.strip_names if ap.per_strip else ()):
+        cols = ap.strip_columns(np.array([i]))[0]
+        out.append(CalibrationVariable(f"GPS shift of strip {strip}", ("x", "y", "z"), "m", 1.0, values[cols[:3]],
+                                       prior[cols[:3]], base + cols[:3]))
+        if ap.per_strip == 6:
+            out.append(CalibrationVariable(f"GPS drift of strip {strip}", ("x", "y", "z"), "m/s", 1.0,
+                                           values[cols[3:]], prior[cols[3:]], base + cols[3:]))
     return out
 
 
@@ -261,7 +308,23 @@ def context(problem, state) -> Context:
         h = heading[names == strip]
         headings[strip] = float(np.degrees(np.arctan2(np.sin(h).mean(), np.cos(h).mean())))
     tilt = np.degrees(np.arccos(np.clip(r[:, 2, 2], -1.0, 1.0)))
-    return Context(headings, float(tilt.max()) if tilt.size else 0.0, r, names)
+    return Context(headings, float(tilt.max()) if tilt.size else 0.0, r, names, _control_spread(problem, state))
+
+
+def _control_spread(problem, state) -> dict:
+    """How many control points observe plan and height, and how far their plan positions spread.
+
+    ``spread`` is the largest distance between two plan control points over
+    the block's largest extent (the points' bounding box diagonal).
+    """
+    ctrl = problem.block.control
+    m = ctrl.mask() if len(ctrl) else np.zeros((0, 3), bool)
+    plan, height = m[:, 0] & m[:, 1], m[:, 2]
+    pts = state.points_m
+    diag = float(np.linalg.norm(pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0))) if pts.size else 0.0
+    xy = ctrl.xyz_m[plan, :2]
+    far = float(np.max(np.linalg.norm(xy[:, None] - xy[None], axis=2))) if xy.shape[0] > 1 else 0.0
+    return {"plan": int(plan.sum()), "height": int(height.sum()), "spread": far / diag if diag > 0 else 0.0}
 
 
 def heading_spread_deg(headings: dict) -> float:
@@ -309,7 +372,44 @@ def _misalignment_case(a: ComponentAssessment, ctx: Context) -> list:
             + (f", and it follows the {tied[0]}" if tied else "")]
 
 
-KNOWN_CASES = {"lever arm": _lever_arm_case, "misalignment": _misalignment_case}
+def _datum_case(a: ComponentAssessment, ctx: Context) -> list:
+    """The datum transformation rests on the control points: their number and spread decide."""
+    if a.prior_share < WEAK_SHARE and not a.correlations:
+        return []
+    c = ctx.control
+    need = {"datum shift": "one plan and one height point",
+            "datum rotation": "three plan and three height points not in a line",
+            "datum scale": "two plan points far apart"}[a.variable]
+    return [f"the datum between the GPS frame and the ground rests on the control points: {c.get('plan', 0)} observe "
+            f"plan, {c.get('height', 0)} height, spread over {100 * c.get('spread', 0.0):.0f}% of the block's extent; "
+            f"the {a.variable} needs at least {need}, spread over the whole block (ORIMA paper, eq. 18)"]
+
+
+def _camera_case(a: ComponentAssessment, ctx: Context) -> list:
+    """Camera parameters against the misalignment and each other."""
+    if a.prior_share < WEAK_SHARE and not a.correlations:
+        return []
+    what = {"camera offset_y": "a common shift of all lines across track is a roll of the misalignment",
+            "camera offset_x": "a common shift of all lines along track is nearly a pitch of the misalignment",
+            "camera rotation": "a common rotation of the lines is nearly a change of heading of every fix",
+            "camera focal": "the focal length scales the image like a change of the flying height",
+            "camera focal_per_line": "the focal length scales the image like a change of the flying height",
+            "camera bending": "the bending is seen only in points near the ends of the lines"}.get(a.variable, "")
+    return [what + "; only the priors and the differences between the lines separate them"] if what else []
+
+
+def _strip_gps_case(a: ComponentAssessment, ctx: Context) -> list:
+    """A strip's GPS shift or drift against the ground: control points and the other strips."""
+    if a.prior_share < WEAK_SHARE and not a.correlations:
+        return []
+    c = ctx.control
+    return [f"a strip's GPS error is seen only against the ground (control: {c.get('plan', 0)} plan, "
+            f"{c.get('height', 0)} height points) and against the strips it overlaps; a drift also needs "
+            "the strip's ends tied"]
+
+
+KNOWN_CASES = {"lever arm": _lever_arm_case, "misalignment": _misalignment_case,
+               "datum shift": _datum_case, "datum rotation": _datum_case, "datum scale": _datum_case}
 """Reason functions of the seed's known cases, per variable name: ``f(assessment, context) -> list of str``."""
 
 
@@ -398,7 +498,12 @@ def assess(problem, state, s_inv: np.ndarray, scale: float, nuisances: list,
         for j, comp in enumerate(var.components):
             a = _component(var, j, s_inv, scale, None if free is None else float(free[i]))
             a.correlations = _correlations(s_inv, int(cols[i]), cols, names, ctx)
-            known = KNOWN_CASES.get(var.name, lambda *_: [])(a, ctx)
+            case = KNOWN_CASES.get(var.name)
+            if case is None and var.name.startswith("camera "):
+                case = _camera_case
+            if case is None and var.name.startswith("GPS "):
+                case = _strip_gps_case
+            known = case(a, ctx) if case is not None else []
             a.verdict, a.reasons = _verdict(a, known)
             out.append(a)
             i += 1
@@ -426,7 +531,9 @@ def _correlations(s_inv: np.ndarray, col: int, cols: np.ndarray, names: list, ct
 
 
 def _nuisances(problem, lin, layout: Layout, gps_weight=None) -> list:
-    """The effects freed for comparison: today the GPS shift (no datum transformation is estimated yet)."""
+    """The effects freed for comparison: the GPS shift, unless a datum or strip GPS shifts estimate it."""
+    if layout.extra is not None and (layout.extra.datum or layout.extra.per_strip):
+        return []
     shift = gps_shift(problem, lin, layout, gps_weight)
     return [] if shift is None or not layout.lever else [shift]
 
@@ -441,7 +548,7 @@ def of_results(results) -> CalibrationDeterminability | None:
     cov = results.covariances
     problem, solution = results.problem, results.solution
     layout = Layout.of(problem)
-    if cov is None or not (layout.lever or layout.misalignment):
+    if cov is None or not (layout.lever or layout.misalignment or layout.n_extra):
         return None
     s_inv = _joint_fix_calibration(cov, problem, layout)
     lin = evaluate(problem, solution.state, True, solution.weights)
@@ -459,6 +566,7 @@ def _joint_fix_calibration(cov, problem, layout: Layout) -> np.ndarray:
 
     keys = K.fix_keys(np.arange(problem.n_fixes))
     keys += ([K.lever_arm_key()] if layout.lever else []) + ([K.misalignment_key()] if layout.misalignment else [])
+    keys += [key for key, _ in layout.extra_keys()]
     joint = cov.source.jointMarginalCovariance(gtsam.KeyVector(keys))
     return np.block([[joint.at(a, b) for b in keys] for a in keys])
 
@@ -474,7 +582,7 @@ def before_solving(problem) -> CalibrationDeterminability | None:
     from .covariance import factor_schur
 
     layout = Layout.of(problem)
-    if not (layout.lever or layout.misalignment):
+    if not (layout.lever or layout.misalignment or layout.n_extra):
         return None
     lin = evaluate(problem, problem.initial, True)
     system = factor_schur(problem, lin, layout)

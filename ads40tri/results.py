@@ -20,7 +20,14 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
   every n-th), ``strip, row, time_s, x, y, z, omega_deg, phi_deg, kappa_deg,
   extrapolated``;
 - for a block with a mapping CRS, also ``mapping.json``, ``points_mapping.csv``
-  and ``geographic_orientation_<strip>.csv`` (:mod:`ads40tri.frameio`).
+  and ``geographic_orientation_<strip>.csv`` (:mod:`ads40tri.frameio`);
+- with self-calibration, ``adjusted_camera.json`` and its per-pixel table
+  ``adjusted_camera_table.csv``: the camera with the estimated parameters,
+  which the per-line orientation belongs to; a block uses it next time with
+  ``"camera": "adjusted_camera.json"`` in ``block.json`` (both files copied
+  into the block folder). With a datum transformation the orientation and
+  points stay in the ground frame; ``summary.json`` reports the datum
+  (``additional_parameters``).
 """
 
 from __future__ import annotations
@@ -34,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import addparams
+from .blockio import ADJUSTED_CAMERA, write_camera_file
 from .determinability import summary_section as determinability_section
 from .lm import Covariances, Solution
 from .errors import ResultsExistError
@@ -43,6 +52,7 @@ from .orientation import line_poses
 from .qc import quality_summary, write_quality_tables
 from .problem import Problem
 from .rotation import matrix_to_opk
+from .selfcal import adjusted_camera
 from .sensor import fix_corrections
 from .tables import write_table
 
@@ -181,7 +191,27 @@ class Results:
                          "quality": asdict(self.quality_settings) if self.quality_settings is not None else None},
             **quality_summary(self),
             **determinability_section(self),
+            **self._additional_parameters(),
         }
+
+    def _additional_parameters(self) -> dict:
+        """``additional_parameters`` of ``summary.json`` (absent when none are estimated)."""
+        prob = self.problem
+        if prob.params is None:
+            return {}
+        cov = self.covariances
+        section = addparams.summary_section(prob.params, self.solution.state.extra, None if cov is None else cov.extra,
+                                            prob.block.settings.stochastic)
+        if prob.params.n_camera:
+            section["adjusted_camera"] = ADJUSTED_CAMERA
+        return {"additional_parameters": section}
+
+    def adjusted_camera(self):
+        """The camera with the estimated self-calibration applied (:func:`ads40tri.selfcal.adjusted_camera`), or None."""
+        prob = self.problem
+        if prob.params is None or prob.params.n_camera == 0:
+            return None
+        return adjusted_camera(prob.block.camera, prob.params.camera, self.solution.state.extra.camera)
 
     def fix_corrections(self):
         """Corrections of the fixes against GPS/IMU (:class:`ads40tri.sensor.FixCorrections`).
@@ -255,6 +285,9 @@ class Results:
                          "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
         if block.frame is not None:  # the same results in the mapping CRS and geographic terms
             write_mapping_results(self, folder, orientation_step)
+        camera = self.adjusted_camera()
+        if camera is not None:  # the calibration a block can use next time ("camera": "adjusted_camera.json")
+            write_camera_file(camera, folder / ADJUSTED_CAMERA)
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state

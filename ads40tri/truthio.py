@@ -129,6 +129,52 @@ def _calibration_errors(summary: dict, cal: dict) -> dict:
         e = values - truth
         out[key] = {"error": [float(v) for v in e], "sigma": [float(v) for v in sig],
                     "error_over_sigma": [float(v) for v in e / sig]}
+    extra = summary.get("additional_parameters")
+    if extra:
+        out["additional_parameters"] = _additional_errors(extra, cal)
+    return out
+
+
+def _pair(est: dict, truth, scale: float = 1.0) -> dict:
+    """Error, sigma and their ratio of an estimate with ``values``/``sigmas`` (or ``value``/``sigma``)."""
+    vals = np.atleast_1d(np.array(est.get("values", est.get("value")), float)) * scale
+    sig = np.atleast_1d(np.array([np.nan if v is None else v for v in np.atleast_1d(est.get("sigmas", est.get("sigma")))],
+                                 float)) * scale
+    e = vals - np.atleast_1d(np.asarray(truth, float))
+    return {"error": [float(v) for v in e], "sigma": [float(v) for v in sig], "error_over_sigma": [float(v) for v in e / sig]}
+
+
+def _additional_errors(extra: dict, cal: dict) -> dict:
+    """Errors of the estimated datum, strip GPS and camera parameters against the planted ones."""
+    out = {}
+    if "datum" in extra and "datum" in cal:
+        d, t = extra["datum"], cal["datum"]
+        out["datum"] = {"rotation_rad": _pair(d["rotation_rad"], t["rotation_rad"]),
+                        "shift_m": _pair(d["shift_m"], t["shift_m"]),
+                        "scale_ppm": _pair(d["scale_ppm"], t["scale_ppm"])}
+    if "strip_gps" in extra and "strip_gps" in cal:
+        out["strip_gps"] = {}
+        for name, e in extra["strip_gps"].items():
+            t = cal["strip_gps"].get(name, {})
+            out["strip_gps"][name] = {k: _pair(e[k], t.get(k, [0.0, 0.0, 0.0])) for k in ("shift_m", "drift_m_s") if k in e}
+    if "camera" in extra and "camera" in cal:
+        cam, t = extra["camera"], cal["camera"]
+        entry = {n: _pair(v, t.get(n, 0.0)) for n, v in cam.items() if n != "lines"}
+        entry["lines"] = {ln: {n: _pair(v, t.get("lines", {}).get(ln, {}).get(n, 0.0)) for n, v in params.items()}
+                          for ln, params in cam.get("lines", {}).items()}
+        out["camera"] = entry
+    ratios = []
+
+    def collect(node):
+        if isinstance(node, dict):
+            if "error_over_sigma" in node:
+                ratios.extend(v for v in node["error_over_sigma"] if np.isfinite(v))
+            else:
+                for v in node.values():
+                    collect(v)
+    collect(out)
+    out["max_abs_error_over_sigma"] = float(np.max(np.abs(ratios))) if ratios else None
+    out["count"] = len(ratios)
     return out
 
 
