@@ -248,10 +248,43 @@ def determinability_items(data: ResultsData) -> list:
     return items
 
 
+def _display_unit(name: str, unit: str) -> tuple[str, float]:
+    """The unit an additional parameter is shown in, and the factor from its stored unit."""
+    if name.startswith("camera"):
+        return ("urad", 1e6) if unit == "rad" else ("um", 1e6)
+    if unit == "rad":
+        return "urad", 1e6
+    if unit == "log scale":
+        return "ppm", 1e6
+    return unit, 1.0
+
+
+def additional_parameter_items(data: ResultsData) -> list:
+    """The ``additional_parameters`` of ``summary.json``: one row per parameter (camera, datum, strip GPS)."""
+    extra = data.summary.get("additional_parameters")
+    if not extra:
+        return []
+    rows = []
+    for p in extra.get("parameters", []):
+        unit, k = _display_unit(p["name"], p.get("unit", ""))
+        high = ", ".join(f"{c['with']} ({c['correlation']:+.2f})" for c in p.get("correlations_above_0.9", [])[:3])
+        rows.append([p["name"], _f(p.get("value") * k if p.get("value") is not None else None, ".4f"),
+                     _f(p.get("sigma") * k if p.get("sigma") is not None else None, ".4f"),
+                     _f(p.get("prior_sigma") * k if p.get("prior_sigma") is not None else None, ".4f"), unit, high])
+    items = [Table(["parameter", "value", "sigma", "a priori sigma", "unit", "correlated above 0.9 with"], rows,
+                   "additional parameters")]
+    items.append("Camera parameters correct the a priori focal-plane coordinates of each CCD line (ads40tri.selfcal); "
+                 "the datum is the similarity from the ground to the GPS frame (seed eq. 18: rotation, shift X0, "
+                 "scale); strip GPS shifts and drifts are in the GPS frame, drifts from the middle of each strip.")
+    if extra.get("adjusted_camera"):
+        items.append(f"The adjusted camera is in {extra['adjusted_camera']} (with its per-pixel table).")
+    return items
+
+
 def calibration_section(data: ResultsData) -> Section:
-    """Misalignment and lever arm with sigmas, their determinability, correlation matrix and warnings."""
+    """Misalignment and lever arm with sigmas, the additional parameters, determinability, correlations and warnings."""
     items = [_calibration_table(data), "Misalignment: omega, phi, kappa of sensor_R_imu, sigmas about the IMU axes; "
-             "lever arm in the sensor frame.", *determinability_items(data)]
+             "lever arm in the sensor frame.", *additional_parameter_items(data), *determinability_items(data)]
     cc = data.summary.get("calibration_correlations")
     if not cc:
         return Section(SECTIONS[6], items + ["No correlations (calibration not estimated or no covariances)."])

@@ -44,7 +44,7 @@ from .terrain import Terrain
 from .trajectory import Trajectory
 
 PRESETS = ("demo", "small", "large", "huge")
-CONTROL_LAYOUTS = ("corners", "corners+middle", "none")  # 4 full control points, 6, or none
+CONTROL_LAYOUTS = ("corners", "corners+middle", "corners+thirds", "none")  # 4 full control points, 6, 8, or none
 HEADINGS = ("alternating", "same")  # strips fly back and forth, or all in the heading of the first
 EDGE_MARGIN_PX = 2.0  # noise-free observations keep this far inside the scene, so that image noise cannot push them out
 
@@ -86,7 +86,7 @@ class SimulationSettings:
     misalignment_sigma_deg: tuple = (0.03, 0.03, 0.03)  # prior sigma; truth differs by this much
     n_check: int = 12  # check points
     control_sigma_m: tuple = (0.03, 0.03, 0.05)  # survey sigma of control and check points
-    control_layout: str = "corners"  # "corners" (4 full), "corners+middle" (6 full) or "none"
+    control_layout: str = "corners"  # "corners" (4 full), "corners+middle" (6), "corners+thirds" (8) or "none"
     noise_seed: int | None = None  # seed of all random errors (None: derived from seed); geometry keeps seed
     true_sigma_factors: tuple = (1.0, 1.0, 1.0)  # true / a priori sigma of image, GPS and IMU errors
     image_blunder_fraction: float = 0.0  # fraction of image observations given a blunder
@@ -228,6 +228,8 @@ def _control_positions(s, swath, terrain):
         ys = (y0 + 0.08 * swath, y1 - 0.08 * swath)
     if s.control_layout == "corners+middle":  # two more in the middle of the block's length
         xs = xs[:1] + (0.5 * s.strip_length_m,) + xs[1:]
+    elif s.control_layout == "corners+thirds":  # four more at the thirds of the block's length
+        xs = (xs[0], s.strip_length_m / 3.0, 2.0 * s.strip_length_m / 3.0, xs[1])
     corners = np.array([[x, y] for x in xs for y in ys]) if s.control_layout != "none" else np.zeros((0, 2))
     n = s.n_check
     if n > 0:

@@ -1,0 +1,117 @@
+"""Recovery of a planted datum, strip GPS errors and camera errors, and what they do to the check points.
+
+For each case and seed three adjustments by plain least squares (no
+blunder detection): the block without the planted error, the block with it
+adjusted without the model, and with the model switched on. Printed per
+case, pooled over the seeds:
+
+- the check-point RMSE (3D, metres) of the three, and the ratios
+  ``without model / with model`` and ``with model / undisturbed``;
+- the estimated parameters against the planted truth: the largest
+  ``|error / sigma|``, the fraction within 3 sigma and the mean of
+  ``(error / sigma)^2`` (1 for sigmas that describe the errors), on the
+  unscaled covariance.
+
+Cases: ``datum`` (7 parameters, ``corners+middle`` control: 6 points),
+``strip`` (shift and drift per strip, ``corners+middle``), ``camera``
+(``--self-calibration all``: focal length, line offsets, rotations and
+bending). ``--errors ideal`` plants GPS/IMU errors white at the fixes, as
+the stochastic model assumes; ``real`` the slowly varying ones of the
+default simulation (part of them looks like a strip shift and drift).
+
+    python benchmarks/calibration_recovery.py [--preset demo] [--seeds 1,2,3,4,5] [--cases datum,strip,camera] [--errors ideal,real] [--control corners+middle]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ads40tri import lm
+from ads40tri.addparams import reported
+from ads40tri.problem import build_problem
+from ads40tri.simulate import preset, simulate
+
+CONTROL = "corners+middle"
+CASES = {
+    "datum": (dict(datum_error=True, control_layout=CONTROL), dict(estimate_datum=True)),
+    "strip": (dict(strip_gps_error="shift+drift", control_layout=CONTROL), dict(strip_gps="shift+drift")),
+    "camera": (dict(camera_error=True), dict(self_calibration="all")),
+}
+
+
+def _with(block, **switches):
+    st = block.settings
+    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
+
+
+def _adjust(block, truth, covariances=False):
+    p = build_problem(block)
+    sol = lm.solve(p)
+    cov = lm.covariances(p, sol, scale_by_sigma0=False) if covariances else None
+    chk = block.control.point[block.control.kind == "check"]
+    return p, sol, cov, sol.state.points_m[chk] - truth.points_m[chk]
+
+
+def _truth_vector(case, truth, params):
+    if case == "datum":
+        d = truth.datum
+        return np.concatenate([d.rotation_rad, d.shift_m, [np.log(d.scale)]])
+    if case == "strip":
+        return np.array([np.r_[truth.strip_gps[n].shift_m, truth.strip_gps[n].drift_m_s]
+                         for n in params.strip_names]).ravel()
+    return truth.camera_values
+
+
+def run_case(name, case, errors, seeds):
+    planted, model = CASES[case]
+    e0, e1, e2, z = [], [], [], []
+    sigma0 = []
+    for seed in seeds:
+        kw = dict(seed=seed, ideal=errors == "ideal", **{k: v for k, v in planted.items() if k == "control_layout"})
+        b0, t0 = simulate(preset(name, **kw))
+        b1, t1 = simulate(preset(name, **kw, **{k: v for k, v in planted.items() if k != "control_layout"}))
+        e0.append(_adjust(b0, t0)[3])
+        e1.append(_adjust(b1, t1)[3])
+        p, sol, cov, err = _adjust(_with(b1, **model), t1, covariances=True)
+        e2.append(err)
+        sigma0.append(sol.sigma0)
+        est, c = reported(p.params, sol.state.extra, cov.extra)
+        z.append((est - _truth_vector(case, t1, p.params)) / np.sqrt(np.diag(c)))
+    rmse = [float(np.sqrt(np.mean(np.concatenate(e) ** 2) * 3)) for e in (e0, e1, e2)]
+    z = np.concatenate(z)
+    return {"case": case, "errors": errors, "seeds": len(seeds), "rmse_undisturbed": rmse[0], "rmse_without": rmse[1],
+            "rmse_with": rmse[2], "worse_without": rmse[1] / rmse[2], "with_over_undisturbed": rmse[2] / rmse[0],
+            "n_parameters": int(z.size), "max_abs_z": float(np.abs(z).max()), "within_3_sigma": float(np.mean(np.abs(z) < 3)),
+            "mean_z2": float(np.mean(z**2)), "sigma0_mean": float(np.mean(sigma0))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default="demo")
+    ap.add_argument("--seeds", default="1,2,3,4,5")
+    ap.add_argument("--cases", default="datum,strip,camera")
+    ap.add_argument("--errors", default="ideal,real")
+    ap.add_argument("--control", default=CONTROL, help="control layout of the datum and strip cases")
+    args = ap.parse_args()
+    for case in ("datum", "strip"):
+        CASES[case][0]["control_layout"] = args.control
+    seeds = [int(s) for s in args.seeds.split(",")]
+    print(f"preset {args.preset}, seeds {seeds}, control {args.control} (datum, strip); RMSE 3D of the check points, metres, pooled over the seeds")
+    print(f"{'case':<7} {'errors':<6} {'undisturbed':>11} {'no model':>9} {'model':>7} {'no/with':>8} {'with/undist':>11} "
+          f"{'params':>6} {'max|z|':>7} {'<3 sigma':>8} {'mean z^2':>8} {'sigma0':>6} {'seconds':>7}")
+    for case in args.cases.split(","):
+        for errors in args.errors.split(","):
+            t = time.perf_counter()
+            r = run_case(args.preset, case, errors, seeds)
+            print(f"{case:<7} {errors:<6} {r['rmse_undisturbed']:11.3f} {r['rmse_without']:9.3f} {r['rmse_with']:7.3f} "
+                  f"{r['worse_without']:8.2f} {r['with_over_undisturbed']:11.3f} {r['n_parameters']:6d} "
+                  f"{r['max_abs_z']:7.2f} {r['within_3_sigma']:8.3f} {r['mean_z2']:8.2f} {r['sigma0_mean']:6.3f} "
+                  f"{time.perf_counter() - t:7.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

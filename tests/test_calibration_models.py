@@ -1,0 +1,211 @@
+"""Datum transformation, strip GPS errors and camera self-calibration, end to end.
+
+The statistical checks run on seeded ``demo`` blocks whose GPS/IMU errors
+are ``ideal`` (white at the fixes, as the stochastic model assumes), so that
+the adjustment's sigmas are the right yardstick; the realistic errors are
+measured by ``benchmarks/calibration_recovery.py``.
+"""
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ads40tri import cli, lm
+from ads40tri.blockio import read_block
+from ads40tri.problem import build_problem
+from ads40tri.selfcal import ALL, CameraParameters, corrections
+from ads40tri.simulate import preset, simulate
+from ads40tri.truthio import evaluate_results
+
+SEEDS = (1, 2, 3, 4)
+
+
+def _with(block, **switches):
+    st = block.settings
+    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
+
+
+def _adjust(block, truth):
+    p = build_problem(block)
+    sol = lm.solve(p)
+    cov = lm.covariances(p, sol, scale_by_sigma0=False)
+    chk = block.control.point[block.control.kind == "check"]
+    err = sol.state.points_m[chk] - truth.points_m[chk]
+    return p, sol, cov, err
+
+
+def _pooled_rmse(errors):
+    return float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
+
+
+def _z_band(n, level=0.999):
+    """Two-sided band of the sum of n squared standard normal variables."""
+    return stats.chi2.ppf((1 - level) / 2, n), stats.chi2.ppf(1 - (1 - level) / 2, n)
+
+
+@pytest.fixture(scope="module")
+def datum_runs():
+    out = []
+    for seed in SEEDS:
+        kw = dict(seed=seed, control_layout="corners+thirds", ideal=True)  # 8 full control points
+        b0, t0 = simulate(preset("demo", **kw))
+        b1, t1 = simulate(preset("demo", datum_error=True, **kw))
+        out.append((_adjust(b0, t0), _adjust(b1, t1), _adjust(_with(b1, estimate_datum=True), t1), t1))
+    return out
+
+
+def test_datum_is_recovered_within_three_sigma_and_the_rmse_returns(datum_runs):
+    z, plain, disturbed, modelled = [], [], [], []
+    for (_, _, _, e0), (_, _, _, e1), (p, sol, cov, e2), truth in datum_runs:
+        ap = p.params
+        d = truth.datum
+        true = np.concatenate([d.rotation_rad, d.shift_m, [np.log(d.scale)]])
+        from ads40tri.addparams import reported
+
+        est, c = reported(ap, sol.state.extra, cov.extra)
+        o = ap.datum_offset
+        z.append((est[o : o + 7] - true) / np.sqrt(np.diag(c)[o : o + 7]))
+        plain.append(e0), disturbed.append(e1), modelled.append(e2)
+    z = np.concatenate(z)
+    assert np.all(np.abs(z) < 3.0), z
+    lo, hi = _z_band(z.size)
+    assert lo < np.sum(z**2) < hi
+    r0, r1, r2 = _pooled_rmse(plain), _pooled_rmse(disturbed), _pooled_rmse(modelled)
+    assert r1 > 1.3 * r0  # the planted datum is large enough to matter
+    assert r2 < 1.1 * r0, (r0, r1, r2)
+
+
+def test_strip_gps_shift_and_drift_are_recovered_within_three_sigma():
+    z = []
+    for seed in SEEDS:
+        b, t = simulate(preset("demo", seed=seed, control_layout="corners+middle", ideal=True,
+                               strip_gps_error="shift+drift"))
+        p, sol, cov, _ = _adjust(_with(b, strip_gps="shift+drift"), t)
+        ap = p.params
+        true = np.array([np.r_[t.strip_gps[n].shift_m, t.strip_gps[n].drift_m_s] for n in ap.strip_names]).ravel()
+        sig = np.sqrt(np.diag(cov.extra))[ap.strip_offset :]
+        z.append((sol.state.extra.strip.ravel() - true) / sig)
+    z = np.concatenate(z)
+    lo, hi = _z_band(z.size)
+    assert lo < np.sum(z**2) < hi, np.sum(z**2)
+    assert np.mean(np.abs(z) < 3.0) >= 0.98 and np.abs(z).max() < 4.0, z
+
+
+def test_self_calibration_recovers_the_camera_and_the_rmse():
+    z, ok, without, with_ = [], [], [], []
+    for seed in SEEDS:
+        kw = dict(seed=seed, ideal=True)
+        b0, t0 = simulate(preset("demo", **kw))
+        b1, t1 = simulate(preset("demo", camera_error=True, **kw))
+        ok.append(_adjust(b0, t0)[3])
+        without.append(_adjust(b1, t1)[3])
+        p, sol, cov, e = _adjust(_with(b1, self_calibration="all"), t1)
+        with_.append(e)
+        assert p.params.camera.names == ALL
+        sig = np.sqrt(np.diag(cov.extra))[: p.params.n_camera]
+        z.append((sol.state.extra.camera - t1.camera_values) / sig)  # same order: ALL, common first
+    z = np.concatenate(z)
+    assert np.all(np.abs(z) < 3.0), z
+    r_ok, r_without, r_with = _pooled_rmse(ok), _pooled_rmse(without), _pooled_rmse(with_)
+    assert r_without > 1.5 * r_with, (r_without, r_with)
+    assert r_with < 1.1 * r_ok, (r_ok, r_with)
+
+
+def test_adjusted_camera_file_is_read_back_by_a_block(tmp_path):
+    block_dir, res = tmp_path / "block", tmp_path / "res"
+    assert cli.main(["simulate", str(block_dir), "--preset", "demo", "--camera-error"]) == 0
+    assert cli.main(["adjust", str(block_dir), "-o", str(res), "--self-calibration", "all",
+                     "--no-blunder-detection"]) == 0
+    summary = json.loads((res / "summary.json").read_text())
+    assert summary["settings"]["switches"]["self_calibration"] == list(ALL)
+    cam = summary["additional_parameters"]["camera"]
+    assert set(cam["lines"]) == {"F", "N", "B"} and cam["focal"]["sigma"] > 0
+    # the next block uses the adjusted camera: its projections are those of the estimate
+    for name in ("adjusted_camera.json", "adjusted_camera_table.csv"):
+        shutil.copy(res / name, block_dir / name)
+    data = json.loads((block_dir / "block.json").read_text())
+    original = read_block(block_dir).camera
+    data["camera"] = "adjusted_camera.json"
+    (block_dir / "block.json").write_text(json.dumps(data))
+    adjusted = read_block(block_dir).camera
+    params = CameraParameters(ALL, original.line_names)
+    values = np.array([p["value"] for p in summary["additional_parameters"]["parameters"] if p["name"].startswith("camera")])
+    line = np.repeat(np.arange(3), 5)
+    col = np.tile([0.0, 100.5, 6000.0, 9000.25, 11999.0], 3)
+    x0, y0 = original.col_to_focal(line, col)
+    c = corrections(params, values, original, line, y0)
+    x1, y1 = adjusted.col_to_focal(line, col)
+    scale = adjusted.focal_length_m / c.focal_m
+    assert np.abs((x0 + c.dx) * scale - x1).max() < 1e-12
+    assert np.abs((y0 + c.dy) * scale - y1).max() < 1e-12
+
+
+def test_command_line_models_win_over_the_block_file(tmp_path, capsys):
+    block_dir, res = tmp_path / "block", tmp_path / "res"
+    assert cli.main(["simulate", str(block_dir), "--preset", "demo", "--datum-error", "--strip-gps-error", "shift",
+                     "--set", "control_layout=corners+middle"]) == 0
+    data = json.loads((block_dir / "block.json").read_text())
+    data["switches"]["strip_gps"] = "shift+drift"
+    (block_dir / "block.json").write_text(json.dumps(data))
+    assert cli.main(["--json", "adjust", str(block_dir), "-o", str(res), "--datum", "--strip-gps", "shift",
+                     "--no-blunder-detection"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    extra = summary["additional_parameters"]
+    assert "datum" in extra and set(extra["strip_gps"]) == {"S1", "S2", "S3"}
+    assert "drift_m_s" not in extra["strip_gps"]["S1"]  # the command line's "shift" won
+    names = {p["name"] for p in summary["determinability"]["parameters"]}
+    assert {"datum shift x", "datum scale lambda", "GPS shift of strip S2 z"} <= names
+    ev = evaluate_results(res, block_dir)
+    assert ev["calibration"]["additional_parameters"]["count"] == 7 + 9
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--self-calibration", "focal,warp"], "'warp' does not exist; valid: offset_x, offset_y, focal, focal_per_line"),
+    (["--self-calibration", "focal,focal_per_line"], "either focal (common) or focal_per_line"),
+    (["--strip-gps", "tilt"], "strip_gps 'tilt' is unknown; valid: none, shift, shift+drift"),
+])
+def test_bad_model_options_exit_2_and_write_nothing(tmp_path, capsys, args, message):
+    block_dir, res = tmp_path / "block", tmp_path / "res"
+    assert cli.main(["simulate", str(block_dir), "--preset", "demo"]) == 0
+    capsys.readouterr()
+    assert cli.main(["adjust", str(block_dir), "-o", str(res)] + args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not res.exists()
+
+
+def test_orientation_export_and_adjusted_camera_reproduce_the_adjusted_residuals():
+    """The per-line poses with the adjusted camera project each point where the adjustment's residual says."""
+    from ads40tri import api
+    from ads40tri.orientation import line_poses
+    from ads40tri.sensor import camera_coordinates, collinearity
+
+    block, truth = simulate(preset("demo", seed=2, camera_error=True))
+    res = api.adjust(_with(block, self_calibration="all"), quality=api.QualitySettings(blunder_detection=False))
+    prob, state = res.problem, res.solution.state
+    cam = res.adjusted_camera()
+    obs = block.observations
+    v = res.image_residuals_px()
+    worst = 0.0
+    for i in range(len(block.strips)):
+        sel = np.nonzero(obs.strip == i)[0]
+        _, rot, centre, _ = line_poses(prob, state, i, obs.row[sel])
+        p = camera_coordinates(rot, centre, state.points_m[obs.point[sel]])
+        xy = collinearity(p, cam.focal_length_m)
+        x, y = cam.col_to_focal(obs.line[sel], obs.col[sel])
+        d = (xy - np.column_stack([x, y])) / block.camera.pixel_pitch_m
+        worst = max(worst, float(np.abs(d - v[sel]).max()))
+    assert worst < 1e-6, worst
+
+
+def test_the_custom_factor_graph_refuses_additional_parameters():
+    from ads40tri.errors import SettingsError
+    from ads40tri.graph import build_graph
+
+    block, _ = simulate(preset("small", seed=1))
+    with pytest.raises(SettingsError, match="adjust it with ads40tri.adjust"):
+        build_graph(build_problem(_with(block, estimate_datum=True)))
