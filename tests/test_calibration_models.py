@@ -209,3 +209,30 @@ def test_the_custom_factor_graph_refuses_additional_parameters():
     block, _ = simulate(preset("small", seed=1))
     with pytest.raises(SettingsError, match="adjust it with ads40tri.adjust"):
         build_graph(build_problem(_with(block, estimate_datum=True)))
+
+
+@pytest.mark.parametrize("layout, verdict", [("none", "not determinable"), ("corners+thirds", "determined")])
+def test_datum_determinability_names_the_control_distribution(layout, verdict):
+    from ads40tri import api
+
+    block, _ = simulate(preset("demo", seed=1, control_layout=layout))
+    res = api.adjust(_with(block, estimate_datum=True), quality=api.QualitySettings(blunder_detection=False))
+    params = {p["name"]: p for p in res.summary()["determinability"]["parameters"]}
+    for comp in ("datum shift x", "datum shift z", "datum scale lambda"):
+        assert params[comp]["verdict"] == verdict, (comp, params[comp])
+    if layout == "none":
+        assert any("0 observe plan, 0 height" in r for r in params["datum shift x"]["reasons"])
+
+
+def test_strip_gps_shifts_leave_the_lever_arm_to_its_prior():
+    """A strip's GPS shift moves its antennas as the lever arm does: the report says the lever arm is the prior's."""
+    from ads40tri import api
+
+    block, _ = simulate(preset("demo", seed=1, control_layout="corners+middle"))
+    quality = api.QualitySettings(blunder_detection=False)
+    before = {p["name"]: p for p in api.adjust(block, quality=quality).summary()["determinability"]["parameters"]}
+    after = {p["name"]: p for p in api.adjust(_with(block, strip_gps="shift"), quality=quality)
+             .summary()["determinability"]["parameters"]}
+    assert before["lever arm x"]["verdict"] == "determined"
+    for comp in ("lever arm x", "lever arm y", "lever arm z"):
+        assert after[comp]["verdict"] == "not determinable" and after[comp]["prior_share"] > 0.9
