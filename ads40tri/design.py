@@ -108,6 +108,9 @@ def counting_table(problem: Problem) -> CountingTable:
     if layout.misalignment:
         unknowns["misalignment"] = 3
         obs["misalignment prior"] = 3
+    if layout.n_extra:
+        unknowns["additional parameters"] = layout.n_extra
+        obs["additional parameter priors"] = layout.n_extra
     datum = 0 if (sw.use_gps or full >= 3) else 7
     return CountingTable(obs, unknowns, datum)
 
@@ -312,6 +315,8 @@ def _reduced_names(problem: Problem, layout: Layout) -> list[tuple]:
     for flag, name in ((layout.lever, "lever arm"), (layout.misalignment, "misalignment")):
         if flag:
             out += [(name, None, None, comp) for comp in range(3)]
+    if layout.extra is not None:
+        out += [(label, None, None, 0) for label in layout.extra.labels()]
     return out
 
 
