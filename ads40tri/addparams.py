@@ -56,10 +56,10 @@ class AdditionalParameters:
     def of(cls, block) -> "AdditionalParameters":
         sw = block.settings.switches
         names = tuple(sw.self_calibration)
-        ref = np.array([0.5 * (float(s.row_to_time(0.0)) + float(s.row_to_time(s.n_rows - 1.0))) for s in block.strips])
+        ref = np.array([s.mid_scan_time_s() for s in block.strips])
         strip_gps = sw.strip_gps if sw.use_gps else "none"
-        return cls(CameraParameters(names, block.camera.line_names), bool(sw.estimate_datum and (sw.use_gps or sw.use_imu)),
-                   strip_gps, tuple(block.strip_names), ref)
+        datum = bool(sw.estimate_datum and (sw.use_gps or sw.use_imu))
+        return cls(CameraParameters(names, block.camera.line_names), datum, strip_gps, tuple(block.strip_names), ref)
 
     @property
     def n_camera(self) -> int:
@@ -147,7 +147,8 @@ class Values:
         cam = self.camera + d[: params.n_camera]
         r, t, s = self.datum_R, self.datum_t, self.datum_scale
         if params.datum:
-            w, u, lam = d[params.datum_offset : params.datum_offset + 3], d[params.datum_offset + 3 : params.datum_offset + 6], d[params.datum_offset + 6]
+            o = params.datum_offset
+            w, u, lam = d[o : o + 3], d[o + 3 : o + 6], d[o + 6]
             r, t, s = r @ exp_so3(w), np.exp(-lam) * (t + r @ u), s * float(np.exp(lam))
         strip = self.strip + d[params.strip_offset :].reshape(self.strip.shape)
         return Values(cam, r, t, s, strip)
@@ -298,20 +299,20 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
         out["camera"] = {n: item(cam.index(n)) for n in cam.common}
         out["camera"]["lines"] = {ln: {n: item(cam.index(n, i)) for n in cam.per_line}
                                   for i, ln in enumerate(cam.line_names)}
+    def items(cols):
+        return {"values": [float(x) for x in v[cols]], "sigmas": [float(x) for x in sig[cols]]}
+
     if params.datum:
         o = params.datum_offset
-        out["datum"] = {
-            "rotation_rad": {"values": [float(x) for x in v[o : o + 3]], "sigmas": [float(x) for x in sig[o : o + 3]]},
-            "shift_m": {"values": [float(x) for x in v[o + 3 : o + 6]], "sigmas": [float(x) for x in sig[o + 3 : o + 6]]},
-            "scale_ppm": {"value": float(np.expm1(v[o + 6]) * 1e6), "sigma": float(sig[o + 6] * 1e6)},
-        }
+        out["datum"] = {"rotation_rad": items(np.arange(o, o + 3)), "shift_m": items(np.arange(o + 3, o + 6)),
+                        "scale_ppm": {"value": float(np.expm1(v[o + 6]) * 1e6), "sigma": float(sig[o + 6] * 1e6)}}
     if params.per_strip:
         out["strip_gps"] = {}
         for i, name in enumerate(params.strip_names):
             cols = params.strip_columns(np.array([i]))[0]
-            entry = {"shift_m": {"values": [float(x) for x in v[cols[:3]]], "sigmas": [float(x) for x in sig[cols[:3]]]}}
+            entry = {"shift_m": items(cols[:3])}
             if params.per_strip == 6:
-                entry["drift_m_s"] = {"values": [float(x) for x in v[cols[3:]]], "sigmas": [float(x) for x in sig[cols[3:]]]}
+                entry["drift_m_s"] = items(cols[3:])
             entry["reference_time_s"] = float(params.strip_ref_time_s[i])
             out["strip_gps"][name] = entry
     corr = c / np.outer(sig, sig) if c is not None else None
@@ -328,5 +329,5 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
     return out
 
 
-__all__ = ["reported", "summary_section", "AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
-           "imu_terms", "prior_terms"]
+__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
+           "imu_terms", "prior_terms", "reported", "summary_section"]

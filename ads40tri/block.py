@@ -67,6 +67,10 @@ class Strip:
             return self.first_line_time_s + row * self.line_period_s
         return np.interp(row, np.arange(self.line_times_s.size), self.line_times_s)
 
+    def mid_scan_time_s(self) -> float:
+        """The middle of the scan (rows 0 and ``n_rows - 1``), seconds from the epoch: a strip GPS drift's zero."""
+        return 0.5 * float(self.row_to_time(0.0) + self.row_to_time(self.n_rows - 1.0))
+
     def time_to_row(self, time_s: np.ndarray) -> np.ndarray:
         """Times (seconds from the epoch) -> Level 0 rows (float)."""
         time_s = np.asarray(time_s, dtype=float)

@@ -223,10 +223,14 @@ def _summary_text(s: dict) -> str:
         lines.append(f"additional parameters ({len(extra)}): summary.json, 'additional_parameters'")
         datum = s["additional_parameters"].get("datum")
         if datum is not None:
+            def shown(v, e, k, fmt):
+                known = e is not None and e == e  # None or NaN without covariances
+                return f"{v * k:{fmt}}" + (f"±{e * k:{fmt}}" if known else "")
+
             rot, sh, sc = datum["rotation_rad"], datum["shift_m"], datum["scale_ppm"]
-            lines.append("datum: rotation (urad) " + ", ".join(f"{v * 1e6:.1f}±{e * 1e6:.1f}" for v, e in zip(rot["values"], rot["sigmas"]))
-                         + "; shift (m) " + ", ".join(f"{v:.3f}±{e:.3f}" for v, e in zip(sh["values"], sh["sigmas"]))
-                         + f"; scale {sc['value']:.1f}±{sc['sigma']:.1f} ppm")
+            lines.append("datum: rotation (urad) " + ", ".join(shown(v, e, 1e6, ".1f") for v, e in zip(rot["values"], rot["sigmas"]))
+                         + "; shift (m) " + ", ".join(shown(v, e, 1.0, ".3f") for v, e in zip(sh["values"], sh["sigmas"]))
+                         + f"; scale {shown(sc['value'], sc['sigma'], 1.0, '.1f')} ppm")
     for p in s.get("determinability", {}).get("parameters", []):
         if p["verdict"] != "determined":
             lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")

@@ -150,8 +150,8 @@ class StripGpsError:
 
 
 def reference_time_s(strip: Strip) -> float:
-    """The middle of a strip's scan, seconds from its epoch: the time of zero drift."""
-    return 0.5 * float(strip.row_to_time(0.0) + strip.row_to_time(strip.n_rows - 1.0))
+    """The middle of a strip's scan, seconds from its epoch: the time of zero drift (as the adjustment's)."""
+    return strip.mid_scan_time_s()
 
 
 def draw_strip_gps(rng: np.random.Generator, strips, kind: str, shift_m: float, drift_m_s: float) -> dict:
