@@ -14,10 +14,12 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from . import addparams
 from . import keys as K
-from .errors import SettingsError
+from .linear import ExtraColumns, Layout
 from .factors import control_weights, gps_residuals, imu_residuals
 from .problem import Problem, State
+from .rotation import right_jacobian_inverse
 from .sensor import fix_corrections, pushbroom_residuals
 
 
@@ -73,13 +75,43 @@ def _pose(values, key):
     return p.rotation().matrix()[None], np.asarray(p.translation())[None]
 
 
+def _extra_values(problem: Problem, values: gtsam.Values) -> addparams.Values:
+    """The additional parameters in ``values`` (those absent from the problem's initial values)."""
+    ap, base = problem.params, problem.initial.extra
+    cam = np.asarray(values.atVector(K.camera_key())) if ap.n_camera else base.camera
+    r, t, s = base.datum_R, base.datum_t, base.datum_scale
+    if ap.datum:
+        sim = values.atSimilarity3(K.datum_key())
+        r, t, s = sim.rotation().matrix(), np.asarray(sim.translation()), float(sim.scale())
+    strip = base.strip
+    if ap.per_strip:
+        strip = np.array([values.atVector(K.strip_gps_key(i)) for i in range(len(ap.strip_names))])
+    return addparams.Values(cam, r, t, s, strip)
+
+
+def _split_extra(problem: Problem, jac: np.ndarray, cols: np.ndarray, keys: list) -> list:
+    """Blocks of a Jacobian (r, c) on additional-parameter columns ``cols``, one per key of ``keys`` in order."""
+    layout = Layout.of(problem)
+    out = []
+    for block_key, block in ExtraColumns(layout).terms(jac, cols):
+        if block_key in keys:
+            out.append((keys.index(block_key), block))
+    return out
+
+
 def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
-    """CustomFactor of image observation ``j`` on (point, fix k, fix k+1); error in pixels."""
+    """CustomFactor of image observation ``j`` on (point, fix k, fix k+1[, camera]); error in pixels."""
     k = int(problem.obs_k[j])
     keys = [K.point_key(int(problem.block.observations.point[j])), K.fix_key(k), K.fix_key(k + 1)]
-    pitch = problem.block.camera.pixel_pitch_m
-    f = problem.block.camera.focal_length_m
+    ap = problem.params
+    with_camera = ap is not None and ap.n_camera > 0
+    if with_camera:
+        keys.append(K.camera_key())
+    camera = problem.block.camera
+    pitch = camera.pixel_pitch_m
+    f = camera.focal_length_m
     meas = problem.obs_xy_m[j : j + 1]
+    line = problem.block.observations.line[j : j + 1]
     obs_R, obs_c = problem.obs_R[j : j + 1], problem.obs_centre[j : j + 1]
     c = problem.obs_c[j : j + 1]
     ref_R, ref_c = problem.fix_ref_R[k : k + 2], problem.fix_ref_centre[k : k + 2]
@@ -90,11 +122,19 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
         r0, x0 = _pose(values, keys[1])
         r1, x1 = _pose(values, keys[2])
         corr = fix_corrections(np.concatenate([r0, r1]), np.concatenate([x0, x1]), ref_R, ref_c)
-        res, jac = pushbroom_residuals(meas, f, obs_R, obs_c, c, corr, zero, point, jacobians is not None)
+        measured, focal, cam = meas, f, None
+        if with_camera:
+            measured, focal, cam = addparams.image_terms(ap, _extra_values(problem, values), camera, line, meas)
+        res, jac = pushbroom_residuals(measured, focal, obs_R, obs_c, c, corr, zero, point, jacobians is not None)
         if jacobians is not None:
             jacobians[0] = jac.point[0] / pitch
             jacobians[1] = jac.fix_k[0] / pitch
             jacobians[2] = jac.fix_k1[0] / pitch
+            if with_camera:
+                jx = addparams.image_jacobian(cam, res, measured, np.ones(1))[0]
+                dense = np.zeros((2, ap.n_camera))
+                np.add.at(dense, (slice(None), cam.cols[0]), jx)
+                jacobians[3] = dense / pitch
         return res[0] / pitch
 
     sigma = float(problem.block.observations.sigma_px[j])
@@ -102,20 +142,33 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
 
 
 def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
-    """CustomFactor of the GPS antenna position at fix ``k`` (eq. 17); error in metres."""
+    """CustomFactor of the GPS antenna position at fix ``k`` (eq. 17[, 18, strip GPS]); error in metres."""
     sw = problem.switches
-    keys = [K.fix_key(k)] + ([K.lever_arm_key()] if sw.estimate_lever_arm else [])
+    has_lever = bool(sw.estimate_lever_arm)
+    keys = [K.fix_key(k)] + ([K.lever_arm_key()] if has_lever else [])
+    ap = problem.params
+    if ap is not None:
+        keys += [K.datum_key()] if ap.datum else []
+        keys += [K.strip_gps_key(int(problem.fix_strip[k]))] if ap.per_strip else []
     antenna = problem.gps_antenna_m[k : k + 1]
     fixed_lever = problem.initial.lever_arm_m
+    strip, time = problem.fix_strip[k : k + 1], problem.fix_time_s[k : k + 1]
 
     def error(this, values, jacobians):
         rot, centre = _pose(values, keys[0])
-        lever = np.asarray(values.atPoint3(keys[1])) if len(keys) > 1 else fixed_lever
-        r, jf, jl = gps_residuals(rot, centre, lever, antenna, jacobians is not None)
+        lever = np.asarray(values.atPoint3(keys[1])) if has_lever else fixed_lever
+        if ap is None:
+            r, jf, jl = gps_residuals(rot, centre, lever, antenna, jacobians is not None)
+        else:
+            r, jf, jl, jx, cx = addparams.gps_terms(ap, _extra_values(problem, values), rot, centre, lever, antenna,
+                                                     strip, time, jacobians is not None)
         if jacobians is not None:
             jacobians[0] = jf[0]
-            if len(keys) > 1:
+            if has_lever:
                 jacobians[1] = jl[0]
+            if ap is not None:
+                for i, block in _split_extra(problem, jx[0], cx[0], keys):
+                    jacobians[i] = block
         return r[0]
 
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(problem.block.settings.stochastic.gps_sigma_m, float))
@@ -123,20 +176,32 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
 
 
 def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
-    """CustomFactor of the IMU attitude at fix ``k`` (eq. 9); error in radians."""
+    """CustomFactor of the IMU attitude at fix ``k`` (eq. 9[, datum rotation]); error in radians."""
     sw = problem.switches
-    keys = [K.fix_key(k)] + ([K.misalignment_key()] if sw.estimate_misalignment else [])
+    has_mis = bool(sw.estimate_misalignment)
+    keys = [K.fix_key(k)] + ([K.misalignment_key()] if has_mis else [])
+    ap = problem.params
+    with_datum = ap is not None and ap.datum
+    if with_datum:
+        keys.append(K.datum_key())
     imu = problem.imu_R[k : k + 1]
     fixed_mis = problem.initial.sensor_R_imu
 
     def error(this, values, jacobians):
         rot, _ = _pose(values, keys[0])
-        mis = values.atRot3(keys[1]).matrix() if len(keys) > 1 else fixed_mis
-        r, jf, jm = imu_residuals(rot, mis, imu, jacobians is not None)
+        mis = values.atRot3(keys[1]).matrix() if has_mis else fixed_mis
+        if ap is None:
+            r, jf, jm = imu_residuals(rot, mis, imu, jacobians is not None)
+        else:
+            r, jf, jm, jx, cx = addparams.imu_terms(ap, _extra_values(problem, values), rot, mis, imu,
+                                                     jacobians is not None)
         if jacobians is not None:
             jacobians[0] = jf[0]
-            if len(keys) > 1:
+            if has_mis:
                 jacobians[1] = jm[0]
+            if with_datum:
+                for i, block in _split_extra(problem, jx[0], cx[0], keys):
+                    jacobians[i] = block
         return r[0]
 
     sig = np.radians(np.asarray(problem.block.settings.stochastic.imu_sigma_deg, float))
@@ -167,18 +232,11 @@ def control_factor(problem: Problem, j: int) -> gtsam.NonlinearFactor | None:
 def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
     """The whole model as a ``gtsam.NonlinearFactorGraph`` (keys: :mod:`ads40tri.keys`).
 
-    Raises
-    ------
-    SettingsError
-        If the block estimates additional parameters (self-calibration,
-        datum, strip GPS): their factors exist only in the batch model.
+    With additional parameters (:mod:`ads40tri.addparams`) the image
+    factors also depend on the camera key, the GPS factors on the datum and
+    their strip's GPS key, the IMU factors on the datum, and each parameter
+    group has its prior.
     """
-    if problem.params is not None:
-        raise SettingsError(
-            "build_graph models fixes, points, lever arm and misalignment; the block also estimates "
-            + ", ".join(problem.params.labels()[:3]) + " ...: adjust it with ads40tri.adjust, and add factors "
-            "of your own there (extra_factors)"
-        )
     graph = gtsam.NonlinearFactorGraph()
     for j in range(len(problem.block.observations)):
         graph.add(pushbroom_factor(problem, j))
@@ -199,4 +257,39 @@ def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
     if sw.use_imu and sw.estimate_misalignment:
         noise = gtsam.noiseModel.Diagonal.Sigmas(np.radians(np.asarray(sto.misalignment_sigma_deg, float)))
         graph.add(gtsam.PriorFactorRot3(K.misalignment_key(), gtsam.Rot3(problem.prior_R_imu), noise))
+    if problem.params is not None:
+        for factor in extra_prior_factors(problem):
+            graph.add(factor)
     return graph
+
+
+def extra_prior_factors(problem: Problem) -> list:
+    """Priors of the additional parameters: zero corrections, the identity datum (``addparams.prior_terms``)."""
+    ap = problem.params
+    sig = ap.prior_sigmas(problem.block.settings.stochastic)
+    out = []
+    if ap.n_camera:
+        out.append(gtsam.PriorFactorVector(K.camera_key(), np.zeros(ap.n_camera),
+                                           gtsam.noiseModel.Diagonal.Sigmas(sig[: ap.n_camera])))
+    if ap.datum:
+        o = ap.datum_offset
+        key = K.datum_key()
+
+        def error(this, values, jacobians):
+            sim = values.atSimilarity3(key)
+            r, s = sim.rotation().matrix(), float(sim.scale())
+            v = addparams.Values(np.zeros(0), r, np.asarray(sim.translation()), s, np.zeros((0, 0)))
+            vec = v.datum_vector()
+            if jacobians is not None:
+                j = np.eye(7)
+                j[:3, :3] = right_jacobian_inverse(vec[:3])
+                j[3:6, 3:6] = s * r
+                jacobians[0] = j
+            return vec
+
+        out.append(gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sig[o : o + 7]), [key], error))
+    for i in range(len(ap.strip_names) if ap.per_strip else 0):
+        cols = ap.strip_columns(np.array([i]))[0]
+        out.append(gtsam.PriorFactorVector(K.strip_gps_key(i), np.zeros(ap.per_strip),
+                                           gtsam.noiseModel.Diagonal.Sigmas(sig[cols])))
+    return out

@@ -203,11 +203,13 @@ def add_linear_factor(gfg: gtsam.GaussianFactorGraph, terms: list, b: np.ndarray
         gfg.add(gtsam.JacobianFactor(*args, b, gtsam.noiseModel.Unit.Create(b.size)))
         return
     a = np.hstack([t[1] for t in terms])
-    gfg.push_back(quadratic_factors(a.T @ a, -a.T @ b, [t[0] for t in terms], [t[1].shape[1] for t in terms]))
+    gfg.push_back(quadratic_factors(a.T @ a, -a.T @ b, [t[0] for t in terms], [t[1].shape[1] for t in terms],
+                                    float(b @ b)))
 
 
-def quadratic_factors(s: np.ndarray, g: np.ndarray, keys: list[int], dims: list[int]) -> gtsam.GaussianFactorGraph:
-    """``0.5 x^T S x + g^T x`` as unary and pairwise ``gtsam.HessianFactor``s over ``keys``.
+def quadratic_factors(s: np.ndarray, g: np.ndarray, keys: list[int], dims: list[int],
+                      constant: float = 0.0) -> gtsam.GaussianFactorGraph:
+    """``0.5 x^T S x + g^T x + 0.5 constant`` as unary and pairwise ``gtsam.HessianFactor``s over ``keys``.
 
     The diagonal blocks go to one factor per variable, each non-zero
     off-diagonal block to a factor of its pair (with zero diagonal blocks):
@@ -219,7 +221,7 @@ def quadratic_factors(s: np.ndarray, g: np.ndarray, keys: list[int], dims: list[
     n = len(keys)
     for a in range(n):
         sa = slice(starts[a], starts[a + 1])
-        gfg.add(gtsam.HessianFactor(keys[a], s[sa, sa], -g[sa], 0.0))
+        gfg.add(gtsam.HessianFactor(keys[a], s[sa, sa], -g[sa], constant if a == 0 else 0.0))
     if n < 2:
         return gfg
     mags = np.add.reduceat(np.add.reduceat(np.abs(s), starts[:-1], axis=0), starts[:-1], axis=1)

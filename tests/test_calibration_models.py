@@ -10,6 +10,7 @@ import json
 import shutil
 from dataclasses import replace
 
+import gtsam
 import numpy as np
 import pytest
 from scipy import stats
@@ -202,13 +203,54 @@ def test_orientation_export_and_adjusted_camera_reproduce_the_adjusted_residuals
     assert worst < 1e-6, worst
 
 
-def test_the_custom_factor_graph_refuses_additional_parameters():
-    from ads40tri.errors import SettingsError
-    from ads40tri.graph import build_graph
+@pytest.fixture(scope="module")
+def tiny_extra_problem():
+    block, _ = simulate(preset("small", seed=5, strip_length_m=1500.0, tie_across=4, n_check=2))
+    return build_problem(_with(block, estimate_datum=True, strip_gps="shift+drift", self_calibration="all"))
 
-    block, _ = simulate(preset("small", seed=1))
-    with pytest.raises(SettingsError, match="adjust it with ads40tri.adjust"):
-        build_graph(build_problem(_with(block, estimate_datum=True)))
+
+def test_custom_factor_graph_with_additional_parameters_equals_the_batch_model(tiny_extra_problem):
+    """The CustomFactor graph carries the camera, datum and strip keys: same cost and Hessian as the batch model."""
+    from ads40tri.factors import evaluate
+    from ads40tri.graph import build_graph, state_to_values, values_to_state
+    from ads40tri.linear import Layout, gaussian_graph, ordering
+
+    problem = tiny_extra_problem
+    lay = Layout.of(problem)
+    rng = np.random.default_rng(4)
+    dx = np.zeros(lay.size)
+    dx[lay.fix_offset :] = rng.normal(0.0, 1e-3, lay.size - lay.fix_offset)
+    dx[lay.extra_offset :] = rng.normal(0.0, 1.0, lay.n_extra) * lay.extra.prior_sigmas(problem.block.settings.stochastic)
+    fix, pts, mis, lever = lay.split(dx)
+    state = problem.initial.retract(fix, pts, mis, lever, lay.extra_tangent(dx), lay.extra)
+    graph = build_graph(problem)
+    values = state_to_values(problem, state)
+    lin = evaluate(problem, state, jacobians=True)
+    assert graph.error(values) == pytest.approx(lin.cost(), rel=1e-10)
+    order = ordering(lay)
+    h_graph = graph.linearize(values).augmentedHessian(order)
+    h_batch = gaussian_graph(problem, lin, lay).augmentedHessian(order)
+    assert np.abs(h_graph - h_batch).max() <= 1e-9 * np.abs(h_graph).max()
+    back = values_to_state(problem, values)
+    assert np.abs(back.extra.datum_vector() - state.extra.datum_vector()).max() < 1e-12
+    assert np.abs(back.extra.camera - state.extra.camera).max() < 1e-15
+
+
+def test_gtsam_optimizer_on_the_graph_finds_the_batch_solution(tiny_extra_problem):
+    from ads40tri.graph import build_graph, state_to_values, values_to_state
+
+    problem = tiny_extra_problem
+    ours = lm.solve(problem)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(50)
+    graph = build_graph(problem)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, state_to_values(problem, problem.initial), params).optimize()
+    theirs = values_to_state(problem, result)
+    assert graph.error(result) == pytest.approx(ours.cost, rel=1e-6)
+    assert np.abs(theirs.extra.camera - ours.state.extra.camera).max() < 1e-3 * lm.covariances(
+        problem, ours).extra.diagonal()[: problem.params.n_camera].max() ** 0.5
 
 
 @pytest.mark.parametrize("layout, verdict", [("none", "not determinable"), ("corners+thirds", "determined")])
