@@ -267,8 +267,10 @@ def _check_setting(value, default, name: str, path: Path, positive: bool) -> Non
     """One setting against the type of its default value."""
     if isinstance(default, bool):
         ok, need = isinstance(value, bool), "true or false"
-    elif isinstance(default, tuple) and not default:  # a list of names
-        ok, need = isinstance(value, list) and all(isinstance(v, str) for v in value), "a list of names"
+    elif isinstance(default, tuple) and not default:  # a list of names (self_calibration also "all", "none", "a,b")
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+        ok = ok or (isinstance(value, str) and name.endswith(".self_calibration"))
+        need = "a list of names"
     elif isinstance(default, tuple):
         ok = isinstance(value, list) and len(value) == len(default) and all(_is_number(v) for v in value)
         need = f"a list of {len(default)} finite numbers"

@@ -112,8 +112,8 @@ def _block_with_options(args):
     models = {}  # the command line wins over the block file
     if args.self_calibration is not None:
         models["self_calibration"] = args.self_calibration
-    if args.datum:
-        models["estimate_datum"] = True
+    if args.datum or args.no_datum:
+        models["estimate_datum"] = bool(args.datum)
     if args.strip_gps is not None:
         models["strip_gps"] = args.strip_gps
     sw = replace(sw, **models) if models else sw
@@ -344,7 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--no-imu", action="store_true", help="leave out the IMU observations")
     a.add_argument("--self-calibration", metavar="NAMES|all|none",
                    help="camera parameters to estimate, comma-separated: " + ", ".join(PARAMETER_NAMES))
-    a.add_argument("--datum", action="store_true", help="estimate a datum transformation GPS frame -> ground (eq. 18)")
+    datum = a.add_mutually_exclusive_group()
+    datum.add_argument("--datum", action="store_true", help="estimate a datum transformation GPS frame -> ground (eq. 18)")
+    datum.add_argument("--no-datum", action="store_true", help="no datum transformation, whatever the block file says")
     a.add_argument("--strip-gps", metavar="none|shift|shift+drift", help="estimate a GPS shift (and drift) per strip")
     a.add_argument("--fix-spacing", help="auto, <seconds>s or <metres>m")
     a.add_argument("--max-iterations", type=int)

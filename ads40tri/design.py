@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .covariance import prior_information
 from .diagnose import (DATUM_NAMES, MAX_DENSE_UNKNOWNS, RANK_TOLERANCE, REDUCED_FLOOR, Determinability, _datum_generators,
-                       analyse, reduced_normal_matrix)
+                       analyse, held_by_prior, reduced_normal_matrix)
 from .errors import InputError
 from .factors import evaluate
 from .linear import Layout, sparse_jacobian
@@ -253,7 +254,8 @@ def analyse_design(block, n_directions: int = 8) -> DesignAnalysis:
                          f"calibration unknowns; this block has {n_red}")
     lin = evaluate(problem, problem.initial, True)
     jac, _ = sparse_jacobian(problem, lin, layout)
-    det = analyse(jac, layout, problem.keymap, problem.initial)
+    prior = prior_information(lin, layout)
+    det = analyse(jac, layout, problem.keymap, problem.initial, prior)
     table = counting_table(problem)
     influence = observation_influence(problem)
     if det.singular and not det.datum_directions and det.free_variables and det.free_variables[0].startswith("point"):
@@ -262,14 +264,16 @@ def analyse_design(block, n_directions: int = 8) -> DesignAnalysis:
                 for e, name in zip(det.smallest_eigenvalues, det.free_variables)]
         return DesignAnalysis(table, n_red, n_red, det.rank_defect, dirs, det, influence)
     w, v, d = _reduced_spectrum(jac, layout)
-    tol = RANK_TOLERANCE * max(w[-1], 1.0)
-    defect = int(np.sum(w < tol))
+    small = w < RANK_TOLERANCE * max(w[-1], 1.0)
+    null = small & ~held_by_prior(w, v, d, prior, small)  # a direction only the priors hold is determined
+    null_idx, rest = np.nonzero(null)[0], np.nonzero(~null)[0]
+    defect = int(null_idx.size)
     gen = _datum_generators(layout, problem.initial.world_R_fix, problem.initial.fix_centre_m,
                             problem.initial.points_m)[layout.fix_offset:] * d[:, None]
     names = _reduced_names(problem, layout)
     count = min(w.size, max(n_directions, defect))
-    dirs = _null_directions(w[:defect], v[:, :defect], gen, names)
-    dirs += [_describe(w[i], v[:, i], False, gen, names) for i in range(defect, count)]
+    dirs = _null_directions(w[null_idx], v[:, null_idx], gen, names)
+    dirs += [_describe(w[i], v[:, i], False, gen, names) for i in rest[: count - defect]]
     return DesignAnalysis(table, n_red, n_red - defect, defect, dirs, det, influence)
 
 

@@ -195,14 +195,9 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, 
         return Determinability(0, [], [], w[: min(10, w.size)])
     w, v = np.linalg.eigh(red_s)
     small = w < RANK_TOLERANCE * max(w[-1], 1.0)
-    held = 0
-    if prior is not None:
-        ps = prior / np.outer(d, d)
-        share = np.einsum("ij,ik,kj->j", v[:, small], ps, v[:, small]) / np.maximum(w[small], 1e-300)
-        by_prior = np.zeros(w.size, bool)
-        by_prior[np.nonzero(small)[0]] = share > 0.5
-        held = int(by_prior.sum())
-        small &= ~by_prior
+    by_prior = held_by_prior(w, v, d, prior, small)
+    held = int(by_prior.sum())
+    small &= ~by_prior
     null = v[:, small]
     defect = null.shape[1]
     result = Determinability(defect, [], [], w[: min(10, w.size)], held_by_priors=held)
@@ -230,6 +225,31 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, 
         top = order[weight[order] > 0.05 * weight.max()]
         result.free_variables = [names[layout.n_points + i] for i in top]
     return result
+
+
+PRIOR_HELD_SHARE = 0.5  # a near-null direction with at least this share of its information from the priors is held by them
+PRIOR_HELD_FLOOR = 1e-3  # ... if that information is also above this fraction of the rank tolerance (not round-off)
+
+
+def held_by_prior(w: np.ndarray, v: np.ndarray, d: np.ndarray, prior: np.ndarray | None,
+                  small: np.ndarray) -> np.ndarray:
+    """Which of the ``small`` eigen-directions (``w``, ``v`` of the scaled reduced matrix) the priors hold.
+
+    ``v^T P v`` (``P``: the priors' share, scaled by ``d`` like the matrix)
+    must carry at least :data:`PRIOR_HELD_SHARE` of the direction's
+    eigenvalue and lie above :data:`PRIOR_HELD_FLOOR` times the rank
+    tolerance: an exactly null direction, whose eigenvalue is round-off
+    and may be negative, is never held.
+    """
+    out = np.zeros(w.size, bool)
+    if prior is None or not np.any(small):
+        return out
+    idx = np.nonzero(small)[0]
+    ps = prior / np.outer(d, d)
+    vpv = np.einsum("ij,ik,kj->j", v[:, idx], ps, v[:, idx])
+    floor = PRIOR_HELD_FLOOR * RANK_TOLERANCE * max(float(w[-1]), 1.0)
+    out[idx] = (vpv >= PRIOR_HELD_SHARE * np.maximum(w[idx], 0.0)) & (vpv > floor)
+    return out
 
 
 def _smallest_eigenvalue_bound(s: np.ndarray) -> tuple[float, float] | None:

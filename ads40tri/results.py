@@ -176,6 +176,7 @@ class Results:
             },
             "covariances_scaled_by_sigma0": bool(cov is not None and cov.scale != 1.0),
             "design": {"analysed": sol.determinability.analysed, "rank_defect": sol.determinability.rank_defect,
+                       "held_by_priors": sol.determinability.held_by_priors,
                        "smallest_scaled_eigenvalues": [float(v) for v in sol.determinability.smallest_eigenvalues[:5]],
                        "smallest_scaled_eigenvalue_at_least": sol.determinability.eigenvalue_bound},
             "use_gps": sw.use_gps,

@@ -160,7 +160,14 @@ def _additional_errors(extra: dict, cal: dict) -> dict:
     if "camera" in extra and "camera" in cal:
         cam, t = extra["camera"], cal["camera"]
         entry = {n: _pair(v, t.get(n, 0.0)) for n, v in cam.items() if n != "lines"}
-        entry["lines"] = {ln: {n: _pair(v, t.get("lines", {}).get(ln, {}).get(n, 0.0)) for n, v in params.items()}
+
+        def true_value(line: str, name: str) -> float:
+            own = t.get("lines", {}).get(line, {})
+            if name == "focal_per_line":  # a line's whole focal correction: the common one and its own
+                return float(t.get("focal", 0.0)) + float(own.get("focal_per_line", 0.0))
+            return float(own.get(name, 0.0))
+
+        entry["lines"] = {ln: {n: _pair(v, true_value(ln, n)) for n, v in params.items()}
                           for ln, params in cam.get("lines", {}).items()}
         out["camera"] = entry
     ratios = []

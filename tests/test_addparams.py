@@ -17,11 +17,18 @@ def _with_models(block, **switches):
     return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
 
 
-@pytest.fixture(scope="module")
-def problem():
+MODELS = {
+    "all three": dict(estimate_datum=True, strip_gps="shift+drift", self_calibration="all"),
+    # the camera group last in the layout, its last column block running past the reduced columns
+    "camera only": dict(self_calibration="all"),
+    "per-line focal, no misalignment": dict(self_calibration="focal_per_line,offset_x", estimate_misalignment=False),
+}
+
+
+@pytest.fixture(scope="module", params=list(MODELS), ids=list(MODELS))
+def problem(request):
     block, _ = simulate(preset("small", seed=3))
-    block = _with_models(block, estimate_datum=True, strip_gps="shift+drift", self_calibration="all")
-    return build_problem(block)
+    return build_problem(_with_models(block, **MODELS[request.param]))
 
 
 def _moved(problem, rng):
@@ -92,7 +99,8 @@ def test_extra_covariances_equal_gtsam_marginals_and_gtsam_engine_agrees(problem
     b = lm.covariances(problem, sol, method="marginals")
     ca, names = a.calibration()
     cb, _ = b.calibration()
-    assert len(names) == ca.shape[0] == 6 + Layout.of(problem).n_extra
+    lay = Layout.of(problem)
+    assert len(names) == ca.shape[0] == 3 * lay.lever + 3 * lay.misalignment + lay.n_extra
     rel = np.abs(ca - cb).max() / np.abs(np.diag(ca)).max()
     assert rel < 1e-8, rel
     assert np.abs(a.points - b.points).max() < 1e-8 * np.abs(a.points).max()
@@ -108,4 +116,18 @@ def test_redundancy_numbers_sum_to_the_redundancy_with_extra_parameters(problem)
     sol = lm.solve(problem)
     q = observation_quality(problem, sol)
     assert abs(q.total_redundancy() - sol.redundancy) < 1e-6 * sol.redundancy
-    assert q.priors.size == 6 + Layout.of(problem).n_extra
+    lay = Layout.of(problem)
+    assert q.priors.size == 3 * lay.lever + 3 * lay.misalignment + lay.n_extra
+
+
+def test_a_direction_only_the_priors_hold_is_determined_but_a_null_one_never():
+    """``held_by_prior`` on a 3x3 system: one direction held by a prior, one null with a negative round-off eigenvalue."""
+    from ads40tri.diagnose import held_by_prior
+
+    data = np.diag([1.0, 0.0, 0.0])
+    prior = np.diag([0.0, 1e-7, 0.0])
+    w, v = np.linalg.eigh(data + prior)
+    w[0] = -1.8e-17  # the null direction's eigenvalue as round-off leaves it
+    small = w < 5e-7
+    held = held_by_prior(w, v, np.ones(3), prior, small)
+    assert held.tolist() == [False, True, False]

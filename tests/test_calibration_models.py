@@ -278,3 +278,74 @@ def test_strip_gps_shifts_leave_the_lever_arm_to_its_prior():
     assert before["lever arm x"]["verdict"] == "determined"
     for comp in ("lever arm x", "lever arm y", "lever arm z"):
         assert after[comp]["verdict"] == "not determinable" and after[comp]["prior_share"] > 0.9
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("extra", [{}, dict(estimate_datum=True)], ids=["plain", "datum"])
+def test_a_datum_defect_is_still_counted_whole_with_priors_in_the_check(seed, extra):
+    """IMU only, no control: four datum directions are free (translations, scale), priors or not."""
+    from ads40tri.design import analyse_design
+    from ads40tri.errors import SingularDesignError
+
+    block, _ = simulate(preset("demo", seed=seed, control_layout="none"))
+    problem = build_problem(_with(block, use_gps=False, **extra))
+    with pytest.raises(SingularDesignError, match="rank defect 4: datum defect"):
+        lm.solve(problem)
+    assert analyse_design(problem).rank_defect == 4
+
+
+def test_a_per_line_focal_length_is_folded_into_the_camera_file(tmp_path):
+    """focal_per_line goes into the table by scaling; the file read back images every ray alike."""
+    from ads40tri.blockio import write_camera_file, _camera
+    from ads40tri.camera import nominal_camera
+    from ads40tri.selfcal import adjusted_camera
+
+    cam = nominal_camera()
+    params = CameraParameters(("offset_x", "offset_y", "focal_per_line", "rotation", "bending"), cam.line_names)
+    values = np.random.default_rng(0).normal(0.0, 1.0, params.size) * np.tile([8e-6, 6e-6, 3e-5, 2e-5, 3e-6], 3)
+    write_camera_file(adjusted_camera(cam, params, values), tmp_path / "adjusted_camera.json")
+    back = _camera({"camera": "adjusted_camera.json"}, tmp_path, tmp_path / "block.json")
+    line = np.repeat(np.arange(3), 4)
+    col = np.tile([0.0, 2999.5, 8000.25, 11999.0], 3)
+    x0, y0 = cam.col_to_focal(line, col)
+    c = corrections(params, values, cam, line, y0)
+    want = np.column_stack([x0 + c.dx, y0 + c.dy, -c.focal_m])
+    x1, y1 = back.col_to_focal(line, col)
+    got = np.column_stack([x1, y1, np.full(line.size, -back.focal_length_m)])
+    unit = lambda a: a / np.linalg.norm(a, axis=1, keepdims=True)  # noqa: E731
+    assert np.abs(unit(want) - unit(got)).max() < 1e-10
+    assert back.focal_length_m == pytest.approx(cam.focal_length_m)  # no common focal: the per-line ones are in the table
+
+
+def test_planted_and_estimated_strip_drifts_share_their_reference_time(tmp_path):
+    from ads40tri.addparams import AdditionalParameters
+
+    block, truth = simulate(preset("demo", seed=1, strip_gps_error="shift+drift"))
+    ap = AdditionalParameters.of(_with(block, strip_gps="shift+drift"))
+    for i, name in enumerate(block.strip_names):
+        assert truth.strip_gps[name].reference_time_s == ap.strip_ref_time_s[i]
+
+
+def test_evaluate_compares_a_per_line_focal_with_the_whole_true_focal_correction(tmp_path):
+    block_dir, res = tmp_path / "block", tmp_path / "res"
+    assert cli.main(["simulate", str(block_dir), "--preset", "demo", "--seed", "2", "--camera-error", "--ideal"]) == 0
+    assert cli.main(["adjust", str(block_dir), "-o", str(res), "--no-blunder-detection",
+                     "--self-calibration", "offset_x,offset_y,focal_per_line,rotation,bending"]) == 0
+    ev = evaluate_results(res, block_dir)["calibration"]["additional_parameters"]
+    for line in ("F", "N", "B"):
+        assert abs(ev["camera"]["lines"][line]["focal_per_line"]["error_over_sigma"][0]) < 3.0
+    assert ev["max_abs_error_over_sigma"] < 3.5
+
+
+def test_no_datum_and_a_self_calibration_string_in_the_block_file(tmp_path, capsys):
+    block_dir, res = tmp_path / "block", tmp_path / "res"
+    assert cli.main(["simulate", str(block_dir), "--preset", "demo"]) == 0
+    data = json.loads((block_dir / "block.json").read_text())
+    data["switches"].update(estimate_datum=True, self_calibration="focal,bending")
+    (block_dir / "block.json").write_text(json.dumps(data))
+    assert read_block(block_dir).settings.switches.self_calibration == ("focal", "bending")
+    assert cli.main(["--json", "adjust", str(block_dir), "-o", str(res), "--no-datum", "--no-blunder-detection"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert "datum" not in summary["additional_parameters"]
+    assert summary["settings"]["switches"]["estimate_datum"] is False
+    assert set(summary["additional_parameters"]["camera"]) == {"focal", "lines"}
