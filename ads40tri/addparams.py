@@ -239,6 +239,17 @@ def imu_terms(params: AdditionalParameters, values: Values, world_R_fix, sensor_
     return r, j_fix, jr_inv, j_add, cols
 
 
+def datum_prior(values: Values, jacobians=False):
+    """The datum as its prior sees it, ``[Log R, X0, log s]`` (7,), and its Jacobian (7, 7) in the datum's tangent."""
+    v = values.datum_vector()
+    if not jacobians:
+        return v, None
+    j = np.eye(DATUM_SIZE)
+    j[:3, :3] = right_jacobian_inverse(v[:3])
+    j[3:6, 3:6] = values.datum_scale * values.datum_R
+    return v, j
+
+
 def prior_terms(params: AdditionalParameters, values: Values, sto, jacobians=False):
     """Whitened prior residuals (q,) and Jacobian (q, q) of all additional parameters."""
     sig = params.prior_sigmas(sto)
@@ -248,11 +259,9 @@ def prior_terms(params: AdditionalParameters, values: Values, sto, jacobians=Fal
     j = np.eye(q) if jacobians else None
     if params.datum:
         o = params.datum_offset
-        v = values.datum_vector()
-        r[o : o + 7] = v
+        r[o : o + 7], jd = datum_prior(values, jacobians)
         if jacobians:
-            j[o : o + 3, o : o + 3] = right_jacobian_inverse(v[:3])
-            j[o + 3 : o + 6, o + 3 : o + 6] = values.datum_scale * values.datum_R
+            j[o : o + 7, o : o + 7] = jd
     r[params.strip_offset :] = values.strip.ravel()
     r = r / sig
     if jacobians:
@@ -272,8 +281,7 @@ def reported(params: AdditionalParameters, values: Values, cov: np.ndarray | Non
     j = np.eye(params.size)
     if params.datum:
         o = params.datum_offset
-        j[o : o + 3, o : o + 3] = right_jacobian_inverse(v[o : o + 3])
-        j[o + 3 : o + 6, o + 3 : o + 6] = values.datum_scale * values.datum_R
+        j[o : o + 7, o : o + 7] = datum_prior(values, True)[1]
     return v, j @ cov @ j.T
 
 
@@ -329,5 +337,5 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
     return out
 
 
-__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "gps_terms", "image_jacobian", "image_terms",
+__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "datum_prior", "gps_terms", "image_jacobian", "image_terms",
            "imu_terms", "prior_terms", "reported", "summary_section"]

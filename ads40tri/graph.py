@@ -19,7 +19,6 @@ from . import keys as K
 from .linear import ExtraColumns, Layout
 from .factors import control_weights, gps_residuals, imu_residuals
 from .problem import Problem, State
-from .rotation import right_jacobian_inverse
 from .sensor import fix_corrections, pushbroom_residuals
 
 
@@ -89,11 +88,10 @@ def _extra_values(problem: Problem, values: gtsam.Values) -> addparams.Values:
     return addparams.Values(cam, r, t, s, strip)
 
 
-def _split_extra(problem: Problem, jac: np.ndarray, cols: np.ndarray, keys: list) -> list:
-    """Blocks of a Jacobian (r, c) on additional-parameter columns ``cols``, one per key of ``keys`` in order."""
-    layout = Layout.of(problem)
+def _split_extra(extra: ExtraColumns, jac: np.ndarray, cols: np.ndarray, keys: list) -> list:
+    """``(position in keys, block)`` of a Jacobian (r, c) on additional-parameter columns ``cols``."""
     out = []
-    for block_key, block in ExtraColumns(layout).terms(jac, cols):
+    for block_key, block in extra.terms(jac, cols):
         if block_key in keys:
             out.append((keys.index(block_key), block))
     return out
@@ -153,6 +151,7 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     antenna = problem.gps_antenna_m[k : k + 1]
     fixed_lever = problem.initial.lever_arm_m
     strip, time = problem.fix_strip[k : k + 1], problem.fix_time_s[k : k + 1]
+    extra = ExtraColumns(Layout.of(problem)) if ap is not None else None
 
     def error(this, values, jacobians):
         rot, centre = _pose(values, keys[0])
@@ -167,7 +166,7 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
             if has_lever:
                 jacobians[1] = jl[0]
             if ap is not None:
-                for i, block in _split_extra(problem, jx[0], cx[0], keys):
+                for i, block in _split_extra(extra, jx[0], cx[0], keys):
                     jacobians[i] = block
         return r[0]
 
@@ -184,6 +183,7 @@ def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     with_datum = ap is not None and ap.datum
     if with_datum:
         keys.append(K.datum_key())
+    extra = ExtraColumns(Layout.of(problem)) if with_datum else None
     imu = problem.imu_R[k : k + 1]
     fixed_mis = problem.initial.sensor_R_imu
 
@@ -200,7 +200,7 @@ def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
             if has_mis:
                 jacobians[1] = jm[0]
             if with_datum:
-                for i, block in _split_extra(problem, jx[0], cx[0], keys):
+                for i, block in _split_extra(extra, jx[0], cx[0], keys):
                     jacobians[i] = block
         return r[0]
 
@@ -277,13 +277,10 @@ def extra_prior_factors(problem: Problem) -> list:
 
         def error(this, values, jacobians):
             sim = values.atSimilarity3(key)
-            r, s = sim.rotation().matrix(), float(sim.scale())
-            v = addparams.Values(np.zeros(0), r, np.asarray(sim.translation()), s, np.zeros((0, 0)))
-            vec = v.datum_vector()
+            v = addparams.Values(np.zeros(0), sim.rotation().matrix(), np.asarray(sim.translation()),
+                                 float(sim.scale()), np.zeros((0, 0)))
+            vec, j = addparams.datum_prior(v, jacobians is not None)
             if jacobians is not None:
-                j = np.eye(7)
-                j[:3, :3] = right_jacobian_inverse(vec[:3])
-                j[3:6, 3:6] = s * r
                 jacobians[0] = j
             return vec
 
