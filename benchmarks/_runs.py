@@ -32,6 +32,16 @@ def run_child(script: str, *args: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def repeated(script: str, runs: int, args_of, describe) -> list[dict]:
+    """Run ``script --child args_of(i)`` ``runs`` times; print ``run i: describe(record)`` after each; the records."""
+    out = []
+    for i in range(runs):
+        record = run_child(script, *args_of(i))
+        out.append(record)
+        print(f"run {i + 1}: {describe(record)}", flush=True)
+    return out
+
+
 def medians(runs: list[dict], keys) -> dict:
     """The median of each of ``keys`` over the records ``runs``."""
     return {k: statistics.median(r[k] for r in runs) for k in keys}

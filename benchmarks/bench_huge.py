@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _runs import emit, medians, run_child
+from _runs import emit, medians, repeated
 
 
 def child(block: str) -> None:
@@ -69,15 +69,11 @@ def main() -> None:
         print(f"simulated preset {args.preset!r} in {t1 - t0:.1f} s (written in {t2 - t1:.1f} s): "
               f"{len(blk.observations)} image observations, {blk.n_points} points", flush=True)
         del blk
-        runs = []
-        for i in range(args.runs):
-            r = run_child(__file__, block)
-            runs.append(r)
-            print(f"run {i + 1}: read {r['read_s']:.1f} s, adjust {r['adjust_s']:.1f} s (prepare {r['prepare_s']:.1f}, "
-                  f"LM {r['lm_s']:.1f}, {r['iterations']} iterations, converged {r['converged']}), "
-                  f"covariances {r['covariances_s']:.1f} s ({r['points_with_sigmas']} of {r['points']} points), "
-                  f"sigma0 {r['sigma0']:.4f}, {r['fixes']} fixes, "
-                  f"peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+        runs = repeated(__file__, args.runs, lambda i: (block,), lambda r: (
+            f"read {r['read_s']:.1f} s, adjust {r['adjust_s']:.1f} s (prepare {r['prepare_s']:.1f}, "
+            f"LM {r['lm_s']:.1f}, {r['iterations']} iterations, converged {r['converged']}), "
+            f"covariances {r['covariances_s']:.1f} s ({r['points_with_sigmas']} of {r['points']} points), "
+            f"sigma0 {r['sigma0']:.4f}, {r['fixes']} fixes, peak {r['peak_rss_gib']:.2f} GiB"))
         med = medians(runs, ("read_s", "adjust_s", "covariances_s", "peak_rss_gib"))
         print(f"median of {len(runs)}: adjust {med['adjust_s']:.1f} s (target 60), covariances "
               f"{med['covariances_s']:.1f} s (target 30), peak memory {med['peak_rss_gib']:.2f} GiB (target 6); "

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _runs import emit, medians, run_child
+from _runs import emit, medians, repeated
 
 
 def child(block: str, out: str) -> None:
@@ -53,14 +53,10 @@ def main() -> None:
         blk, _ = ads40tri.simulate_to_folder(block, ads40tri.preset("large", seed=args.seed))
         print(f"simulated large preset in {time.perf_counter() - t0:.1f} s: "
               f"{len(blk.observations)} image observations, {blk.n_points} points", flush=True)
-        runs = []
-        for i in range(args.runs):
-            out = Path(tmp) / f"results{i}"
-            r = run_child(__file__, block, out)
-            runs.append(r)
-            print(f"run {i + 1}: wall {r['wall_s']:.1f} s (read {r['read_s']:.1f}, adjust {r['adjust_s']:.1f} "
-                  f"of which LM {r['lm_s']:.1f}, write {r['write_s']:.1f}), {r['iterations']} iterations, "
-                  f"sigma0 {r['sigma0']:.3f}, peak {r['peak_rss_gib']:.2f} GiB", flush=True)
+        runs = repeated(__file__, args.runs, lambda i: (block, Path(tmp) / f"results{i}"), lambda r: (
+            f"wall {r['wall_s']:.1f} s (read {r['read_s']:.1f}, adjust {r['adjust_s']:.1f} "
+            f"of which LM {r['lm_s']:.1f}, write {r['write_s']:.1f}), {r['iterations']} iterations, "
+            f"sigma0 {r['sigma0']:.3f}, peak {r['peak_rss_gib']:.2f} GiB"))
         med = medians(runs, ("wall_s", "adjust_s", "lm_s", "peak_rss_gib"))
         print(f"median of {len(runs)}: wall {med['wall_s']:.1f} s, adjust {med['adjust_s']:.1f} s, "
               f"LM {med['lm_s']:.1f} s, peak memory {med['peak_rss_gib']:.2f} GiB "
