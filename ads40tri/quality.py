@@ -122,11 +122,12 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     m = pidx.shape[1]
     products = system.point_products()  # (P, 3, m): W_i S^-1 on each point's own columns
     keys = (np.arange(pidx.shape[0])[:, None] * (f + 1) + pidx).ravel()  # sorted (rows of pidx are sorted)
-    # Q_ff on the 12 columns of fixes k, k + 1, once per earlier fix k
-    n_k = problem.n_fixes
-    blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
-    q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6]) if n_k > 1 else None
     cam = lin_plain.image_jx is not None
+    q_fix_pairs = None
+    if not cam and problem.n_fixes > 1:  # Q_ff on the 12 columns of fixes k, k + 1, once per earlier fix k
+        n_k = problem.n_fixes
+        blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
+        q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6])
     xo = system.layout.extra_offset - system.layout.fix_offset
     for start in range(0, n, CHUNK_OBSERVATIONS):
         sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))

@@ -160,12 +160,11 @@ def corrections(params: CameraParameters, values: np.ndarray, camera: Camera, li
     jac = np.zeros((n, 2, cols.shape[1]))
     dx, dy = np.zeros(n), np.zeros(n)
     f = np.full(n, camera.focal_length_m)
-    h = half_lengths_m(camera)[line]
-    terms = {
-        "offset_x": (0, np.ones(n)),
-        "offset_y": (1, np.ones(n)),
-        "rotation": (0, y0_m),
-        "bending": (0, (y0_m / h) ** 2),
+    terms = {  # axis and d(correction)/d(parameter), made only for the selected parameters
+        "offset_x": (0, lambda: 1.0),
+        "offset_y": (1, lambda: 1.0),
+        "rotation": (0, lambda: y0_m),
+        "bending": (0, lambda: (y0_m / half_lengths_m(camera)[line]) ** 2),
     }
     focal_col = -1
     for j, name in enumerate(params.common + params.per_line):
@@ -173,7 +172,8 @@ def corrections(params: CameraParameters, values: np.ndarray, camera: Camera, li
             f = f + vals[:, j]
             focal_col = j
             continue
-        axis, g = terms[name]
+        axis, make = terms[name]
+        g = make()
         jac[:, axis, j] = g
         if axis == 0:
             dx = dx + g * vals[:, j]
