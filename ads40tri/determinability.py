@@ -91,6 +91,8 @@ class CalibrationVariable:
         Prior sigmas, internal unit (m, rad).
     columns : numpy.ndarray of int
         Columns of the components in the joint covariance of fixes and calibration.
+    kind : str
+        The key of its known case in :data:`KNOWN_CASES` ("": the name).
     """
 
     name: str
@@ -100,6 +102,12 @@ class CalibrationVariable:
     estimate: np.ndarray
     prior_sigma: np.ndarray
     columns: np.ndarray
+    kind: str = ""
+
+    @property
+    def case(self) -> str:
+        """Which known case explains it (:data:`KNOWN_CASES`)."""
+        return self.kind or self.name
 
 
 @dataclass(frozen=True)
@@ -166,16 +174,15 @@ def calibration_variables(problem, state) -> list:
     """The estimated calibration variables of ``problem`` (see :class:`CalibrationVariable`)."""
     layout = Layout.of(problem)
     sto = problem.block.settings.stochastic
-    fo = 6 * problem.n_fixes
+    fo = layout.fix_offset
     out = []
     if layout.lever:
         out.append(CalibrationVariable("lever arm", ("x", "y", "z"), "m", 1.0, np.array(state.lever_arm_m, float),
-                                       np.asarray(sto.lever_arm_sigma_m, float), fo + np.arange(3)))
+                                       np.asarray(sto.lever_arm_sigma_m, float), layout.lever_offset - fo + np.arange(3)))
     if layout.misalignment:
-        off = fo + (3 if layout.lever else 0)
         out.append(CalibrationVariable("misalignment", ("omega", "phi", "kappa"), "deg", float(np.degrees(1.0)),
                                        matrix_to_opk(state.sensor_R_imu), np.radians(np.asarray(sto.misalignment_sigma_deg, float)),
-                                       off + np.arange(3)))
+                                       layout.mis_offset - fo + np.arange(3)))
     out += _additional_variables(problem, state, layout)
     return out
 
@@ -196,12 +203,12 @@ def _additional_variables(problem, state, layout: Layout) -> list:
     for name in cam.common:
         i = cam.index(name)
         out.append(CalibrationVariable(f"camera {name}", ("common",), "um", 1e6, values[[i]] * 1e6, prior[[i]],
-                                       base + np.array([i])))
+                                       base + np.array([i]), "camera"))
     for name in cam.per_line:
         idx = np.array([cam.index(name, li) for li in range(len(cam.line_names))])
         unit, to = ("urad", 1e6) if name == "rotation" else ("um", 1e6)
         out.append(CalibrationVariable(f"camera {name}", tuple(f"line {n}" for n in cam.line_names), unit, to,
-                                       values[idx] * to, prior[idx], base + idx))
+                                       values[idx] * to, prior[idx], base + idx, "camera"))
     if ap.datum:
         o = ap.datum_offset
         xyz = ("x", "y", "z")
@@ -214,10 +221,10 @@ def _additional_variables(problem, state, layout: Layout) -> list:
     for i, strip in enumerate(ap.strip_names if ap.per_strip else ()):
         cols = ap.strip_columns(np.array([i]))[0]
         out.append(CalibrationVariable(f"GPS shift of strip {strip}", ("x", "y", "z"), "m", 1.0, values[cols[:3]],
-                                       prior[cols[:3]], base + cols[:3]))
+                                       prior[cols[:3]], base + cols[:3], "strip GPS"))
         if ap.per_strip == 6:
             out.append(CalibrationVariable(f"GPS drift of strip {strip}", ("x", "y", "z"), "m/s", 1.0,
-                                           values[cols[3:]], prior[cols[3:]], base + cols[3:]))
+                                           values[cols[3:]], prior[cols[3:]], base + cols[3:], "strip GPS"))
     return out
 
 
@@ -409,8 +416,9 @@ def _strip_gps_case(a: ComponentAssessment, ctx: Context) -> list:
 
 
 KNOWN_CASES = {"lever arm": _lever_arm_case, "misalignment": _misalignment_case,
-               "datum shift": _datum_case, "datum rotation": _datum_case, "datum scale": _datum_case}
-"""Reason functions of the seed's known cases, per variable name: ``f(assessment, context) -> list of str``."""
+               "datum shift": _datum_case, "datum rotation": _datum_case, "datum scale": _datum_case,
+               "camera": _camera_case, "strip GPS": _strip_gps_case}
+"""Reason functions of the seed's known cases, per variable kind (``CalibrationVariable.case``): ``f(assessment, context) -> list of str``."""
 
 
 def _verdict(a: ComponentAssessment, known: list) -> tuple[str, list]:
@@ -498,11 +506,7 @@ def assess(problem, state, s_inv: np.ndarray, scale: float, nuisances: list,
         for j, comp in enumerate(var.components):
             a = _component(var, j, s_inv, scale, None if free is None else float(free[i]))
             a.correlations = _correlations(s_inv, int(cols[i]), cols, names, ctx)
-            case = KNOWN_CASES.get(var.name)
-            if case is None and var.name.startswith("camera "):
-                case = _camera_case
-            if case is None and var.name.startswith("GPS "):
-                case = _strip_gps_case
+            case = KNOWN_CASES.get(var.case)
             known = case(a, ctx) if case is not None else []
             a.verdict, a.reasons = _verdict(a, known)
             out.append(a)
@@ -562,11 +566,7 @@ def _joint_fix_calibration(cov, problem, layout: Layout) -> np.ndarray:
         return cov.source.s_inv
     import gtsam
 
-    from . import keys as K
-
-    keys = K.fix_keys(np.arange(problem.n_fixes))
-    keys += ([K.lever_arm_key()] if layout.lever else []) + ([K.misalignment_key()] if layout.misalignment else [])
-    keys += [key for key, _ in layout.extra_keys()]
+    keys = layout.reduced_keys()
     joint = cov.source.jointMarginalCovariance(gtsam.KeyVector(keys))
     return np.block([[joint.at(a, b) for b in keys] for a in keys])
 

@@ -3,7 +3,7 @@
 A sweep is a grid of cells (every combination of the axis values) run over
 several seeds. The file has these keys (all optional but ``grid``)::
 
-    preset              "demo" | "small" | "large"
+    preset              "demo" | "small" | "large" | "huge"
     seeds               list of integers, or a count n (seeds 1..n)
     output              CSV path, relative to the config file
     workers             processes in parallel (1: in this process)
@@ -16,7 +16,7 @@ several seeds. The file has these keys (all optional but ``grid``)::
     grid.tie_per_short_base   list of pattern repetitions per short base
     grid.gps_imu              list of "none" | "standard" | a sigma factor (e.g. 4)
     grid.image_sigma_px       list of image noise sigmas, pixels
-    grid.control              list of "corners" | "none"
+    grid.control              list of "corners" | "corners+middle" | "corners+thirds" | "none"
     grid.flight               list of "nominal" | "smooth" | "turbulent"
 
 JSON files may carry whole-line comments starting with ``#``. TOML needs
@@ -32,11 +32,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from .errors import SettingsError
-from .simulate import PRESETS, SimulationSettings
+from .simulate import CONTROL_LAYOUTS, PRESETS, SimulationSettings
 
 SPACING_UNITS = ("short_base", "seconds", "metres")
 GPS_IMU_NAMES = ("none", "standard")
-CONTROL_LAYOUTS = ("corners", "none")
 FLIGHTS = ("nominal", "smooth", "turbulent")
 SMOOTH_FLIGHT = dict(roll_deg=0.002, pitch_deg=0.001, yaw_deg=0.002, speed_variation_m_s=0.01,
                      height_variation_m=0.05, lateral_variation_m=0.05)  # almost straight and level

@@ -93,7 +93,7 @@ def test_example_config_is_accepted_as_it_is(tmp_path):
     ({"grid": {"fix_spacing_unit": "feet"}}, ["grid.fix_spacing_unit", "short_base, seconds, metres"]),
     ({"grid": {"fix_spcing": [1.0]}}, ["grid.fix_spcing", "fix_spacing"]),
     ({"grid": {}, "preset": "tiny"}, ["preset", "demo, small, large"]),
-    ({"grid": {"control": ["edges"]}}, ["grid.control", "corners, none"]),
+    ({"grid": {"control": ["edges"]}}, ["grid.control", "corners, corners+middle, corners+thirds, none"]),
     ({"grid": {"fix_spacing": [-1]}}, ["grid.fix_spacing", "positive"]),
     ({"grid": {}, "simulation": {"seed": 3}}, ["simulation.seed"]),
     ({"seeds": [1]}, ["grid", "is missing"]),
