@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .rotation import exp_so3, log_so3, right_jacobian_inverse, skew
-from .selfcal import CameraParameters, corrections
+from .selfcal import UNITS, CameraParameters, corrections
 
 DATUM_SIZE = 7
 DATUM_LABELS = ("datum rotation x", "datum rotation y", "datum rotation z",
@@ -96,13 +96,11 @@ class AdditionalParameters:
         return out
 
     def units(self) -> list[str]:
-        """The unit of each column's value."""
-        from .selfcal import UNITS
-
+        """The unit of each column's value (the datum scale as its logarithm, as the prior sees it)."""
         out = [UNITS[n] for n in self.camera.common]
         out += [UNITS[n] for n in self.camera.per_line] * len(self.camera.line_names)
         if self.datum:
-            out += ["rad"] * 3 + ["m"] * 3 + ["1"]
+            out += ["rad"] * 3 + ["m"] * 3 + ["log scale"]
         out += (["m"] * 3 + ["m/s"] * 3)[: self.per_strip] * len(self.strip_names)
         return out
 
@@ -331,7 +329,7 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
             high = [{"with": labels[j], "correlation": float(corr[i, j])}
                     for j in np.argsort(-np.abs(corr[i])) if j != i and abs(corr[i, j]) > 0.9]
         flat.append({"name": name, "value": float(v[i]), "sigma": float(sig[i]) if np.isfinite(sig[i]) else None,
-                     "unit": units[i] if not name.endswith("scale") else "log scale", "prior_sigma": float(prior[i]),
+                     "unit": units[i], "prior_sigma": float(prior[i]),
                      "correlations_above_0.9": high})
     out["parameters"] = flat
     return out

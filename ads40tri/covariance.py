@@ -375,10 +375,10 @@ class _ImageStructure:
         out = np.bincount(flat.ravel(), vals.ravel(), minlength=self.n_cam_pairs * 18)
         return out.reshape(self.n_cam_pairs, 3, 6)
 
-    def group_columns(self, n_cols_fix: int = 12) -> np.ndarray:
+    def group_columns(self) -> np.ndarray:
         """Reduced columns of the used fix-sum groups: fixes k, k + 1 (and the line's camera columns)."""
         k, ln = np.divmod(self.k_used, self.n_lines)
-        cols = 6 * k[:, None] + np.arange(n_cols_fix)
+        cols = 6 * k[:, None] + np.arange(12)
         if self.cam_cols is not None and self.cam_cols.size:
             cols = np.concatenate([cols, self.cam_cols[ln]], axis=1)
         return cols
@@ -459,7 +459,6 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout, ancho
     jp, r = lin.image_jp, lin.image_r
     jx = lin.image_jx if st.merge is not None else None
     n = r.shape[0]
-    xo = layout.extra_offset - fo
     # image rows on points: H_pp (plus anchored points and control) and g_p
     per_point = np.empty((n, 12))
     per_point[:, :9] = _row_products(jp, jp).reshape(n, 9)
@@ -496,12 +495,10 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout, ancho
     for cols, a, res in fix_rows(lin, layout):
         np.add.at(hff, (cols[:, :, None], cols[:, None, :]), np.einsum("nri,nrj->nij", a, a))
         np.add.at(g_f, cols, np.einsum("nri,nr->ni", a, res))
-    for res, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset - fo), (lin.mis_r, lin.mis_j, layout.mis_offset - fo),
-                        (lin.x_prior_r, lin.x_prior_j, xo)):
-        if res is not None:
-            m = j.shape[1]
-            hff[off : off + m, off : off + m] += j.T @ j
-            g_f[off : off + m] += j.T @ res
+    for off, j, res in prior_rows(lin, layout):
+        m = j.shape[1]
+        hff[off : off + m, off : off + m] += j.T @ j
+        g_f[off : off + m] += j.T @ res
     # anchored points: unit rows with zero residual, in H_pp only
     pf.source = pf.csr(blocks, f)
     return NormalEquations(hpp, pf.source, hff, g_p, g_f, pf)
@@ -534,15 +531,26 @@ def fix_rows(lin: Linearization, layout: Layout) -> list:
     return out
 
 
+def prior_rows(lin: Linearization, layout: Layout) -> list:
+    """The calibration priors' rows: ``(first reduced column, whitened Jacobian (m, c), residual (m,))``.
+
+    Lever arm, misalignment and the additional parameters, those with a
+    linearization (Jacobians asked for).
+    """
+    fo = layout.fix_offset
+    return [(off, j, r) for r, j, off in ((lin.lever_r, lin.lever_j, layout.lever_offset - fo),
+                                          (lin.mis_r, lin.mis_j, layout.mis_offset - fo),
+                                          (lin.x_prior_r, lin.x_prior_j, layout.extra_offset - fo))
+            if r is not None and j is not None]
+
+
 def prior_information(lin: Linearization, layout: Layout) -> np.ndarray:
     """The calibration priors' share ``J^T J`` of the reduced normal matrix (F, F)."""
     fo = layout.fix_offset
     out = np.zeros((layout.size - fo, layout.size - fo))
-    for j, off in ((lin.lever_j, layout.lever_offset - fo), (lin.mis_j, layout.mis_offset - fo),
-                   (lin.x_prior_j, layout.extra_offset - fo)):
-        if j is not None:
-            m = j.shape[1]
-            out[off : off + m, off : off + m] += j.T @ j
+    for off, j, _ in prior_rows(lin, layout):
+        m = j.shape[1]
+        out[off : off + m, off : off + m] += j.T @ j
     return out
 
 

@@ -96,15 +96,12 @@ class KeyMap:
         User point id of each point index.
     strip_names : tuple of str
         Strip names in order (for the strip GPS keys).
-    extra_labels : tuple of str
-        Names of the additional parameters' columns (``addparams``).
     """
 
     fix_strip_names: tuple
     fix_local_index: tuple
     point_ids: tuple
     strip_names: tuple = ()
-    extra_labels: tuple = ()
 
     def name(self, key: int) -> str:
         """Return a readable name such as ``"fix 3 of strip S2"`` or ``"point P17"``."""

@@ -270,7 +270,7 @@ def build_problem(block: Block) -> Problem:
                     None if params is None else Values.zero(params))
     keymap = KeyMap(
         tuple(block.strip_names[i] for i in fix_strip), tuple(int(v) for v in fix_local), tuple(block.point_ids),
-        tuple(block.strip_names), () if params is None else tuple(params.labels()),
+        tuple(block.strip_names),
     )
     return Problem(
         block=block, fix_strip=fix_strip, fix_local=fix_local, fix_time_s=fix_time,

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .covariance import SchurSystem, factor_schur, fix_rows
+from .covariance import SchurSystem, factor_schur, fix_rows, prior_rows
 from .errors import SettingsError
 from .factors import apply_factor_scales, evaluate
 from .linear import Layout
@@ -179,20 +179,13 @@ def observation_quality(problem, solution) -> Quality:
     lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
     apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
     system = factor_schur(problem, lin_w, layout, solution.anchored)
-    fo = layout.fix_offset
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
     gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None
     imu = _fix_rows(*next(rows), system, weights.imu) if lin.imu_r is not None else None
     control = _control_rows(problem, lin, system, weights.control) if lin.ctrl_r is not None else None
-    priors = []
-    for j, off in ((lin.lever_j, layout.lever_offset - fo if layout.lever else None),
-                   (lin.mis_j, layout.mis_offset - fo if layout.misalignment else None),
-                   (lin.x_prior_j, layout.extra_offset - fo if layout.n_extra else None)):
-        if j is not None and off is not None:
-            m = j.shape[1]
-            q = system.s_inv[off : off + m, off : off + m]
-            priors.append(1.0 - np.einsum("ri,ij,rj->r", j, q, j))
+    priors = [1.0 - np.einsum("ri,ij,rj->r", j, system.s_inv[off : off + j.shape[1], off : off + j.shape[1]], j)
+              for off, j, _ in prior_rows(lin, layout)]
     return Quality(image, gps, imu, control, np.concatenate(priors) if priors else np.zeros(0), system)
 
 

@@ -114,17 +114,6 @@ class CameraParameters:
                         for i, ln in enumerate(self.line_names)}
         return out
 
-    def from_dict(self, data: dict) -> np.ndarray:
-        """The parameter vector of a dict as written by :meth:`as_dict` (missing entries: 0)."""
-        v = np.zeros(self.size)
-        for n in self.common:
-            v[self.index(n)] = float(data.get(n, 0.0))
-        lines = data.get("lines", {})
-        for i, ln in enumerate(self.line_names):
-            for n in self.per_line:
-                v[self.index(n, i)] = float(lines.get(ln, {}).get(n, 0.0))
-        return v
-
 
 def half_lengths_m(camera: Camera) -> np.ndarray:
     """Half the length of each CCD line, metres (the bending reaches its value there)."""

@@ -123,23 +123,18 @@ def _calibration_errors(summary: dict, cal: dict) -> dict:
     out = {}
     for key in ("lever_arm_m", "misalignment_deg"):
         est = summary.get(key, {})
-        values = np.array(est.get("values", [np.nan] * 3), float)
-        sig = np.array([np.nan if s is None else s for s in est.get("sigmas", [None] * 3)], float)
-        truth = np.array(cal[key], float)
-        e = values - truth
-        out[key] = {"error": [float(v) for v in e], "sigma": [float(v) for v in sig],
-                    "error_over_sigma": [float(v) for v in e / sig]}
+        out[key] = _pair({"values": est.get("values", [np.nan] * 3), "sigmas": est.get("sigmas", [None] * 3)}, cal[key])
     extra = summary.get("additional_parameters")
     if extra:
         out["additional_parameters"] = _additional_errors(extra, cal)
     return out
 
 
-def _pair(est: dict, truth, scale: float = 1.0) -> dict:
+def _pair(est: dict, truth) -> dict:
     """Error, sigma and their ratio of an estimate with ``values``/``sigmas`` (or ``value``/``sigma``)."""
-    vals = np.atleast_1d(np.array(est.get("values", est.get("value")), float)) * scale
+    vals = np.atleast_1d(np.array(est.get("values", est.get("value")), float))
     sig = np.atleast_1d(np.array([np.nan if v is None else v for v in np.atleast_1d(est.get("sigmas", est.get("sigma")))],
-                                 float)) * scale
+                                 float))
     e = vals - np.atleast_1d(np.asarray(truth, float))
     return {"error": [float(v) for v in e], "sigma": [float(v) for v in sig], "error_over_sigma": [float(v) for v in e / sig]}
 
