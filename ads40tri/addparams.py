@@ -180,13 +180,15 @@ def image_jacobian(c, residual_w: np.ndarray, measured: np.ndarray, row_scale: n
     return jac
 
 
-def gps_terms(params: AdditionalParameters, values: Values, world_R_fix, fix_centre, lever_arm, antenna,
-              fix_strip, fix_time, jacobians=False):
-    """GPS residuals with datum and strip terms (K, 3) and Jacobians (fix, lever, additional).
+def gps_terms(params: AdditionalParameters, values: Values, q, j_fix, j_lever, antenna, fix_strip, fix_time,
+              jacobians=False):
+    """The GPS model's datum and strip terms on top of the antenna positions ``q = X_k + R_k a`` (K, 3).
 
-    Returns ``(r, j_fix (K,3,6), j_lever (K,3,3), j_add (K,3,p), cols (K,p))``.
+    ``q``, ``j_fix``, ``j_lever`` are :func:`ads40tri.factors.gps_residuals`
+    with a zero antenna. Returns the residuals ``T(q) + shift + drift dt -
+    antenna`` and the Jacobians ``(r, j_fix (K,3,6), j_lever (K,3,3), j_add
+    (K,3,p), cols (K,p))``.
     """
-    q = fix_centre + np.einsum("kij,j->ki", world_R_fix, lever_arm)
     sr = values.datum_scale * values.datum_R
     r = q @ sr.T + values.datum_shift_m() - antenna
     dt = fix_time - params.strip_ref_time_s[fix_strip]
@@ -196,8 +198,6 @@ def gps_terms(params: AdditionalParameters, values: Values, world_R_fix, fix_cen
             r = r + values.strip[fix_strip, 3:] * dt[:, None]
     if not jacobians:
         return r, None, None, None, None
-    j_fix = sr @ np.concatenate([-world_R_fix @ skew(lever_arm), world_R_fix], axis=2)
-    j_lever = sr @ world_R_fix
     k = q.shape[0]
     blocks, cols = [], []
     if params.datum:
@@ -216,25 +216,22 @@ def gps_terms(params: AdditionalParameters, values: Values, world_R_fix, fix_cen
         cols.append(params.strip_columns(fix_strip))
     j_add = np.concatenate(blocks, axis=2) if blocks else np.zeros((k, 3, 0))
     c = np.concatenate(cols, axis=1) if cols else np.zeros((k, 0), np.int64)
-    return r, j_fix, j_lever, j_add, c
+    return r, sr @ j_fix, sr @ j_lever, j_add, c
 
 
-def imu_terms(params: AdditionalParameters, values: Values, world_R_fix, sensor_R_imu, imu_R, jacobians=False):
-    """IMU residuals ``Log(R_imu^T R_d R_k M)`` (K, 3) and Jacobians (fix, misalignment, datum rotation)."""
+def imu_in_ground(values: Values, imu_R: np.ndarray) -> np.ndarray:
+    """IMU attitudes (K, 3, 3) taken into the ground frame, ``R_d^T R_imu``: the IMU model then reads
+    ``Log(R_imu^T R_d R_k M)`` (:func:`ads40tri.factors.imu_residuals` on these)."""
+    return values.datum_R.T @ imu_R
+
+
+def imu_datum_jacobian(params: AdditionalParameters, j_mis: np.ndarray, world_R_fix, sensor_R_imu):
+    """``d r / d datum`` (K, 3, 3) on the datum's rotation columns, from the IMU model's ``Jr^-1(r)`` (its ``j_mis``)."""
+    k = j_mis.shape[0]
+    if not params.datum:
+        return np.zeros((k, 3, 0)), np.zeros((k, 0), np.int64)
     body = world_R_fix @ sensor_R_imu
-    r = log_so3(np.swapaxes(imu_R, -1, -2) @ values.datum_R @ body)
-    if not jacobians:
-        return r, None, None, None, None
-    jr_inv = right_jacobian_inverse(r)
-    j_rot = jr_inv @ sensor_R_imu.T
-    j_fix = np.concatenate([j_rot, np.zeros_like(j_rot)], axis=2)
-    k = r.shape[0]
-    if params.datum:
-        j_add = jr_inv @ np.swapaxes(body, -1, -2)
-        cols = np.broadcast_to(params.datum_offset + np.arange(3), (k, 3))
-    else:
-        j_add, cols = np.zeros((k, 3, 0)), np.zeros((k, 0), np.int64)
-    return r, j_fix, jr_inv, j_add, cols
+    return j_mis @ np.swapaxes(body, -1, -2), np.broadcast_to(params.datum_offset + np.arange(3), (k, 3))
 
 
 def datum_prior(values: Values, jacobians=False):
@@ -336,4 +333,4 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
 
 
 __all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "datum_prior", "gps_terms", "image_jacobian", "image_terms",
-           "imu_terms", "prior_terms", "reported", "summary_section"]
+           "imu_datum_jacobian", "imu_in_ground", "prior_terms", "reported", "summary_section"]

@@ -147,12 +147,11 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
     sto = problem.block.settings.stochastic
     if sw.use_gps:
         wg = 1.0 / np.asarray(sto.gps_sigma_m)
-        if ap is None:
-            r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, problem.gps_antenna_m, jacobians)
-        else:
-            r, jf, jl, jx, cx = addparams.gps_terms(ap, state.extra, state.world_R_fix, state.fix_centre_m,
-                                                     state.lever_arm_m, problem.gps_antenna_m, problem.fix_strip,
-                                                     problem.fix_time_s, jacobians)
+        antenna = problem.gps_antenna_m if ap is None else np.zeros_like(problem.gps_antenna_m)
+        r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, antenna, jacobians)
+        if ap is not None:  # the datum and strip terms on top of the antenna positions
+            r, jf, jl, jx, cx = addparams.gps_terms(ap, state.extra, r, jf, jl, problem.gps_antenna_m,
+                                                     problem.fix_strip, problem.fix_time_s, jacobians)
             if jacobians and jx.shape[2]:
                 lin.gps_jx, lin.gps_xcols = jx * wg[:, None], cx
         lin.gps_r = r * wg
@@ -160,12 +159,11 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
             lin.gps_jfix, lin.gps_jlever = jf * wg[:, None], jl * wg[:, None]
     if sw.use_imu:
         wi = 1.0 / np.radians(np.asarray(sto.imu_sigma_deg))
-        if ap is None:
-            r, jf, jm = imu_residuals(state.world_R_fix, state.sensor_R_imu, problem.imu_R, jacobians)
-        else:
-            r, jf, jm, jx, cx = addparams.imu_terms(ap, state.extra, state.world_R_fix, state.sensor_R_imu,
-                                                     problem.imu_R, jacobians)
-            if jacobians and jx.shape[2]:
+        imu = problem.imu_R if ap is None else addparams.imu_in_ground(state.extra, problem.imu_R)
+        r, jf, jm = imu_residuals(state.world_R_fix, state.sensor_R_imu, imu, jacobians)
+        if ap is not None and jacobians:
+            jx, cx = addparams.imu_datum_jacobian(ap, jm, state.world_R_fix, state.sensor_R_imu)
+            if jx.shape[2]:
                 lin.imu_jx, lin.imu_xcols = jx * wi[:, None], cx
         lin.imu_r = r * wi
         if jacobians:

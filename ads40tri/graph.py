@@ -56,16 +56,8 @@ def values_to_state(problem: Problem, values: gtsam.Values, like: State | None =
     mis = values.atRot3(K.misalignment_key()).matrix() if values.exists(K.misalignment_key()) else like.sensor_R_imu
     lever = values.atPoint3(K.lever_arm_key()) if values.exists(K.lever_arm_key()) else like.lever_arm_m
     extra = like.extra
-    ap = problem.params
-    if ap is not None and extra is not None:
-        cam = values.atVector(K.camera_key()) if values.exists(K.camera_key()) else extra.camera
-        r, t, s = extra.datum_R, extra.datum_t, extra.datum_scale
-        if values.exists(K.datum_key()):
-            sim = values.atSimilarity3(K.datum_key())
-            r, t, s = sim.rotation().matrix(), np.asarray(sim.translation()), float(sim.scale())
-        strip = np.array([values.atVector(K.strip_gps_key(i)) if values.exists(K.strip_gps_key(i)) else extra.strip[i]
-                          for i in range(extra.strip.shape[0])]).reshape(extra.strip.shape)
-        extra = type(extra)(np.array(cam, float), r, t, s, strip)
+    if problem.params is not None and extra is not None:
+        extra = _extra_values(problem, values, extra)
     return State(rot, centre, pts.reshape(-1, 3), np.array(mis), np.array(lever, float), extra)
 
 
@@ -74,18 +66,17 @@ def _pose(values, key):
     return p.rotation().matrix()[None], np.asarray(p.translation())[None]
 
 
-def _extra_values(problem: Problem, values: gtsam.Values) -> addparams.Values:
-    """The additional parameters in ``values`` (those absent from the problem's initial values)."""
-    ap, base = problem.params, problem.initial.extra
-    cam = np.asarray(values.atVector(K.camera_key())) if ap.n_camera else base.camera
+def _extra_values(problem: Problem, values: gtsam.Values, like: addparams.Values | None = None) -> addparams.Values:
+    """The additional parameters in ``values``; those absent from it from ``like`` (default: the initial values)."""
+    base = like if like is not None else problem.initial.extra
+    cam = values.atVector(K.camera_key()) if values.exists(K.camera_key()) else base.camera
     r, t, s = base.datum_R, base.datum_t, base.datum_scale
-    if ap.datum:
+    if values.exists(K.datum_key()):
         sim = values.atSimilarity3(K.datum_key())
         r, t, s = sim.rotation().matrix(), np.asarray(sim.translation()), float(sim.scale())
-    strip = base.strip
-    if ap.per_strip:
-        strip = np.array([values.atVector(K.strip_gps_key(i)) for i in range(len(ap.strip_names))])
-    return addparams.Values(cam, r, t, s, strip)
+    strip = np.array([values.atVector(K.strip_gps_key(i)) if values.exists(K.strip_gps_key(i)) else base.strip[i]
+                      for i in range(base.strip.shape[0])]).reshape(base.strip.shape)
+    return addparams.Values(np.array(cam, float), r, t, s, strip)
 
 
 def _split_extra(extra: ExtraColumns, jac: np.ndarray, cols: np.ndarray, keys: list) -> list:
@@ -105,6 +96,7 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
     with_camera = ap is not None and ap.n_camera > 0
     if with_camera:
         keys.append(K.camera_key())
+    extra = ExtraColumns(Layout.of(problem)) if with_camera else None
     camera = problem.block.camera
     pitch = camera.pixel_pitch_m
     f = camera.focal_length_m
@@ -130,9 +122,8 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
             jacobians[2] = jac.fix_k1[0] / pitch
             if with_camera:
                 jx = addparams.image_jacobian(cam, res, measured, np.ones(1))[0]
-                dense = np.zeros((2, ap.n_camera))
-                np.add.at(dense, (slice(None), cam.cols[0]), jx)
-                jacobians[3] = dense / pitch
+                for i, block in _split_extra(extra, jx, cam.cols[0], keys):
+                    jacobians[i] = block / pitch
         return res[0] / pitch
 
     sigma = float(problem.block.observations.sigma_px[j])
@@ -149,6 +140,7 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
         keys += [K.datum_key()] if ap.datum else []
         keys += [K.strip_gps_key(int(problem.fix_strip[k]))] if ap.per_strip else []
     antenna = problem.gps_antenna_m[k : k + 1]
+    zero = np.zeros_like(antenna)
     fixed_lever = problem.initial.lever_arm_m
     strip, time = problem.fix_strip[k : k + 1], problem.fix_time_s[k : k + 1]
     extra = ExtraColumns(Layout.of(problem)) if ap is not None else None
@@ -156,10 +148,9 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     def error(this, values, jacobians):
         rot, centre = _pose(values, keys[0])
         lever = np.asarray(values.atPoint3(keys[1])) if has_lever else fixed_lever
-        if ap is None:
-            r, jf, jl = gps_residuals(rot, centre, lever, antenna, jacobians is not None)
-        else:
-            r, jf, jl, jx, cx = addparams.gps_terms(ap, _extra_values(problem, values), rot, centre, lever, antenna,
+        r, jf, jl = gps_residuals(rot, centre, lever, antenna if ap is None else zero, jacobians is not None)
+        if ap is not None:
+            r, jf, jl, jx, cx = addparams.gps_terms(ap, _extra_values(problem, values), r, jf, jl, antenna,
                                                      strip, time, jacobians is not None)
         if jacobians is not None:
             jacobians[0] = jf[0]
@@ -190,16 +181,14 @@ def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     def error(this, values, jacobians):
         rot, _ = _pose(values, keys[0])
         mis = values.atRot3(keys[1]).matrix() if has_mis else fixed_mis
-        if ap is None:
-            r, jf, jm = imu_residuals(rot, mis, imu, jacobians is not None)
-        else:
-            r, jf, jm, jx, cx = addparams.imu_terms(ap, _extra_values(problem, values), rot, mis, imu,
-                                                     jacobians is not None)
+        observed = imu if ap is None else addparams.imu_in_ground(_extra_values(problem, values), imu)
+        r, jf, jm = imu_residuals(rot, mis, observed, jacobians is not None)
         if jacobians is not None:
             jacobians[0] = jf[0]
             if has_mis:
                 jacobians[1] = jm[0]
             if with_datum:
+                jx, cx = addparams.imu_datum_jacobian(ap, jm, rot, mis)
                 for i, block in _split_extra(extra, jx[0], cx[0], keys):
                     jacobians[i] = block
         return r[0]
