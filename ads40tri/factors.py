@@ -131,7 +131,9 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
     obs = problem.block.observations
     pts = state.points_m[obs.point]
-    row_scale = 1.0 / problem.obs_sigma_m
+    row_scale = 1.0 / problem.obs_sigma_m  # whitening, and the image weights in the same pass
+    if weights is not None and weights.image is not None:
+        row_scale = row_scale * weights.image
     measured, focal, cam = problem.obs_xy_m, problem.block.camera.focal_length_m, None
     if ap is not None:
         measured, focal, cam = addparams.image_terms(ap, state.extra, problem.block.camera, obs.line, problem.obs_xy_m)
@@ -184,7 +186,7 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False, weights=No
     if ap is not None:
         lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
     if weights is not None:
-        apply_factor_scales(lin, weights.image, weights.gps, weights.imu, weights.control)
+        apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
     return lin
 
 
