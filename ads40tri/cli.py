@@ -280,10 +280,8 @@ def cmd_demo(args) -> dict:
     out = Path(args.out)
     _check_output(out, args.force, DEMO_MARKER)
     out.mkdir(parents=True, exist_ok=True)
-    sim = argparse.Namespace(out=out / "block", preset="demo", seed=args.seed, ideal=False, set=None,
-                             image_sigma_px=None, strips=None, force=True, crs=None, heights=None,
-                             datum_error=False, strip_gps_error=None, camera_error=False)
-    cmd_simulate(sim)
+    cmd_simulate(build_parser().parse_args(["simulate", str(out / "block"), "--preset", "demo", "--seed", str(args.seed),
+                                            "--force"]))
     adj = build_parser().parse_args(["adjust", str(out / "block"), "-o", str(out / "results"), "--force"])
     summary = cmd_adjust(adj)
     summary["evaluation"] = cmd_evaluate(argparse.Namespace(results=out / "results", truth=out / "block" / "truth"))

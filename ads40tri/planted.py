@@ -30,7 +30,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .block import Strip
 from .camera import Camera
 from .errors import SettingsError
 from .rotation import exp_so3
@@ -149,11 +148,6 @@ class StripGpsError:
                 "reference_time_s": float(self.reference_time_s)}
 
 
-def reference_time_s(strip: Strip) -> float:
-    """The middle of a strip's scan, seconds from its epoch: the time of zero drift (as the adjustment's)."""
-    return strip.mid_scan_time_s()
-
-
 def draw_strip_gps(rng: np.random.Generator, strips, kind: str, shift_m: float, drift_m_s: float) -> dict:
     """Strip-wise GPS errors ``{strip name: StripGpsError}``; zeros for ``kind == ""``.
 
@@ -166,7 +160,7 @@ def draw_strip_gps(rng: np.random.Generator, strips, kind: str, shift_m: float, 
         shift = rng.normal(0.0, shift_m, 3)
         drift = rng.normal(0.0, drift_m_s, 3)
         out[st.name] = StripGpsError(shift if kind else np.zeros(3), drift if kind == "shift+drift" else np.zeros(3),
-                                     reference_time_s(st))
+                                     st.mid_scan_time_s())
     return out
 
 
@@ -284,4 +278,4 @@ def check_settings(s) -> None:
 
 __all__ = ["Datum", "STRIP_GPS_ERRORS", "StripGpsError", "camera_parameters", "check_settings", "draw_camera",
            "draw_datum", "draw_strip_gps", "noise_seed", "plant_camera", "plant_trajectory_errors", "planted_rng",
-           "reference_time_s", "true_camera", "with_trajectory_errors"]
+           "true_camera", "with_trajectory_errors"]

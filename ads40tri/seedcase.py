@@ -17,6 +17,7 @@ import numpy as np
 from .block import Block, Calibration, ControlPoints, ImageObservations, Strip
 from .camera import nominal_camera
 from .errors import SettingsError
+from .fixes import short_base_m
 from .flight import StripFlight, Wobble
 from .imaging import ground_to_image
 from .settings import BlockSettings, FixSpacing, ModelSwitches
@@ -60,8 +61,7 @@ def seed_block(view_angles_deg: dict | None = None, n_fixes: int = 4, along_frac
     camera = nominal_camera(view_angles_deg=dict(view_angles_deg or ADS40_ANGLES_DEG))
     tans = np.tan(np.radians(camera.view_angles_deg()))
     h, v = flying_height_m, ground_speed_m_s
-    gaps = np.abs(np.subtract.outer(tans, tans))
-    short_base = h * gaps[gaps > 1e-6].min()
+    short_base = short_base_m(camera, h)
     along = np.array([0.0, along_fraction * short_base])
     xy = np.array([(a, c) for a in along for c in ACROSS_M])
     z = 0.02 * xy[:, 0] + 0.03 * xy[:, 1] + 40.0 * np.cos(xy[:, 1] / 400.0)
@@ -79,8 +79,7 @@ def seed_block(view_angles_deg: dict | None = None, n_fixes: int = 4, along_frac
     period = gsd / v
     t = np.arange(0.0, t_end, 1.0 / TRAJECTORY_RATE_HZ)
     rot, centre = flight.poses(t)
-    lever = np.zeros(3)
-    traj = Trajectory(t, centre + rot @ lever, rot, "trajectory_S1.csv")
+    traj = Trajectory(t, centre, rot, "trajectory_S1.csv")  # the antenna at the projection centre: no lever arm
     strip = Strip("S1", 0.0, 0.0, period, int(np.floor(t_end / period)), traj)
     n = line.size
     point = np.tile(np.arange(points.shape[0]), tans.size)
@@ -91,7 +90,7 @@ def seed_block(view_angles_deg: dict | None = None, n_fixes: int = 4, along_frac
     spacing = FixSpacing(mode="seconds", value=span / (n_fixes - 1) * (1.0 + 1e-9))
     switches = ModelSwitches(use_gps=False, use_imu=False, estimate_lever_arm=False, estimate_misalignment=False)
     none = ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
-    return Block(name="seed-figure-10", camera=camera, strips=(strip,), calibration=Calibration(lever, np.zeros(3)),
+    return Block(name="seed-figure-10", camera=camera, strips=(strip,), calibration=Calibration(np.zeros(3), np.zeros(3)),
                  point_ids=np.array([f"T{i + 1}" for i in range(points.shape[0])], dtype=object),
                  observations=obs, control=none,
                  settings=BlockSettings(fix_spacing=spacing, switches=switches), source="simulated")

@@ -388,7 +388,7 @@ def _trajectory_errors_real(rng, s, times, true_R, true_c, cal_true):
 def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     """Simulate a block; returns the block (what a user has) and the truth."""
     rng = np.random.default_rng(s.seed)  # geometry
-    noise = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 7919, int(s.noise_seed is not None)])
+    noise = np.random.default_rng([noise_seed(s), 7919, int(s.noise_seed is not None)])
     camera = nominal_camera()  # what the block carries; designs the flights and the tie points
     camera_values, imaging = plant_camera(s, camera)  # the camera that makes the observations
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
@@ -422,7 +422,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     obs["points_m"] = points
     row, col = _add_image_noise(nxy, s, imaging, obs, infos)
     # blunders from a stream of their own: the same block with and without them differs only there
-    blunders = np.random.default_rng([s.seed if s.noise_seed is None else s.noise_seed, 104729])
+    blunders = np.random.default_rng([noise_seed(s), 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
     angle = blunders.uniform(0.0, 2 * np.pi, row.size)
     row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, imaging)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .block import Block
-from .planted import StripGpsError, camera_parameters, reference_time_s
+from .planted import StripGpsError, camera_parameters
 from .errors import InputError
 from .rotation import log_so3, matrix_to_opk, opk_to_matrix
 from .simulate import Truth
@@ -61,7 +61,7 @@ def _planted_truth(block: Block, truth: Truth) -> dict:
     values = truth.camera_values if truth.camera_values.size == params.size else np.zeros(params.size)
     strip_gps = {}
     for st in block.strips:
-        err = truth.strip_gps.get(st.name) or StripGpsError(np.zeros(3), np.zeros(3), reference_time_s(st))
+        err = truth.strip_gps.get(st.name) or StripGpsError(np.zeros(3), np.zeros(3), st.mid_scan_time_s())
         strip_gps[st.name] = err.as_dict()
     return {"datum": truth.datum.as_dict(), "strip_gps": strip_gps, "camera": params.as_dict(values)}
 

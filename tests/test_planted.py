@@ -8,7 +8,7 @@ import pytest
 import ads40tri
 from ads40tri import cli
 from ads40tri.errors import SettingsError
-from ads40tri.planted import camera_parameters, reference_time_s
+from ads40tri.planted import camera_parameters
 from ads40tri.rotation import exp_so3
 
 EXACT_PX = 1e-6  # noise-free observations vs. reprojection through the camera that made them
@@ -207,7 +207,7 @@ def test_truth_without_planted_errors_is_identity(tmp_path):
     for st in block.strips:
         entry = cal["strip_gps"][st.name]
         assert entry["shift_m"] == [0.0] * 3 and entry["drift_m_s"] == [0.0] * 3
-        assert entry["reference_time_s"] == pytest.approx(reference_time_s(st))
+        assert entry["reference_time_s"] == pytest.approx(st.mid_scan_time_s())
     assert cal["camera"]["focal"] == 0.0
     assert set(cal["camera"]["lines"]) == set(block.camera.line_names)
     assert "lever_arm_m" in cal and "misalignment_deg" in cal
