@@ -188,9 +188,9 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
         say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
     limit = critical_value(quality.alpha)
-    # the least-squares adjustments of snooping start near their solution and converge within two
-    # steps; after a step that lowers the cost by less than snooping_tolerance (1e-6) the next one
-    # lowered it by less than 1e-10 (measured on the large preset)
+    # the least-squares adjustments of snooping start near their solution and converge within two or
+    # three steps; iterating on from snooping_tolerance (1e-6) to 1e-10 changes the cost by 3e-13
+    # relative (tests/test_quality.py)
     ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
     rounds, history, q = 0, [], None
     first = ls if start is not None else settings  # without the robust pass it starts at the initial values

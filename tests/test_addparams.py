@@ -105,8 +105,8 @@ def test_extra_covariances_equal_gtsam_marginals_and_gtsam_engine_agrees(problem
     assert rel < 1e-8, rel
     assert np.abs(a.points - b.points).max() < 1e-8 * np.abs(a.points).max()
     sol_g = lm.solve(problem, engine="gtsam")
-    assert abs(sol_g.cost - sol.cost) < 1e-6 * sol.cost
-    assert np.abs(sol_g.state.extra.camera - sol.state.extra.camera).max() < 1e-9
+    assert abs(sol_g.cost - sol.cost) < 1e-10 * sol.cost  # measured: 1e-13 relative
+    assert np.abs(sol_g.state.extra.camera - sol.state.extra.camera).max() < 1e-12  # sigmas are about 2e-6
 
 
 def test_redundancy_numbers_sum_to_the_redundancy_with_extra_parameters(problem):

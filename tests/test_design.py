@@ -93,10 +93,15 @@ def test_dense_spacing_shows_a_larger_defect_with_the_extra_directions_named(tie
 
 
 def test_influence_splits_each_observation_between_its_two_fixes():
+    """Against the line times: each observation lies between its two fixes of its strip, weighted by eq. 4."""
     problem = build_problem(seed_block())
     inf = observation_influence(problem)
+    t, ft = problem.obs_time_s, problem.fix_time_s
+    obs_strip = problem.block.observations.strip
+    assert np.all(problem.fix_strip[inf.fix_k] == obs_strip) and np.all(problem.fix_strip[inf.fix_k1] == obs_strip)
+    assert np.all((ft[inf.fix_k] <= t + 1e-9) & (t <= ft[inf.fix_k1] + 1e-9))
+    np.testing.assert_allclose(inf.weight_k, (ft[inf.fix_k1] - t) / (ft[inf.fix_k1] - ft[inf.fix_k]), atol=1e-12)
     np.testing.assert_allclose(inf.weight_k + inf.weight_k1, 1.0)
-    assert np.all(inf.fix_k1 == inf.fix_k + 1)
     np.testing.assert_allclose(inf.per_fix(problem.n_fixes).sum(), len(problem.block.observations))
 
 

@@ -149,6 +149,7 @@ def test_before_solving_agrees_with_after(opposite_headings):
     before = det.before_solving(opposite_headings.problem)
     after = det.of_results(opposite_headings)
     assert before.stage == "before solving"
+    assert [c.name for c in before.components] == [c.name for c in after.components] and before.components
     for b, a in zip(before.components, after.components):
         assert b.name == a.name and b.verdict == a.verdict
         assert b.prior_share == pytest.approx(a.prior_share, abs=SHARE_ATOL)
@@ -161,7 +162,9 @@ def test_marginals_give_the_same_assessment(opposite_headings):
 
     cov = covariances(opposite_headings.problem, opposite_headings.solution, method="marginals")
     other = det.of_results(replace(opposite_headings, covariances=cov, _summary=None))
-    for b, a in zip(other.components, det.of_results(opposite_headings).components):
+    schur = det.of_results(opposite_headings)
+    assert [c.name for c in other.components] == [c.name for c in schur.components] and other.components
+    for b, a in zip(other.components, schur.components):
         assert b.verdict == a.verdict
         assert b.prior_share == pytest.approx(a.prior_share, rel=1e-6)
 

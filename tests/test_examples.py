@@ -11,6 +11,7 @@ import importlib.util
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 from nbclient import NotebookClient
 
@@ -32,12 +33,41 @@ def _load(path: Path):
     return module
 
 
+def _check_calibration_models(out):
+    assert out["datum"][1] < out["datum"][0]  # the datum transformation brings the check points back
+    assert out["camera"][0] > 2.0 * out["camera"][1]  # self-calibration (measured: 5x)
+
+
+def _check_mapping_crs(out):
+    assert out["check_rmse_without_rotation_m"] > 1.3 * out["check_rmse_m"]  # measured: 1.6x
+
+
+def _check_extend_the_graph(out):
+    assert out["difference_m"] < 1e-6  # GTSAM's optimiser and the batch engine agree (measured: 2e-10 m)
+    assert out["sz_after_m"] < out["sz_before_m"]  # the added height observation sharpens the point
+
+
+def _check_simulate_and_adjust(out):
+    assert out["points"]["check"]["count"] > 0 and max(out["points"]["check"]["rmse_gsd"]) < 1.5
+
+
+def _check_fix_spacing(out):
+    assert len(out) > 1 and all(np.isfinite(r["sigma0"]) for r in out)
+
+
+RESULTS = {"calibration_models.py": _check_calibration_models, "mapping_crs.py": _check_mapping_crs,
+           "extend_the_graph.py": _check_extend_the_graph, "simulate_and_adjust.py": _check_simulate_and_adjust,
+           "fix_spacing.py": _check_fix_spacing}  # what each example exists to show, on what it returns
+
+
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
 def test_example_runs(path, capsys):
     module = _load(path)
     assert callable(getattr(module, "main", None)), f"{path.name} has no main()"
-    module.main()
+    out = module.main()
     assert capsys.readouterr().out.strip(), f"{path.name} printed nothing"
+    assert path.name in RESULTS, f"{path.name}: say in RESULTS what its result must show"
+    RESULTS[path.name](out)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

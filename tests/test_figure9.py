@@ -35,7 +35,7 @@ def test_figure9_panels_show_rays_collapsing_at_wide_spacing(panels):
     wide, medium, short, dense = panels
     assert [p.fix_along_m.size for p in panels] == sorted(p.fix_along_m.size for p in panels)
     for p in panels:
-        np.testing.assert_allclose(p.influence.sum(axis=1), 1.0)
+        assert np.all((p.influence >= 0.0) & (p.influence <= 1.0))  # every ray between its two fixes, none beyond
         assert sorted(p.ray_lines) == ["B", "F", "N"]
     # short base: every ray between its own pair of fixes (a true three-ray point)
     assert len({tuple(f) for f in short.ray_fixes}) == 3

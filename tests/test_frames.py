@@ -18,22 +18,23 @@ from ads40tri.errors import InputError, SettingsError
 from ads40tri.frames import (FrameSettings, body_angles, ecef_R_enu, level_R_body, local_frame, mapping_crs)
 from ads40tri.sensor import camera_coordinates, collinearity
 
-ROUND_TRIP_ATOL_M = 1e-3  # 1 mm: the acceptance for mapping -> local -> mapping at 50 km
-FORMULA_ATOL_M = 1e-6  # 1 micrometre: pyproj against the closed-form ECEF and ENU
+ROUND_TRIP_ATOL_M = 1e-3  # 1 mm: the acceptance for mapping -> local -> mapping at 50 km (LAEA: 3e-4 m measured)
+FORMULA_ATOL_M = 1e-9  # pyproj against the closed-form ECEF and ENU (measured: 8e-12 m)
+HEIGHT_ATOL_M = 1e-6  # ellipsoidal height back from the local frame (measured: 1.6e-7 m)
 PROJECTION_ATOL_PX = 1e-3  # the acceptance for one pose in two descriptions
 ANGLE_ATOL_DEG = 1e-9
 DISTANCE_M = 50_000.0  # from the origin
 GRS80 = (6378137.0, 1.0 / 298.257222101)
 
-FRAMES = {  # CRS, heights, origin (lat, lon, h)
-    "utm": ("EPSG:25832", "ellipsoidal", (50.0, 9.5, 120.0)),
-    "geographic 3D": ("EPSG:4937", "", (47.0, 11.0, 0.0)),
-    "laea": ("EPSG:3035", "ellipsoidal", (52.0, 10.0, 0.0)),
+FRAMES = {  # CRS, heights, origin (lat, lon, h), round-trip tolerance (m; measured: 1.1e-7, 9.9e-8, 3.0e-4)
+    "utm": ("EPSG:25832", "ellipsoidal", (50.0, 9.5, 120.0), 1e-6),
+    "geographic 3D": ("EPSG:4937", "", (47.0, 11.0, 0.0), 1e-6),
+    "laea": ("EPSG:3035", "ellipsoidal", (52.0, 10.0, 0.0), ROUND_TRIP_ATOL_M),
 }
 
 
 def frame_of(name: str):
-    crs, heights, origin = FRAMES[name]
+    crs, heights, origin, _ = FRAMES[name]
     return local_frame(FrameSettings(crs=crs, heights=heights, origin=origin))
 
 
@@ -74,9 +75,10 @@ def test_mapping_local_round_trip_at_50_km(name):
     lat, lon, h = frame.mapping_to_geographic(mapping)
     # mapping differences in metres: geographic CRS axes are degrees
     diff = frame.geographic_to_local(*frame.mapping_to_geographic(back)) - frame.geographic_to_local(lat, lon, h)
-    assert np.abs(diff).max() < ROUND_TRIP_ATOL_M
+    tol = FRAMES[name][3]
+    assert np.abs(diff).max() < tol
     if not frame.crs.is_geographic:
-        assert np.abs(back - mapping).max() < ROUND_TRIP_ATOL_M
+        assert np.abs(back - mapping).max() < tol
 
 
 def test_local_tangent_plane_against_closed_form():
@@ -90,7 +92,7 @@ def test_local_tangent_plane_against_closed_form():
     assert np.abs(frame.geographic_to_local(lat, lon, h) - expected).max() < FORMULA_ATOL_M
     back = frame.local_to_geographic(expected)
     assert np.abs(back[0] - lat).max() < 1e-10 and np.abs(back[1] - lon).max() < 1e-10
-    assert np.abs(back[2] - h).max() < FORMULA_ATOL_M
+    assert np.abs(back[2] - h).max() < HEIGHT_ATOL_M
 
 
 def test_local_level_axes_follow_the_positions():

@@ -228,3 +228,14 @@ def test_user_defined_groups_per_strip(small_solution):
         vce.estimate(problem, sol, QualitySettings(variance_components=True, vce_groups=("image", "image:N")))
     with pytest.raises(ads40tri.SettingsError, match="unknown observation group 'image:N@S7'"):
         vce.estimate(problem, sol, QualitySettings(variance_components=True, vce_groups=("image:N@S7",)))
+
+
+def test_snooping_tolerance_stops_where_iterating_on_changes_nothing():
+    """The snooping adjustments end after a step below 1e-6: iterating to 1e-10 flags the same, cost within 1e-10."""
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1, image_blunder_fraction=0.02, control_blunders=2))
+    quick, full = (ads40tri.adjust(block, quality=ads40tri.QualitySettings(snooping_tolerance=tol))
+                   for tol in (1e-6, 1e-10))
+    assert abs(quick.solution.cost - full.solution.cost) < 1e-10 * full.solution.cost  # measured: 3e-13
+    for kind in ("image", "gps", "imu", "control"):
+        assert np.array_equal(quick.flagged(kind), full.flagged(kind))
+    assert quick.summary()["blunders_flagged"] > 0
