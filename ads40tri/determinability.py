@@ -564,11 +564,9 @@ def _joint_fix_calibration(cov, problem, layout: Layout) -> np.ndarray:
     """The unscaled joint covariance of fixes and calibration from :class:`~ads40tri.lm.Covariances`."""
     if cov.method == "schur":
         return cov.source.s_inv
-    import gtsam
+    from .lm import joint_marginal
 
-    keys = layout.reduced_keys()
-    joint = cov.source.jointMarginalCovariance(gtsam.KeyVector(keys))
-    return np.block([[joint.at(a, b) for b in keys] for a in keys])
+    return joint_marginal(cov.source, layout.reduced_keys())
 
 
 def before_solving(problem) -> CalibrationDeterminability | None:

@@ -17,6 +17,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .covariance import block_diagonal, reduced_matrix
+from . import keys as K
 from .keys import KeyMap
 from .linear import Layout
 
@@ -87,17 +88,6 @@ class Determinability:
             more = f" and {len(self.free_variables) - 8} more" if len(self.free_variables) > 8 else ""
             parts.append(f"undetermined: {shown}{more}")
         return f"singular design, rank defect {self.rank_defect}: " + "; ".join(parts)
-
-
-def _variable_names(layout: Layout, keymap: KeyMap) -> list[str]:
-    names = [f"point {pid}" for pid in keymap.point_ids]
-    names += [f"fix {i} of strip {s}" for s, i in zip(keymap.fix_strip_names, keymap.fix_local_index)]
-    if layout.lever:
-        names.append("lever arm")
-    if layout.misalignment:
-        names.append("misalignment")
-    names += [keymap.name(key) for key, _ in layout.extra_keys()]
-    return names
 
 
 def _datum_generators(layout: Layout, world_R_fix, fix_centre, points) -> np.ndarray:
@@ -173,13 +163,12 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, 
         the misalignment) is determined, if weakly; it is counted in
         ``held_by_priors``, not in the rank defect.
     """
-    names = _variable_names(layout, keymap)
     scale_p = np.sqrt(np.maximum(np.einsum("nii->ni", blocks), 1e-300))
     scaled = blocks / (scale_p[:, :, None] * scale_p[:, None, :])
     eig_p = np.linalg.eigvalsh(scaled)[:, 0] if layout.n_points else np.zeros(0)
     weak_points = np.nonzero(eig_p < POINT_TOLERANCE)[0]
     if weak_points.size:
-        free = [names[i] for i in weak_points]
+        free = [keymap.name(K.point_key(int(i))) for i in weak_points]
         return Determinability(int(weak_points.size), [], free, eig_p[weak_points])
     n_red = layout.size - layout.fix_offset
     if n_red > MAX_DENSE_UNKNOWNS:
@@ -223,7 +212,8 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, 
         weight = _per_variable_weight(layout, rest)
         order = np.argsort(-weight)
         top = order[weight[order] > 0.05 * weight.max()]
-        result.free_variables = [names[layout.n_points + i] for i in top]
+        reduced_keys = layout.reduced_keys()
+        result.free_variables = [keymap.name(reduced_keys[int(i)]) for i in top]
     return result
 
 

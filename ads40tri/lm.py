@@ -410,17 +410,20 @@ class Covariances:
             s_inv = self.source.s_inv
             n = s_inv.shape[0] - len(names)
             return self.scale * s_inv[n:, n:], names
-        joint = self.source.jointMarginalCovariance(gtsam.KeyVector(keys_))
-        return self.scale * np.block([[joint.at(a, b) for b in keys_] for a in keys_]), names
+        return self.scale * joint_marginal(self.source, keys_), names
 
     def joint_points(self, point_indices) -> np.ndarray:
         """Joint covariance (3n, 3n) of several points (a JointMarginal), scaled like the others."""
         idx = np.asarray(point_indices)
         if self.method == "schur":
             return self.scale * self.source.joint_points(idx)
-        kv = gtsam.KeyVector(K.point_keys(idx))
-        joint = self.source.jointMarginalCovariance(kv)
-        return self.scale * np.block([[joint.at(K.point_key(i), K.point_key(j)) for j in idx] for i in idx])
+        return self.scale * joint_marginal(self.source, K.point_keys(idx))
+
+
+def joint_marginal(marginals: gtsam.Marginals, keys: list) -> np.ndarray:
+    """The joint marginal covariance of ``keys`` from ``gtsam.Marginals`` as one matrix, blocks in key order."""
+    joint = marginals.jointMarginalCovariance(gtsam.KeyVector(keys))
+    return np.block([[joint.at(a, b) for b in keys] for a in keys])
 
 
 COVARIANCE_METHODS = ("schur", "marginals")
@@ -476,9 +479,7 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         mis = source.marginalCovariance(K.misalignment_key()) if layout.misalignment else None
         extra = None
         if layout.n_extra:
-            xkeys = [key for key, _ in layout.extra_keys()]
-            joint = source.jointMarginalCovariance(gtsam.KeyVector(xkeys))
-            extra = np.block([[joint.at(a, b) for b in xkeys] for a in xkeys])
+            extra = joint_marginal(source, [key for key, _ in layout.extra_keys()])
     pts = pts.reshape(-1, 3, 3)
     pts[solution.anchored] = np.nan  # points whose rays were all excluded have no precision
     r = state.world_R_fix

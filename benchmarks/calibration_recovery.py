@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
 import numpy as np
 
 from ads40tri import lm
 from ads40tri.addparams import reported
+from ads40tri.api import with_switches
 from ads40tri.problem import build_problem
 from ads40tri.simulate import preset, simulate
 
@@ -43,9 +43,6 @@ CASES = {
 }
 
 
-def _with(block, **switches):
-    st = block.settings
-    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
 
 
 def _adjust(block, truth, covariances=False):
@@ -76,7 +73,7 @@ def run_case(name, case, errors, seeds):
         b1, t1 = simulate(preset(name, **kw, **{k: v for k, v in planted.items() if k != "control_layout"}))
         e0.append(_adjust(b0, t0)[3])
         e1.append(_adjust(b1, t1)[3])
-        p, sol, cov, err = _adjust(_with(b1, **model), t1, covariances=True)
+        p, sol, cov, err = _adjust(with_switches(b1, **model), t1, covariances=True)
         e2.append(err)
         sigma0.append(sol.sigma0)
         est, c = reported(p.params, sol.state.extra, cov.extra)

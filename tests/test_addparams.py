@@ -1,10 +1,10 @@
 """Additional parameters (self-calibration, datum, strip GPS): Jacobians and normal equations."""
 
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from ads40tri.api import with_switches
 from ads40tri.covariance import normal_equations
 from ads40tri.factors import evaluate
 from ads40tri.linear import Layout, sparse_jacobian
@@ -12,9 +12,6 @@ from ads40tri.problem import build_problem
 from ads40tri.simulate import preset, simulate
 
 
-def _with_models(block, **switches):
-    st = block.settings
-    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
 
 
 MODELS = {
@@ -28,7 +25,7 @@ MODELS = {
 @pytest.fixture(scope="module", params=list(MODELS), ids=list(MODELS))
 def problem(request):
     block, _ = simulate(preset("small", seed=3))
-    return build_problem(_with_models(block, **MODELS[request.param]))
+    return build_problem(with_switches(block, **MODELS[request.param]))
 
 
 def _moved(problem, rng):

@@ -8,13 +8,13 @@ measured by ``benchmarks/calibration_recovery.py``.
 
 import json
 import shutil
-from dataclasses import replace
 
 import gtsam
 import numpy as np
 import pytest
 from scipy import stats
 
+from ads40tri.api import with_switches
 from ads40tri import cli, lm
 from ads40tri.blockio import read_block
 from ads40tri.problem import build_problem
@@ -25,9 +25,6 @@ from ads40tri.truthio import evaluate_results
 SEEDS = (1, 2, 3, 4)
 
 
-def _with(block, **switches):
-    st = block.settings
-    return replace(block, settings=replace(st, switches=replace(st.switches, **switches)))
 
 
 def _adjust(block, truth):
@@ -55,7 +52,7 @@ def datum_runs():
         kw = dict(seed=seed, control_layout="corners+thirds", ideal=True)  # 8 full control points
         b0, t0 = simulate(preset("demo", **kw))
         b1, t1 = simulate(preset("demo", datum_error=True, **kw))
-        out.append((_adjust(b0, t0), _adjust(b1, t1), _adjust(_with(b1, estimate_datum=True), t1), t1))
+        out.append((_adjust(b0, t0), _adjust(b1, t1), _adjust(with_switches(b1, estimate_datum=True), t1), t1))
     return out
 
 
@@ -85,7 +82,7 @@ def test_strip_gps_shift_and_drift_are_recovered_within_three_sigma():
     for seed in SEEDS:
         b, t = simulate(preset("demo", seed=seed, control_layout="corners+middle", ideal=True,
                                strip_gps_error="shift+drift"))
-        p, sol, cov, _ = _adjust(_with(b, strip_gps="shift+drift"), t)
+        p, sol, cov, _ = _adjust(with_switches(b, strip_gps="shift+drift"), t)
         ap = p.params
         true = np.array([np.r_[t.strip_gps[n].shift_m, t.strip_gps[n].drift_m_s] for n in ap.strip_names]).ravel()
         sig = np.sqrt(np.diag(cov.extra))[ap.strip_offset :]
@@ -104,7 +101,7 @@ def test_self_calibration_recovers_the_camera_and_the_rmse():
         b1, t1 = simulate(preset("demo", camera_error=True, **kw))
         ok.append(_adjust(b0, t0)[3])
         without.append(_adjust(b1, t1)[3])
-        p, sol, cov, e = _adjust(_with(b1, self_calibration="all"), t1)
+        p, sol, cov, e = _adjust(with_switches(b1, self_calibration="all"), t1)
         with_.append(e)
         assert p.params.camera.names == ALL
         sig = np.sqrt(np.diag(cov.extra))[: p.params.n_camera]
@@ -186,7 +183,7 @@ def test_orientation_export_and_adjusted_camera_reproduce_the_adjusted_residuals
     from ads40tri.sensor import camera_coordinates, collinearity
 
     block, truth = simulate(preset("demo", seed=2, camera_error=True))
-    res = api.adjust(_with(block, self_calibration="all"), quality=api.QualitySettings(blunder_detection=False))
+    res = api.adjust(with_switches(block, self_calibration="all"), quality=api.QualitySettings(blunder_detection=False))
     prob, state = res.problem, res.solution.state
     cam = res.adjusted_camera()
     obs = block.observations
@@ -206,7 +203,7 @@ def test_orientation_export_and_adjusted_camera_reproduce_the_adjusted_residuals
 @pytest.fixture(scope="module")
 def tiny_extra_problem():
     block, _ = simulate(preset("small", seed=5, strip_length_m=1500.0, tie_across=4, n_check=2))
-    return build_problem(_with(block, estimate_datum=True, strip_gps="shift+drift", self_calibration="all"))
+    return build_problem(with_switches(block, estimate_datum=True, strip_gps="shift+drift", self_calibration="all"))
 
 
 def test_custom_factor_graph_with_additional_parameters_equals_the_batch_model(tiny_extra_problem):
@@ -258,7 +255,7 @@ def test_datum_determinability_names_the_control_distribution(layout, verdict):
     from ads40tri import api
 
     block, _ = simulate(preset("demo", seed=1, control_layout=layout))
-    res = api.adjust(_with(block, estimate_datum=True), quality=api.QualitySettings(blunder_detection=False))
+    res = api.adjust(with_switches(block, estimate_datum=True), quality=api.QualitySettings(blunder_detection=False))
     params = {p["name"]: p for p in res.summary()["determinability"]["parameters"]}
     for comp in ("datum shift x", "datum shift z", "datum scale lambda"):
         assert params[comp]["verdict"] == verdict, (comp, params[comp])
@@ -273,7 +270,7 @@ def test_strip_gps_shifts_leave_the_lever_arm_to_its_prior():
     block, _ = simulate(preset("demo", seed=1, control_layout="corners+middle"))
     quality = api.QualitySettings(blunder_detection=False)
     before = {p["name"]: p for p in api.adjust(block, quality=quality).summary()["determinability"]["parameters"]}
-    after = {p["name"]: p for p in api.adjust(_with(block, strip_gps="shift"), quality=quality)
+    after = {p["name"]: p for p in api.adjust(with_switches(block, strip_gps="shift"), quality=quality)
              .summary()["determinability"]["parameters"]}
     assert before["lever arm x"]["verdict"] == "determined"
     for comp in ("lever arm x", "lever arm y", "lever arm z"):
@@ -288,7 +285,7 @@ def test_a_datum_defect_is_still_counted_whole_with_priors_in_the_check(seed, ex
     from ads40tri.errors import SingularDesignError
 
     block, _ = simulate(preset("demo", seed=seed, control_layout="none"))
-    problem = build_problem(_with(block, use_gps=False, **extra))
+    problem = build_problem(with_switches(block, use_gps=False, **extra))
     with pytest.raises(SingularDesignError, match="rank defect 4: datum defect"):
         lm.solve(problem)
     assert analyse_design(problem).rank_defect == 4
@@ -321,7 +318,7 @@ def test_planted_and_estimated_strip_drifts_share_their_reference_time(tmp_path)
     from ads40tri.addparams import AdditionalParameters
 
     block, truth = simulate(preset("demo", seed=1, strip_gps_error="shift+drift"))
-    ap = AdditionalParameters.of(_with(block, strip_gps="shift+drift"))
+    ap = AdditionalParameters.of(with_switches(block, strip_gps="shift+drift"))
     for i, name in enumerate(block.strip_names):
         assert truth.strip_gps[name].reference_time_s == ap.strip_ref_time_s[i]
 
