@@ -33,7 +33,6 @@ import numpy as np
 
 from .errors import InputError, SettingsError
 from .frames import FrameSettings, LocalFrame, block_centre, body_angles, level_R_body, local_frame
-from .orientation import line_poses
 from .tables import read_header, read_table, write_table
 from .trajectory import Trajectory
 
@@ -273,11 +272,7 @@ def write_mapping_results(results, folder: Path, orientation_step: int = 1) -> N
                  "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "kind": results.point_kinds()},
                 {"x": fmt, "y": fmt, "z": "%.4f", "sx": METRE_FORMAT, "sy": METRE_FORMAT, "sz": METRE_FORMAT})
     for i, st in enumerate(block.strips):
-        rows = np.arange(0, st.n_rows, max(1, int(orientation_step)))
-        t0, t1 = st.trajectory.span
-        times = st.row_to_time(rows)
-        rows = rows[(times >= t0) & (times <= t1)]
-        t, rot, centre, extra = line_poses(prob, state, i, rows)
+        rows, t, rot, centre, extra = results.line_orientation(i, orientation_step)
         write_table(folder / f"{ORIENTATION_PREFIX}{st.name}.csv",
                     {"strip": np.full(rows.size, st.name, dtype=object), "row": rows, "time_s": t,
                      **_geographic_pose(frame, centre, rot), "extrapolated": np.where(extra, "true", "false")},

@@ -86,6 +86,7 @@ class Results:
     variance_components: object = None
     quality_settings: object = None
     _quality: object = field(default=None, repr=False)
+    _orientation: dict = field(default_factory=dict, repr=False)
     _residuals: np.ndarray | None = field(default=None, repr=False)
     _summary: dict | None = field(default=None, repr=False)
 
@@ -248,10 +249,30 @@ class Results:
             return np.full((self.problem.block.n_points, 3), np.nan)
         return np.sqrt(np.einsum("nii->ni", self.covariances.points))
 
+    def line_orientation(self, strip: int, step: int = 1) -> tuple:
+        """``(rows, time_s, world_R_sensor, centre_m, extrapolated)`` of every ``step``-th Level 0 line of a strip.
+
+        Lines the GPS/IMU did not record have no orientation and are left
+        out. Computed once per strip and step (the local and the mapping
+        files share it).
+        """
+        key = (int(strip), max(1, int(step)))
+        if key not in self._orientation:
+            st = self.problem.block.strips[key[0]]
+            rows = np.arange(0, st.n_rows, key[1])
+            t0, t1 = st.trajectory.span
+            times = st.row_to_time(rows)
+            rows = rows[(times >= t0) & (times <= t1)]
+            self._orientation[key] = (rows, *line_poses(self.problem, self.solution.state, key[0], rows))
+        return self._orientation[key]
+
     def write(self, folder, force: bool = False, orientation_step: int = 1) -> Path:
         """Write the results folder completely or not at all (see module docstring)."""
-        with atomic_folder(folder, force, RESULTS_MARKER) as tmp:
-            self._write_into(tmp, orientation_step)
+        try:
+            with atomic_folder(folder, force, RESULTS_MARKER) as tmp:
+                self._write_into(tmp, orientation_step)
+        finally:
+            self._orientation.clear()  # the per-line poses of every line: not kept after the files
         return Path(folder)
 
     def _write_into(self, folder: Path, orientation_step: int) -> None:
@@ -271,11 +292,7 @@ class Results:
         self._write_fixes(folder)
         write_quality_tables(self, folder)
         for i, st in enumerate(block.strips):
-            rows = np.arange(0, st.n_rows, max(1, int(orientation_step)))
-            t0, t1 = st.trajectory.span  # lines the GPS/IMU did not record have no orientation
-            times = st.row_to_time(rows)
-            rows = rows[(times >= t0) & (times <= t1)]
-            t, rot, centre, extra = line_poses(prob, state, i, rows)
+            rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
             opk = matrix_to_opk(rot)
             write_table(folder / f"orientation_{st.name}.csv",
                         {"strip": np.full(rows.size, st.name, dtype=object), "row": rows, "time_s": t,
