@@ -267,9 +267,8 @@ def _check_setting(value, default, name: str, path: Path, positive: bool) -> Non
     """One setting against the type of its default value."""
     if isinstance(default, bool):
         ok, need = isinstance(value, bool), "true or false"
-    elif isinstance(default, tuple) and not default:  # a list of names (self_calibration also "all", "none", "a,b")
-        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
-        ok = ok or (isinstance(value, str) and name.endswith(".self_calibration"))
+    elif isinstance(default, tuple) and not default:  # a list of names, or one string of them ("a,b", "all")
+        ok = isinstance(value, str) or (isinstance(value, list) and all(isinstance(v, str) for v in value))
         need = "a list of names"
     elif isinstance(default, tuple):
         ok = isinstance(value, list) and len(value) == len(default) and all(_is_number(v) for v in value)

@@ -151,7 +151,7 @@ def _quality_options(args, quality: QualitySettings) -> QualitySettings:
         changes["variance_components"] = True
     if args.vce_groups:
         changes["variance_components"] = True
-        changes["vce_groups"] = tuple(g.strip() for g in args.vce_groups.split(",") if g.strip())
+        changes["vce_groups"] = args.vce_groups  # QualitySettings splits the names
     return replace(quality, **changes) if changes else quality
 
 

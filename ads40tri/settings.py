@@ -172,6 +172,8 @@ class QualitySettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value < 1):
                 raise SettingsError(f"{name} must lie strictly between 0 and 1, got {value!r}")
+        if isinstance(self.vce_groups, str):  # "image:N,gps" as on the command line
+            object.__setattr__(self, "vce_groups", tuple(g.strip() for g in self.vce_groups.split(",") if g.strip()))
         if isinstance(self.vce_groups, list):
             object.__setattr__(self, "vce_groups", tuple(self.vce_groups))
         area = tuple(float(v) for v in self.reliability_area)
