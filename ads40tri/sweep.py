@@ -67,14 +67,13 @@ def simulation_overrides(cell: dict, base: dict, preset_name: str) -> dict:
     over = dict(base)
     over.update(tie_across=int(cell["tie_across"]), tie_per_short_base=float(cell["tie_per_short_base"]),
                 image_sigma_px=float(cell["image_sigma_px"]), control_layout=cell["control"])
+    nominal = preset(preset_name, **base)
     if cell["flight"] == "smooth":
         over.update(SMOOTH_FLIGHT)
     elif cell["flight"] == "turbulent":
-        nominal = preset(preset_name, **base)
         over.update({k: f * getattr(nominal, k) for k, f in TURBULENT_FACTORS.items()})
     q = cell["gps_imu"]
     if isinstance(q, float):
-        nominal = preset(preset_name, **base)
         over.update(gps_sigma_m=tuple(q * v for v in nominal.gps_sigma_m),
                     imu_sigma_deg=tuple(q * v for v in nominal.imu_sigma_deg))
     return over

@@ -78,8 +78,8 @@ class SweepConfig:
     simulation: dict = field(default_factory=dict)  # further simulation settings of every cell
 
     def tasks(self) -> list[dict]:
-        """One task per cell and seed (cell index, cell values, seed)."""
-        return [dict(index=i, cell=c, seed=s) for i, c in enumerate(self.grid.cells()) for s in self.seeds]
+        """One task per cell and seed (cell values, seed)."""
+        return [dict(cell=c, seed=s) for c in self.grid.cells() for s in self.seeds]
 
 
 def _fail(where: str, key: str, message: str) -> SettingsError:

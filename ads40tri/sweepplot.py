@@ -14,16 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from .sweepconfig import SweepGrid
+from .sweepstats import as_number
 
 PANELS = (("point_sigma_z_m", "tie point sigma z (GSD)"), ("check_rmse_z_m", "check-point RMSE z (GSD)"),
           ("point_sigma_x_m", "tie point sigma x (GSD)"), ("sigma0", "sigma0"))  # column, axis label
-
-
-def _num(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def _groups(rows: list[dict]) -> dict:
@@ -38,11 +32,11 @@ def _groups(rows: list[dict]) -> dict:
 
 def _series(rows: list[dict], column: str):
     """Spacing values, mean, min and max of ``column`` (GSD units for metres) over seeds; singular spacings."""
-    xs = sorted({_num(r["fix_spacing"]) for r in rows})
+    xs = sorted({as_number(r["fix_spacing"]) for r in rows})
     mean, lo, hi, singular = [], [], [], []
     for x in xs:
-        sel = [r for r in rows if _num(r["fix_spacing"]) == x]
-        vals = np.array([_num(r[column]) / (_num(r["gsd_m"]) if column.endswith("_m") else 1.0)
+        sel = [r for r in rows if as_number(r["fix_spacing"]) == x]
+        vals = np.array([as_number(r[column]) / (as_number(r["gsd_m"]) if column.endswith("_m") else 1.0)
                          for r in sel if r["status"] == "ok"])
         vals = vals[np.isfinite(vals)]
         if any(r["status"] == "singular" for r in sel):
@@ -71,7 +65,7 @@ def plot_sweep(rows: list[dict], panels=PANELS, logy: bool = True):
                 ax.plot(singular, np.zeros(len(singular)), "x", color=colour, ms=9, mew=2,
                         transform=ax.get_xaxis_transform(), clip_on=False)
         ax.set_xscale("log")
-        ticks = sorted({_num(r["fix_spacing"]) for r in rows})
+        ticks = sorted({as_number(r["fix_spacing"]) for r in rows})
         ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
         ax.xaxis.set_minor_locator(mticker.NullLocator())
         if logy:

@@ -17,7 +17,8 @@ SHORT_BASE_TOLERANCE = 0.10  # the seed's claim: the short base is within 10 % o
 MIN_COMPARED_SPACING = 0.5  # ... among non-singular spacings of at least this many short bases
 
 
-def _num(v) -> float:
+def as_number(v) -> float:
+    """A CSV cell as a number (NaN for empty or text cells)."""
     try:
         return float(v)
     except (TypeError, ValueError):
@@ -41,8 +42,8 @@ class SpacingLine:
 def spacing_lines(rows: list[dict]) -> list[SpacingLine]:
     """One :class:`SpacingLine` per spacing of ``rows`` (rows of one group), by increasing spacing."""
     out = []
-    for x in sorted({_num(r["fix_spacing"]) for r in rows}):
-        sel = [r for r in rows if _num(r["fix_spacing"]) == x]
+    for x in sorted({as_number(r["fix_spacing"]) for r in rows}):
+        sel = [r for r in rows if as_number(r["fix_spacing"]) == x]
         ok = [r for r in sel if r["status"] == "ok"]
 
         def mean(f):
@@ -50,13 +51,13 @@ def spacing_lines(rows: list[dict]) -> list[SpacingLine]:
             vals = vals[np.isfinite(vals)]
             return float(vals.mean()) if vals.size else math.nan
 
-        gsd = lambda r: _num(r["gsd_m"])  # noqa: E731
+        gsd = lambda r: as_number(r["gsd_m"])  # noqa: E731
         out.append(SpacingLine(
             x, len(ok), sum(r["status"] == "singular" for r in sel),
-            mean(lambda r: _num(r["point_sigma_z_m"]) / gsd(r)),
-            mean(lambda r: _num(r["point_sigma_z_m"]) / _num(r["sigma0"]) / gsd(r)),
-            mean(lambda r: _num(r["check_rmse_z_m"]) / gsd(r)), mean(lambda r: _num(r["sigma0"])),
-            mean(lambda r: _num(r["min_eigenvalue"]))))
+            mean(lambda r: as_number(r["point_sigma_z_m"]) / gsd(r)),
+            mean(lambda r: as_number(r["point_sigma_z_m"]) / as_number(r["sigma0"]) / gsd(r)),
+            mean(lambda r: as_number(r["check_rmse_z_m"]) / gsd(r)), mean(lambda r: as_number(r["sigma0"])),
+            mean(lambda r: as_number(r["min_eigenvalue"]))))
     return out
 
 
