@@ -111,6 +111,20 @@ class Quality:
         return total
 
 
+def image_row_columns(problem, lin, layout: Layout, sel) -> tuple[np.ndarray, np.ndarray]:
+    """Reduced columns (n, c) and whitened Jacobian (n, 2, c) of image rows ``sel`` on fixes and calibration.
+
+    Fixes k and k + 1 of each row, and the camera parameters of its CCD
+    line when they are estimated.
+    """
+    cols = 6 * problem.obs_k[sel][:, None] + np.arange(12)
+    a_f = np.concatenate([lin.image_jk[sel], lin.image_jk1[sel]], axis=2)
+    if lin.image_jx is not None:
+        cols = np.concatenate([cols, layout.extra_offset - layout.fix_offset + lin.image_xcols[sel]], axis=1)
+        a_f = np.concatenate([a_f, lin.image_jx[sel]], axis=2)
+    return cols, a_f
+
+
 def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
     """a Q a^T of every image row and the shift of its point per unit blunder."""
     obs = problem.block.observations
@@ -128,16 +142,11 @@ def _image_rows(problem, lin_plain, system: SchurSystem, weights) -> RowQuality:
         n_k = problem.n_fixes
         blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
         q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6])
-    xo = system.layout.extra_offset - system.layout.fix_offset
     for start in range(0, n, CHUNK_OBSERVATIONS):
         sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))
         pts = obs.point[sel]
         k = problem.obs_k[sel]
-        cols = 6 * k[:, None] + np.arange(12)  # reduced columns of fixes k, k+1 (always in the point's pattern)
-        a_f = np.concatenate([lin_plain.image_jk[sel], lin_plain.image_jk1[sel]], axis=2)
-        if cam:  # and the camera parameters of the row's CCD line
-            cols = np.concatenate([cols, xo + lin_plain.image_xcols[sel]], axis=1)
-            a_f = np.concatenate([a_f, lin_plain.image_jx[sel]], axis=2)
+        cols, a_f = image_row_columns(problem, lin_plain, system.layout, sel)  # all in the point's pattern
         pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
         # Q_pf = -W S^-1 on the row's reduced columns; Q_ff on those columns
         q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
@@ -250,12 +259,7 @@ def customized_external_reliability(problem, solution, points, quality: Quality 
     slot[pts] = np.arange(pts.size)
     lin = evaluate(problem, solution.state, True)
     obs = problem.block.observations
-    cols_f = 6 * problem.obs_k[:, None] + np.arange(12)  # (N, 12)
-    a_f = np.concatenate([lin.image_jk, lin.image_jk1], axis=2)  # (N, 2, 12)
-    if lin.image_jx is not None:  # and the camera parameters of each row's CCD line
-        lay = system.layout
-        cols_f = np.concatenate([cols_f, lay.extra_offset - lay.fix_offset + lin.image_xcols], axis=1)
-        a_f = np.concatenate([a_f, lin.image_jx], axis=2)
+    cols_f, a_f = image_row_columns(problem, lin, system.layout, slice(None))
     factor = (q.image.weight**2)[:, None] * q.image.mdb(noncentrality(alpha, power))  # Delta x = s^2 MDB Q a^T
     n = len(obs)
     shift = np.full((n, 2), np.nan)
