@@ -29,7 +29,7 @@ from .covariance import NormalEquations, damped_step, factor_schur, normal_equat
 from .errors import ConvergenceError, InputError, SettingsError, SingularDesignError
 from .factors import Linearization, evaluate
 from .graph import state_to_values
-from .linear import Layout, gaussian_graph, hessian_diagonal, sparse_jacobian
+from .linear import Layout, gaussian_graph, sparse_jacobian
 from .problem import Problem, State
 from .robust import RobustLoss, reweight, robust_cost
 from .weights import ObservationWeights
@@ -306,7 +306,7 @@ def solve(
         if isinstance(system, NormalEquations):
             diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
         else:
-            diag = hessian_diagonal(sparse_jacobian(problem, lin, layout, solver.anchored)[0])
+            diag = system.diag
         tries = 0
         while True:
             tries += 1

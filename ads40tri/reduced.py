@@ -41,6 +41,7 @@ class ReducedSystem:
     ne: NormalEquations  # image rows of untouched points, GPS/IMU, priors (touched points: unit blocks)
     graph: gtsam.GaussianFactorGraph  # touched points' rows and the added factors, linearized
     touched: np.ndarray  # (T,) indices of the points an added factor touches
+    diag: np.ndarray  # the diagonal of the model's whole J^T J (the user's factors not included), Layout order
 
 
 def touched_points(extra: gtsam.NonlinearFactorGraph, n_points: int) -> np.ndarray:
@@ -93,10 +94,31 @@ def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored
     for i in anchored[held[anchored]]:
         graph.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
     ne = normal_equations(problem, part, layout, anchored[~held[anchored]])
+    diag = _model_diagonal(problem, lin, layout, ne, rows, held, anchored)
     if touched.size:
         ne.hpp[touched] = np.eye(3)  # nothing of theirs is eliminated here; keeps H_pp invertible
         ne.g_p.reshape(-1, 3)[touched] = 0.0
-    return ReducedSystem(ne, graph, touched)
+    return ReducedSystem(ne, graph, touched, diag)
+
+
+def _model_diagonal(problem, lin, layout, ne, rows, held, anchored) -> np.ndarray:
+    """diag(J^T J) of the whole model: that of ``ne`` plus the rows held out for GTSAM (for the LM damping)."""
+    d_p = np.einsum("nii->ni", ne.hpp).copy()
+    d_f = np.diag(ne.hff).copy()
+    idx = np.nonzero(rows)[0]
+    if idx.size:
+        k = problem.obs_k[idx]
+        np.add.at(d_p, problem.block.observations.point[idx], np.sum(lin.image_jp[idx] ** 2, axis=1))
+        np.add.at(d_f, 6 * k[:, None] + np.arange(6), np.sum(lin.image_jk[idx] ** 2, axis=1))
+        np.add.at(d_f, 6 * (k[:, None] + 1) + np.arange(6), np.sum(lin.image_jk1[idx] ** 2, axis=1))
+        if lin.image_jx is not None:
+            np.add.at(d_f, layout.extra_offset - layout.fix_offset + lin.image_xcols[idx],
+                      np.sum(lin.image_jx[idx] ** 2, axis=1))
+    if lin.ctrl_r is not None and len(problem.block.control):
+        crow = held[problem.block.control.point]
+        np.add.at(d_p, problem.block.control.point[crow], lin.ctrl_w[crow] ** 2)
+    d_p[anchored[held[anchored]]] += 1.0
+    return np.concatenate([d_p.ravel(), d_f])
 
 
 def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Layout) -> np.ndarray:

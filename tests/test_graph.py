@@ -119,8 +119,9 @@ def test_reduced_gtsam_step_equals_the_step_of_the_whole_graph(tiny_problem):
     lam = 1e-3
     touched = reduced.touched_points(extra, layout.n_points)
     assert touched.tolist() == [0, 3]
-    ours = reduced.damped_step(reduced.linear_system(problem, lin, layout, np.zeros(0, int), extra_lin, touched),
-                               diag, lam, layout)
+    system = reduced.linear_system(problem, lin, layout, np.zeros(0, int), extra_lin, touched)
+    np.testing.assert_allclose(system.diag, diag, rtol=1e-12, atol=1e-12 * diag.max())  # the damping's diagonal
+    ours = reduced.damped_step(system, diag, lam, layout)
     whole = gaussian_graph(problem, lin, layout)
     whole.push_back(extra_lin)
     offset = 0
