@@ -544,14 +544,15 @@ def prior_rows(lin: Linearization, layout: Layout) -> list:
             if r is not None and j is not None]
 
 
-def prior_information(lin: Linearization, layout: Layout) -> np.ndarray:
-    """The calibration priors' share ``J^T J`` of the reduced normal matrix (F, F)."""
-    fo = layout.fix_offset
-    out = np.zeros((layout.size - fo, layout.size - fo))
+def prior_information(lin: Linearization, layout: Layout) -> sp.csr_matrix:
+    """The calibration priors' share ``J^T J`` of the reduced normal matrix (F, F), sparse (calibration blocks only)."""
+    f = layout.size - layout.fix_offset
+    rows, cols, vals = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)]
     for off, j, _ in prior_rows(lin, layout):
         m = j.shape[1]
-        out[off : off + m, off : off + m] += j.T @ j
-    return out
+        idx = off + np.arange(m)
+        rows.append(np.repeat(idx, m)), cols.append(np.tile(idx, m)), vals.append((j.T @ j).ravel())
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(f, f))
 
 
 def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:

@@ -156,7 +156,7 @@ def explain(blocks: np.ndarray, reduced, layout: Layout, keymap: KeyMap, state, 
         ``H_pp^-1 blocks (P, 3, 3) -> (S, diag(H_ff))``: the points' Schur
         complement over fixes and calibration (dense) and the diagonal of
         the unreduced matrix.
-    prior : numpy.ndarray, shape (F, F), optional
+    prior : scipy.sparse matrix or numpy.ndarray, shape (F, F), optional
         The calibration priors' part of ``S``. A near-null direction that
         gets most of its information from the priors (the weak directions
         of a self-calibration, held by the priors of the parameters and of
@@ -235,8 +235,9 @@ def held_by_prior(w: np.ndarray, v: np.ndarray, d: np.ndarray, prior: np.ndarray
     if prior is None or not np.any(small):
         return out
     idx = np.nonzero(small)[0]
-    ps = prior / np.outer(d, d)
-    vpv = np.einsum("ij,ik,kj->j", v[:, idx], ps, v[:, idx])
+    scale = sp.diags(1.0 / d)
+    ps = scale @ sp.csr_matrix(prior) @ scale
+    vpv = np.sum(v[:, idx] * (ps @ v[:, idx]), axis=0)
     floor = PRIOR_HELD_FLOOR * RANK_TOLERANCE * max(float(w[-1]), 1.0)
     out[idx] = (vpv >= PRIOR_HELD_SHARE * np.maximum(w[idx], 0.0)) & (vpv > floor)
     return out
