@@ -22,13 +22,22 @@ from .problem import Problem, State
 from .sensor import fix_corrections, pushbroom_residuals
 
 
-def state_to_values(problem: Problem, state: State) -> gtsam.Values:
-    """All variables of ``state`` as ``gtsam.Values`` under the project's keys."""
+def state_to_values(problem: Problem, state: State, keys=None) -> gtsam.Values:
+    """The variables of ``state`` as ``gtsam.Values`` under the project's keys: all, or those of ``keys``.
+
+    ``keys`` (e.g. the keys of a few added factors) limits the fixes and
+    points converted; the calibration variables are always included.
+    """
     values = gtsam.Values()
-    for i in range(problem.n_fixes):
+    fixes, points = range(problem.n_fixes), range(problem.block.n_points)
+    if keys is not None:
+        sym = [gtsam.Symbol(k) for k in keys]
+        fixes = sorted({int(x.index()) for x in sym if chr(x.chr()) == K.FIX and x.index() < problem.n_fixes})
+        points = sorted({int(x.index()) for x in sym if chr(x.chr()) == K.POINT and x.index() < problem.block.n_points})
+    for i in fixes:
         values.insert(K.fix_key(i), gtsam.Pose3(gtsam.Rot3(state.world_R_fix[i]), state.fix_centre_m[i]))
-    for i, p in enumerate(state.points_m):
-        values.insert(K.point_key(i), np.asarray(p, float))
+    for i in points:
+        values.insert(K.point_key(i), np.asarray(state.points_m[i], float))
     sw = problem.switches
     if sw.use_imu and sw.estimate_misalignment:
         values.insert(K.misalignment_key(), gtsam.Rot3(state.sensor_R_imu))

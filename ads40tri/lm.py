@@ -175,6 +175,7 @@ class _Solver:
         self.weights = weights
         self.extra = extra if extra is not None and extra.size() > 0 else None
         extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
+        self.extra_keys = extra_keys  # the added factors need only their own variables as gtsam.Values
         known = set(layout.keys())
         unknown = [k for k in extra_keys if k not in known]
         if unknown:
@@ -200,7 +201,7 @@ class _Solver:
     def cost(self, lin: Linearization, state: State) -> float:
         total = lin.cost() if lin.robust_cost is None else lin.robust_cost
         if self.extra is not None:
-            total += self.extra.error(state_to_values(self.problem, state))
+            total += self.extra.error(state_to_values(self.problem, state, self.extra_keys))
         return total
 
     def linear_system(self, lin: Linearization, state: State):
@@ -209,7 +210,7 @@ class _Solver:
             return normal_equations(self.problem, lin, self.layout, self.anchored)
         extra = gtsam.GaussianFactorGraph()
         if self.extra is not None:
-            extra = self.extra.linearize(state_to_values(self.problem, state))
+            extra = self.extra.linearize(state_to_values(self.problem, state, self.extra_keys))
         return reduced.linear_system(self.problem, lin, self.layout, self.anchored, extra, self.touched)
 
     def step(self, system, diag: np.ndarray, lam: float) -> np.ndarray | None:
