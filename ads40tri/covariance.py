@@ -595,23 +595,46 @@ def _w_blocks(ne: NormalEquations, hpp_inv: np.ndarray) -> "_PointFixBlocks | No
     return _PointFixBlocks(pf.n_points, pf.n_blocks, pf.point, pf.col, np.matmul(hpp_inv[pf.point], pf.blocks))
 
 
+def damped_reduction(ne: NormalEquations, diag: np.ndarray, lam: float, undamped_points=None) -> tuple:
+    """One LM step's damped system with the points eliminated: ``(d, H_pp^-1, S, W^T g_p)``.
+
+    ``d = lam diag(H)`` (floored) is the damping of every column;
+    ``undamped_points`` are points damped elsewhere (their blocks get none).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a damped point block is singular.
+    """
+    fo = ne.hpp.shape[0] * 3
+    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
+    d_p = d[:fo].reshape(-1, 3)
+    if undamped_points is not None and len(undamped_points):
+        d_p = d_p.copy()
+        d_p[undamped_points] = 0.0
+    hpp = ne.hpp + d_p[:, :, None] * np.eye(3)
+    damped = NormalEquations(hpp, ne.hpf, ne.hff + np.diag(d[fo:]), ne.g_p, ne.g_f,
+                             ne.point_fix_blocks() if hpp.size else None)
+    hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
+    s = reduced_matrix(damped, hpp_inv)
+    wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel()  # W^T g_p
+    return d, hpp_inv, s, wt_g
+
+
+def back_substitute(ne: NormalEquations, hpp_inv: np.ndarray, dx_f: np.ndarray) -> np.ndarray:
+    """The points' step (P, 3) from the reduced one: ``dx_p = -H_pp^-1 (g_p + H_pf dx_f)``."""
+    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3)
+    return -np.einsum("nij,nj->ni", hpp_inv, rhs_p)
+
+
 def damped_step(ne: NormalEquations, diag: np.ndarray, lam: float, n_points: int) -> np.ndarray | None:
     """The LM step ``(H + lam diag(H)) dx = -g`` by the points' Schur complement (None if singular)."""
-    fo = 3 * n_points
-    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
-    hpp = ne.hpp + np.einsum("ni,ij->nij", d[:fo].reshape(-1, 3), np.eye(3))
-    hff = ne.hff + np.diag(d[fo:])
-    damped = NormalEquations(hpp, ne.hpf, hff, ne.g_p, ne.g_f, ne.point_fix_blocks() if hpp.size else None)
     try:
-        hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
-        s = reduced_matrix(damped, hpp_inv)
-        wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel()  # W^T g_p
+        _, hpp_inv, s, wt_g = damped_reduction(ne, diag, lam)
         dx_f = -sla.cho_solve(sla.cho_factor(s), ne.g_f - wt_g)
     except np.linalg.LinAlgError:
         return None
-    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3)
-    dx_p = -np.einsum("nij,nj->ni", hpp_inv, rhs_p).ravel()
-    return np.concatenate([dx_p, dx_f])
+    return np.concatenate([back_substitute(ne, hpp_inv, dx_f).ravel(), dx_f])
 
 
 def factor_schur(problem: Problem, lin: Linearization, layout: Layout, anchored=None) -> SchurSystem:

@@ -28,7 +28,7 @@ import gtsam
 import numpy as np
 
 from . import keys as K
-from .covariance import NormalEquations, normal_equations, reduced_matrix
+from .covariance import NormalEquations, back_substitute, damped_reduction, normal_equations
 from .factors import Linearization
 from .linear import ExtraColumns, Layout, add_linear_factor, quadratic_factors
 from .problem import Problem
@@ -132,16 +132,7 @@ def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Lay
         If an eliminated point's block is singular.
     """
     ne, touched = system.ne, system.touched
-    fo = layout.fix_offset
-    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
-    d_p = d[:fo].reshape(-1, 3).copy()
-    d_p[touched] = 0.0  # damped in GTSAM, below
-    hpp = ne.hpp + d_p[:, :, None] * np.eye(3)
-    hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
-    damped = NormalEquations(hpp, ne.hpf, ne.hff + np.diag(d[fo:]), ne.g_p, ne.g_f,
-                             ne.point_fix_blocks() if hpp.size else None)
-    s = reduced_matrix(damped, hpp_inv)
-    wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel() if hpp.size else 0.0
+    d, hpp_inv, s, wt_g = damped_reduction(ne, diag, lam, touched)  # the touched points are damped in GTSAM, below
     red_keys, red_dims = layout.reduced_keys(), layout.reduced_dims()
     gfg = quadratic_factors(s, ne.g_f - wt_g, red_keys, red_dims)
     gfg.push_back(system.graph)
@@ -153,8 +144,7 @@ def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Lay
         order.push_back(key)
     delta = gfg.optimize(order)
     dx_f = np.concatenate([np.asarray(delta.at(key)) for key in red_keys]) if red_keys else np.zeros(0)
-    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3) if hpp.size else np.zeros((0, 3))
-    dx_p = -np.einsum("nij,nj->ni", hpp_inv, rhs_p)
+    dx_p = back_substitute(ne, hpp_inv, dx_f)
     for i in touched:
         dx_p[i] = np.asarray(delta.at(K.point_key(int(i))))
     return np.concatenate([dx_p.ravel(), dx_f])
