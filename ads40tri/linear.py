@@ -125,20 +125,11 @@ def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout, anchore
     where they are and touches nothing else.
     """
     gfg = gtsam.GaussianFactorGraph()
-    for i in () if anchored is None else anchored:
-        gfg.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    add_anchor_factors(gfg, () if anchored is None else anchored)
     unit3 = gtsam.noiseModel.Unit.Create(3)
-    pkeys = K.point_keys(problem.block.observations.point)
     fk = K.fix_keys(np.arange(problem.n_fixes))
-    obs_k = problem.obs_k
-    b = -lin.image_r
     extra = ExtraColumns(layout)
-    for j in range(b.shape[0]):
-        k = obs_k[j]
-        terms = [(pkeys[j], lin.image_jp[j]), (fk[k], lin.image_jk[j]), (fk[k + 1], lin.image_jk1[j])]
-        if lin.image_jx is not None:
-            terms += extra.terms(lin.image_jx[j], lin.image_xcols[j])
-        add_linear_factor(gfg, terms, b[j])
+    add_image_factors(gfg, problem, lin, extra, range(lin.image_r.shape[0]))
     for r, jf, jc, has_c, ckey, jx, xc in (
         (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, K.lever_arm_key(), lin.gps_jx, lin.gps_xcols),
         (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, K.misalignment_key(), lin.imu_jx, lin.imu_xcols),
@@ -151,12 +142,7 @@ def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout, anchore
                 terms += extra.terms(jx[k], xc[k])
             add_linear_factor(gfg, terms, -r[k])
     if lin.ctrl_r is not None:
-        ctrl_keys = K.point_keys(problem.block.control.point)
-        for j in range(lin.ctrl_r.shape[0]):
-            rows = np.nonzero(lin.ctrl_w[j] > 0)[0]
-            if rows.size:
-                a = np.diag(lin.ctrl_w[j])[rows]
-                gfg.add(gtsam.JacobianFactor(ctrl_keys[j], a, -lin.ctrl_r[j][rows], gtsam.noiseModel.Unit.Create(rows.size)))
+        add_control_factors(gfg, problem, lin, range(lin.ctrl_r.shape[0]))
     if lin.lever_r is not None:
         gfg.add(gtsam.JacobianFactor(K.lever_arm_key(), lin.lever_j, -lin.lever_r, unit3))
     if lin.mis_r is not None:
@@ -164,6 +150,35 @@ def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout, anchore
     if lin.x_prior_r is not None:
         add_linear_factor(gfg, extra.terms(lin.x_prior_j, np.arange(layout.n_extra)), -lin.x_prior_r)
     return gfg
+
+
+def add_image_factors(gfg: gtsam.GaussianFactorGraph, problem: Problem, lin: Linearization, extra: "ExtraColumns",
+                      rows) -> None:
+    """The whitened image rows ``rows`` as linear factors on (point, fix k, fix k+1[, camera])."""
+    obs = problem.block.observations
+    for j in rows:
+        k = int(problem.obs_k[j])
+        terms = [(K.point_key(int(obs.point[j])), lin.image_jp[j]), (K.fix_key(k), lin.image_jk[j]),
+                 (K.fix_key(k + 1), lin.image_jk1[j])]
+        if lin.image_jx is not None:
+            terms += extra.terms(lin.image_jx[j], lin.image_xcols[j])
+        add_linear_factor(gfg, terms, -lin.image_r[j])
+
+
+def add_control_factors(gfg: gtsam.GaussianFactorGraph, problem: Problem, lin: Linearization, rows) -> None:
+    """The whitened rows of control points ``rows``, on their observed coordinates."""
+    ctrl = problem.block.control
+    for j in rows:
+        sel = np.nonzero(lin.ctrl_w[j] > 0)[0]
+        if sel.size:
+            gfg.add(gtsam.JacobianFactor(K.point_key(int(ctrl.point[j])), np.diag(lin.ctrl_w[j])[sel],
+                                         -lin.ctrl_r[j][sel], gtsam.noiseModel.Unit.Create(sel.size)))
+
+
+def add_anchor_factors(gfg: gtsam.GaussianFactorGraph, points) -> None:
+    """Unit priors that hold points without rays where they are (zero right-hand side)."""
+    for i in points:
+        gfg.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
 
 
 class ExtraColumns:

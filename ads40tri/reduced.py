@@ -30,7 +30,8 @@ import numpy as np
 from . import keys as K
 from .covariance import NormalEquations, back_substitute, damped_reduction, normal_equations
 from .factors import Linearization
-from .linear import ExtraColumns, Layout, add_linear_factor, quadratic_factors
+from .linear import (ExtraColumns, Layout, add_anchor_factors, add_control_factors, add_image_factors,
+                     quadratic_factors)
 from .problem import Problem
 
 
@@ -72,27 +73,15 @@ def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored
         part.image_jk1 = lin.image_jk1 * keep[:, :, None]
         if lin.image_jx is not None:
             part.image_jx = lin.image_jx * keep[:, :, None]
-        extra = ExtraColumns(layout)
-        for j in np.nonzero(rows)[0]:
-            k = int(problem.obs_k[j])
-            terms = [(K.point_key(int(obs.point[j])), lin.image_jp[j]), (K.fix_key(k), lin.image_jk[j]),
-                     (K.fix_key(k + 1), lin.image_jk1[j])]
-            if lin.image_jx is not None:
-                terms += extra.terms(lin.image_jx[j], lin.image_xcols[j])
-            add_linear_factor(graph, terms, -lin.image_r[j])
+        add_image_factors(graph, problem, lin, ExtraColumns(layout), np.nonzero(rows)[0])
     if lin.ctrl_r is not None and len(ctrl):
         crow = held[ctrl.point]
         if crow.any():
             part.ctrl_w = lin.ctrl_w * ~crow[:, None]
             part.ctrl_r = lin.ctrl_r * ~crow[:, None]
-            for j in np.nonzero(crow)[0]:
-                sel = np.nonzero(lin.ctrl_w[j] > 0)[0]
-                if sel.size:
-                    graph.add(gtsam.JacobianFactor(K.point_key(int(ctrl.point[j])), np.diag(lin.ctrl_w[j])[sel],
-                                                   -lin.ctrl_r[j][sel], gtsam.noiseModel.Unit.Create(sel.size)))
+            add_control_factors(graph, problem, lin, np.nonzero(crow)[0])
     anchored = np.asarray(anchored, dtype=np.int64)
-    for i in anchored[held[anchored]]:
-        graph.add(gtsam.JacobianFactor(K.point_key(int(i)), np.eye(3), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
+    add_anchor_factors(graph, anchored[held[anchored]])
     ne = normal_equations(problem, part, layout, anchored[~held[anchored]])
     diag = _model_diagonal(problem, lin, layout, ne, rows, held, anchored)
     if touched.size:
