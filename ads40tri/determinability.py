@@ -278,17 +278,23 @@ def variances_with_nuisances_free(s_inv: np.ndarray, nuisances: list, columns: n
 FIX_QUANTITIES = ("x", "y", "z", "attitude about sensor x", "attitude about sensor y", "attitude about sensor z")
 
 
-def fix_correlations(s_inv: np.ndarray, column: int, world_R_fix: np.ndarray) -> np.ndarray:
-    """Correlations (K, 6) of one calibration column with every fix: world position x, y, z, attitude about sensor x, y, z."""
+def fix_correlations(s_inv: np.ndarray, column, world_R_fix: np.ndarray) -> np.ndarray:
+    """Correlations (K, 6) of a calibration column with every fix: world position x, y, z, attitude about sensor x, y, z.
+
+    ``column`` may be an array of columns (C,); the result is then (C, K, 6)
+    and the fixes' variances are formed once for all of them.
+    """
+    cols = np.atleast_1d(column)
     k = world_R_fix.shape[0]
     blocks = s_inv[: 6 * k, : 6 * k].reshape(k, 6, k, 6)[np.arange(k), :, np.arange(k)]  # (K, 6, 6)
-    cross = s_inv[column, : 6 * k].reshape(k, 6)
-    pos_cross = np.einsum("kj,kij->ki", cross[:, 3:], world_R_fix)  # cov(c, R v)
     pos_var = np.einsum("kij,kjl,kil->ki", world_R_fix, blocks[:, 3:, 3:], world_R_fix)
     att_var = np.einsum("kii->ki", blocks[:, :3, :3])
-    var = np.concatenate([pos_var, att_var], axis=1)
-    num = np.concatenate([pos_cross, cross[:, :3]], axis=1)
-    return num / np.sqrt(np.maximum(var * s_inv[column, column], 1e-300))
+    var = np.concatenate([pos_var, att_var], axis=1)  # (K, 6)
+    cross = s_inv[cols, : 6 * k].reshape(cols.size, k, 6)
+    pos_cross = np.einsum("ckj,kij->cki", cross[:, :, 3:], world_R_fix)  # cov(c, R v)
+    num = np.concatenate([pos_cross, cross[:, :, :3]], axis=2)
+    rho = num / np.sqrt(np.maximum(var[None] * s_inv[cols, cols][:, None, None], 1e-300))
+    return rho if np.ndim(column) else rho[0]
 
 
 def fix_correlation_summary(rho: np.ndarray, strip_names: np.ndarray) -> list:
@@ -501,11 +507,14 @@ def assess(problem, state, s_inv: np.ndarray, scale: float, nuisances: list,
     cols = np.concatenate([v.columns for v in variables]) if variables else np.zeros(0, int)
     names = [f"{v.name} {c}" for v in variables for c in v.components]
     free = variances_with_nuisances_free(s_inv, nuisances, cols)
+    sd = np.sqrt(np.diag(s_inv)[cols])
+    rho = s_inv[np.ix_(cols, cols)] / np.outer(sd, sd)  # among the calibration components
+    rho_fix = fix_correlations(s_inv, cols, ctx.world_R_fix)  # (C, K, 6), with the fixes
     out, i = [], 0
     for var in variables:
         for j, comp in enumerate(var.components):
             a = _component(var, j, s_inv, scale, None if free is None else float(free[i]))
-            a.correlations = _correlations(s_inv, int(cols[i]), cols, names, ctx)
+            a.correlations = _correlations(rho[i], rho_fix[i], int(cols[i]), cols, names, ctx)
             case = KNOWN_CASES.get(var.case)
             known = case(a, ctx) if case is not None else []
             a.verdict, a.reasons = _verdict(a, known)
@@ -525,12 +534,14 @@ def _component(var: CalibrationVariable, j: int, s_inv: np.ndarray, scale: float
         None if free_var is None else float(np.sqrt(scale * free_var) * var.to_unit))
 
 
-def _correlations(s_inv: np.ndarray, col: int, cols: np.ndarray, names: list, ctx: Context) -> list:
-    """``(name, rho)`` above the limit with the other calibration components and the fixes, strongest first."""
-    sd = np.sqrt(np.diag(s_inv))
-    rho = s_inv[col, cols] / (sd[col] * sd[cols])
+def _correlations(rho: np.ndarray, rho_fix: np.ndarray, col: int, cols: np.ndarray, names: list, ctx: Context) -> list:
+    """``(name, rho)`` above the limit with the other calibration components and the fixes, strongest first.
+
+    ``rho`` (C,) are the column's correlations with the calibration columns
+    ``cols``, ``rho_fix`` (K, 6) those with the fixes.
+    """
     out = [(n, float(r)) for n, r, c in zip(names, rho, cols) if c != col and abs(r) > CORRELATION_LIMIT]
-    out += fix_correlation_summary(fix_correlations(s_inv, col, ctx.world_R_fix), ctx.fix_strip_names)
+    out += fix_correlation_summary(rho_fix, ctx.fix_strip_names)
     return sorted(out, key=lambda t: -abs(t[1]))
 
 
