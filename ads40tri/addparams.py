@@ -118,6 +118,21 @@ class AdditionalParameters:
         return np.asarray(out, dtype=float)
 
 
+def display_unit(label: str, unit: str) -> tuple[str, float]:
+    """The unit a parameter is shown in (reports, determinability) and the factor from its stored unit.
+
+    Camera parameters in micrometres (microradians), rotations in
+    microradians, the datum scale (a logarithm) in ppm, the rest as stored.
+    """
+    if label.startswith("camera"):
+        return ("urad", 1e6) if unit == "rad" else ("um", 1e6)
+    if unit == "rad":
+        return "urad", 1e6
+    if unit == "log scale":
+        return "ppm", 1e6
+    return unit, 1.0
+
+
 @dataclass(frozen=True)
 class Values:
     """Values of the additional parameters.
@@ -332,5 +347,5 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
     return out
 
 
-__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "datum_prior", "gps_terms", "image_jacobian", "image_terms",
+__all__ = ["AdditionalParameters", "DATUM_LABELS", "Values", "datum_prior", "display_unit", "gps_terms", "image_jacobian", "image_terms",
            "imu_datum_jacobian", "imu_in_ground", "prior_terms", "reported", "summary_section"]

@@ -192,41 +192,40 @@ def _additional_variables(problem, state, layout: Layout) -> list:
     ap = layout.extra
     if ap is None:
         return []
-    from .addparams import reported
+    from .addparams import display_unit, reported
 
     sto = problem.block.settings.stochastic
     base = layout.extra_offset - layout.fix_offset
     values, _ = reported(ap, state.extra, None)
     prior = ap.prior_sigmas(sto)
+    labels, units = ap.labels(), ap.units()
+
+    def variable(name, components, idx, kind=""):
+        unit, to = display_unit(labels[idx[0]], units[idx[0]])
+        value = values[idx]
+        if units[idx[0]] == "log scale":  # the scale itself, not its logarithm
+            value = np.expm1(value)
+        return CalibrationVariable(name, components, unit, to, value * to, prior[idx], base + idx, kind)
+
     out = []
     cam = ap.camera
     for name in cam.common:
-        i = cam.index(name)
-        out.append(CalibrationVariable(f"camera {name}", ("common",), "um", 1e6, values[[i]] * 1e6, prior[[i]],
-                                       base + np.array([i]), "camera"))
+        out.append(variable(f"camera {name}", ("common",), np.array([cam.index(name)]), "camera"))
     for name in cam.per_line:
         idx = np.array([cam.index(name, li) for li in range(len(cam.line_names))])
-        unit, to = ("urad", 1e6) if name == "rotation" else ("um", 1e6)
-        out.append(CalibrationVariable(f"camera {name}", tuple(f"line {n}" for n in cam.line_names), unit, to,
-                                       values[idx] * to, prior[idx], base + idx, "camera"))
+        out.append(variable(f"camera {name}", tuple(f"line {n}" for n in cam.line_names), idx, "camera"))
     if ap.datum:
         o = ap.datum_offset
         xyz = ("x", "y", "z")
-        out.append(CalibrationVariable("datum rotation", xyz, "urad", 1e6, values[o : o + 3] * 1e6, prior[o : o + 3],
-                                       base + o + np.arange(3)))
-        out.append(CalibrationVariable("datum shift", xyz, "m", 1.0, values[o + 3 : o + 6], prior[o + 3 : o + 6],
-                                       base + o + 3 + np.arange(3)))
-        out.append(CalibrationVariable("datum scale", ("lambda",), "ppm", 1e6, np.expm1(values[[o + 6]]) * 1e6,
-                                       prior[[o + 6]], base + o + np.array([6])))
+        out.append(variable("datum rotation", xyz, o + np.arange(3)))
+        out.append(variable("datum shift", xyz, o + 3 + np.arange(3)))
+        out.append(variable("datum scale", ("lambda",), np.array([o + 6])))
     for i, strip in enumerate(ap.strip_names if ap.per_strip else ()):
         cols = ap.strip_columns(np.array([i]))[0]
-        out.append(CalibrationVariable(f"GPS shift of strip {strip}", ("x", "y", "z"), "m", 1.0, values[cols[:3]],
-                                       prior[cols[:3]], base + cols[:3], "strip GPS"))
+        out.append(variable(f"GPS shift of strip {strip}", ("x", "y", "z"), cols[:3], "strip GPS"))
         if ap.per_strip == 6:
-            out.append(CalibrationVariable(f"GPS drift of strip {strip}", ("x", "y", "z"), "m/s", 1.0,
-                                           values[cols[3:]], prior[cols[3:]], base + cols[3:], "strip GPS"))
+            out.append(variable(f"GPS drift of strip {strip}", ("x", "y", "z"), cols[3:], "strip GPS"))
     return out
-
 
 def gps_shift(problem, lin, layout: Layout, gps_weight=None) -> Nuisance | None:
     """A constant world-frame offset of all GPS antenna positions (None without GPS).

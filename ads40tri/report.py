@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from .addparams import display_unit
 from .atomic import write_texts
 from .plots import PLOTS, ResultsData, read_results_folder
 
@@ -248,17 +249,6 @@ def determinability_items(data: ResultsData) -> list:
     return items
 
 
-def _display_unit(name: str, unit: str) -> tuple[str, float]:
-    """The unit an additional parameter is shown in, and the factor from its stored unit."""
-    if name.startswith("camera"):
-        return ("urad", 1e6) if unit == "rad" else ("um", 1e6)
-    if unit == "rad":
-        return "urad", 1e6
-    if unit == "log scale":
-        return "ppm", 1e6
-    return unit, 1.0
-
-
 def additional_parameter_items(data: ResultsData) -> list:
     """The ``additional_parameters`` of ``summary.json``: one row per parameter (camera, datum, strip GPS)."""
     extra = data.summary.get("additional_parameters")
@@ -266,7 +256,7 @@ def additional_parameter_items(data: ResultsData) -> list:
         return []
     rows = []
     for p in extra.get("parameters", []):
-        unit, k = _display_unit(p["name"], p.get("unit", ""))
+        unit, k = display_unit(p["name"], p.get("unit", ""))
         high = ", ".join(f"{c['with']} ({c['correlation']:+.2f})" for c in p.get("correlations_above_0.9", [])[:3])
         rows.append([p["name"], _f(p.get("value") * k if p.get("value") is not None else None, ".4f"),
                      _f(p.get("sigma") * k if p.get("sigma") is not None else None, ".4f"),
