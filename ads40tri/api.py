@@ -70,6 +70,21 @@ def with_switches(block: Block, **switches) -> Block:
     return replace(block, settings=replace(block.settings, switches=sw))
 
 
+def with_fix_spacing(block: Block, value: float, unit: str, sim: SimulationSettings) -> Block:
+    """A copy of ``block`` with a fix spacing in ``unit`` (``short_base``, ``seconds``, ``metres``), not capped by the gyro.
+
+    ``sim``, the settings the block was simulated with, gives the flying
+    height and speed a spacing in short bases is converted with.
+    """
+    from .fixes import short_base_m
+
+    value, mode = float(value), unit
+    if unit == "short_base":
+        mode, value = "seconds", value * short_base_m(block.camera, sim.flying_height_m) / sim.ground_speed_m_s
+    fs = replace(block.settings.fix_spacing, mode=mode, value=value, gyro_stability_s=1e6)
+    return replace(block, settings=replace(block.settings, fix_spacing=fs))
+
+
 def adjust(
     block,
     settings: AdjustmentSettings | None = None,
@@ -150,4 +165,5 @@ def check_results_target(block_folder, results_folder) -> None:
         raise InputError("the results folder would replace the block folder; choose another", results_folder)
 
 
-__all__ = ["simulate_to_folder", "load_block", "prepare", "adjust", "factor_graph", "with_switches", "ModelSwitches"]
+__all__ = ["simulate_to_folder", "load_block", "prepare", "adjust", "factor_graph", "with_fix_spacing", "with_switches",
+           "ModelSwitches"]

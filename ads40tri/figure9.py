@@ -71,14 +71,6 @@ class Figure9Panel:
     message: str = ""
 
 
-def _spaced(block, short_bases: float, sim):
-    from .fixes import short_base_m
-
-    value = short_bases * short_base_m(block.camera, sim.flying_height_m) / sim.ground_speed_m_s
-    fs = replace(block.settings.fix_spacing, mode="seconds", value=value, gyro_stability_s=1e6)
-    return replace(block, settings=replace(block.settings, fix_spacing=fs))
-
-
 def _three_ray_point(problem) -> int:
     """A tie point seen once by every line of strip 0, nearest the strip's middle and the nadir track."""
     block = problem.block
@@ -104,7 +96,7 @@ def figure9_panel(block, sim, label: str, short_bases: float, point: int | None 
     """Adjust ``block`` with fixes ``short_bases`` apart and describe one three-ray point."""
     from . import api
 
-    problem = api.prepare(_spaced(block, short_bases, sim))
+    problem = api.prepare(api.with_fix_spacing(block, short_bases, "short_base", sim))
     point = _three_ray_point(problem) if point is None else point
     quality = replace(problem.block.settings.quality, blunder_detection=False)
     try:

@@ -79,19 +79,6 @@ def simulation_overrides(cell: dict, base: dict, preset_name: str) -> dict:
     return over
 
 
-def _fix_spacing(block, cell: dict, unit: str, sim):
-    """The block with the cell's fix spacing (not capped by the gyro stability)."""
-    from .fixes import short_base_m
-
-    value = float(cell["fix_spacing"])
-    if unit == "short_base":
-        mode, value = "seconds", value * short_base_m(block.camera, sim.flying_height_m) / sim.ground_speed_m_s
-    else:
-        mode = unit
-    fs = replace(block.settings.fix_spacing, mode=mode, value=value, gyro_stability_s=1e6)
-    return replace(block, settings=replace(block.settings, fix_spacing=fs))
-
-
 def run_task(task: dict) -> dict:
     """Simulate and adjust one cell with one seed; the CSV row (never raises for a bad design)."""
     from . import api
@@ -103,7 +90,7 @@ def run_task(task: dict) -> dict:
     try:
         sim = preset(task["preset"], seed=task["seed"], **simulation_overrides(cell, task["simulation"], task["preset"]))
         block, _ = simulate(sim)
-        block = _fix_spacing(block, cell, task["unit"], sim)
+        block = api.with_fix_spacing(block, cell["fix_spacing"], task["unit"], sim)
         if cell["gps_imu"] == "none":
             block = api.with_switches(block, use_gps=False, use_imu=False)
         quality = replace(block.settings.quality, blunder_detection=bool(task["blunder_detection"]))

@@ -12,7 +12,6 @@ defect is the datum's 7 at 1x, 4x and 16x the short base (wider spacing
 is *better* conditioned: fewer unknowns per ray), and larger at 0.25x.
 """
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -21,11 +20,11 @@ import ads40tri
 from ads40tri.design import CountingTable, analyse_design, counting_table, observation_influence
 from ads40tri.lm import solve
 from ads40tri.problem import build_problem
+from ads40tri.api import with_fix_spacing
+from ads40tri.sweepconfig import SMOOTH_FLIGHT
 from ads40tri.seedcase import ADS40_ANGLES_DEG, SYMMETRIC_ANGLES_DEG, seed_block
 
-SMOOTH = dict(roll_deg=0.002, pitch_deg=0.001, yaw_deg=0.002, speed_variation_m_s=0.01,
-              height_variation_m=0.05, lateral_variation_m=0.05)
-SHORT_BASE_S = 2500.0 * np.tan(np.radians(14.0)) / 70.0  # small preset: short base / ground speed
+TIE_ONLY = ads40tri.preset("small", seed=1, control_layout="none", n_check=0, **SMOOTH_FLIGHT)
 
 
 def test_the_seeds_count():
@@ -54,14 +53,12 @@ def test_ads40_geometry_is_weaker_than_the_symmetric_one():
 
 @pytest.fixture(scope="module")
 def tie_only():
-    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1, control_layout="none", n_check=0, **SMOOTH))
+    block, _ = ads40tri.simulate(TIE_ONLY)
     return ads40tri.with_switches(block, use_gps=False, use_imu=False)
 
 
 def spaced(block, short_bases):
-    fs = dataclasses.replace(block.settings.fix_spacing, mode="seconds", value=short_bases * SHORT_BASE_S,
-                             gyro_stability_s=1e3)
-    return dataclasses.replace(block, settings=dataclasses.replace(block.settings, fix_spacing=fs))
+    return with_fix_spacing(block, short_bases, "short_base", TIE_ONLY)
 
 
 def test_good_design_shows_exactly_the_datum_defect(tie_only):

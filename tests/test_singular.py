@@ -9,10 +9,9 @@ import pytest
 import ads40tri
 from ads40tri.lm import solve
 from ads40tri.problem import build_problem
+from ads40tri.sweepconfig import SMOOTH_FLIGHT
 
-# a calm flight, so that plain interpolation between fixes (no GPS/IMU) fits the motion
-SMOOTH = dict(roll_deg=0.002, pitch_deg=0.001, yaw_deg=0.002, speed_variation_m_s=0.01,
-              height_variation_m=0.05, lateral_variation_m=0.05)
+SMOOTH = SMOOTH_FLIGHT  # a calm flight, so that plain interpolation between fixes (no GPS/IMU) fits the motion
 NO_GPS_IMU = dict(use_gps=False, use_imu=False)
 KEY_NUMBER = re.compile(r"\d{10,}")  # a raw GTSAM key would be a long integer
 
