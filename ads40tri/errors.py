@@ -54,10 +54,13 @@ class SingularDesignError(Ads40Error):
         Explanation in the project's terms ("fix 3 of strip S2", "point P17").
     free : list of str
         Names of the undetermined variables or directions.
+    determinability : ads40tri.diagnose.Determinability, optional
+        The design analysis that found it (rank defect, smallest eigenvalues), when one ran.
     """
 
-    def __init__(self, message: str, free: list[str] | None = None):
+    def __init__(self, message: str, free: list[str] | None = None, determinability=None):
         self.free = list(free or [])
+        self.determinability = determinability
         super().__init__(message)
 
 

@@ -149,7 +149,7 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
     else:
         result = analyse(sparse_jacobian(problem, lin, layout, anchored)[0], layout, names, state, prior)
     if result.singular:
-        raise SingularDesignError(result.message(), result.datum_directions + result.free_variables)
+        raise SingularDesignError(result.message(), result.datum_directions + result.free_variables, result)
     return result
 
 

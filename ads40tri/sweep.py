@@ -112,8 +112,17 @@ def run_task(task: dict) -> dict:
 
 
 def _singular_row(problem, exc) -> dict:
+    """The row of a singular cell: the rank defect and smallest eigenvalue of the check that refused it.
+
+    Only where no design analysis ran (a fix no ray reaches, an
+    indeterminate step) is the design analysed here.
+    """
     from .design import analyse_design
 
+    found = exc.determinability
+    if found is not None and found.analysed:
+        return dict(status="singular", message=" ".join(str(exc).split()), rank_defect=found.rank_defect,
+                    min_eigenvalue=found.smallest)
     try:
         analysis = analyse_design(problem)
         defect = analysis.rank_defect
