@@ -14,7 +14,7 @@ from typing import Any
 
 import gtsam
 
-from ads40tri.errors import InputError, SettingsError
+from ads40tri.errors import InputError
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import read_block, write_block
 from ads40tri.model.block import Block
@@ -25,6 +25,7 @@ from ads40tri.settings import AdjustmentSettings, ModelSwitches, QualitySettings
 from ads40tri.simulation.settings import SimulationSettings
 from ads40tri.simulation.simulate import simulate
 from ads40tri.simulation.truth import Truth, write_truth
+from ads40tri.solve.added_factors import added_factors
 from ads40tri.solve.covariances import covariances
 from ads40tri.solve.factor_graph import build_graph, state_to_values
 from ads40tri.solve.lm import solve
@@ -100,6 +101,7 @@ def adjust(
     quality: QualitySettings | None = None,
     stage: Callable[[str], object] | None = None,
     weights: ObservationWeights | None = None,
+    extra_values: gtsam.Values | None = None,
 ) -> Results:
     """Adjust a block (a folder, a :class:`Block` or a :class:`Problem`).
 
@@ -115,7 +117,9 @@ def adjust(
         LM and covariance settings (default: the block's).
     extra_factors : gtsam.NonlinearFactorGraph, optional
         Factors of the user's own on the model's variables (keys from
-        :mod:`ads40tri.model.keys`).
+        :mod:`ads40tri.model.keys`) and on variables of their own; GTSAM
+        linearizes them (a robust noise model is reweighted), and they take
+        part in blunder detection, variance components and covariances.
     progress : callable, optional
         ``progress(iteration, cost, lam)`` after each LM step.
     quality : QualitySettings, optional
@@ -125,31 +129,37 @@ def adjust(
     weights : ObservationWeights, optional
         Weights of one's own (0 drops an observation), e.g. from an
         interactive inspection; blunder detection is then not run.
+    extra_values : gtsam.Values, optional
+        Initial values of the variables of the user's own in
+        ``extra_factors``: every key they use outside the key alphabet (any
+        GTSAM type). The results hold them adjusted (``results.values()``)
+        with their covariances.
+
+    Raises
+    ------
+    InputError
+        For an added factor on a key of the alphabet that is no variable of
+        the model, a user variable without an initial value or with a key of
+        the alphabet.
     """
     problem = block if isinstance(block, Problem) else prepare(block)
     settings = settings or problem.block.settings.adjustment
     quality = quality or problem.block.settings.quality
-    has_extra = extra_factors is not None and extra_factors.size() > 0
-    if has_extra and quality.variance_components:
-        raise SettingsError("variance components do not include added factors; adjust without them or "
-                            "without variance components")
-    if has_extra and quality.blunder_detection and weights is None:
-        if stage is not None:
-            stage("blunder detection is off: its tests would not include the added factors")
-        quality = replace(quality, blunder_detection=False)
+    added = added_factors(problem, extra_factors, extra_values)  # checked once, before any work
     run = components = None
     if quality.blunder_detection and weights is None:
-        solution, run = detect_blunders(problem, quality, settings, stage, extra_factors)
+        solution, run = detect_blunders(problem, quality, settings, stage, added)
     else:
-        solution = solve(problem, settings, extra_factors, progress, weights=weights)
+        solution = solve(problem, settings, added, progress, weights=weights)
     known = run.quality if run is not None else None  # quality at the final solution, if detection made it
     if quality.variance_components:
-        solution, components = vce.estimate(problem, solution, quality, settings, stage, extra_factors)
+        solution, components = vce.estimate(problem, solution, quality, settings, stage, added)
         known = None
     cov = None
     if settings.compute_covariances:
-        cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors,
-                          system=None if known is None or has_extra else known.system)
+        reuse = known is not None and (added is None or not added.columns.joined.size)  # the same system
+        cov = covariances(problem, solution, settings.scale_covariance_by_sigma0,
+                          system=known.system if reuse and known is not None else None)
     return Results(problem, solution, cov, run, components, quality, known_quality=known)
 
 

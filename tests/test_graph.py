@@ -9,11 +9,8 @@ from conftest import assert_graph_matches_batch, gtsam_optimum
 import ads40tri
 from ads40tri.model import keys, sensor
 from ads40tri.solve.factor_graph import build_graph, state_to_values, values_to_state
-from ads40tri.solve.layout import Layout
-from ads40tri.solve.linear_graph import gaussian_graph, ordering
 from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import build_problem
-from ads40tri.solve.residuals import evaluate
 
 TINY = dict(strip_length_m=1500.0, tie_across=4, n_check=2)
 COST_RTOL = 1e-6  # relative agreement of costs
@@ -86,38 +83,3 @@ def test_small_preset_custom_factor_path_equals_batch_path():
     cost, theirs, ours = gtsam_and_batch_solutions(problem)
     assert cost == pytest.approx(ours.cost, rel=COST_RTOL)
     assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < POINT_ATOL_GSD
-
-
-def test_reduced_gtsam_step_equals_the_step_of_the_whole_graph(tiny_problem):
-    """Points eliminated in numpy, the rest in GTSAM: the same LM step as every factor in GTSAM."""
-    from ads40tri.solve import _reduced_engine as reduced
-    from ads40tri.solve.layout import hessian_diagonal, sparse_jacobian
-
-    problem = tiny_problem
-    state = perturbed(problem)
-    layout = Layout.of(problem)
-    lin = evaluate(problem, state, jacobians=True)
-    values = state_to_values(problem, state)
-    extra = gtsam.NonlinearFactorGraph()
-    for i in (0, 3):  # user factors on two points (kept in GTSAM) and on a fix
-        extra.add(gtsam.PriorFactorPoint3(keys.point_key(i), state.points_m[i] + 0.3, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
-    extra.add(gtsam.PriorFactorPose3(keys.fix_key(1), values.atPose3(keys.fix_key(1)),
-                                     gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
-    extra_lin = extra.linearize(values)
-    diag = hessian_diagonal(sparse_jacobian(problem, lin, layout)[0])
-    lam = 1e-3
-    touched = reduced.touched_points(extra, layout.n_points)
-    assert touched.tolist() == [0, 3]
-    system = reduced.linear_system(problem, lin, layout, np.zeros(0, int), extra_lin, touched)
-    np.testing.assert_allclose(system.diag, diag, rtol=1e-12, atol=1e-12 * diag.max())  # the damping's diagonal
-    ours = reduced.damped_step(system, diag, lam, layout)
-    whole = gaussian_graph(problem, lin, layout)
-    whole.push_back(extra_lin)
-    offset = 0
-    for key, d in zip(layout.keys(), layout.dims()):
-        scale = np.sqrt(lam * np.maximum(diag[offset : offset + d], 1e-12 * max(float(diag.max()), 1.0)))
-        whole.add(gtsam.JacobianFactor(key, np.diag(scale), np.zeros(d), gtsam.noiseModel.Unit.Create(d)))
-        offset += d
-    delta = whole.optimize(ordering(layout))
-    theirs = np.concatenate([np.asarray(delta.at(key)) for key in layout.keys()])  # noqa: SIM118 (a method)
-    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())

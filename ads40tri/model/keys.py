@@ -33,6 +33,17 @@ STRIP_GPS = "g"
 
 _LETTERS = {FIX: "fix", POINT: "point", MISALIGNMENT: "misalignment", LEVER_ARM: "lever arm",
             CAMERA: "camera calibration", DATUM: "datum transformation", STRIP_GPS: "strip GPS"}
+ALPHABET = tuple(_LETTERS)  # the letters of the model's keys; a variable of the user's own takes any other
+
+
+def in_alphabet(key: int) -> bool:
+    """True if ``key`` is a symbol of one of the model's letters (:data:`ALPHABET`), whatever its index."""
+    return chr(gtsam.Symbol(key).chr()) in _LETTERS
+
+
+def label(key: int) -> str:
+    """GTSAM's own short form of a key (``"x0"`` for a symbol, the number otherwise)."""
+    return str(gtsam.DefaultKeyFormatter(key))
 
 
 def fix_key(index: int) -> int:
@@ -123,6 +134,7 @@ class KeyMap:
 
 
 __all__ = [
+    "ALPHABET",
     "CAMERA",
     "DATUM",
     "FIX",
@@ -135,6 +147,8 @@ __all__ = [
     "datum_key",
     "fix_key",
     "fix_keys",
+    "in_alphabet",
+    "label",
     "lever_arm_key",
     "misalignment_key",
     "point_key",

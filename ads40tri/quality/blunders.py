@@ -34,6 +34,8 @@ from ads40tri.solve.weights import ObservationWeights
 if TYPE_CHECKING:
     import gtsam
 
+    from ads40tri.solve.added_factors import AddedFactors
+
 KINDS = ("image", "gps", "imu", "control")
 ROUGH_TOLERANCE = 1e-6  # relative cost decrease that ends the robust pass
 
@@ -169,7 +171,7 @@ def prefilter_candidates(problem: Problem, norms: dict[str, np.ndarray | None], 
 
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
                     progress: Callable[[str], object] | None = None,
-                    extra_factors: gtsam.NonlinearFactorGraph | None = None) -> tuple[Solution, BlunderRun]:
+                    extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None = None) -> tuple[Solution, BlunderRun]:
     """Robust adjustment and data snooping; returns the final LS solution and the run.
 
     Parameters

@@ -525,7 +525,8 @@ def _joint_fix_calibration(cov: Covariances, problem: Problem, layout: Layout) -
 
     if cov.method == "schur":
         assert isinstance(cov.source, SchurSystem)
-        return cov.source.s_inv
+        f = layout.size - layout.fix_offset  # with added factors, the user's variables follow the model's columns
+        return cov.source.s_inv[:f, :f]
     import gtsam
 
     from ads40tri.solve.covariances import joint_marginal

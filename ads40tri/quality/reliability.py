@@ -30,7 +30,8 @@ import numpy as np
 import numpy.typing as npt
 
 from ads40tri.errors import SettingsError
-from ads40tri.solve.elimination import SchurSystem, factor_schur
+from ads40tri.solve.covariances import solution_system
+from ads40tri.solve.elimination import SchurSystem
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.normal_equations import fix_rows, prior_rows
 from ads40tri.solve.problem import Problem
@@ -203,7 +204,7 @@ def observation_quality(problem: Problem, solution: Solution) -> Quality:
     lin = evaluate(problem, solution.state, True)
     lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
     apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
-    system = factor_schur(problem, lin_w, layout, solution.anchored)
+    system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
     gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None

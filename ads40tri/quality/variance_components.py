@@ -27,6 +27,8 @@ from ads40tri.solve.weights import ObservationWeights, check_disjoint, group_mas
 if TYPE_CHECKING:
     import gtsam
 
+    from ads40tri.solve.added_factors import AddedFactors
+
 MIN_GROUP_REDUNDANCY = 1.0  # a group asked for by name needs at least this much redundancy
 AUTO_GROUP_REDUNDANCY = 10.0  # with no groups named, groups below this are left at factor 1 (and reported)
 
@@ -110,7 +112,7 @@ def validate_groups(problem: Problem, groups: Iterable[str]) -> list[str]:
 
 def estimate(problem: Problem, solution: Solution, quality: QualitySettings,
              settings: AdjustmentSettings | None = None, progress: Callable[[str], object] | None = None,
-             extra_factors: gtsam.NonlinearFactorGraph | None = None) -> tuple[Solution, VarianceComponents]:
+             extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None = None) -> tuple[Solution, VarianceComponents]:
     """Iterate variance factors from ``solution`` (its weights are the base, e.g. flagged blunders).
 
     With no groups named, groups with less than ``AUTO_GROUP_REDUNDANCY``

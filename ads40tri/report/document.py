@@ -283,11 +283,30 @@ def additional_parameter_items(data: ResultsData) -> list[SectionItem]:
     return items
 
 
+def user_variable_items(data: ResultsData) -> list[SectionItem]:
+    """The added factors and the ``user_variables`` of ``summary.json``: one row per variable of the user's own."""
+    added = data.summary.get("added_factors")
+    if not added:
+        return []
+    items: list[SectionItem] = [f"Added factors: {added['count']} ({added['rows']} rows), error {_f(added['error'])}; "
+                                f"their whitened residuals are in {added['residuals']}."]
+    rows = []
+    for key, var in (data.summary.get("user_variables") or {}).items():
+        value = var.get("value", var.get("translation", var.get("theta")))
+        shown = " ".join(_f(v, ".6g") for v in np.atleast_1d(value)) if value is not None else NA
+        sig = var.get("tangent_sigmas")
+        rows.append([key, var["type"], shown, " ".join(_f(v, ".3g") for v in sig) if sig else NA])
+    if rows:
+        items.append(Table(["key", "type", "value", "sigmas (tangent space)"], rows, "variables of your own"))
+    return items
+
+
 def calibration_section(data: ResultsData) -> Section:
     """Misalignment and lever arm with sigmas, the additional parameters, determinability, correlations and warnings."""
     items: list[SectionItem] = [
         _calibration_table(data), "Misalignment: omega, phi, kappa of sensor_R_imu, sigmas about the IMU axes; "
-        "lever arm in the sensor frame.", *additional_parameter_items(data), *determinability_items(data)]
+        "lever arm in the sensor frame.", *additional_parameter_items(data), *user_variable_items(data),
+        *determinability_items(data)]
     cc = data.summary.get("calibration_correlations")
     if not cc:
         return Section(SECTIONS[6], items + ["No correlations (calibration not estimated or no covariances)."])

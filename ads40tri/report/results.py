@@ -48,6 +48,7 @@ from ads40tri.io.block_files import ADJUSTED_CAMERA, write_camera_file
 from ads40tri.io.mapping_files import write_mapping_results
 from ads40tri.io.tables import FLOAT64, write_table
 from ads40tri.model import addparams
+from ads40tri.model import keys as K
 from ads40tri.model.camera import Camera
 from ads40tri.model.fixes import fix_interval_note
 from ads40tri.model.selfcal import adjusted_camera
@@ -62,11 +63,14 @@ from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import evaluate
 
 if TYPE_CHECKING:
+    import gtsam
+
     from ads40tri.quality.blunders import BlunderRun
     from ads40tri.quality.reliability import CustomReliability, Quality
     from ads40tri.quality.variance_components import VarianceComponents
 
 RESULTS_MARKER = "summary.json"  # a folder with this file is an ads40tri results folder
+ADDED_RESIDUALS = "added_factors.csv"  # the whitened residuals of the user's own factors
 
 
 @dataclass
@@ -210,7 +214,24 @@ class Results:
             **quality_summary(self),
             **determinability_section(self),
             **self._additional_parameters(),
+            **self._added_factors_section(),
         }
+
+    def _added_factors_section(self) -> dict[str, object]:
+        """``added_factors`` and ``user_variables`` of ``summary.json`` (absent without added factors)."""
+        from ads40tri.solve.added_factors import describe_value
+
+        added, state = self.solution.added, self.solution.state
+        if added is None:
+            return {}
+        user = {}
+        for key in added.user_keys:
+            sigmas = (np.sqrt(np.diag(self.covariances.marginal(key))).tolist() if self.covariances is not None
+                      else None)
+            user[K.label(key)] = {**describe_value(state.user, key), "tangent_sigmas": sigmas}
+        return {"added_factors": {"count": int(added.graph.size()), "rows": added.n_rows,
+                                  "error": added.error(self.problem, state), "residuals": ADDED_RESIDUALS},
+                "user_variables": user}
 
     def _additional_parameters(self) -> dict[str, object]:
         """``additional_parameters`` of ``summary.json`` (absent when none are estimated)."""
@@ -270,6 +291,42 @@ class Results:
             return np.full((self.problem.block.n_points, 3), np.nan)
         return np.sqrt(np.einsum("nii->ni", self.covariances.points))
 
+    def values(self) -> gtsam.Values:
+        """Every adjusted variable as a ``gtsam.Values`` under its key: the model's and the user's own."""
+        from ads40tri.solve.factor_graph import state_to_values
+
+        state = self.solution.state
+        values = state_to_values(self.problem, state)
+        if state.user is not None:
+            values.insert(state.user)
+        return values
+
+    def marginal_covariance(self, key: int) -> np.ndarray:
+        """Marginal covariance of one variable (point, fix, calibration or the user's own) in its tangent space.
+
+        As GTSAM's ``Marginals.marginalCovariance``; scaled like
+        :attr:`covariances` (by sigma0^2 unless the settings say otherwise).
+        From the factored system: no solve per query.
+        """
+        return self._covariances().marginal(key)
+
+    def joint_marginal_covariance(self, keys: Sequence[int]) -> np.ndarray:
+        """Joint covariance of any variables, one matrix with blocks in the order of ``keys``.
+
+        As GTSAM's ``Marginals.jointMarginalCovariance`` (``.fullMatrix()``),
+        from the same factored system as :meth:`marginal_covariance`.
+        """
+        return self._covariances().joint(list(keys))
+
+    def _covariances(self) -> Covariances:
+        """The covariances, computed now if the adjustment did not (``compute_covariances`` off)."""
+        if self.covariances is None:
+            from ads40tri.solve.covariances import covariances
+
+            scale = self.problem.block.settings.adjustment.scale_covariance_by_sigma0
+            self.covariances = covariances(self.problem, self.solution, scale)
+        return self.covariances
+
     def line_orientation(self, strip: int, step: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                                                     np.ndarray]:
         """``(rows, time_s, world_R_sensor, centre_m, extrapolated)`` of every ``step``-th Level 0 line of a strip.
@@ -328,6 +385,13 @@ class Results:
         camera = self.adjusted_camera()
         if camera is not None:  # the calibration a block can use next time ("camera": "adjusted_camera.json")
             write_camera_file(camera, folder / ADJUSTED_CAMERA)
+        added = self.solution.added
+        if added is not None:  # the whitened residuals of the user's factors
+            from ads40tri.solve.added_factors import factor_residuals
+
+            table = factor_residuals(added.graph, added.values(prob, state))
+            write_table(folder / ADDED_RESIDUALS, table, {"error": "%.9g", "norm": "%.6f", "robust_weight": "%.6f"}
+                        | {name: "%.6f" for name in table if name.startswith("w_")})
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state
@@ -370,4 +434,4 @@ def strict_json(value: object) -> object:
     return value
 
 
-__all__ = ["RESULTS_MARKER", "Results", "strict_json"]
+__all__ = ["ADDED_RESIDUALS", "RESULTS_MARKER", "Results", "strict_json"]

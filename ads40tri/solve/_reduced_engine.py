@@ -1,160 +1,166 @@
-"""The model's linear system handed to GTSAM as a reduced system, with factors a user added.
+"""The normal equations with the factors a user added, the points still eliminated one by one.
 
-A user's factors (``extra_factors``) are linearized by GTSAM, so a step that
-includes them is solved by GTSAM. The image observations still do not go
-to GTSAM one by one: every point that no added factor touches is
-eliminated in numpy (the per-point Schur complement of
-:mod:`ads40tri.solve.normal_equations`), and GTSAM receives
+The added factors' information (their whitened Jacobian from GTSAM,
+:class:`ads40tri.solve.added_factors.AddedFactors`) is folded into the
+model's normal equations in the columns of
+:class:`ads40tri.solve.added_factors.ExtendedColumns`:
 
-- the reduced system over fixes and calibration, ``S dx_f = -(g_f - W^T g_p)``,
-  as one ``gtsam.HessianFactor`` per variable (its diagonal block) and one
-  per pair of variables that ``S`` couples (the off-diagonal block);
-- the image and control rows of the points an added factor touches, as
-  ``gtsam.JacobianFactor``s (those points stay variables of GTSAM's system);
-- the added factors, linearized at the current values.
+- a factor's rows on one point add to that point's 3x3 block ``H_pp`` and to
+  its coupling ``H_pf`` with the reduced variables (fixes, calibration, the
+  user's variables): the point is still eliminated by its own block;
+- the user's variables are further reduced columns;
+- a point that an added factor ties to another point (joined) leaves the
+  eliminated points: its block, its coupling and its gradient move into the
+  reduced system (its own columns get a unit block and nothing else).
 
-GTSAM eliminates that graph; the eliminated points are recovered by
-back-substitution, ``dx_p = -H_pp^-1 (g_p + H_pf dx_f)``. The result is the
-same step as with every factor in GTSAM (a test checks it), at a cost that
-grows with the number of fixes, not of observations.
+The result is an ordinary :class:`~ads40tri.solve.normal_equations.NormalEquations`
+over the extended columns, so the damped LM step
+(:func:`ads40tri.solve.elimination.damped_step`) and the covariances
+(:func:`ads40tri.solve.elimination.factor_system`) are those of the model
+alone: the cost grows with the added factors and the reduced system, not
+with the observations. :func:`whole_graph_step` solves the same step with
+every factor in GTSAM (the ``gtsam`` engine, for comparison).
 """
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
-
 import gtsam
 import numpy as np
+import scipy.sparse as sp
 
-from ads40tri.model import keys as K
-from ads40tri.solve.elimination import back_substitute, damped_reduction
+from ads40tri.solve.added_factors import AddedFactors, ExtendedColumns
 from ads40tri.solve.layout import Layout
-from ads40tri.solve.linear_graph import (
-    ExtraColumns,
-    add_anchor_factors,
-    add_control_factors,
-    add_image_factors,
-    quadratic_factors,
-)
-from ads40tri.solve.normal_equations import NormalEquations, normal_equations
-from ads40tri.solve.problem import Problem
+from ads40tri.solve.linear_graph import gaussian_graph, ordering
+from ads40tri.solve.normal_equations import ChunkPlan, NormalEquations, PointFixBlocks, normal_equations
+from ads40tri.solve.problem import Problem, State
 from ads40tri.solve.residuals import Linearization
 
-
-@dataclass
-class ReducedSystem:
-    """Normal equations of the eliminated part and GTSAM's share of one linearization."""
-
-    ne: NormalEquations  # image rows of untouched points, GPS/IMU, priors (touched points: unit blocks)
-    graph: gtsam.GaussianFactorGraph  # touched points' rows and the added factors, linearized
-    touched: np.ndarray  # (T,) indices of the points an added factor touches
-    diag: np.ndarray  # the diagonal of the model's whole J^T J (the user's factors not included), Layout order
+PlanCache = list[tuple[np.ndarray, np.ndarray, int, ChunkPlan]]  # the last pairs' chunk plan, kept by the caller
 
 
-def touched_points(extra: gtsam.NonlinearFactorGraph, n_points: int) -> np.ndarray:
-    """Indices of the points whose keys appear in the added factors."""
-    out: set[int] = set()
-    for key in extra.keyVector():
-        if gtsam.Symbol(key).chr() == ord(K.POINT) and gtsam.Symbol(key).index() < n_points:
-            out.add(int(gtsam.Symbol(key).index()))
-    return np.array(sorted(out), dtype=np.int64)
+def extended_normal_equations(problem: Problem, lin: Linearization, layout: Layout, anchored: np.ndarray | None,
+                              added: AddedFactors, state: State) -> NormalEquations:
+    """The normal equations of the model's linearization ``lin`` and of the added factors at ``state``."""
+    ne = normal_equations(problem, lin, layout, anchored)
+    jac, r = added.linearize(problem, state)
+    return extend(ne, added.columns, jac, r, added.plan_cache)
 
 
-def linear_system(problem: Problem, lin: Linearization, layout: Layout, anchored: np.ndarray,
-                  extra_linear: gtsam.GaussianFactorGraph, touched: np.ndarray) -> ReducedSystem:
-    """Split one linearization between numpy (eliminated points) and GTSAM (touched points, added factors)."""
-    obs = problem.block.observations
-    ctrl = problem.block.control
-    graph = gtsam.GaussianFactorGraph()
-    graph.push_back(extra_linear)
-    held = np.zeros(problem.block.n_points, bool)
-    held[touched] = True
-    rows = held[obs.point]
-    part = copy.copy(lin)
-    if rows.any():
-        assert lin.image_jp is not None and lin.image_jk is not None and lin.image_jk1 is not None, \
-            "a linearization with Jacobians"
-        keep = ~rows[:, None]
-        part.image_r = lin.image_r * keep
-        part.image_jp = lin.image_jp * keep[:, :, None]
-        part.image_jk = lin.image_jk * keep[:, :, None]
-        part.image_jk1 = lin.image_jk1 * keep[:, :, None]
-        if lin.image_jx is not None:
-            part.image_jx = lin.image_jx * keep[:, :, None]
-        add_image_factors(graph, problem, lin, ExtraColumns(layout), np.nonzero(rows)[0])
-    if lin.ctrl_r is not None and len(ctrl):
-        assert lin.ctrl_w is not None, "control weights come with the control residuals"
-        crow = held[ctrl.point]
-        if crow.any():
-            part.ctrl_w = lin.ctrl_w * ~crow[:, None]
-            part.ctrl_r = lin.ctrl_r * ~crow[:, None]
-            add_control_factors(graph, problem, lin, np.nonzero(crow)[0])
-    anchored = np.asarray(anchored, dtype=np.int64)
-    add_anchor_factors(graph, anchored[held[anchored]])
-    ne = normal_equations(problem, part, layout, anchored[~held[anchored]])
-    diag = _model_diagonal(problem, lin, layout, ne, rows, held, anchored)
-    if touched.size:
-        ne.hpp[touched] = np.eye(3)  # nothing of theirs is eliminated here; keeps H_pp invertible
-        ne.g_p.reshape(-1, 3)[touched] = 0.0
-    return ReducedSystem(ne, graph, touched, diag)
+def extend(ne: NormalEquations, cols: ExtendedColumns, jac: sp.csr_matrix, r: np.ndarray,
+           cache: PlanCache | None = None) -> NormalEquations:
+    """The model's normal equations ``ne`` with whitened rows ``jac dx + r`` (over ``cols``) added.
 
-
-def _model_diagonal(problem: Problem, lin: Linearization, layout: Layout, ne: NormalEquations, rows: np.ndarray,
-                    held: np.ndarray, anchored: np.ndarray) -> np.ndarray:
-    """diag(J^T J) of the whole model: that of ``ne`` plus the rows held out for GTSAM (for the LM damping).
-
-    ``rows`` (N,) and ``held`` (P,) mark the image rows and points held out, ``anchored`` lists the anchored points.
+    ``cache`` keeps the chunk plan of the last (point, block) pairs for the
+    next call with the same pairs.
     """
-    d_p = np.einsum("nii->ni", ne.hpp).copy()
-    d_f = np.diag(ne.hff).copy()
-    idx = np.nonzero(rows)[0]
-    if idx.size:
-        assert lin.image_jp is not None and lin.image_jk is not None and lin.image_jk1 is not None, \
-            "a linearization with Jacobians"
-        k = problem.obs_k[idx]
-        np.add.at(d_p, problem.block.observations.point[idx], np.sum(lin.image_jp[idx] ** 2, axis=1))
-        np.add.at(d_f, 6 * k[:, None] + np.arange(6), np.sum(lin.image_jk[idx] ** 2, axis=1))
-        np.add.at(d_f, 6 * (k[:, None] + 1) + np.arange(6), np.sum(lin.image_jk1[idx] ** 2, axis=1))
-        if lin.image_jx is not None:
-            assert lin.image_xcols is not None, "the columns come with the Jacobian"
-            np.add.at(d_f, layout.extra_offset - layout.fix_offset + lin.image_xcols[idx],
-                      np.sum(lin.image_jx[idx] ** 2, axis=1))
-    if lin.ctrl_r is not None and len(problem.block.control):
-        assert lin.ctrl_w is not None, "control weights come with the control residuals"
-        crow = held[problem.block.control.point]
-        np.add.at(d_p, problem.block.control.point[crow], lin.ctrl_w[crow] ** 2)
-    d_p[anchored[held[anchored]]] += 1.0
-    return np.concatenate([d_p.ravel(), d_f])
+    fo, f, fe = cols.layout.fix_offset, cols.n_model, cols.n_reduced
+    hx = (jac.T @ jac).tocoo()
+    gx = np.asarray(jac.T @ r).ravel()
+    row, col, v = hx.row.astype(np.int64), hx.col.astype(np.int64), hx.data
+    hpp = ne.hpp.copy()
+    pp = (row < fo) & (col < fo)  # one point per factor: within a point's 3x3 block
+    np.add.at(hpp, (row[pp] // 3, row[pp] % 3, col[pp] % 3), v[pp])
+    hff = np.zeros((fe, fe))
+    hff[:f, :f] = ne.hff
+    ff = (row >= fo) & (col >= fo)
+    np.add.at(hff, (row[ff] - fo, col[ff] - fo), v[ff])
+    g_p = ne.g_p + gx[:fo]
+    g_f = np.zeros(fe)
+    g_f[:f] = ne.g_f
+    g_f += gx[fo:]
+    if cols.joined.size:
+        _move_joined(ne, cols, hpp, hff, g_p, g_f)
+    pf = (row < fo) & (col >= fo)
+    pairs = _merged_pairs(ne.point_fix_blocks(), cols, row[pf], col[pf] - fo, v[pf], cache)
+    if pairs is None:  # the model's pairs as they are: the same CSR arrays, wider
+        pairs = ne.point_fix_blocks()
+        hpf = sp.csr_matrix((ne.hpf.data, ne.hpf.indices, ne.hpf.indptr), shape=(fo, fe))
+    else:
+        hpf = pairs.csr(pairs.blocks, fe)
+    pairs.source = hpf
+    return NormalEquations(hpp, hpf, hff, g_p, g_f, pairs)
 
 
-def damped_step(system: ReducedSystem, diag: np.ndarray, lam: float, layout: Layout) -> np.ndarray:
-    """The LM step ``(H + lam diag(H)) dx = -g`` over all variables, stacked in :class:`Layout` order.
+def _move_joined(ne: NormalEquations, cols: ExtendedColumns, hpp: np.ndarray, hff: np.ndarray, g_p: np.ndarray,
+                 g_f: np.ndarray) -> None:
+    """Move the joined points' model rows (block, coupling, gradient) into the reduced system, in place."""
+    f = cols.n_model
+    j = cols.joined
+    idx = (cols.joined_start(int(j[0])) + 3 * np.arange(j.size))[:, None] + np.arange(3)  # (J, 3) reduced columns
+    hff[idx[:, :, None], idx[:, None, :]] += ne.hpp[j]
+    prow = (3 * j[:, None] + np.arange(3)).ravel()
+    coupling = ne.hpf[prow].toarray()[:, :f]  # (3J, F)
+    hff[idx.ravel(), :f] += coupling
+    hff[:f, idx.ravel()] += coupling.T
+    g_f[idx.ravel()] += ne.g_p[prow]
+    hpp[j] = np.eye(3)
+    g_p[prow] = 0.0
+
+
+def _merged_pairs(model: PointFixBlocks, cols: ExtendedColumns, prow: np.ndarray, pcol: np.ndarray, pv: np.ndarray,
+                  cache: PlanCache | None) -> PointFixBlocks | None:
+    """The model's (point, block) pairs with the added coupling ``(prow, pcol, pv)`` summed in (None: nothing to add)."""
+    joined = cols.joined
+    if pv.size == 0 and joined.size == 0:
+        return None
+    nb = max(model.n_blocks, -(-cols.n_reduced // 6))
+    keep = ~np.isin(model.point, joined) if joined.size else np.ones(model.point.size, bool)
+    mkey = model.point[keep] * nb + model.col[keep]
+    blocks = model.blocks[keep].copy()
+    xkey_all = (prow // 3) * nb + pcol // 6
+    xkey, inverse = np.unique(xkey_all, return_inverse=True)
+    xblocks = np.zeros((xkey.size, 3, 6))
+    np.add.at(xblocks, (inverse.ravel(), prow % 3, pcol % 6), pv)
+    pos = np.searchsorted(mkey, xkey)
+    found = pos < mkey.size
+    found[found] = mkey[pos[found]] == xkey[found]
+    np.add.at(blocks, pos[found], xblocks[found])
+    if not found.all():
+        mkey = np.concatenate([mkey, xkey[~found]])
+        order = np.argsort(mkey, kind="stable")
+        mkey, blocks = mkey[order], np.concatenate([blocks, xblocks[~found]])[order]
+    point, col = np.divmod(mkey, nb)
+    plan = _cached_plan(point, col, model.n_points, nb, cache)
+    return PointFixBlocks(model.n_points, nb, point, col, blocks, plan)
+
+
+def _cached_plan(point: np.ndarray, col: np.ndarray, n_points: int, n_blocks: int,
+                 cache: PlanCache | None) -> ChunkPlan:
+    """The chunk plan of these pairs, from ``cache`` if it holds the same pairs (it then keeps the new one)."""
+    if cache:
+        c_point, c_col, c_nb, plan = cache[0]
+        if c_nb == n_blocks and np.array_equal(c_point, point) and np.array_equal(c_col, col):
+            return plan
+    plan = ChunkPlan(point, col, n_points, n_blocks)
+    if cache is not None:
+        cache[:] = [(point, col, n_blocks, plan)]
+    return plan
+
+
+def whole_graph_step(problem: Problem, lin: Linearization, layout: Layout, anchored: np.ndarray | None,
+                     added: AddedFactors | None, state: State, cols: ExtendedColumns, diag: np.ndarray,
+                     lam: float) -> np.ndarray:
+    """The LM step with every factor in GTSAM's linear graph (multifrontal), stacked as in ``cols``.
 
     Raises
     ------
     RuntimeError
         From GTSAM, if the damped system is indeterminate.
-    numpy.linalg.LinAlgError
-        If an eliminated point's block is singular.
     """
-    ne, touched = system.ne, system.touched
-    d, hpp_inv, s, wt_g = damped_reduction(ne, diag, lam, touched)  # the touched points are damped in GTSAM, below
-    red_keys, red_dims = layout.reduced_keys(), layout.reduced_dims()
-    gfg = quadratic_factors(s, ne.g_f - wt_g, red_keys, red_dims)
-    gfg.push_back(system.graph)
-    for i in touched:
-        scale = np.sqrt(d[3 * i : 3 * i + 3])
-        gfg.add(gtsam.JacobianFactor(K.point_key(int(i)), np.diag(scale), np.zeros(3), gtsam.noiseModel.Unit.Create(3)))
-    order = gtsam.Ordering()
-    for key in K.point_keys(touched) + red_keys:
-        order.push_back(key)
-    delta = gfg.optimize(order)
-    dx_f = np.concatenate([np.asarray(delta.at(key)) for key in red_keys]) if red_keys else np.zeros(0)
-    dx_p = back_substitute(ne, hpp_inv, dx_f)
-    for i in touched:
-        dx_p[i] = np.asarray(delta.at(K.point_key(int(i))))
-    return np.concatenate([dx_p.ravel(), dx_f])
+    gfg = gaussian_graph(problem, lin, layout, anchored)
+    user = list(cols.user_keys)
+    if added is not None:
+        gfg.push_back(added.graph.linearize(added.values(problem, state)))
+    d = lam * np.maximum(diag, 1e-12 * max(float(diag.max()), 1.0))
+    keys = layout.keys() + user
+    starts, dims = cols.starts(keys)
+    for key, s, n in zip(keys, starts, dims):
+        gfg.add(gtsam.JacobianFactor(key, np.diag(np.sqrt(d[s : s + n])), np.zeros(n), gtsam.noiseModel.Unit.Create(n)))
+    delta = gfg.optimize(ordering(layout, user))
+    dx = np.zeros(cols.size)
+    for key, s, n in zip(keys, starts, dims):
+        dx[s : s + n] = np.asarray(delta.at(key))
+    return dx
 
 
-__all__ = ["ReducedSystem", "damped_step", "linear_system", "touched_points"]
+__all__ = ["extend", "extended_normal_equations", "whole_graph_step"]

@@ -204,7 +204,17 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout,
     SingularDesignError
         If a point block or the reduced system is not positive definite.
     """
-    ne = normal_equations(problem, lin, layout, anchored)
+    return factor_system(normal_equations(problem, lin, layout, anchored), layout)
+
+
+def factor_system(ne: NormalEquations, layout: Layout) -> SchurSystem:
+    """:func:`factor_schur` of normal equations at hand (e.g. with added factors, over more reduced columns).
+
+    Raises
+    ------
+    SingularDesignError
+        If a point block or the reduced system is not positive definite.
+    """
     try:
         hpp_inv, w, wb, s = _reduce(ne)
     except np.linalg.LinAlgError:
@@ -217,4 +227,5 @@ def factor_schur(problem: Problem, lin: Linearization, layout: Layout,
     return SchurSystem(hpp_inv, w, 0.5 * (s_inv + s_inv.T), layout, wb)
 
 
-__all__ = ["SchurSystem", "back_substitute", "damped_reduction", "damped_step", "factor_schur", "reduce"]
+__all__ = ["SchurSystem", "back_substitute", "damped_reduction", "damped_step", "factor_schur", "factor_system",
+           "reduce"]

@@ -3,12 +3,14 @@
 The loop is our own (GTSAM's optimizers would call back into Python for
 every factor and copy all values each time): each iteration linearizes the
 whole model in one vectorised pass (:mod:`ads40tri.solve.residuals`) and solves the
-Marquardt-damped normal equations, by default by the points' Schur
-complement in numpy (``schur`` engine: 3x3 point blocks eliminated, the
-reduced system over fixes and calibration by Cholesky); with factors a user
-added, the points those factors do not touch are still eliminated in numpy,
-and GTSAM solves the reduced system together with the touched points and the
-user's factors, linearized by GTSAM (``gtsam`` engine, :mod:`ads40tri.solve._reduced_engine`).
+Marquardt-damped normal equations by the points' Schur complement in numpy
+(3x3 point blocks eliminated, the reduced system over fixes and calibration
+by Cholesky). Factors a user added, and variables of their own, are
+linearized by GTSAM and folded into the same structure: the points stay
+eliminated one by one, the user's variables join the reduced system
+(:mod:`ads40tri.solve.added_factors`, :mod:`ads40tri.solve._reduced_engine`).
+The ``gtsam`` engine solves each step with every factor in GTSAM instead,
+for comparison.
 The covariances at the solution are :mod:`ads40tri.solve.covariances`.
 """
 
@@ -17,17 +19,17 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
 
-from ads40tri.errors import ConvergenceError, InputError, SettingsError, SingularDesignError
+from ads40tri.errors import ConvergenceError, SettingsError, SingularDesignError
 from ads40tri.model import keys as K
 from ads40tri.settings import AdjustmentSettings
 from ads40tri.solve import _reduced_engine
+from ads40tri.solve.added_factors import AddedFactors, ExtendedColumns, added_factors
 from ads40tri.solve.elimination import damped_step
-from ads40tri.solve.factor_graph import state_to_values
 from ads40tri.solve.layout import Layout, sparse_jacobian
 from ads40tri.solve.normal_equations import NormalEquations, normal_equations, prior_information
 from ads40tri.solve.problem import Problem, State
@@ -86,6 +88,7 @@ class Solution:
     weights: ObservationWeights | None = None  # the static weights used (None: all 1)
     robust: RobustLoss | None = None  # the robust loss used (None: least squares)
     anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # points without rays left
+    added: AddedFactors | None = None  # the user's factors and variables the solution includes
 
     @property
     def redundancy(self) -> int:
@@ -157,17 +160,14 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
 class _Solver:
     """Linear solves of the (damped) model plus user factors."""
 
-    def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | None,
+    def __init__(self, problem: Problem, layout: Layout, extra: gtsam.NonlinearFactorGraph | AddedFactors | None,
                  weights: ObservationWeights | None = None, robust: RobustLoss | None = None,
-                 engine: str = "auto") -> None:
+                 engine: str = "auto", extra_values: gtsam.Values | None = None) -> None:
         self.problem = problem
         self.layout = layout
         if engine not in LINEAR_ENGINES:
             raise SettingsError(f"linear engine {engine!r} is unknown; valid: {', '.join(LINEAR_ENGINES)}")
-        has_extra = extra is not None and extra.size() > 0
-        if engine == "schur" and has_extra:
-            raise SettingsError("the schur engine cannot include added factors; use engine='gtsam'")
-        self.engine = ("gtsam" if has_extra else "schur") if engine == "auto" else engine
+        self.engine = "schur" if engine == "auto" else engine
         self.robust = robust
         self.anchored = anchored_points(problem, weights)
         if self.anchored.size and weights is not None:  # (points are anchored only by weights that exclude rays)
@@ -175,23 +175,13 @@ class _Solver:
             weights = weights.without(image=np.isin(problem.block.observations.point, self.anchored),
                                       control=np.isin(problem.block.control.point, self.anchored))
         self.weights = weights
-        self.extra = extra if extra is not None and extra.size() > 0 else None
-        extra_keys = list(self.extra.keyVector()) if self.extra is not None else []
-        self.extra_keys = extra_keys  # the added factors need only their own variables as gtsam.Values
-        known = set(layout.keys())
-        unknown = [k for k in extra_keys if k not in known]
-        if unknown:
-            raise InputError(
-                f"an added factor uses {problem.keymap.name(unknown[0])}, which is not a variable "
-                "of the model; optimise the graph from build_graph() with a GTSAM optimizer instead"
-            )
-        self.touched = (_reduced_engine.touched_points(self.extra, layout.n_points) if self.extra is not None
-                        else np.zeros(0, np.int64))
+        self.added = extra if isinstance(extra, AddedFactors) else added_factors(problem, extra, extra_values)
+        self.columns = self.added.columns if self.added is not None else ExtendedColumns(layout)
         self.last_failure = ""
 
     def extra_rows(self) -> int:
         """Scalar observations of the added factors."""
-        return 0 if self.extra is None else int(sum(self.extra.at(i).dim() for i in range(self.extra.size())))
+        return 0 if self.added is None else self.added.n_rows
 
     def linearize(self, state: State, jacobians: bool = True) -> Linearization:
         """The weighted (and, with Jacobians, robustly reweighted) linearization."""
@@ -204,34 +194,42 @@ class _Solver:
     def cost(self, lin: Linearization, state: State) -> float:
         """The cost of a linearization at ``state``, the added factors' error included."""
         total = lin.cost() if lin.robust_cost is None else lin.robust_cost
-        if self.extra is not None:
-            total += self.extra.error(state_to_values(self.problem, state, self.extra_keys))
+        if self.added is not None:
+            total += self.added.error(self.problem, state)
         return total
 
-    def linear_system(self, lin: Linearization, state: State) -> NormalEquations | _reduced_engine.ReducedSystem:
-        """Normal equations (numpy Schur engine) or, with added factors, the reduced system for GTSAM."""
-        if self.engine == "schur":
+    def linear_system(self, lin: Linearization, state: State) -> NormalEquations:
+        """Normal equations of the model, with the added factors folded in (:mod:`ads40tri.solve._reduced_engine`)."""
+        if self.added is None:
             return normal_equations(self.problem, lin, self.layout, self.anchored)
-        extra = gtsam.GaussianFactorGraph()
-        if self.extra is not None:
-            extra = self.extra.linearize(state_to_values(self.problem, state, self.extra_keys))
-        return _reduced_engine.linear_system(self.problem, lin, self.layout, self.anchored, extra, self.touched)
+        return _reduced_engine.extended_normal_equations(self.problem, lin, self.layout, self.anchored, self.added,
+                                                         state)
 
-    def step(self, system: NormalEquations | _reduced_engine.ReducedSystem, diag: np.ndarray, lam: float) -> np.ndarray | None:
-        """The damped step, or None where the system is indeterminate."""
-        if isinstance(system, NormalEquations):
-            dx = damped_step(system, diag, lam, self.layout.n_points)
-            if dx is None:
-                self.last_failure = "the reduced normal equations (fixes and calibration)"
-            return dx
-        try:
-            return _reduced_engine.damped_step(system, diag, lam, self.layout)
-        except RuntimeError as exc:
-            self.last_failure = indeterminate_variable(exc, self.problem)
-            return None
-        except np.linalg.LinAlgError:
-            self.last_failure = "the normal equations of a point"
-            return None
+    def step(self, system: NormalEquations, diag: np.ndarray, lam: float, lin: Linearization,
+             state: State) -> np.ndarray | None:
+        """The damped step over :attr:`columns`, or None where the system is indeterminate."""
+        if self.engine == "gtsam":
+            try:
+                return _reduced_engine.whole_graph_step(self.problem, lin, self.layout, self.anchored, self.added,
+                                                        state, self.columns, diag, lam)
+            except RuntimeError as exc:
+                self.last_failure = indeterminate_variable(exc, self.problem)
+                return None
+        dx = damped_step(system, diag, lam, self.layout.n_points)
+        if dx is None:
+            self.last_failure = "the reduced normal equations (fixes and calibration" + (
+                ", the variables of your own)" if self.columns.n_user else ")")
+        return dx
+
+    def advance(self, state: State, dx: np.ndarray) -> State:
+        """``state`` moved by a step over :attr:`columns` (the user's variables by GTSAM's retract)."""
+        layout = self.layout
+        dx_model, dx_user = self.columns.to_layout(dx)
+        fix, pts, mis, lever = layout.split(dx_model)
+        trial = state.retract(fix, pts, mis, lever, layout.extra_tangent(dx_model), layout.extra)
+        if self.added is not None:
+            trial = replace(trial, user=self.added.retract(state, dx_user))
+        return trial
 
 
 def indeterminate_variable(exc: RuntimeError, problem: Problem) -> str:
@@ -245,13 +243,14 @@ def indeterminate_variable(exc: RuntimeError, problem: Problem) -> str:
 def solve(
     problem: Problem,
     settings: AdjustmentSettings | None = None,
-    extra_factors: gtsam.NonlinearFactorGraph | None = None,
+    extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None = None,
     progress: Callable[[int, float, float], object] | None = None,
     weights: ObservationWeights | None = None,
     robust: RobustLoss | None = None,
     start: State | None = None,
     check: bool = True,
     engine: str = "auto",
+    extra_values: gtsam.Values | None = None,
 ) -> Solution:
     """Adjust the block by Levenberg-Marquardt from ``problem.initial``.
 
@@ -261,8 +260,9 @@ def solve(
         The block's arrays (see :func:`ads40tri.solve.problem.build_problem`).
     settings : AdjustmentSettings, optional
         Iterations, tolerances and damping; default: the block's.
-    extra_factors : gtsam.NonlinearFactorGraph, optional
-        Factors of the user's own on the model's variables.
+    extra_factors : gtsam.NonlinearFactorGraph or AddedFactors, optional
+        Factors of the user's own on the model's variables and on variables
+        of their own (:mod:`ads40tri.solve.added_factors`).
     progress : callable, optional
         Called as ``progress(iteration, cost, lam)`` after each accepted step.
     weights : ObservationWeights, optional
@@ -275,9 +275,13 @@ def solve(
         Run the design analysis before the first step.
     engine : str
         Linear solver of each step: ``"schur"`` (points eliminated in numpy,
-        the reduced system by Cholesky), ``"gtsam"`` (the whitened factors as
-        ``gtsam.JacobianFactor``s, multifrontal Cholesky; used with added
-        factors) or ``"auto"``.
+        the added factors folded in, the reduced system by Cholesky; also
+        ``"auto"``) or ``"gtsam"`` (every whitened factor in one
+        ``gtsam.GaussianFactorGraph``, multifrontal; slower, for comparison).
+    extra_values : gtsam.Values, optional
+        Initial values of the user's variables in ``extra_factors`` (keys
+        outside the key alphabet); the solution's ``state.user`` holds them
+        adjusted.
 
     Raises
     ------
@@ -289,14 +293,16 @@ def solve(
     settings = settings or problem.block.settings.adjustment
     started = time.perf_counter()
     layout = Layout.of(problem)
-    solver = _Solver(problem, layout, extra_factors, weights, robust, engine)
+    solver = _Solver(problem, layout, extra_factors, weights, robust, engine, extra_values)
     state = problem.initial if start is None else start
+    if solver.added is not None and (state.user is None or state.user.size() != solver.added.initial.size()):
+        state = replace(state, user=solver.added.initial)
     lin = solver.linearize(state)
     determinability = Determinability(analysed=False)
     first_system = None  # normal equations at the start, shared by the check and the first step
     if check:  # on the least-squares weights: a robust loss may silence factors at the start
         plain = lin if robust is None else evaluate(problem, state, True, solver.weights)
-        if solver.engine == "schur":
+        if solver.engine == "schur" and solver.added is None:
             first_system = normal_equations(problem, plain, layout, solver.anchored)
         determinability = check_design(problem, plain, layout, state, solver.anchored, first_system)
         if robust is not None:
@@ -308,17 +314,13 @@ def solve(
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
         system = first_system if it == 0 and first_system is not None else solver.linear_system(lin, state)
-        if isinstance(system, NormalEquations):
-            diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
-        else:
-            diag = system.diag
+        diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
         tries = 0
         while True:
             tries += 1
-            dx = solver.step(system, diag, lam)
+            dx = solver.step(system, diag, lam, lin, state)
             if dx is not None:
-                fix, pts, mis, lever = layout.split(dx)
-                trial = state.retract(fix, pts, mis, lever, layout.extra_tangent(dx), layout.extra)
+                trial = solver.advance(state, dx)
                 # the first trial with Jacobians at once (most are accepted, and the next step needs them);
                 # after a rejection the damping is larger and a trial more likely to fail: residuals first
                 trial_lin = solver.linearize(trial, jacobians=tries == 1)
@@ -351,10 +353,10 @@ def solve(
     return Solution(
         state=state, cost=cost, converged=converged, iterations=history,
         n_observations=count_observations(lin) + solver.extra_rows(),
-        n_unknowns=layout.size - 3 * solver.anchored.size,
+        n_unknowns=layout.size - 3 * solver.anchored.size + solver.columns.n_user,
         determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
-        weights=solver.weights, robust=robust, anchored=solver.anchored,
+        weights=solver.weights, robust=robust, anchored=solver.anchored, added=solver.added,
     )
 
 

@@ -9,7 +9,7 @@ GTSAM; the factor graph and the batch linearizer both read a :class:`Problem`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -45,6 +45,11 @@ class State:
     extra : addparams.Values or None
         Additional parameters (self-calibration, datum, strip GPS); None
         when the block estimates none.
+    user : gtsam.Values or None
+        Variables of the user's own (keys outside the key alphabet), with
+        factors added to the adjustment; None without any. :meth:`retract`
+        leaves them as they are (the adjustment moves them on GTSAM's
+        manifolds).
     """
 
     world_R_fix: np.ndarray
@@ -53,6 +58,7 @@ class State:
     sensor_R_imu: np.ndarray
     lever_arm_m: np.ndarray
     extra: Values | None = None
+    user: Any = None  # gtsam.Values of the user's variables (GTSAM is not imported here)
 
     def retract(self, d_fix: np.ndarray, d_points: np.ndarray, d_mis: np.ndarray, d_lever: np.ndarray,
                 d_extra: np.ndarray | None = None, params: AdditionalParameters | None = None) -> State:
@@ -83,6 +89,7 @@ class State:
             self.sensor_R_imu @ exp_so3(d_mis),
             self.lever_arm_m + d_lever,
             extra,
+            self.user,
         )
 
 
