@@ -154,8 +154,11 @@ def assert_graph_matches_batch(problem, state, cost_rtol: float = 1e-10, hessian
     return values
 
 
-def gtsam_optimum(problem, graph):
-    """``graph`` optimised by GTSAM's Levenberg-Marquardt from the problem's initial state: its cost and the state."""
+def gtsam_optimum(problem, graph, extra_values=None):
+    """``graph`` optimised by GTSAM's Levenberg-Marquardt from the problem's initial state: its cost and the state.
+
+    ``extra_values`` (a ``gtsam.Values``) adds the initial values of variables of one's own.
+    """
     import gtsam
 
     from ads40tri.solve.factor_graph import state_to_values, values_to_state
@@ -164,7 +167,10 @@ def gtsam_optimum(problem, graph):
     params.setRelativeErrorTol(1e-12)
     params.setAbsoluteErrorTol(1e-12)
     params.setMaxIterations(50)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, state_to_values(problem, problem.initial), params).optimize()
+    initial = state_to_values(problem, problem.initial)
+    if extra_values is not None:
+        initial.insert(extra_values)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
     return graph.error(result), values_to_state(problem, result)
 
 

@@ -41,7 +41,11 @@ PlanCache = list[tuple[np.ndarray, np.ndarray, int, ChunkPlan]]  # the last pair
 def extended_normal_equations(problem: Problem, lin: Linearization, layout: Layout, anchored: np.ndarray | None,
                               added: AddedFactors, state: State) -> NormalEquations:
     """The normal equations of the model's linearization ``lin`` and of the added factors at ``state``."""
-    ne = normal_equations(problem, lin, layout, anchored)
+    return with_added_factors(problem, normal_equations(problem, lin, layout, anchored), added, state)
+
+
+def with_added_factors(problem: Problem, ne: NormalEquations, added: AddedFactors, state: State) -> NormalEquations:
+    """The model's normal equations ``ne`` with the added factors, linearized by GTSAM at ``state``, folded in."""
     jac, r = added.linearize(problem, state)
     return extend(ne, added.columns, jac, r, added.plan_cache)
 
@@ -163,4 +167,4 @@ def whole_graph_step(problem: Problem, lin: Linearization, layout: Layout, ancho
     return dx
 
 
-__all__ = ["extend", "extended_normal_equations", "whole_graph_step"]
+__all__ = ["PlanCache", "extend", "extended_normal_equations", "whole_graph_step", "with_added_factors"]

@@ -198,12 +198,15 @@ class _Solver:
             total += self.added.error(self.problem, state)
         return total
 
-    def linear_system(self, lin: Linearization, state: State) -> NormalEquations:
-        """Normal equations of the model, with the added factors folded in (:mod:`ads40tri.solve._reduced_engine`)."""
+    def linear_system(self, lin: Linearization, state: State, model: NormalEquations | None = None) -> NormalEquations:
+        """Normal equations of the model (``model``, if formed already), the added factors folded in.
+
+        See :mod:`ads40tri.solve._reduced_engine`.
+        """
+        ne = model if model is not None else normal_equations(self.problem, lin, self.layout, self.anchored)
         if self.added is None:
-            return normal_equations(self.problem, lin, self.layout, self.anchored)
-        return _reduced_engine.extended_normal_equations(self.problem, lin, self.layout, self.anchored, self.added,
-                                                         state)
+            return ne
+        return _reduced_engine.with_added_factors(self.problem, ne, self.added, state)
 
     def step(self, system: NormalEquations, diag: np.ndarray, lam: float, lin: Linearization,
              state: State) -> np.ndarray | None:
@@ -302,7 +305,7 @@ def solve(
     first_system = None  # normal equations at the start, shared by the check and the first step
     if check:  # on the least-squares weights: a robust loss may silence factors at the start
         plain = lin if robust is None else evaluate(problem, state, True, solver.weights)
-        if solver.engine == "schur" and solver.added is None:
+        if solver.engine == "schur":
             first_system = normal_equations(problem, plain, layout, solver.anchored)
         determinability = check_design(problem, plain, layout, state, solver.anchored, first_system)
         if robust is not None:
@@ -313,7 +316,7 @@ def solve(
     converged, reason = False, "iteration limit"
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
-        system = first_system if it == 0 and first_system is not None else solver.linear_system(lin, state)
+        system = solver.linear_system(lin, state, first_system if it == 0 else None)
         diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
         tries = 0
         while True:
