@@ -10,7 +10,8 @@ with the covariances of all points, fixes and calibration variables.
 ``--dem`` adds instead a ``CustomFactor`` on every chosen point and one
 ``Vector1`` variable of the user's own (a DEM's vertical offset). Prints one
 line per run, then per count the median and its ratio to the median without
-added factors (all from this one run of the script).
+added factors (all from this one run of the script; each run adjusts with
+every count in turn, so that a change in the machine's load touches all).
 
     python benchmarks/bench_added_factors.py [--preset large] [--counts 0,100,2000,20000] [--runs 3]
     python benchmarks/bench_added_factors.py --preset huge --counts 0,10000
@@ -27,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _runs import emit, medians, repeated
+from _runs import emit, medians, run_child
 
 HEIGHT_SIGMA_M = 0.1  # sigma of a height prior, metres
 LOOSE_SIGMA_M = 100.0  # sigma of the horizontal part of a PriorFactorPoint3 height prior, metres
@@ -121,13 +122,15 @@ def main() -> None:
         block, _ = ads40tri.simulate_to_folder(folder, ads40tri.preset(args.preset, seed=args.seed))
         print(f"{args.preset}: {len(block.observations)} observations, {block.n_points} points, simulated in "
               f"{time.perf_counter() - t0:.1f} s; factor {'dem' if args.dem else args.factor}", flush=True)
-        table = {}
-        for count in counts:
-            records = repeated(__file__, args.runs, lambda i, c=count: (folder, c, args.factor, int(args.dem)),
-                               lambda r: (f"{r['count']} added: adjust {r['adjust_s']:.2f} s (LM {r['lm_s']:.2f} s, "
-                                          f"covariances {r['covariances_s']:.2f} s), {r['iterations']} iterations, "
-                                          f"sigma0 {r['sigma0']:.3f}, {r['peak_rss_gib']:.2f} GiB"))
-            table[count] = medians(records, ["adjust_s", "lm_s", "covariances_s"])
+        records: dict[int, list[dict]] = {c: [] for c in counts}
+        for i in range(args.runs):  # the counts in turn within each run, so that a change of load hits them all
+            for count in counts:
+                r = run_child(__file__, folder, count, args.factor, int(args.dem))
+                records[count].append(r)
+                print(f"run {i + 1}: {count} added: adjust {r['adjust_s']:.2f} s (LM {r['lm_s']:.2f} s, covariances "
+                      f"{r['covariances_s']:.2f} s), {r['iterations']} iterations, sigma0 {r['sigma0']:.3f}, "
+                      f"{r['peak_rss_gib']:.2f} GiB", flush=True)
+        table = {c: medians(rs, ["adjust_s", "lm_s", "covariances_s"]) for c, rs in records.items()}
     base = table.get(0, {}).get("adjust_s")
     print(f"medians of {args.runs} runs (adjust with covariances, plain least squares):")
     for count, med in table.items():

@@ -22,7 +22,7 @@ The model is a ``gtsam.NonlinearFactorGraph`` under the project's keys
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
@@ -40,8 +40,7 @@ OFFSET = gtsam.symbol("o", 0)  # the DEM offset: a letter outside the key alphab
 AGREE_M = 1e-3  # GTSAM's optimizer and ads40tri.adjust agree on every point to 1 mm
 
 
-@dataclass(frozen=True)
-class Dem:
+class Dem(NamedTuple):
     """A regular grid of heights (metres), bilinearly interpolated; ``heights[i, j]`` at ``(x0 + i d, y0 + j d)``."""
 
     x0: float

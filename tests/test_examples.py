@@ -43,8 +43,10 @@ def _check_mapping_crs(out):
 
 
 def _check_extend_the_graph(out):
-    assert out["difference_m"] < 1e-6  # GTSAM's optimiser and the batch engine agree (measured: 2e-10 m)
-    assert out["sz_after_m"] < out["sz_before_m"]  # the added height observation sharpens the point
+    assert out["difference_m"] < 1e-6  # GTSAM's optimiser and the batch engine agree (measured: below 1e-8 m)
+    assert abs(out["offset_z"]) < 3.0  # the DEM offset is recovered (measured: +0.27 sigma)
+    assert out["sz_after_m"] < out["sz_before_m"]  # the DEM sharpens the tie points' heights (0.176 -> 0.115 m)
+    assert all(a < b for a, b in zip(out["fix_sigma_tied_m"], out["fix_sigma_free_m"]))  # and the constraint the fix
 
 
 def _check_simulate_and_adjust(out):
