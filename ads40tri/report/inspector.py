@@ -400,10 +400,14 @@ class Inspector:
 
         Keyword arguments go to :func:`ads40tri.adjust` (e.g. ``settings``).
         A point left with a single ray loses it, as in blunder detection.
+        Factors and variables of one's own in the results are added again.
         """
         from ads40tri.api import adjust
 
         self._exclude_single_rays()
+        added = self.results.solution.added
+        if added is not None:
+            kwargs = {"extra_factors": added.graph, "extra_values": added.initial, **kwargs}
         new = adjust(self.results.problem, weights=self.weights, quality=self.quality, **kwargs)
         self.results = new
         self._items = self._collect()

@@ -173,6 +173,10 @@ class AddedFactors:
         self.columns = ExtendedColumns(layout, tuple(user), tuple(int(dims[k]) for k in user),
                                        np.array(sorted(joined), dtype=np.int64))
         self.model_keys = sorted(used - set(user))
+        model_points = np.array([k for k in self.model_keys if 0 <= k - base < n_p], dtype=np.int64)
+        self._point_keys, self._points = model_points.tolist(), (model_points - base).tolist()
+        self._other_keys = [k for k in self.model_keys if not 0 <= k - base < n_p]  # fixes and calibration
+        self._last: tuple[State, gtsam.Values] | None = None  # the values of the last state asked for
         self.sorted_keys = sorted(used)
         starts, dim = self.columns.starts(self.sorted_keys)
         self._colmap = np.concatenate([s + np.arange(d) for s, d in zip(starts, dim)]) if used else np.zeros(0, int)
@@ -184,9 +188,18 @@ class AddedFactors:
         return self.columns.user_keys
 
     def values(self, problem: Problem, state: State) -> gtsam.Values:
-        """The values the factors use at ``state``: its model variables they touch and the user's variables."""
-        values = state_to_values(problem, state, self.model_keys)
+        """The values the factors use at ``state``: its model variables they touch and the user's variables.
+
+        Kept for the last state asked for (its error and its linearization use the same values).
+        """
+        if self._last is not None and self._last[0] is state:
+            return self._last[1]
+        values = state_to_values(problem, state, self._other_keys)
+        points = state.points_m
+        for key, i in zip(self._point_keys, self._points):
+            values.insertPoint3(key, points[i])
         values.insert(self.user_values(state))
+        self._last = (state, values)
         return values
 
     def user_values(self, state: State) -> gtsam.Values:
