@@ -188,7 +188,7 @@ def test_simulated_points_project_alike_through_geographic_poses():
     ("EPSG:999999", "", "not a CRS in the EPSG database"),
     ("EPSG:25832", "", "is 2D: it has no vertical component"),
     ("EPSG:25832+5783", "", "gravity-related"),
-    ("EPSG:4978", "", "expected a projected or geographic CRS"),
+    ("EPSG:5703", "", "expected a projected, geographic or geocentric CRS"),
     ("UTM32", "", "expected an EPSG code"),
     ("IAU_2015:49901", "ellipsoidal", "longitudes are positive west"),
     ("IAU_2015:49912", "ellipsoidal", "latitudes are planetocentric"),

@@ -7,10 +7,12 @@ owns every conversion between them (seed, sections 1.2 and 3.4).
 Frames
 ------
 mapping CRS
-    The block's CRS, an EPSG code or WKT, projected or geographic, with
-    ellipsoidal heights. Coordinates are ``(x, y, z)`` in the order
-    easting/longitude, northing/latitude, height (always this order, whatever
-    the CRS's own axis order), in the CRS's units.
+    The block's CRS, an EPSG code or WKT: projected or geographic, with
+    ellipsoidal heights, or geocentric. Coordinates are ``(x, y, z)`` in the
+    order easting/longitude, northing/latitude, height (always this order,
+    whatever the CRS's own axis order), in the CRS's units; in a geocentric
+    CRS (e.g. EPSG:4978, WGS 84 ECEF, or the body-fixed frame of another
+    body) they are its Cartesian ``X, Y, Z`` in metres.
 geographic
     Latitude and longitude (degrees) and ellipsoidal height (metres) on the
     ellipsoid of the mapping CRS's datum.
@@ -25,7 +27,8 @@ local level at a point
     degrees against the local frame's.
 
 Conversions: mapping CRS -> geographic (pyproj, a conversion on one datum,
-never a datum transformation) -> ECEF -> local (:mod:`ads40tri.geometry.geodesy`
+never a datum transformation; a geocentric CRS is its datum's ECEF and goes
+to the local frame directly) -> ECEF -> local (:mod:`ads40tri.geometry.geodesy`
 on the datum's ellipsoid: the closed form, Vermeille's inverse with a Newton
 step, and the tangent plane as a rigid transform of ECEF; within 1e-8 m from
 -10 km to 1000 km height), and back. Attitudes are rotated from each
@@ -65,7 +68,8 @@ from ads40tri.settings import HEIGHT_CHOICES
 LOCAL_LEVEL_CHOICES = ("NED", "ENU")  # frames of roll, pitch and heading
 CONTROL_FRAME_CHOICES = ("mapping", "local")  # frames of control_points.csv
 CRS_EXAMPLES = ("EPSG:25832 (ETRS89 / UTM zone 32N, with heights 'ellipsoidal')",
-                "EPSG:4937 (ETRS89, geographic 3D)", "EPSG:4979 (WGS 84, geographic 3D)")
+                "EPSG:4937 (ETRS89, geographic 3D)", "EPSG:4979 (WGS 84, geographic 3D)",
+                "EPSG:4978 (WGS 84, geocentric)")
 ENU_R_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # axes of NED in ENU
 FRD_R_BODY = np.diag([1.0, -1.0, -1.0])  # forward-left-up body axes in forward-right-down
 
@@ -126,8 +130,8 @@ def mapping_crs(text: str, heights: str = "", where: str = "crs") -> pyproj.CRS:
     Raises
     ------
     SettingsError
-        For an unknown code, a CRS that is not projected or geographic, a
-        2D CRS without ``heights``, or gravity-related heights.
+        For an unknown code, a CRS that is not projected, geographic or
+        geocentric, a 2D CRS without ``heights``, or gravity-related heights.
     """
     crs = _parse_crs(text, where)
     label = describe_crs(text, crs)
@@ -139,10 +143,13 @@ def mapping_crs(text: str, heights: str = "", where: str = "crs") -> pyproj.CRS:
             f"{where} {label}: its heights are {vertical.name} (gravity-related); ads40tri needs ellipsoidal "
             "heights (no geoid model is applied): give heights above the ellipsoid and name the horizontal CRS "
             f"with heights 'ellipsoidal', or a 3D CRS such as {CRS_EXAMPLES[1]}")
+    if crs.is_geocentric:
+        _check_geocentric(crs, where, label)
+        return crs
     if not (crs.is_projected or crs.is_geographic):
         kind = crs.type_name
-        raise SettingsError(f"{where} {label} is a {kind}; expected a projected or geographic CRS, e.g. "
-                            + ", ".join(CRS_EXAMPLES))
+        raise SettingsError(f"{where} {label} is a {kind}; expected a projected, geographic or geocentric CRS, "
+                            "e.g. " + ", ".join(CRS_EXAMPLES))
     ellipsoid = _check_geodetic(crs, where, label)
     if len(crs.axis_info) == 3:
         return crs
@@ -196,6 +203,19 @@ def _check_geodetic(crs: pyproj.CRS, where: str, label: str) -> ProjEllipsoid:
         raise SettingsError(f"{where} {label}: its longitudes are positive west ({geo.name}); expected longitudes "
                             "positive east, e.g. " + ", ".join(CRS_EXAMPLES))
     return ellipsoid
+
+
+def _check_geocentric(crs: pyproj.CRS, where: str, label: str) -> None:
+    """Refuse a geocentric CRS without an ellipsoid, with axes other than X, Y, Z in metres, or off Greenwich."""
+    meridian = crs.prime_meridian
+    if crs.ellipsoid is None:
+        raise SettingsError(f"{where} {label} has no ellipsoid; expected a geocentric CRS of a datum")
+    if meridian is not None and abs(meridian.longitude) > 0.0:
+        raise SettingsError(f"{where} {label}: its prime meridian is {meridian.name}; expected Greenwich (or the "
+                            "body's reference meridian)")
+    axes = [(a.direction.lower(), a.unit_name) for a in crs.axis_info]
+    if axes != [("geocentricx", "metre"), ("geocentricy", "metre"), ("geocentricz", "metre")]:
+        raise SettingsError(f"{where} {label}: its axes are {axes}; expected geocentric X, Y, Z in metres")
 
 
 def describe_crs(text: str, crs: pyproj.CRS | None = None) -> str:
@@ -271,7 +291,12 @@ class LocalFrame:
     origin: tuple
     ellipsoid: Ellipsoid = field(repr=False, compare=False)
     plane: TangentPlane = field(repr=False, compare=False)
-    _to_geographic: pyproj.Transformer = field(repr=False, compare=False)
+    _to_geographic: pyproj.Transformer | None = field(repr=False, compare=False)  # None: a geocentric CRS
+
+    @property
+    def is_geocentric(self) -> bool:
+        """True if the mapping CRS is geocentric: its coordinates are the datum's ECEF, metres."""
+        return self._to_geographic is None
 
     @property
     def label(self) -> str:
@@ -281,11 +306,15 @@ class LocalFrame:
     def mapping_to_geographic(self, xyz: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mapping-CRS coordinates (..., 3) -> latitude, longitude (degrees), ellipsoidal height (metres)."""
         xyz = np.asarray(xyz, dtype=float)
+        if self._to_geographic is None:
+            return ecef_to_geodetic(xyz, self.ellipsoid)
         lon, lat, h = self._to_geographic.transform(xyz[..., 0], xyz[..., 1], xyz[..., 2])
         return np.asarray(lat), np.asarray(lon), np.asarray(h)
 
     def geographic_to_mapping(self, lat_deg: ArrayLike, lon_deg: ArrayLike, h_m: ArrayLike) -> np.ndarray:
         """Latitude, longitude (degrees), ellipsoidal height (metres) -> mapping-CRS coordinates (..., 3)."""
+        if self._to_geographic is None:
+            return geodetic_to_ecef(lat_deg, lon_deg, h_m, self.ellipsoid)
         x, y, z = self._to_geographic.transform(lon_deg, lat_deg, h_m, direction="INVERSE")
         return np.stack(np.broadcast_arrays(x, y, z), axis=-1).astype(float)
 
@@ -305,6 +334,22 @@ class LocalFrame:
         """Local frame (..., 3) -> ECEF (..., 3), metres (a rigid transform)."""
         return self.plane.local_to_ecef(xyz)
 
+    def ecef_to_local_rotation(self, ecef_R: np.ndarray) -> np.ndarray:
+        """``local_R_body`` (..., 3, 3) of attitudes ``ecef_R_body`` (ECEF axes)."""
+        return self.plane.ecef_R_local.T @ np.asarray(ecef_R, dtype=float)
+
+    def local_to_ecef_rotation(self, local_R: np.ndarray) -> np.ndarray:
+        """``ecef_R_body`` (..., 3, 3) of attitudes ``local_R_body``."""
+        return self.plane.ecef_R_local @ np.asarray(local_R, dtype=float)
+
+    def ecef_to_local_vector(self, v: ArrayLike) -> np.ndarray:
+        """Vectors (..., 3) in ECEF axes (e.g. velocities) -> the local frame's axes."""
+        return np.asarray(v, dtype=float) @ self.plane.ecef_R_local
+
+    def local_to_ecef_vector(self, v: ArrayLike) -> np.ndarray:
+        """Vectors (..., 3) in the local frame's axes -> ECEF axes."""
+        return np.asarray(v, dtype=float) @ self.plane.ecef_R_local.T
+
     def geographic_to_local(self, lat_deg: ArrayLike, lon_deg: ArrayLike, h_m: ArrayLike) -> np.ndarray:
         """Geographic coordinates -> local frame (..., 3), metres (via ECEF)."""
         return self.plane.geodetic_to_local(lat_deg, lon_deg, h_m)
@@ -315,10 +360,14 @@ class LocalFrame:
 
     def mapping_to_local(self, xyz: ArrayLike) -> np.ndarray:
         """Mapping-CRS coordinates (..., 3) -> local frame (..., 3), metres."""
+        if self._to_geographic is None:
+            return self.plane.ecef_to_local(xyz)
         return self.geographic_to_local(*self.mapping_to_geographic(xyz))
 
     def local_to_mapping(self, xyz: ArrayLike) -> np.ndarray:
         """Local-frame coordinates (..., 3), metres -> mapping-CRS coordinates (..., 3)."""
+        if self._to_geographic is None:
+            return self.plane.local_to_ecef(xyz)
         return self.geographic_to_mapping(*self.local_to_geographic(xyz))
 
     def local_R_level(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> np.ndarray:
@@ -412,20 +461,37 @@ def local_frame(settings: FrameSettings, centre: tuple | None = None, where: str
     crs = mapping_crs(settings.crs, settings.heights, f"{where}.crs")
     origin = settings.origin or (tuple(float(v) for v in centre) if centre is not None else ())
     if not origin:
-        raise SettingsError(f"{where}.origin is needed: the block's centre is known only from geographic "
+        raise SettingsError(f"{where}.origin is needed: the block's centre is known only from geographic or ECEF "
                             "trajectories; give origin [lat_deg, lon_deg, h_m]")
     settings = replace(settings, origin=origin)
     ell, geo = crs.ellipsoid, crs.geodetic_crs
     if ell is None or geo is None:  # mapping_crs refuses such a CRS already
         raise SettingsError(f"{where}.crs {describe_crs(settings.crs, crs)} has no ellipsoid")
     ellipsoid = Ellipsoid.of(ell)
-    try:
-        to_geo = pyproj.Transformer.from_crs(crs, geo.to_3d(), always_xy=True)
-    except (CRSError, ProjError) as exc:
-        raise SettingsError(f"{where}.crs {describe_crs(settings.crs, crs)}: PROJ cannot convert it: {exc}") from None
+    to_geo = None
+    if not crs.is_geocentric:
+        try:
+            to_geo = pyproj.Transformer.from_crs(crs, geo.to_3d(), always_xy=True)
+        except (CRSError, ProjError) as exc:
+            raise SettingsError(f"{where}.crs {describe_crs(settings.crs, crs)}: PROJ cannot convert it: "
+                                f"{exc}") from None
     frame = LocalFrame(settings, crs, settings.origin, ellipsoid, TangentPlane(settings.origin, ellipsoid), to_geo)
     frame.check_area(settings.origin[0], settings.origin[1], f"{where}.origin")
     return frame
+
+
+def frame_ellipsoid(settings: FrameSettings, where: str = "mapping") -> Ellipsoid:
+    """The ellipsoid of the datum of the CRS ``settings`` names.
+
+    Raises
+    ------
+    SettingsError
+        For a CRS :func:`mapping_crs` refuses.
+    """
+    crs = mapping_crs(settings.crs, settings.heights, f"{where}.crs")
+    if crs.ellipsoid is None:  # mapping_crs refuses such a CRS already
+        raise SettingsError(f"{where}.crs {describe_crs(settings.crs, crs)} has no ellipsoid")
+    return Ellipsoid.of(crs.ellipsoid)
 
 
 def block_centre(lat_deg: ArrayLike, lon_deg: ArrayLike) -> tuple[float, float, float]:
@@ -442,6 +508,7 @@ __all__ = [
     "block_centre",
     "body_angles",
     "ecef_R_enu",
+    "frame_ellipsoid",
     "level_R_body",
     "local_frame",
     "mapping_crs",

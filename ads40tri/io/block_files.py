@@ -21,8 +21,8 @@ import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.io import mapping_files
-from ads40tri.io.tables import FLOAT64, read_table, read_text, write_table
-from ads40tri.io.trajectory_files import check_increasing, read_trajectory, write_trajectory
+from ads40tri.io.tables import FLOAT64, read_header, read_table, read_text, write_table
+from ads40tri.io.trajectory_files import ECEF, check_increasing, read_trajectory, write_ecef_trajectory, write_trajectory
 from ads40tri.model.block import CONTROL_KINDS, Block, Calibration, ControlPoints, ImageObservations, Strip
 from ads40tri.model.camera import Camera, CcdLine
 from ads40tri.settings import (
@@ -46,6 +46,8 @@ FORMAT_VERSION = 1
 BLOCK_FILE = "block.json"
 IMAGE_POINTS = "image_points.csv"
 CONTROL_POINTS = "control_points.csv"
+CALIBRATION_TABLE = "camera_table.csv"
+LOOK_COLUMNS = ("dx", "dy", "dz")  # look directions in the sensor frame, read instead of x_m, y_m
 MAX_WHOLE_NUMBER = 2**53  # larger whole numbers in block.json are refused (they do not fit a float exactly)
 SETTING_SECTIONS = (("stochastic", StochasticModel), ("fix_spacing", FixSpacing), ("switches", ModelSwitches),
                     ("adjustment", AdjustmentSettings), ("quality", QualitySettings))
@@ -127,7 +129,7 @@ def read_camera(data: dict, folder: Path, path: Path) -> Camera:
         raise InputError("camera.focal_length_m and camera.pixel_pitch_m must be positive", path)
     tables = {}
     if "calibration_table" in cam:
-        tables = _calibration_table(folder / _get(cam, "calibration_table", "camera", path, str))
+        tables = _calibration_table(folder / _get(cam, "calibration_table", "camera", path, str), f)
     lines = []
     for i, ln in enumerate(_get(cam, "lines", "camera", path, list)):
         where = f"camera.lines[{i}]"
@@ -139,11 +141,12 @@ def read_camera(data: dict, folder: Path, path: Path) -> Camera:
             x = _get(ln, "x_m", where, path, float)
         else:
             x = f * math.tan(math.radians(_get(ln, "view_angle_deg", where, path, float)))
-        pc = _optional(ln, "principal_col", where, path, float, (pixels - 1) / 2.0)
+        first_col = _optional(ln, "first_col", where, path, int, 0)
+        pc = _optional(ln, "principal_col", where, path, float, first_col + (pixels - 1) / 2.0)
         stagger = _optional(ln, "stagger_px", where, path, float, 0.0)
         table = tables.get(name)
         lines.append(CcdLine(name, x, pixels, pc, stagger,
-                             *(table if table is not None else (None, None, None))))
+                             *(table if table is not None else (None, None, None)), first_col=first_col))
     if not lines:  # one line is a camera (a single-line scanner); none is not
         raise InputError("camera.lines is empty: a camera needs at least one CCD line", path)
     unknown = sorted(set(tables) - {ln.name for ln in lines})
@@ -155,8 +158,27 @@ def read_camera(data: dict, folder: Path, path: Path) -> Camera:
         raise InputError(exc.detail, path) from None
 
 
-def _calibration_table(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    cols = read_table(path, {"line": str, "col": float, "x_m": float, "y_m": float})
+def _calibration_table(path: Path, focal_length_m: float) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per-line tables ``(cols, x_m, y_m)`` of a ``camera_table.csv``: focal-plane positions or look directions.
+
+    Look directions ``dx, dy, dz`` (sensor frame, any length, ``dz < 0``:
+    the lens looks down ``-z``) are taken to the focal plane of the focal
+    length, ``x = -f dx / dz``, ``y = -f dy / dz``: the same rays, and
+    linear interpolation between columns is then linear in the tangents of
+    the look angles.
+    """
+    header = read_header(path)
+    looks = all(c in header for c in LOOK_COLUMNS)
+    if looks:
+        cols = read_table(path, {"line": str, "col": float, **dict.fromkeys(LOOK_COLUMNS, float)})
+        d = np.column_stack([cols[c] for c in LOOK_COLUMNS])
+        bad = np.nonzero(~(d[:, 2] < -1e-6 * np.linalg.norm(d, axis=1)))[0]
+        if bad.size:
+            raise InputError(f"look direction {list(map(float, d[bad[0]]))} does not look down the lens axis; "
+                             "expected dz < 0 (sensor frame: x forward, y left, z up)", path, int(cols["_row"][bad[0]]))
+        cols["x_m"], cols["y_m"] = -focal_length_m * d[:, 0] / d[:, 2], -focal_length_m * d[:, 1] / d[:, 2]
+    else:
+        cols = read_table(path, {"line": str, "col": float, "x_m": float, "y_m": float})
     out = {}
     for name in dict.fromkeys(cols["line"]):
         sel = cols["line"] == name
@@ -190,13 +212,14 @@ def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = Non
             raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
         epoch = _optional(st, "epoch_s", where, path, float, 0.0)
         first = _optional(st, "first_line_time_s", where, path, float, 0.0)
+        first_row = _optional(st, "first_row", where, path, int, 0)
         how = _interpolation(st, where, path)
         traj = read_trajectory(folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"), frame,
                                how)
         line_times = None
         if "line_times" in st:
             line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows)
-        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times))
+        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times, first_row))
     if not strips:
         raise InputError("block.strips is empty", path)
     names = [s.name for s in strips]
@@ -305,13 +328,15 @@ def _observations(folder: Path, camera: Camera, strips: tuple[Strip, ...],
     if np.any(sig <= 0):
         i = int(np.argmax(sig <= 0))
         raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, row[i])
-    for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]),
-                        ("col", np.array([ln.pixels for ln in camera.lines])[line])):
+    for name, lo, hi in (("row", np.array([s.first_row for s in strips])[strip],
+                          np.array([s.last_row for s in strips])[strip]),
+                         ("col", np.array([ln.first_col for ln in camera.lines])[line],
+                          np.array([ln.last_col for ln in camera.lines])[line])):
         v = cols[name]
-        bad = (v < -0.5) | (v > limit - 0.5)
+        bad = (v < lo - 0.5) | (v > hi + 0.5)
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, row[i])
+            raise InputError(f"{name} {v[i]} is outside the scene ({lo[i]} .. {hi[i]})", path, row[i])
     key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1)
     _, first, counts = np.unique(key.astype(str), axis=0, return_index=True, return_counts=True)
     dup = np.nonzero(counts > 1)[0]
@@ -396,12 +421,13 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
     return block
 
 
-CALIBRATION_TABLE = "camera_table.csv"
 
 
 def _strip_json(st: Strip) -> dict:
     out = {"name": st.name, "epoch_s": st.epoch_s, "first_line_time_s": st.first_line_time_s,
            "line_period_s": st.line_period_s, "n_rows": st.n_rows, "trajectory": f"trajectory_{st.name}.csv"}
+    if st.first_row:
+        out["first_row"] = st.first_row
     if st.line_times_s is not None:
         out["line_times"] = f"line_times_{st.name}.csv"
     if not st.trajectory.interpolation.is_default:
@@ -415,7 +441,8 @@ def camera_to_json(cam: Camera, table: str = CALIBRATION_TABLE) -> dict:
         "focal_length_m": cam.focal_length_m,
         "pixel_pitch_m": cam.pixel_pitch_m,
         "lines": [{"name": ln.name, "x_m": ln.x_m, "pixels": ln.pixels, "principal_col": ln.principal_col,
-                   "stagger_px": ln.stagger_px} for ln in cam.lines],
+                   "stagger_px": ln.stagger_px, **({"first_col": ln.first_col} if ln.first_col else {})}
+                  for ln in cam.lines],
     }
     if any(ln.has_table for ln in cam.lines):
         camera["calibration_table"] = table
@@ -467,21 +494,24 @@ def write_block(block: Block, folder: str | os.PathLike[str]) -> None:
     Raises
     ------
     SettingsError
-        If a strip of a block in a mapping CRS is interpolated by ``hermite``:
-        the geographic trajectory files carry no velocities (checked before
-        anything is written).
+        If a strip of a block in a mapping CRS whose trajectory is written
+        geographic (not read from an ECEF file) is interpolated by
+        ``hermite``: geographic trajectory files carry no velocities
+        (checked before anything is written).
     """
     folder = Path(folder)
     if block.frame is not None:
         for st in block.strips:
-            if st.trajectory.interpolation.position == "hermite":
+            if st.trajectory.interpolation.position == "hermite" and st.trajectory.file_frame != ECEF:
                 raise SettingsError(f"strip {st.name}: 'hermite' interpolation needs velocities, which the geographic "
                                     "trajectory files of a block in a mapping CRS do not carry; use 'lagrange' or "
                                     "'linear'")
     (folder / BLOCK_FILE).write_text(json.dumps(block_to_json(block), indent=2) + "\n", encoding="utf-8")
     for st in block.strips:
         tr = st.trajectory
-        if block.frame is not None:  # latitude, longitude, height, roll, pitch, heading
+        if block.frame is not None and tr.file_frame == ECEF:
+            write_ecef_trajectory(folder / f"trajectory_{st.name}.csv", tr, block.frame)
+        elif block.frame is not None:  # latitude, longitude, height, roll, pitch, heading
             mapping_files.write_geographic_trajectory(folder / f"trajectory_{st.name}.csv", tr, block.frame)
         else:
             write_trajectory(folder / f"trajectory_{st.name}.csv", tr)
@@ -513,7 +543,7 @@ def _write_calibration_table(camera: Camera, folder: Path, name: str = CALIBRATI
         return
     names, cols, xs, ys = [], [], [], []
     for i, ln in enumerate(camera.lines):
-        c = ln.table_cols if ln.has_table else np.array([0.0, ln.pixels - 1.0])
+        c = ln.table_cols if ln.has_table else np.array([ln.first_col, ln.last_col], dtype=float)
         x, y = camera.col_to_focal(np.full(c.size, i), c)
         names.append(np.full(c.size, ln.name, dtype=object))
         cols.append(c)

@@ -34,7 +34,16 @@ from typing import TYPE_CHECKING, Any, TypeGuard
 import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
-from ads40tri.geometry.frames import FrameSettings, LocalFrame, block_centre, body_angles, level_R_body, local_frame
+from ads40tri.geometry.frames import (
+    FrameSettings,
+    LocalFrame,
+    block_centre,
+    body_angles,
+    frame_ellipsoid,
+    level_R_body,
+    local_frame,
+)
+from ads40tri.geometry.geodesy import Ellipsoid, ecef_to_geodetic
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import TrajectoryInterpolation
@@ -51,6 +60,7 @@ METRE_FORMAT = "%.6f"  # metres: 1 micrometre
 MAPPING_FILE = "mapping.json"
 POINTS_FILE = "points_mapping.csv"
 ORIENTATION_PREFIX = "geographic_orientation_"
+ECEF_POSITION = ("ecef_x_m", "ecef_y_m", "ecef_z_m")  # the position columns of an ECEF trajectory file
 
 
 # ---------------------------------------------------------------- block.json
@@ -113,21 +123,27 @@ def read_frame(data: dict, path: Path, trajectory_files: Callable[[], list[Path]
     if not isinstance(data, dict) or SECTION not in data:
         return None
     settings = frame_settings_from_json(data[SECTION], path)
-    centre = None if settings.origin else _centre_of(trajectory_files())
+    centre = None if settings.origin else _centre_of(trajectory_files(), frame_ellipsoid(settings, SECTION))
     try:
         return local_frame(settings, centre, SECTION)
     except InputError as exc:
         raise type(exc)(exc.detail, path if exc.path is None else exc.path, exc.row) from None
 
 
-def _centre_of(files: Iterable[Path]) -> tuple[float, float, float] | None:
-    """The block's centre from the geographic trajectories among ``files`` (None if there are none)."""
+def _centre_of(files: Iterable[Path], ellipsoid: Ellipsoid) -> tuple[float, float, float] | None:
+    """The block's centre from the geographic and ECEF trajectories among ``files`` (None if there are none)."""
     lat, lon = [], []
     for f in files:
-        if f.is_file() and "lat_deg" in read_header(f):
+        header = read_header(f) if f.is_file() else []
+        if "lat_deg" in header:
             cols = read_table(f, {"lat_deg": float, "lon_deg": float})
             lat.append(cols["lat_deg"])
             lon.append(cols["lon_deg"])
+        elif all(c in header for c in ECEF_POSITION):
+            cols = read_table(f, dict.fromkeys(ECEF_POSITION, float))
+            la, lo, _ = ecef_to_geodetic(np.column_stack([cols[c] for c in ECEF_POSITION]), ellipsoid)
+            lat.append(la)
+            lon.append(lo)
     if not lat:
         return None
     return block_centre(np.concatenate(lat), np.concatenate(lon))
@@ -249,6 +265,8 @@ def control_to_mapping(frame: LocalFrame, xyz: np.ndarray) -> np.ndarray:
 def axes_text(frame: LocalFrame) -> str:
     """What ``x, y, z`` mean in the mapping CRS, for messages and files."""
     unit = frame.crs.axis_info[0].unit_name
+    if frame.is_geocentric:
+        return "x, y, z geocentric (ECEF) X, Y, Z (metres)"
     if frame.crs.is_geographic:
         return "x longitude, y latitude (degrees), z ellipsoidal height (metres)"
     return f"x easting, y northing ({unit}), z ellipsoidal height ({frame.crs.axis_info[2].unit_name})"

@@ -1,11 +1,21 @@
 """Reading and writing ``trajectory_<strip>.csv``: the GPS/IMU samples of a strip.
 
-Cartesian files (``time_s, x_m, y_m, z_m`` in the block's world frame, the
-IMU attitude as omega-phi-kappa degrees or a quaternion, optional antenna
-velocities ``vx, vy, vz`` in m/s); a geographic file (latitude, longitude,
-height, roll, pitch, heading) is read into the local frame of the block's
-mapping CRS (:mod:`ads40tri.io.mapping_files`). Times are written exactly
-(float64).
+Three forms, told apart by their columns:
+
+- Cartesian in the block's world frame: ``time_s, x_m, y_m, z_m``, the IMU
+  attitude ``world_R_imu`` as omega-phi-kappa degrees or a quaternion,
+  optional antenna velocities ``vx, vy, vz`` in m/s;
+- Cartesian in ECEF (the datum of the block's mapping CRS, or the
+  body-fixed frame of another body): ``time_s, ecef_x_m, ecef_y_m,
+  ecef_z_m``, the attitude ``ecef_R_imu`` as a quaternion or
+  omega-phi-kappa, optional Earth-fixed velocities ``vx, vy, vz`` in ECEF
+  axes; a satellite's orbit and attitude as products give them;
+- geographic (latitude, longitude, height, roll, pitch, heading,
+  :mod:`ads40tri.io.mapping_files`).
+
+ECEF and geographic files are read into the local frame of the block's
+mapping CRS, ECEF by a rigid transform (no geodetic conversion at all), and
+written back in their own form. Times are written exactly (float64).
 """
 
 from __future__ import annotations
@@ -16,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ads40tri.errors import InputError
-from ads40tri.geometry.rotation import matrix_to_opk, opk_to_matrix, quaternion_to_matrix
+from ads40tri.geometry.rotation import matrix_to_opk, matrix_to_quaternion, opk_to_matrix, quaternion_to_matrix
 from ads40tri.io import mapping_files
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
 from ads40tri.model.trajectory import Trajectory
@@ -26,6 +36,8 @@ if TYPE_CHECKING:
     from ads40tri.geometry.frames import LocalFrame
 
 TRAJECTORY_COLUMNS = {"time_s": float, "x_m": float, "y_m": float, "z_m": float}
+ECEF_COLUMNS = ("ecef_x_m", "ecef_y_m", "ecef_z_m")  # a trajectory in the datum's ECEF, metres
+ECEF = "ecef"  # Trajectory.file_frame of a trajectory read from an ECEF file
 OPK_COLUMNS = ("omega_deg", "phi_deg", "kappa_deg")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 VELOCITY_COLUMNS = ("vx", "vy", "vz")  # optional antenna velocity, m/s, world frame
@@ -35,8 +47,9 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
                     interpolation: TrajectoryInterpolation | None = None) -> Trajectory:
     """Read ``trajectory_<strip>.csv``: time, antenna x, y, z, attitude (opk or quaternion), optional velocity.
 
-    A geographic file (latitude, longitude, roll, pitch, heading) is read
-    into the local frame of ``frame`` (:mod:`ads40tri.io.mapping_files`).
+    An ECEF file (``ecef_x_m, ecef_y_m, ecef_z_m``) and a geographic file
+    (latitude, longitude, roll, pitch, heading) are read into the local
+    frame of ``frame``.
 
     Parameters
     ----------
@@ -56,12 +69,18 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
                              f"carries none; use a Cartesian file with columns {', '.join(VELOCITY_COLUMNS)}, or "
                              "'lagrange'", path)
         return mapping_files.read_geographic_trajectory(path, frame, how)
+    ecef = any(c in header for c in ECEF_COLUMNS)
+    if ecef and frame is None:
+        raise InputError(f"the trajectory is in ECEF ({', '.join(ECEF_COLUMNS)}), so block.json needs a "
+                         f"{mapping_files.SECTION!r} section naming the CRS of its datum, e.g. {{\"crs\": \"EPSG:4978\"}}",
+                         path)
+    position = {"time_s": float, **dict.fromkeys(ECEF_COLUMNS, float)} if ecef else TRAJECTORY_COLUMNS
     velocity = dict.fromkeys(VELOCITY_COLUMNS, float) if any(c in header for c in VELOCITY_COLUMNS) else {}
     if all(c in header for c in OPK_COLUMNS):
-        cols = read_table(path, {**TRAJECTORY_COLUMNS, **dict.fromkeys(OPK_COLUMNS, float), **velocity})
+        cols = read_table(path, {**position, **dict.fromkeys(OPK_COLUMNS, float), **velocity})
         rot = opk_to_matrix(np.column_stack([cols[c] for c in OPK_COLUMNS]))
     elif all(c in header for c in QUATERNION_COLUMNS):
-        cols = read_table(path, {**TRAJECTORY_COLUMNS, **dict.fromkeys(QUATERNION_COLUMNS, float), **velocity})
+        cols = read_table(path, {**position, **dict.fromkeys(QUATERNION_COLUMNS, float), **velocity})
         q = np.column_stack([cols[c] for c in QUATERNION_COLUMNS])
         bad = np.nonzero(np.linalg.norm(q, axis=1) < 1e-9)[0]
         if bad.size:
@@ -74,9 +93,15 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
     if cols["time_s"].size < 2:
         raise InputError(f"a trajectory needs at least two samples, got {cols['time_s'].size}", path)
     check_increasing(cols["time_s"], cols["_row"], path)
-    pos = np.column_stack([cols["x_m"], cols["y_m"], cols["z_m"]])
+    pos = np.column_stack([cols[c] for c in (ECEF_COLUMNS if ecef else ("x_m", "y_m", "z_m"))])
     vel = np.column_stack([cols[c] for c in VELOCITY_COLUMNS]) if velocity else None
-    return Trajectory(cols["time_s"], pos, rot, str(path), vel, how)
+    if not ecef:
+        return Trajectory(cols["time_s"], pos, rot, str(path), vel, how)
+    assert frame is not None  # refused above
+    lat, lon, _ = frame.ecef_to_geographic(pos)
+    frame.check_area(lat, lon, "the trajectory sample", path, cols["_row"])
+    return Trajectory(cols["time_s"], frame.ecef_to_local(pos), frame.ecef_to_local_rotation(rot), str(path),
+                      None if vel is None else frame.ecef_to_local_vector(vel), how, ECEF)
 
 
 def check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
@@ -86,6 +111,20 @@ def check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
         i = int(bad[0]) + 1
         raise InputError(f"times must increase strictly; time {float(t[i])!r} does not follow "
                          f"{float(t[i - 1])!r}", path, int(rows[i]))
+
+
+def write_ecef_trajectory(path: Path, tr: Trajectory, frame: LocalFrame) -> None:
+    """An ECEF trajectory file: times and quaternions exactly (float64), positions to 1 um, velocities to 1 nm/s."""
+    pos = frame.local_to_ecef(tr.antenna_m)
+    q = matrix_to_quaternion(frame.local_to_ecef_rotation(tr.world_R_imu))
+    columns: dict[str, np.ndarray] = {"time_s": tr.time_s, **{c: pos[:, j] for j, c in enumerate(ECEF_COLUMNS)},
+                                      **{c: q[:, j] for j, c in enumerate(QUATERNION_COLUMNS)}}
+    formats = {"time_s": FLOAT64, **dict.fromkeys(ECEF_COLUMNS, "%.6f"), **dict.fromkeys(QUATERNION_COLUMNS, FLOAT64)}
+    if tr.velocity_m_s is not None:
+        vel = frame.local_to_ecef_vector(tr.velocity_m_s)
+        columns.update({c: vel[:, j] for j, c in enumerate(VELOCITY_COLUMNS)})
+        formats.update(dict.fromkeys(VELOCITY_COLUMNS, "%.9f"))
+    write_table(path, columns, formats)
 
 
 def write_trajectory(path: Path, tr: Trajectory) -> None:
@@ -103,5 +142,5 @@ def write_trajectory(path: Path, tr: Trajectory) -> None:
     write_table(path, columns, formats)
 
 
-__all__ = ["OPK_COLUMNS", "QUATERNION_COLUMNS", "TRAJECTORY_COLUMNS", "VELOCITY_COLUMNS", "check_increasing",
-           "read_trajectory", "write_trajectory"]
+__all__ = ["ECEF", "ECEF_COLUMNS", "OPK_COLUMNS", "QUATERNION_COLUMNS", "TRAJECTORY_COLUMNS", "VELOCITY_COLUMNS",
+           "check_increasing", "read_trajectory", "write_ecef_trajectory", "write_trajectory"]

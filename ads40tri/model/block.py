@@ -41,7 +41,7 @@ class Strip:
         Absolute time (e.g. GPS seconds of week) of the strip's time origin;
         every other time of the strip is relative to it.
     first_line_time_s : float
-        Time of Level 0 row 0, seconds from the epoch.
+        Time of the first Level 0 row (row ``first_row``), seconds from the epoch.
     line_period_s : float
         Time between consecutive rows, seconds.
     n_rows : int
@@ -49,8 +49,12 @@ class Strip:
     trajectory : Trajectory
         GPS/IMU samples.
     line_times_s : numpy.ndarray or None
-        Optional per-row time table (length ``n_rows``) that replaces
-        ``first_line_time_s + row * line_period_s``.
+        Optional per-row time table (length ``n_rows``, rows ``first_row``
+        onwards) that replaces ``first_line_time_s + (row - first_row) * line_period_s``.
+    first_row : int
+        The number of the first row: rows are ``first_row .. first_row +
+        n_rows - 1``, each the centre of its pixel (0 by default; 1 for a
+        product that counts rows from 1, as DIMAP and ISIS do).
     """
 
     name: str
@@ -60,24 +64,34 @@ class Strip:
     n_rows: int
     trajectory: Trajectory
     line_times_s: np.ndarray | None = field(default=None, compare=False)
+    first_row: int = 0
+
+    @property
+    def last_row(self) -> int:
+        """The number of the last row, ``first_row + n_rows - 1``."""
+        return self.first_row + self.n_rows - 1
+
+    def rows(self, step: int = 1) -> np.ndarray:
+        """Every ``step``-th row from the first (integers)."""
+        return np.arange(self.first_row, self.last_row + 1, max(1, int(step)))
 
     def row_to_time(self, row: ArrayLike) -> np.ndarray:
         """Level 0 rows (float) -> times, seconds from the epoch."""
-        row = np.asarray(row, dtype=float)
+        row = np.asarray(row, dtype=float) - self.first_row
         if self.line_times_s is None:
             return self.first_line_time_s + row * self.line_period_s
         return np.interp(row, np.arange(self.line_times_s.size), self.line_times_s)
 
     def mid_scan_time_s(self) -> float:
-        """The middle of the scan (rows 0 and ``n_rows - 1``), seconds from the epoch: a strip GPS drift's zero."""
-        return 0.5 * float(self.row_to_time(0.0) + self.row_to_time(self.n_rows - 1.0))
+        """The middle of the scan (the first and the last row), seconds from the epoch: a strip GPS drift's zero."""
+        return 0.5 * float(self.row_to_time(self.first_row) + self.row_to_time(self.last_row))
 
     def time_to_row(self, time_s: ArrayLike) -> np.ndarray:
         """Times (seconds from the epoch) -> Level 0 rows (float)."""
         time_s = np.asarray(time_s, dtype=float)
         if self.line_times_s is None:
-            return (time_s - self.first_line_time_s) / self.line_period_s
-        return np.interp(time_s, self.line_times_s, np.arange(self.line_times_s.size))
+            return self.first_row + (time_s - self.first_line_time_s) / self.line_period_s
+        return self.first_row + np.interp(time_s, self.line_times_s, np.arange(self.line_times_s.size))
 
 
 @dataclass(frozen=True)

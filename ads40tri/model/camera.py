@@ -46,6 +46,10 @@ class CcdLine:
     table_cols, table_x_m, table_y_m : numpy.ndarray or None
         Per-pixel calibration: focal-plane ``x``, ``y`` (metres) at columns
         ``table_cols`` (increasing); ``None`` for the nominal geometry.
+    first_col : int
+        The number of the first column: columns are ``first_col ..
+        first_col + pixels - 1``, each the centre of its pixel (0 by default;
+        1 for a product that counts from 1).
     """
 
     name: str
@@ -56,6 +60,16 @@ class CcdLine:
     table_cols: np.ndarray | None = field(default=None, compare=False)
     table_x_m: np.ndarray | None = field(default=None, compare=False)
     table_y_m: np.ndarray | None = field(default=None, compare=False)
+    first_col: int = 0
+
+    @property
+    def last_col(self) -> int:
+        """The number of the last column, ``first_col + pixels - 1``."""
+        return self.first_col + self.pixels - 1
+
+    def cols(self) -> np.ndarray:
+        """Every column of the line, as floats."""
+        return np.arange(self.first_col, self.last_col + 1, dtype=float)
 
     @property
     def has_table(self) -> bool:

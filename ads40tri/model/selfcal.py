@@ -186,7 +186,7 @@ def adjusted_camera(camera: Camera, params: CameraParameters, values: np.ndarray
     f_common = camera.focal_length_m + (values[params.index("focal")] if "focal" in params.common else 0.0)
     lines = []
     for i, ln in enumerate(camera.lines):
-        cols = np.arange(ln.pixels, dtype=float)
+        cols = ln.cols()
         x0, y0 = camera.col_to_focal(np.full(cols.size, i), cols)
         c = corrections(params, values, camera, np.full(cols.size, i), y0)
         scale = f_common / c.focal_m
@@ -194,7 +194,7 @@ def adjusted_camera(camera: Camera, params: CameraParameters, values: np.ndarray
         if not np.all(np.diff(y) > 0) and not np.all(np.diff(y) < 0):
             raise SettingsError(f"the adjusted camera's line {ln.name} is not monotonic across the line")
         lines.append(CcdLine(ln.name, float(np.interp(ln.principal_col, cols, x)), ln.pixels, ln.principal_col,
-                             ln.stagger_px, cols, x, y))
+                             ln.stagger_px, cols, x, y, ln.first_col))
     return Camera(float(f_common), camera.pixel_pitch_m, tuple(lines))
 
 

@@ -142,7 +142,7 @@ class SensorModel:
         self.poses = poses
         self.frame = frame
         self.description = description
-        rows_t = strip.row_to_time(np.array([0.0, strip.n_rows - 1.0]))
+        rows_t = strip.row_to_time(np.array([strip.first_row, strip.last_row], dtype=float))
         lo, hi = max(float(rows_t[0]), time_span_s[0]), min(float(rows_t[1]), time_span_s[1])
         if not hi > lo:
             raise InputError(f"strip {strip.name}: its rows (times {rows_t[0]:.6f} .. {rows_t[1]:.6f} s) and the "
@@ -276,8 +276,8 @@ class SensorModel:
         for s in range(0, n, CHUNK):
             sl = slice(s, min(s + CHUNK, n))
             t[sl], col[sl] = self._image_chunk(li, world[sl])
-        pixels = self.camera.lines[li].pixels
-        seen = np.isfinite(t) & (col >= -0.5) & (col <= pixels - 0.5)
+        ccd = self.camera.lines[li]
+        seen = np.isfinite(t) & (col >= ccd.first_col - 0.5) & (col <= ccd.last_col + 0.5)
         rows = np.where(seen, self.strip.time_to_row(np.where(seen, t, self.time_span_s[0])), np.nan)
         return rows, np.where(seen, col, np.nan)
 

@@ -53,6 +53,10 @@ class Trajectory:
         ``interpolation.position = "hermite"``).
     interpolation : TrajectoryInterpolation
         How positions and attitudes are interpolated between samples.
+    file_frame : str
+        The frame of the file the samples came from, kept so that a block
+        written again keeps it: ``"ecef"`` for a file in the datum's ECEF,
+        ``""`` for the others (local Cartesian or geographic).
     """
 
     time_s: np.ndarray
@@ -61,6 +65,7 @@ class Trajectory:
     source: str = "trajectory"
     velocity_m_s: np.ndarray | None = field(default=None, compare=False)
     interpolation: TrajectoryInterpolation = field(default_factory=TrajectoryInterpolation)
+    file_frame: str = field(default="", compare=False)
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
     _tangents: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)

@@ -245,8 +245,8 @@ def _track(results: Results, strip: int, step: int) -> dict[str, np.ndarray]:
     """Projection centres of every ``step``-th Level 0 row of one strip."""
     from ads40tri.report.orientation import line_poses
 
-    n_rows = results.problem.block.strips[strip].n_rows
-    rows = np.unique(np.r_[np.arange(0, n_rows, max(1, int(step))), n_rows - 1])
+    st = results.problem.block.strips[strip]
+    rows = np.unique(np.r_[st.rows(step), st.last_row])
     t, rot, centre, _ = line_poses(results.problem, results.solution.state, strip, rows)
     return {"time_s": t, "x": centre[:, 0], "y": centre[:, 1], "z": centre[:, 2],
             **dict(zip(ANGLES, matrix_to_opk(rot).T))}

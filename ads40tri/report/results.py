@@ -281,7 +281,7 @@ class Results:
         key = (int(strip), max(1, int(step)))
         if key not in self._orientation:
             st = self.problem.block.strips[key[0]]
-            rows = np.arange(0, st.n_rows, key[1])
+            rows = st.rows(key[1])
             t0, t1 = st.trajectory.span
             times = st.row_to_time(rows)
             rows = rows[(times >= t0) & (times <= t1)]

@@ -222,8 +222,8 @@ def _place_fixes(block: Block, t: np.ndarray, heights: np.ndarray,
         sel = obs.strip == i
         interval = fixes.fix_interval_s(sp, block.camera, heights[i], speeds[i])
         if sp.cover == "scan":  # all rows (a row may be measured up to half a line beyond the first and last)
-            first = float(min(s.row_to_time(-0.5), t[sel].min()))
-            last = float(max(s.row_to_time(s.n_rows - 0.5), t[sel].max()))
+            first = float(min(s.row_to_time(s.first_row - 0.5), t[sel].min()))
+            last = float(max(s.row_to_time(s.last_row + 0.5), t[sel].max()))
         else:
             first, last = float(t[sel].min()), float(t[sel].max())
         ft = fixes.fix_times(first, last, interval, s.trajectory.span)
