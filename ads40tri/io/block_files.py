@@ -144,9 +144,8 @@ def read_camera(data: dict, folder: Path, path: Path) -> Camera:
         first_col = _optional(ln, "first_col", where, path, int, 0)
         pc = _optional(ln, "principal_col", where, path, float, first_col + (pixels - 1) / 2.0)
         stagger = _optional(ln, "stagger_px", where, path, float, 0.0)
-        table = tables.get(name)
-        lines.append(CcdLine(name, x, pixels, pc, stagger,
-                             *(table if table is not None else (None, None, None)), first_col=first_col))
+        tc, tx, ty = tables.get(name, (None, None, None))
+        lines.append(CcdLine(name, x, pixels, pc, stagger, tc, tx, ty, first_col))
     if not lines:  # one line is a camera (a single-line scanner); none is not
         raise InputError("camera.lines is empty: a camera needs at least one CCD line", path)
     unknown = sorted(set(tables) - {ln.name for ln in lines})
