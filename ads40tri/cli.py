@@ -99,6 +99,21 @@ def cmd_simulate(args: argparse.Namespace) -> dict:
     return info
 
 
+def cmd_import(args: argparse.Namespace) -> dict:
+    from ads40tri.io.dimap_block import IMPORT_FILE, import_dimap
+
+    out = Path(args.out)
+    _check_output(out, args.force, IMPORT_FILE)  # refused before any work
+    done = import_dimap(args.product, out, args.crs, args.step, args.force)
+    info = done.summary()
+    _say(f"read {args.product}: {info['platform'] or 'a product'} ({info['layout']}), {info['rows']} rows x "
+         f"{info['cols']} columns from UTC {info['start_s']:.6f} s of {info['epoch_utc'][:10]}, "
+         f"{info['ephemeris_points']} ephemeris points, {info['attitude_samples']} attitude samples")
+    _say(f"wrote {out}: strip {info['strip']} in {info['crs']} ({info['crs_name']}), trajectory in ECEF with "
+         f"{info['trajectory_samples']} samples, no measurements yet (add image_points.csv and control_points.csv)")
+    return info
+
+
 def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
     from dataclasses import replace
 
@@ -471,6 +486,24 @@ def build_parser() -> argparse.ArgumentParser:
                    "control (e.g. image:N,gps,imu); implies --vce")
     a.set_defaults(func=cmd_adjust)
 
+    im = sub.add_parser("import", help="make a block folder from a sensor product",
+                        description="Make a block folder from a product's own sensor model, without measurements.")
+    formats = im.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    dm = formats.add_parser("dimap", parents=[common], help="a Pleiades DIMAP product (PHRDIMAP_*.XML)",
+                            description="One strip in ECEF with the product's ephemeris, attitude and line dating, a "
+                            "per-pixel look table from its look angles; rows and columns as the product counts them.")
+    dm.add_argument("product", type=Path, help="the product's metadata file (PHRDIMAP_*.XML)")
+    dm.add_argument("-o", "--out", type=Path, required=True, help="the block folder to write (must not exist, or "
+                    "give --force)")
+    dm.add_argument("--crs", default="EPSG:4979", metavar="EPSG:CODE",
+                    help="the block's mapping CRS, for control points and results (default: EPSG:4979, WGS 84 "
+                    "latitude, longitude, ellipsoidal height; EPSG:4978 for ECEF)")
+    dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS",
+                    help="time between trajectory samples, 0.001 .. 0.25 s (default: 0.05)")
+    dm.add_argument("--force", action="store_true", help="replace an existing folder, but only one that an import "
+                    "wrote (it holds import.json)")
+    dm.set_defaults(func=cmd_import)
+
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "
                        "existing report files are replaced.")
@@ -550,7 +583,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["build_parser", "cmd_adjust", "cmd_demo", "cmd_evaluate", "cmd_report", "cmd_simulate", "cmd_sweep", "main"]
+__all__ = ["build_parser", "cmd_adjust", "cmd_demo", "cmd_evaluate", "cmd_import", "cmd_report", "cmd_simulate",
+           "cmd_sweep", "main"]
 
 
 if __name__ == "__main__":

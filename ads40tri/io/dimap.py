@@ -45,6 +45,15 @@ from ads40tri.model.rpc import TERMS, RationalPolynomialModel
 EARTH_ROTATION_RAD_S = 7.292115e-5  # WGS84 angular velocity of the Earth
 VELOCITY_TOLERANCE_M_S = 10.0       # rms misfit above which the velocities fit neither convention
 UNIT_NORM_TOLERANCE = 1e-6          # |norm(q) - 1| accepted for a tabulated quaternion
+ROOT = "/PHR_Dimap_Document"
+SENSOR_MODEL = "Geometric_Data/Sensor_Model_Characteristics"  # the DIMAP_PHR sensor model, below the root
+ATTITUDE_TABLE = "Data_Strip/Satellite_Attitudes/Corrected_Attitudes/WGS84_Attitudes_List"  # below the root
+# absolute element paths, for messages about what the elements say together
+TIME_RANGE_ELEMENT = f"{ROOT}/{SENSOR_MODEL}/UTC_Sensor_Model_Range"
+EPHEMERIS_ELEMENT = f"{ROOT}/{SENSOR_MODEL}/Sensor_Ephemeris/Point_List"
+ATTITUDE_POLYNOMIAL_ELEMENT = f"{ROOT}/{SENSOR_MODEL}/Sensor_Attitudes"
+ATTITUDE_TABLE_ELEMENT = f"{ROOT}/{ATTITUDE_TABLE}"
+VIEWING_MODEL_ELEMENT = f"{ROOT}/{SENSOR_MODEL}/Sensor_Viewing_Model"
 EARTH_FIXED, INERTIAL_IN_EARTH_AXES = "earth-fixed", "inertial, in Earth-fixed axes"
 
 
@@ -300,7 +309,6 @@ def _times(nodes: list[_Node], tag: str, epoch: date) -> np.ndarray:
 
 # ---------------------------------------------------------------- the file and its sensor model
 
-_SENSOR_MODEL = "Geometric_Data/Sensor_Model_Characteristics"  # the DIMAP_PHR sensor model
 
 
 def _open(path: str | Path) -> tuple[_Node, bool, str]:
@@ -355,7 +363,7 @@ def _coefficients(node: _Node) -> np.ndarray:
 
 
 def _attitude(root: _Node, model: _Node, epoch: date) -> Attitude:
-    lst = _req(root, "Data_Strip/Satellite_Attitudes/Corrected_Attitudes/WGS84_Attitudes_List", "the attitude")
+    lst = _req(root, ATTITUDE_TABLE, "the attitude")
     quats = _all(lst, "WGS84_Attitudes", 2, "tabulated quaternions")
     times = _times(quats, "UTC_TIME", epoch)
     values = np.array([_numbers(_req(q, "Q_VALUES"), 4, "quaternion components q0 q1 q2 q3") for q in quats])
@@ -403,7 +411,7 @@ def read_dimap(path: str | Path, rpc_path: str | Path | None = None) -> DimapPro
     if not phr:
         raise InputError(f"{name}: the DIMAP v2 sensor model (Geometric_Data/Refined_Model) is not read yet; "
                          "read_rpc reads the RPC of its RPC_*.XML", root.file)
-    model = _req(root, _SENSOR_MODEL, "the sensor model")
+    model = _req(root, SENSOR_MODEL, "the sensor model")
     time_range = _req(model, "UTC_Sensor_Model_Range", "the start and end of the sensor model")
     epoch = _day_and_seconds(_req(time_range, "START"))[0]
     t_start, t_end = (float(_times([time_range], tag, epoch)[0]) for tag in ("START", "END"))
@@ -493,5 +501,7 @@ def _rpc(rfm: _Node, valid: _Node, tags: tuple[str, str, str, str], read: Callab
     return RationalPolynomialModel(lon, lat, col, row, r0, rs, c0, cs, la0, las, lo0, los, h0, hs, domains[0], domains[1])
 
 
-__all__ = ["EARTH_FIXED", "EARTH_ROTATION_RAD_S", "INERTIAL_IN_EARTH_AXES", "Attitude", "DimapProduct", "Ephemeris",
-           "LineDating", "LookAngles", "QuaternionPolynomial", "read_dimap", "read_rpc"]
+__all__ = ["ATTITUDE_POLYNOMIAL_ELEMENT", "ATTITUDE_TABLE", "ATTITUDE_TABLE_ELEMENT", "EARTH_FIXED", "EARTH_ROTATION_RAD_S",
+           "EPHEMERIS_ELEMENT", "INERTIAL_IN_EARTH_AXES", "ROOT", "SENSOR_MODEL", "TIME_RANGE_ELEMENT",
+           "VIEWING_MODEL_ELEMENT", "Attitude", "DimapProduct", "Ephemeris", "LineDating", "LookAngles",
+           "QuaternionPolynomial", "read_dimap", "read_rpc"]

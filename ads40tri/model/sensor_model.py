@@ -142,7 +142,7 @@ class SensorModel:
         self.poses = poses
         self.frame = frame
         self.description = description
-        rows_t = strip.row_to_time(np.array([strip.first_row, strip.last_row], dtype=float))
+        rows_t = strip.row_to_time(np.array([strip.first_row - 0.5, strip.last_row + 0.5]))  # the pixels' extent
         lo, hi = max(float(rows_t[0]), time_span_s[0]), min(float(rows_t[1]), time_span_s[1])
         if not hi > lo:
             raise InputError(f"strip {strip.name}: its rows (times {rows_t[0]:.6f} .. {rows_t[1]:.6f} s) and the "
