@@ -45,6 +45,10 @@ _EXPORTS = {
     "read_block": "ads40tri.io.block_files",
     "write_block": "ads40tri.io.block_files",
     "write_report": "ads40tri.report.document",
+    "read_dimap": "ads40tri.io.dimap",
+    "dimap_block": "ads40tri.io.dimap_block",
+    "import_dimap": "ads40tri.io.dimap_block",
+    "TrajectoryInterpolation": "ads40tri.settings",
     # the block and its settings
     "Block": "ads40tri.model.block",
     "SensorModel": "ads40tri.model.sensor_model",
@@ -103,6 +107,8 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.api import adjust, factor_graph, load_block, prepare, simulate_to_folder, with_fix_spacing, with_switches
     from ads40tri.errors import Ads40Error, ConvergenceError, InputError, ResultsExistError, SettingsError, SingularDesignError
     from ads40tri.io.block_files import read_block, write_block
+    from ads40tri.io.dimap import read_dimap
+    from ads40tri.io.dimap_block import dimap_block, import_dimap
     from ads40tri.model.block import Block
     from ads40tri.model.sensor_model import Dem, SensorModel
     from ads40tri.quality.blunders import BlunderRun
@@ -112,7 +118,15 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.report.document import write_report
     from ads40tri.report.inspector import Inspector
     from ads40tri.report.results import Results
-    from ads40tri.settings import AdjustmentSettings, BlockSettings, FixSpacing, ModelSwitches, QualitySettings, StochasticModel
+    from ads40tri.settings import (
+        AdjustmentSettings,
+        BlockSettings,
+        FixSpacing,
+        ModelSwitches,
+        QualitySettings,
+        StochasticModel,
+        TrajectoryInterpolation,
+    )
     from ads40tri.simulation.settings import SimulationSettings, preset
     from ads40tri.simulation.simulate import simulate
     from ads40tri.simulation.truth import Truth, evaluate_results

@@ -55,7 +55,15 @@ def _check_fix_spacing(out):
     assert len(out) > 1 and all(np.isfinite(r["sigma0"]) for r in out)
 
 
-RESULTS = {"calibration_models.py": _check_calibration_models, "mapping_crs.py": _check_mapping_crs,
+def _check_pleiades_scene(out):
+    assert out["rpc"]["ground_to_image_rms_px"] < 0.01 and out["rpc"]["image_to_ground_rms_m"] < 0.005
+    z = (out["recovered_urad"] - out["bias_urad"]) / out["sigma_urad"]
+    assert np.all(np.abs(z) < 4.0)  # the planted bias within its sigmas (measured: |z| <= 0.6)
+    assert out["error_after_px"] < 0.01 * out["error_before_px"]  # measured: 66.5 px -> 0.26 px
+
+
+RESULTS = {"calibration_models.py": _check_calibration_models, "pleiades_scene.py": _check_pleiades_scene,
+           "mapping_crs.py": _check_mapping_crs,
            "extend_the_graph.py": _check_extend_the_graph, "simulate_and_adjust.py": _check_simulate_and_adjust,
            "fix_spacing.py": _check_fix_spacing}  # what each example exists to show, on what it returns
 
