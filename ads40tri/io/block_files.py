@@ -217,7 +217,7 @@ def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = Non
                                how)
         line_times = None
         if "line_times" in st:
-            line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows)
+            line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows, first_row)
         strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times, first_row))
     if not strips:
         raise InputError("block.strips is empty", path)
@@ -245,17 +245,19 @@ def _interpolation(strip: dict, where: str, path: Path) -> TrajectoryInterpolati
         raise SettingsError(exc.detail if exc.detail.startswith(name) else f"{name}: {exc.detail}", path) from None
 
 
-def _line_times(path: Path, n_rows: int) -> np.ndarray:
-    """The per-row time table of a strip: rows 0 .. n_rows - 1 in order, increasing times."""
+def _line_times(path: Path, n_rows: int, first_row: int = 0) -> np.ndarray:
+    """The per-row time table of a strip: rows ``first_row .. first_row + n_rows - 1`` in order, increasing times."""
     cols = read_table(path, {"row": int, "time_s": float})
     rows, t, where = cols["row"], cols["time_s"], cols["_row"]
-    wrong = np.nonzero(rows != np.arange(rows.size))[0]
+    last = first_row + n_rows - 1
+    wrong = np.nonzero(rows != first_row + np.arange(rows.size))[0]
     if wrong.size:
         i = int(wrong[0])
-        raise InputError(f"row {int(rows[i])} where row {i} was expected; rows must be 0 .. {n_rows - 1} in order",
-                         path, int(where[i]))
+        raise InputError(f"row {int(rows[i])} where row {first_row + i} was expected; rows must be {first_row} .. "
+                         f"{last} in order", path, int(where[i]))
     if rows.size != n_rows:
-        raise InputError(f"{rows.size} rows, expected {n_rows} (rows 0 .. {n_rows - 1}, the strip's n_rows)", path)
+        raise InputError(f"{rows.size} rows, expected {n_rows} (rows {first_row} .. {last}, the strip's n_rows)",
+                         path)
     check_increasing(t, where, path)
     return t
 
@@ -516,7 +518,7 @@ def write_block(block: Block, folder: str | os.PathLike[str]) -> None:
             write_trajectory(folder / f"trajectory_{st.name}.csv", tr)
         if st.line_times_s is not None:
             write_table(folder / f"line_times_{st.name}.csv",
-                        {"row": np.arange(st.line_times_s.size), "time_s": st.line_times_s}, {"time_s": FLOAT64})
+                        {"row": st.rows(), "time_s": st.line_times_s}, {"time_s": FLOAT64})
     _write_calibration_table(block.camera, folder)
     obs = block.observations
     write_table(folder / IMAGE_POINTS,
