@@ -176,3 +176,32 @@ def test_a_trajectory_sample_outside_the_area_of_use(earth_block_dir, tmp_path):
     with pytest.raises(InputError, match="outside the area of use") as err:
         ads40tri.read_block(folder)
     assert "trajectory_S1.csv" in str(err.value)
+
+
+def test_attitudes_as_rotation_matrices(earth_block_dir, tmp_path):
+    """``r11 .. r33`` (row by row) read as the quaternions they replace; a matrix that is no rotation is refused."""
+    from conftest import read_rows, write_rows
+
+    from ads40tri.geometry.rotation import quaternion_to_matrix
+
+    block = ads40tri.read_block(earth_block_dir)
+    folder = tmp_path / "matrices"
+    folder.mkdir()
+    write_block(in_ecef(block), folder)
+    quaternions = ads40tri.read_block(folder)
+    header, rows = read_rows(folder / "trajectory_S1.csv")
+    q = np.array([[float(r[header.index(c)]) for c in ("qw", "qx", "qy", "qz")] for r in rows])
+    m = quaternion_to_matrix(q).reshape(-1, 9)
+    keep = [header.index(c) for c in ("time_s", *ECEF_COLUMNS)]
+    names = [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
+    write_rows(folder / "trajectory_S1.csv", [header[k] for k in keep] + names,
+               [[r[k] for k in keep] + [repr(float(v)) for v in m[n]] for n, r in enumerate(rows)])
+    read = ads40tri.read_block(folder)
+    a, b = quaternions.strips[0].trajectory, read.strips[0].trajectory
+    assert np.abs(a.world_R_imu - b.world_R_imu).max() < 1e-15 and np.array_equal(a.antenna_m, b.antenna_m)
+    header, rows = read_rows(folder / "trajectory_S1.csv")
+    rows[4][header.index("r11")] = repr(float(rows[4][header.index("r11")]) + 1e-4)
+    write_rows(folder / "trajectory_S1.csv", header, rows)
+    with pytest.raises(InputError, match=r"r11 \.\. r33 are not a rotation") as err:
+        ads40tri.read_block(folder)
+    assert err.value.row == 5

@@ -3,12 +3,12 @@
 Three forms, told apart by their columns:
 
 - Cartesian in the block's world frame: ``time_s, x_m, y_m, z_m``, the IMU
-  attitude ``world_R_imu`` as omega-phi-kappa degrees or a quaternion,
-  optional antenna velocities ``vx, vy, vz`` in m/s;
+  attitude ``world_R_imu`` as omega-phi-kappa degrees, a quaternion or the
+  rotation matrix row by row (``r11 .. r33``), optional antenna velocities
+  ``vx, vy, vz`` in m/s;
 - Cartesian in ECEF (the datum of the block's mapping CRS, or the
   body-fixed frame of another body): ``time_s, ecef_x_m, ecef_y_m,
-  ecef_z_m``, the attitude ``ecef_R_imu`` as a quaternion or
-  omega-phi-kappa, optional Earth-fixed velocities ``vx, vy, vz`` in ECEF
+  ecef_z_m``, the attitude ``ecef_R_imu`` in any of these forms, optional Earth-fixed velocities ``vx, vy, vz`` in ECEF
   axes; a satellite's orbit and attitude as products give them;
 - geographic (latitude, longitude, height, roll, pitch, heading,
   :mod:`ads40tri.io.mapping_files`).
@@ -41,6 +41,8 @@ ECEF = "ecef"  # Trajectory.file_frame of a trajectory read from an ECEF file
 OPK_COLUMNS = ("omega_deg", "phi_deg", "kappa_deg")
 QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
 VELOCITY_COLUMNS = ("vx", "vy", "vz")  # optional antenna velocity, m/s, world frame
+MATRIX_COLUMNS = tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))  # the attitude matrix, row by row
+ORTHONORMAL_TOLERANCE = 1e-6  # |R^T R - I| accepted for a rotation matrix in a file
 
 
 def read_trajectory(path: Path, frame: LocalFrame | None = None,
@@ -86,10 +88,12 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
         if bad.size:
             raise InputError("the quaternion is zero; expected a rotation", path, int(cols["_row"][bad[0]]))
         rot = quaternion_to_matrix(q)
+    elif all(c in header for c in MATRIX_COLUMNS):
+        cols = read_table(path, {**position, **dict.fromkeys(MATRIX_COLUMNS, float), **velocity})
+        rot = _rotations(np.column_stack([cols[c] for c in MATRIX_COLUMNS]).reshape(-1, 3, 3), cols["_row"], path)
     else:
-        raise InputError(
-            f"missing attitude columns; expected {', '.join(OPK_COLUMNS)} or {', '.join(QUATERNION_COLUMNS)}", path
-        )
+        raise InputError(f"missing attitude columns; expected {', '.join(OPK_COLUMNS)}, {', '.join(QUATERNION_COLUMNS)} "
+                         f"or {', '.join(MATRIX_COLUMNS)}", path)
     if cols["time_s"].size < 2:
         raise InputError(f"a trajectory needs at least two samples, got {cols['time_s'].size}", path)
     check_increasing(cols["time_s"], cols["_row"], path)
@@ -102,6 +106,19 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
     frame.check_area(lat, lon, "the trajectory sample", path, cols["_row"])
     return Trajectory(cols["time_s"], frame.ecef_to_local(pos), frame.ecef_to_local_rotation(rot), str(path),
                       None if vel is None else frame.ecef_to_local_vector(vel), how, ECEF)
+
+
+def _rotations(m: np.ndarray, rows: np.ndarray, path: Path) -> np.ndarray:
+    """Rotation matrices given row by row, checked to be rotations (1e-6) and made exactly orthonormal."""
+    err = np.abs(np.swapaxes(m, -1, -2) @ m - np.eye(3)).max(axis=(1, 2))
+    bad = np.nonzero(~(err < ORTHONORMAL_TOLERANCE) | ~(np.linalg.det(m) > 0))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"r11 .. r33 are not a rotation (|R^T R - I| = {err[i]:.1e}, det {np.linalg.det(m[i]):.6f}); "
+                         f"expected an orthonormal matrix of determinant 1 to {ORTHONORMAL_TOLERANCE:g}", path,
+                         int(rows[i]))
+    u, _, vt = np.linalg.svd(m)
+    return u @ vt
 
 
 def check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
@@ -142,5 +159,6 @@ def write_trajectory(path: Path, tr: Trajectory) -> None:
     write_table(path, columns, formats)
 
 
-__all__ = ["ECEF", "ECEF_COLUMNS", "OPK_COLUMNS", "QUATERNION_COLUMNS", "TRAJECTORY_COLUMNS", "VELOCITY_COLUMNS",
-           "check_increasing", "read_trajectory", "write_ecef_trajectory", "write_trajectory"]
+__all__ = ["ECEF", "ECEF_COLUMNS", "MATRIX_COLUMNS", "OPK_COLUMNS", "ORTHONORMAL_TOLERANCE", "QUATERNION_COLUMNS",
+           "TRAJECTORY_COLUMNS", "VELOCITY_COLUMNS", "check_increasing", "read_trajectory", "write_ecef_trajectory",
+           "write_trajectory"]
