@@ -146,7 +146,6 @@ def test_covariances_with_added_factors_equal_gtsam_marginals(tiny):
     assert cov.method == "schur" and cov.marginal(OFFSET).shape == (1, 1) and cov.marginal(BORESIGHT).shape == (6, 6)
 
 
-@pytest.mark.slow
 def test_covariances_with_added_factors_equal_gtsam_marginals_on_small():
     """The acceptance case: the whole ``small`` preset, added factors and user variables."""
     block, truth = ads40tri.simulate(ads40tri.preset("small", seed=2))
