@@ -45,7 +45,7 @@ def extended_normal_equations(problem: Problem, lin: Linearization, layout: Layo
 
 
 def with_added_factors(problem: Problem, ne: NormalEquations, added: AddedFactors, state: State) -> NormalEquations:
-    """The model's normal equations ``ne`` with the added factors, linearized by GTSAM at ``state``, folded in."""
+    """The model's normal equations ``ne`` (consumed) with the added factors, linearized by GTSAM at ``state``, folded in."""
     jac, r = added.linearize(problem, state)
     return extend(ne, added.columns, jac, r, added.plan_cache)
 
@@ -54,18 +54,21 @@ def extend(ne: NormalEquations, cols: ExtendedColumns, jac: sp.csr_matrix, r: np
            cache: PlanCache | None = None) -> NormalEquations:
     """The model's normal equations ``ne`` with whitened rows ``jac dx + r`` (over ``cols``) added.
 
-    ``cache`` keeps the chunk plan of the last (point, block) pairs for the
+    ``ne`` is consumed: its blocks are added to in place. ``cache`` keeps the chunk plan of the last (point, block) pairs for the
     next call with the same pairs.
     """
     fo, f, fe = cols.layout.fix_offset, cols.n_model, cols.n_reduced
     hx = (jac.T @ jac).tocoo()
     gx = np.asarray(jac.T @ r).ravel()
     row, col, v = hx.row.astype(np.int64), hx.col.astype(np.int64), hx.data
-    hpp = ne.hpp.copy()
+    hpp = ne.hpp  # the model's arrays are added to in place (``ne`` is consumed)
     pp = (row < fo) & (col < fo)  # one point per factor: within a point's 3x3 block
     np.add.at(hpp, (row[pp] // 3, row[pp] % 3, col[pp] % 3), v[pp])
-    hff = np.zeros((fe, fe))
-    hff[:f, :f] = ne.hff
+    if fe == f:
+        hff = ne.hff
+    else:
+        hff = np.zeros((fe, fe))
+        hff[:f, :f] = ne.hff
     ff = (row >= fo) & (col >= fo)
     np.add.at(hff, (row[ff] - fo, col[ff] - fo), v[ff])
     g_p = ne.g_p + gx[:fo]
