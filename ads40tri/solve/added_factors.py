@@ -139,36 +139,9 @@ class AddedFactors:
         self.graph = graph
         self.initial = gtsam.Values(values) if values is not None else gtsam.Values()
         user = [int(k) for k in self.initial.keys()]  # noqa: SIM118 (gtsam.Values is no dict)
-        clash = [k for k in user if K.in_alphabet(k)]
-        if clash:
-            letter = chr(gtsam.Symbol(clash[0]).chr())
-            raise InputError(f"extra_values: {K.label(clash[0])} clashes with the model's key alphabet (letter "
-                             f"{letter!r} is the {problem.keymap.kind(clash[0])}); give your variable a letter "
-                             f"outside {', '.join(K.ALPHABET)}")
-        model = set(layout.reduced_keys())
         base, n_p = K.point_key(0), layout.n_points
-        used: set[int] = set()
-        joined: set[int] = set()
-        for i in range(graph.size()):
-            factor = graph.at(i)
-            if factor is None:
-                continue
-            keys = [int(k) for k in factor.keys()]  # noqa: SIM118 (a factor is no dict)
-            used.update(keys)
-            points = [k - base for k in keys if 0 <= k - base < n_p]
-            if len(set(points)) > 1:
-                joined.update(points)
-        for key in sorted(used):
-            if 0 <= key - base < n_p or key in model or self.initial.exists(key):
-                continue
-            if K.in_alphabet(key):
-                raise InputError(f"an added factor uses {problem.keymap.name(key)} ({K.label(key)}), which is not "
-                                 "a variable of the model")
-            raise InputError(f"an added factor uses {K.label(key)}, which has no initial value; give it in "
-                             "extra_values (a gtsam.Values)")
-        unused = [k for k in user if k not in used]
-        if unused:
-            raise InputError(f"extra_values: {K.label(unused[0])} is used by no added factor")
+        used, joined = _scan(graph, base, n_p)
+        _check_keys(problem, layout, used, user, self.initial)
         dims = self.initial.dims()
         self.columns = ExtendedColumns(layout, tuple(user), tuple(int(dims[k]) for k in user),
                                        np.array(sorted(joined), dtype=np.int64))
@@ -235,6 +208,45 @@ class AddedFactors:
             delta.insert(key, np.asarray(dx_user[start : start + dim], float))
             start += dim
         return self.user_values(state).retract(delta)
+
+
+def _scan(graph: gtsam.NonlinearFactorGraph, base: int, n_points: int) -> tuple[set[int], set[int]]:
+    """The keys the factors use, and the points that share a factor with another point (point ``i``: key ``base + i``)."""
+    used: set[int] = set()
+    joined: set[int] = set()
+    for i in range(graph.size()):
+        factor = graph.at(i)
+        if factor is None:
+            continue
+        keys = [int(k) for k in factor.keys()]  # noqa: SIM118 (a factor is no dict)
+        used.update(keys)
+        points = {k - base for k in keys if 0 <= k - base < n_points}
+        if len(points) > 1:
+            joined.update(points)
+    return used, joined
+
+
+def _check_keys(problem: Problem, layout: Layout, used: set[int], user: list[int], initial: gtsam.Values) -> None:
+    """Refuse user keys of the alphabet, model keys that are no variable, keys without a value, unused values."""
+    clash = [k for k in user if K.in_alphabet(k)]
+    if clash:
+        letter = chr(gtsam.Symbol(clash[0]).chr())
+        raise InputError(f"extra_values: {K.label(clash[0])} clashes with the model's key alphabet (letter "
+                         f"{letter!r} is the {problem.keymap.kind(clash[0])}); give your variable a letter "
+                         f"outside {', '.join(K.ALPHABET)}")
+    model = set(layout.reduced_keys())
+    base, n_p = K.point_key(0), layout.n_points
+    for key in sorted(used):
+        if 0 <= key - base < n_p or key in model or initial.exists(key):
+            continue
+        if K.in_alphabet(key):
+            raise InputError(f"an added factor uses {problem.keymap.name(key)} ({K.label(key)}), which is not "
+                             "a variable of the model")
+        raise InputError(f"an added factor uses {K.label(key)}, which has no initial value; give it in "
+                         "extra_values (a gtsam.Values)")
+    unused = [k for k in user if k not in used]
+    if unused:
+        raise InputError(f"extra_values: {K.label(unused[0])} is used by no added factor")
 
 
 VALUE_TYPES = ("Pose3", "Rot3", "Pose2", "Rot2", "Similarity3", "Vector", "Double")  # tried in this order
