@@ -61,6 +61,43 @@ class CcdLine:
     table_x_m: np.ndarray | None = field(default=None, compare=False)
     table_y_m: np.ndarray | None = field(default=None, compare=False)
     first_col: int = 0
+    # the table's column step when its columns are equally spaced (a table at every pixel), else 0
+    _table_step: float = field(init=False, repr=False, compare=False, default=0.0)
+    # the table's (y, x) in increasing y: x as a function of y, for the line condition
+    _by_y: tuple[np.ndarray, np.ndarray] | None = field(init=False, repr=False, compare=False, default=None)
+
+    def __post_init__(self) -> None:
+        c, x, y = self.table_cols, self.table_x_m, self.table_y_m
+        if c is not None and c.size >= 2:
+            step = float(c[1] - c[0])
+            if step > 0 and np.all(np.abs(np.diff(c) - step) <= 1e-12 * max(1.0, abs(float(c[-1])))):
+                object.__setattr__(self, "_table_step", step)
+        if c is not None and x is not None and y is not None:
+            order = np.argsort(y, kind="stable")
+            object.__setattr__(self, "_by_y", (y[order], x[order]))
+
+    def x_at(self, y: np.ndarray) -> np.ndarray:
+        """Along-track ``x`` (metres) of the line at focal-plane ``y``: linear between the table's columns.
+
+        Between two table columns both ``x`` and ``y`` are linear in the
+        column, so ``x`` is linear in ``y``; beyond the table it is the end
+        value, as :meth:`table_at` gives it.
+        """
+        if self._by_y is None:
+            return np.full(np.shape(y), self.x_m)
+        return np.interp(y, *self._by_y)
+
+    def table_at(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The table's ``(x, y)`` (metres) at columns ``col``, linear between its columns, constant beyond them."""
+        assert self.table_cols is not None and self.table_x_m is not None and self.table_y_m is not None
+        if not self._table_step:
+            return np.interp(col, self.table_cols, self.table_x_m), np.interp(col, self.table_cols, self.table_y_m)
+        n = self.table_cols.size
+        u = np.clip((col - self.table_cols[0]) / self._table_step, 0.0, n - 1.0)
+        k = np.minimum(u.astype(np.int64), n - 2)
+        f = u - k
+        x, y = self.table_x_m, self.table_y_m
+        return x[k] + f * (x[k + 1] - x[k]), y[k] + f * (y[k + 1] - y[k])
 
     @property
     def last_col(self) -> int:
@@ -139,8 +176,7 @@ class Camera:
             if not np.any(sel):
                 continue
             if ln.has_table:
-                x[sel] = np.interp(col[sel], ln.table_cols, ln.table_x_m)
-                y[sel] = np.interp(col[sel], ln.table_cols, ln.table_y_m)
+                x[sel], y[sel] = ln.table_at(col[sel])
             else:
                 x[sel] = ln.x_m
                 y[sel] = (col[sel] - ln.principal_col) * self.pixel_pitch_m
@@ -163,7 +199,16 @@ class Camera:
 
     def line_x_at(self, line: ArrayLike, y: ArrayLike) -> np.ndarray:
         """Along-track position ``x`` (metres) of the given lines at focal-plane ``y``."""
-        return self.col_to_focal(line, self.focal_to_col(line, y))[0]
+        y = np.asarray(y, dtype=float)
+        if len(self.lines) == 1:
+            return self.lines[0].x_at(y)
+        line = np.asarray(line)
+        x = np.empty(y.shape)
+        for i, ln in enumerate(self.lines):
+            sel = line == i
+            if np.any(sel):
+                x[sel] = ln.x_at(y[sel])
+        return x
 
 
 def _inverse_interp(y: np.ndarray, table_y: np.ndarray, table_cols: np.ndarray) -> np.ndarray:

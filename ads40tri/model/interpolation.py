@@ -21,22 +21,31 @@ RATE_STENCIL = 5  # samples of the angular rate estimate at a sample (fewer when
 
 
 def _products_without_each(d: np.ndarray) -> np.ndarray:
-    """``out[..., m] = prod_{k != m} d[..., k]`` without division (exact where some ``d`` are 0)."""
-    ones = np.ones(d.shape[:-1] + (1,))
-    before = np.cumprod(np.concatenate([ones, d[..., :-1]], axis=-1), axis=-1)
-    after = np.cumprod(np.concatenate([ones, d[..., :0:-1]], axis=-1), axis=-1)[..., ::-1]
+    """``out[m, ...] = prod_{k != m} d[k, ...]`` without division (exact where some ``d`` are 0).
+
+    The product axis is the first, so that each step is one multiplication of
+    contiguous rows (``2 (K - 1)`` of them for ``K`` factors).
+    """
+    k = d.shape[0]
+    before = np.empty_like(d)
+    after = np.empty_like(d)
+    before[0] = 1.0
+    after[-1] = 1.0
+    for m in range(1, k):
+        np.multiply(before[m - 1], d[m - 1], out=before[m])
+        np.multiply(after[k - m], d[k - m], out=after[k - m - 1])
     return before * after
 
 
-def _denominators(time_s: np.ndarray, order: int, start: np.ndarray) -> np.ndarray:
-    """``prod_{k != m} (t_m - t_k)`` of the windows of ``order`` samples that begin at ``start`` (N,): (N, order).
+def lagrange_denominators(time_s: np.ndarray, order: int) -> np.ndarray:
+    """``prod_{k != m} (t_m - t_k)`` of every window of ``order`` samples, shape (S - order + 1, order).
 
-    Formed only for the windows asked for, so a call costs as much as its
-    numerators, whatever the number of samples.
+    Depends on the sample times only: a trajectory forms them once.
     """
-    tw = time_s[start[:, None] + np.arange(order)]
+    tw = time_s[np.arange(time_s.size - order + 1)[:, None] + np.arange(order)]  # (W, order)
     # the same products as the numerators at t = t_m, so that a sample's own weight at its time is exactly 1
-    return np.diagonal(_products_without_each(tw[:, :, None] - tw[:, None, :]), axis1=-2, axis2=-1)
+    diff = np.moveaxis(tw[:, None, :] - tw[:, :, None], 1, 0)  # [k, w, m] = t_m - t_k
+    return np.diagonal(_products_without_each(diff), axis1=0, axis2=2)  # [w, m]: prod_{k != m} (t_m - t_k)
 
 
 def window_start(i: np.ndarray, s: np.ndarray, order: int, n_samples: int) -> np.ndarray:
@@ -51,7 +60,7 @@ def window_start(i: np.ndarray, s: np.ndarray, order: int, n_samples: int) -> np
 
 
 def lagrange(time_s: np.ndarray, values: np.ndarray, t: np.ndarray, i: np.ndarray, s: np.ndarray,
-             order: int) -> np.ndarray:
+             order: int, denominators: np.ndarray | None = None) -> np.ndarray:
     """Lagrange interpolation of ``values`` through a window of ``order`` samples.
 
     Parameters
@@ -64,16 +73,24 @@ def lagrange(time_s: np.ndarray, values: np.ndarray, t: np.ndarray, i: np.ndarra
         Times (seconds, inside the span), their intervals and fractions.
     order : int
         Samples in the window (the polynomial has degree ``order - 1``).
+    denominators : numpy.ndarray, shape (S - order + 1, order), optional
+        :func:`lagrange_denominators` of the samples, if formed already.
 
     Returns
     -------
     numpy.ndarray, shape (N, D)
         Interpolated values; a sample's own value at its time, exactly.
     """
+    if denominators is None:
+        denominators = lagrange_denominators(time_s, order)
     start = window_start(i, s, order, time_s.size)
-    idx = start[:, None] + np.arange(order)
-    weights = _products_without_each(t[:, None] - time_s[idx]) / _denominators(time_s, order, start)
-    return np.einsum("nk,nkd->nd", weights, values[idx])
+    idx = np.arange(order)[:, None] + start  # (order, N)
+    numerators = _products_without_each(t - time_s[idx])
+    weights = numerators / denominators[start].T  # (order, N)
+    out = weights[0, :, None] * values[idx[0]]
+    for k in range(1, order):
+        out += weights[k, :, None] * values[idx[k]]
+    return out
 
 
 def hermite(time_s: np.ndarray, values: np.ndarray, rates: np.ndarray, i: np.ndarray,
@@ -113,7 +130,7 @@ def angular_rates(time_s: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     vec = log_so3(np.swapaxes(rotations, -1, -2)[:, None] @ rotations[idx])  # (S, n, 3)
     d = np.where(own, 1.0, time_s[:, None] - time_s[idx])
     # derivative of l_m at t_j (m != j): prod_{k != m, j} (t_j - t_k) / prod_{k != m} (t_m - t_k)
-    weights = np.where(own, 0.0, _products_without_each(d) / _denominators(time_s, n, start))
+    weights = np.where(own, 0.0, _products_without_each(d.T).T / lagrange_denominators(time_s, n)[start])
     return np.einsum("sk,skd->sd", weights, vec)
 
 
@@ -144,4 +161,4 @@ def cubic_rotations(rotations: np.ndarray, rel_rotvec: np.ndarray, tangent_start
 
 
 __all__ = ["RATE_STENCIL", "angular_rates", "cubic_rotation_tangents", "cubic_rotations", "hermite", "lagrange",
-           "window_start"]
+           "lagrange_denominators", "window_start"]

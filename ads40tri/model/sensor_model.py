@@ -60,6 +60,7 @@ TABLE_SIZE = (64, 8192)  # fewest and most tabulated poses
 SPAN_MARGIN_S = 2 * projection.DERIVATIVE_STEP_S  # kept from the ends of the pose's span (its derivatives)
 CONVERGED_M = 1e-10  # focal-plane residual (about 1e-5 pixel) below which the secant steps have converged
 TIGHT_M = 1e-13  # residual (about 1e-8 pixel) above which a point takes further secant steps
+NOISE_M = 1e-13  # change of the residual below which a secant step says nothing about its rate
 EXTRA_STEPS = 3
 HEIGHT_TOLERANCE_M = 1e-8  # ellipsoidal height of the intersection
 HEIGHT_ITERATIONS = 30
@@ -431,8 +432,7 @@ class SensorModel:
         t2 = np.clip(t1 - g1 / rate, ta, tb)
         g2, xy = projection.line_condition(self.poses, cam, lines, pts, t2)
         for _ in range(EXTRA_STEPS):  # further secant steps where the first ones were slow (a kink of the pose)
-            step = t2 - t1
-            rate = np.where((g2 != g1) & (step != 0), (g2 - g1) / np.where(step != 0, step, 1.0), rate)
+            rate = _secant_rate(t1, g1, t2, g2, rate)
             slow = np.nonzero(np.abs(g2) > TIGHT_M)[0]
             if not slow.size:
                 break
@@ -440,7 +440,7 @@ class SensorModel:
             t2[slow] = np.clip(t2[slow] - g2[slow] / rate[slow], ta[slow], tb[slow])
             g2[slow], xy[slow] = projection.line_condition(self.poses, cam, lines[slow], pts[slow], t2[slow])
         step = t2 - t1
-        rate = np.where((g2 != g1) & (step != 0), (g2 - g1) / np.where(step != 0, step, 1.0), rate)
+        rate = _secant_rate(t1, g1, t2, g2, rate)
         t = t2 - g2 / rate  # the last secant step, and y carried along it
         y_rate = np.where(step != 0, (xy[:, 1] - xy1[:, 1]) / np.where(step != 0, step, 1.0), 0.0)
         col = cam.focal_to_col(lines, xy[:, 1] + y_rate * (t - t2))
@@ -492,6 +492,19 @@ class SensorModel:
         a, b = (lat, lon) if lat_first else (lon, lat)
         x, y, z = tr.transform(a, b, h)
         return np.column_stack([x, y, z]).astype(float)
+
+
+def _secant_rate(t1: np.ndarray, g1: np.ndarray, t2: np.ndarray, g2: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """dg/dt from the last secant step where it is informative, else the rate before it.
+
+    Once both ends of a step have converged, ``g2 - g1`` is rounding noise
+    (about 1e-15 m) and its quotient may have any sign; the rate of the
+    earlier, longer step is kept then.
+    """
+    step = t2 - t1
+    new = (g2 - g1) / np.where(step != 0, step, 1.0)
+    informative = (step != 0) & (np.abs(g2 - g1) > NOISE_M) & (new < 0)
+    return np.where(informative, new, rate)
 
 
 def _ellipsoidal_intersection(frame: LocalFrame, centre: np.ndarray, direction: np.ndarray, first: np.ndarray,

@@ -69,6 +69,8 @@ class Trajectory:
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
     _tangents: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
+    # (S - order + 1, order): the Lagrange windows' denominators (position "lagrange" only, else empty)
+    _denominators: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         t = self.time_s
@@ -89,6 +91,11 @@ class Trajectory:
         if self.interpolation.attitude == "cubic":
             tangents = interpolation.cubic_rotation_tangents(t, self.world_R_imu, rel)
         object.__setattr__(self, "_tangents", tangents)
+        how = self.interpolation
+        denominators = np.zeros((0, 0))
+        if how.position == "lagrange" and how.order is not None:
+            denominators = interpolation.lagrange_denominators(t, how.order)
+        object.__setattr__(self, "_denominators", denominators)
 
     def _check_interpolation(self) -> None:
         """Refuse an interpolation the samples cannot support."""
@@ -154,7 +161,7 @@ class Trajectory:
         how = self.interpolation
         if how.position == "lagrange":
             assert how.order is not None  # TrajectoryInterpolation gives lagrange an order
-            pos = interpolation.lagrange(self.time_s, self.antenna_m, t, i, s, how.order)
+            pos = interpolation.lagrange(self.time_s, self.antenna_m, t, i, s, how.order, self._denominators)
         elif how.position == "hermite":
             assert self.velocity_m_s is not None  # checked when the trajectory was made
             pos = interpolation.hermite(self.time_s, self.antenna_m, self.velocity_m_s, i, s)
