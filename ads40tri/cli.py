@@ -104,7 +104,7 @@ def cmd_import(args: argparse.Namespace) -> dict:
 
     out = Path(args.out)
     _check_output(out, args.force, IMPORT_FILE)  # refused before any work
-    done = import_dimap(args.product, out, args.crs, args.step, args.force)
+    done = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "")
     info = done.summary()
     _say(f"read {args.product}: {info['platform'] or 'a product'} ({info['layout']}), {info['rows']} rows x "
          f"{info['cols']} columns from UTC {info['start_s']:.6f} s of {info['epoch_utc'][:10]}, "
@@ -498,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--crs", default="EPSG:4979", metavar="EPSG:CODE",
                     help="the block's mapping CRS, for control points and results (default: EPSG:4979, WGS 84 "
                     "latitude, longitude, ellipsoidal height; EPSG:4978 for ECEF)")
+    dm.add_argument("--heights", choices=HEIGHT_CHOICES,
+                    help="heights added to a 2D --crs (a projected CRS such as UTM): " + ", ".join(HEIGHT_CHOICES)
+                    + " (heights above the ellipsoid of the CRS's datum)")
     dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS",
                     help="time between trajectory samples, 0.001 .. 0.25 s (default: 0.05)")
     dm.add_argument("--force", action="store_true", help="replace an existing folder, but only one that an import "

@@ -172,7 +172,7 @@ def _parse_crs(text: str, where: str) -> pyproj.CRS:
     except CRSError:
         if is_code:
             raise SettingsError(f"{where} {text!r} is not a CRS in the EPSG database of PROJ {pyproj.proj_version_str}; "
-                                "expected the code of a projected or geographic CRS, e.g. "
+                                "expected the code of a projected, geographic or geocentric CRS, e.g. "
                                 + ", ".join(CRS_EXAMPLES)) from None
         raise SettingsError(f"{where}: the WKT is not a valid CRS definition; expected WKT of a projected or "
                             "geographic CRS, or an EPSG code such as " + ", ".join(CRS_EXAMPLES)) from None

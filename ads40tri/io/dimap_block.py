@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ads40tri.errors import InputError
-from ads40tri.geometry.frames import FrameSettings, LocalFrame, frame_ellipsoid, local_frame
+from ads40tri.errors import InputError, SettingsError
+from ads40tri.geometry.frames import FrameSettings, LocalFrame, frame_ellipsoid, local_frame, mapping_crs
 from ads40tri.geometry.geodesy import ecef_to_geodetic
 from ads40tri.geometry.rotation import quaternion_to_matrix
 from ads40tri.io.atomic import atomic_folder
@@ -104,7 +104,7 @@ class DimapImport:
 
 
 def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = DEFAULT_STEP_S,
-                name: str | None = None) -> Block:
+                name: str | None = None, heights: str = "") -> Block:
     """The block of one DIMAP product (see the module docstring for what it holds).
 
     Parameters
@@ -117,17 +117,19 @@ def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = D
         Time between trajectory samples, seconds (0.001 .. 0.25; the span must hold 8 of them).
     name : str, optional
         The strip's name (default: the product file's stem, as far as a file name allows).
+    heights : str
+        ``"ellipsoidal"`` to add ellipsoidal heights to a 2D ``crs`` (a projected CRS such as UTM).
 
     Raises
     ------
     InputError
-        If the product has no attitude polynomial, its image rows lie outside its ephemeris or attitude, or
-        ``step_s`` is out of range.
+        If the product has no attitude polynomial, or its image rows lie outside its ephemeris or attitude.
     SettingsError
-        For a CRS the package does not take.
+        For a CRS the package does not take, or ``step_s`` out of range.
     """
     if not 1e-3 <= step_s <= 0.25:
-        raise InputError(f"the trajectory step {step_s!r} s is out of range; expected 0.001 .. 0.25 s")
+        raise SettingsError(f"the trajectory step (--step) {step_s!r} s is out of range; expected 0.001 .. 0.25 s")
+    mapping_crs(crs, heights, "--crs")  # refused before anything is computed, with the option's name
     p, where = product, product.path
     poly = p.attitude.polynomial
     if poly is None:
@@ -158,7 +160,8 @@ def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = D
 
     mid = int(np.argmin(np.abs(t_abs - float(p.line_dating.time(0.5 * (p.rows + 1))))))
     look = p.look_angles[0].line_of_sight(0.5 * (p.cols + 1))
-    frame = _frame(p, crs, positions[mid], ecef_R_sensor[mid] @ VIEW_R_SENSOR.T @ look)
+    frame = _frame(p, FrameSettings(crs=crs, heights=heights, origin=(0.0, 0.0, 0.0)), positions[mid],
+                   ecef_R_sensor[mid] @ VIEW_R_SENSOR.T @ look)
     how = TrajectoryInterpolation("lagrange", LAGRANGE_ORDER, "cubic")
     strip_name = name or _safe_name(Path(where).stem)
     traj = Trajectory(t_rel, frame.ecef_to_local(positions), frame.ecef_to_local_rotation(ecef_R_sensor),
@@ -173,10 +176,9 @@ def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = D
                  obs, control, settings, where, frame)
 
 
-def _frame(p: DimapProduct, crs: str, centre_ecef: np.ndarray, look_ecef: np.ndarray) -> LocalFrame:
-    """The frame of ``crs`` with its origin where the middle pixel's line of sight meets the ellipsoid."""
-    settings = FrameSettings(crs=crs, origin=(0.0, 0.0, 0.0))
-    ell = frame_ellipsoid(settings, "--crs")
+def _frame(p: DimapProduct, settings: FrameSettings, centre_ecef: np.ndarray, look_ecef: np.ndarray) -> LocalFrame:
+    """The frame of ``settings`` with its origin where the middle pixel's line of sight meets the ellipsoid."""
+    ell = frame_ellipsoid(settings)
     scale = np.array([ell.a_m, ell.a_m, ell.b_m])
     c, u = centre_ecef / scale, look_ecef / scale
     qa, qb, qc = u @ u, 2.0 * (c @ u), c @ c - 1.0
@@ -185,7 +187,7 @@ def _frame(p: DimapProduct, crs: str, centre_ecef: np.ndarray, look_ecef: np.nda
         raise InputError(f"element {VIEWING_MODEL_ELEMENT}: the middle pixel's line of sight misses the earth; "
                          "expected a view of the ground", p.path)
     lat, lon, _ = ecef_to_geodetic(centre_ecef + (-qb - np.sqrt(disc)) / (2.0 * qa) * look_ecef, ell)
-    return local_frame(replace(settings, origin=(float(lat), float(lon), 0.0)), None, "--crs")
+    return local_frame(replace(settings, origin=(float(lat), float(lon), 0.0)))
 
 
 def _camera(p: DimapProduct) -> Camera:
@@ -217,7 +219,7 @@ def _safe_name(text: str) -> str:
 
 
 def import_dimap(path: str | os.PathLike[str], folder: str | os.PathLike[str], crs: str = DEFAULT_CRS,
-                 step_s: float = DEFAULT_STEP_S, force: bool = False) -> DimapImport:
+                 step_s: float = DEFAULT_STEP_S, force: bool = False, heights: str = "") -> DimapImport:
     """Read a DIMAP product and write its block folder, completely or not at all.
 
     Parameters
@@ -226,7 +228,7 @@ def import_dimap(path: str | os.PathLike[str], folder: str | os.PathLike[str], c
         The metadata file (``PHRDIMAP_*.XML``).
     folder : str or os.PathLike
         The block folder to write (must not exist unless ``force``, and then only one this function wrote).
-    crs, step_s
+    crs, step_s, heights
         As for :func:`dimap_block`.
     force : bool
         Replace a block folder written by an earlier import.
@@ -238,7 +240,7 @@ def import_dimap(path: str | os.PathLike[str], folder: str | os.PathLike[str], c
         written.
     """
     product = read_dimap(Path(path))
-    block = dimap_block(product, crs, step_s)
+    block = dimap_block(product, crs, step_s, heights=heights)
     with atomic_folder(folder, force, IMPORT_FILE) as tmp:
         write_block(block, tmp)
         record = {"imported_from": str(Path(path).resolve()), "reader": "DIMAP_PHR physical model",
