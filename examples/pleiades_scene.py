@@ -23,6 +23,7 @@ temporary folder that is removed at the end. The product is one of the two in
 from __future__ import annotations
 
 import tempfile
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,6 +32,7 @@ import numpy as np
 import ads40tri
 from ads40tri.geometry.geodesy import Ellipsoid, geodetic_to_ecef
 from ads40tri.geometry.rotation import exp_so3, log_so3
+from ads40tri.model.fixes import FixIntervalNote
 
 PRODUCT = Path(__file__).resolve().parents[1] / "tests" / "data" / "pleiades" / "PHRDIMAP_P1BP--2018122638935449CP.XML"
 BIAS_URAD = np.array([40.0, -25.0, 60.0])  # the attitude error planted about the sensor's x, y, z, microradians
@@ -128,7 +130,10 @@ def main() -> dict:
         before = ads40tri.SensorModel.from_block(perturbed, info["strip"])
         out["error_before_px"] = model_error_px(before, true_model, product.rpc)
 
-        results = ads40tri.adjust(perturbed)
+        with warnings.catch_warnings():  # the note is in the summary; printed below
+            warnings.simplefilter("ignore", FixIntervalNote)
+            results = ads40tri.adjust(perturbed)
+        print(f"fixes: {results.summary()['fix_interval_note']}")
         state = results.solution.state
         out["recovered_urad"] = log_so3(state.sensor_R_imu) * 1e6  # sensor_R_imu = Exp(bias)
         out["sigma_urad"] = np.radians(results.summary()["misalignment_deg"]["sigmas"]) * 1e6  # small angles
