@@ -119,6 +119,11 @@ def test_lola_points_reproject_as_isis_does(lidar_isds):
 
 
 @pytest.mark.parametrize("name,scheme", [("ctxLineScan.json", "usgscsm"), ("ctxLineScan.json", "direct"),
+                                         ("toughLroNacLineScan.json", "usgscsm"),
+                                         ("toughLroNacLineScan.json", "direct"),
+                                         ("../ale_isds/chandrayaan2_tmc2_isd.json", "usgscsm"),
+                                         ("../ale_isds/kaguyatc_isd.json", "usgscsm"),
+                                         ("../ale_isds/kaguyatc_isd.json", "direct"),
                                          ("../isis_observation_pair/observationImageL.isd", "usgscsm"),
                                          ("../isis_lidar_pair/lidarObservationImage2.isd", "direct")])
 def test_image_ground_image_round_trip(name, scheme):
@@ -134,6 +139,19 @@ def test_image_ground_image_round_trip(name, scheme):
     line, sample = model.ground_to_image(ground)
     np.testing.assert_allclose(line, lines, atol=ROUND_TRIP_PX)
     np.testing.assert_allclose(sample, samples, atol=ROUND_TRIP_PX)
+
+
+def test_usgscsm_cam_test_round_trip_on_the_tough_lro_nac():
+    """usgscsm's tests/CMakeLists.txt runs usgscsm_cam_test on toughLroNacLineScan.json with --sample-rate 100
+    --subpixel-offset 0.3 --height-above-datum 2307.5 --desired-precision 1e-8."""
+    isd = read_csm_isd(USGSCSM / "toughLroNacLineScan.json")
+    assert (isd.camera.line_summing, isd.camera.sample_summing) == (2.0, 2.0)
+    model = isd.model()
+    lines, samples = np.meshgrid(np.arange(0, isd.lines, 100) + 0.3, np.arange(0, isd.samples, 100) + 0.3)
+    ground, hits = model.image_to_ground(lines, samples, 2307.5)
+    assert hits.all()
+    line, sample = model.ground_to_image(ground)
+    assert np.abs(line - lines).max() < 1e-8 and np.abs(sample - samples).max() < 1e-8
 
 
 def test_look_direction_and_image_position_are_inverse(lidar_isds):
@@ -184,6 +202,8 @@ def test_uniform_lagrange_is_exact_on_polynomials():
     Distortion("transverse", np.r_[[1e-4, 1.0, 2e-4, 1e-6, -2e-6, 3e-7, 1e-8, -2e-9, 3e-9, 1e-9],
                                    [-2e-4, 1e-4, 1.0, -1e-6, 2e-6, 1e-7, -1e-9, 2e-8, 1e-9, -3e-9]]),
     Distortion("lrolrocnac", np.array([1.81e-05])),
+    Distortion("kaguyalism", np.array([-0.0725, -0.00096499, 0.00098441, 8.5773e-06, -3.7438e-06,       # kaguyatc_isd
+                                       0.0214, -0.0013796, 1.3502e-05, 2.7251e-06, -6.1938e-06])),
     Distortion("none", np.zeros(0)),
 ])
 def test_distortion_inverse(distortion):
@@ -204,6 +224,12 @@ def test_distortion_models_follow_isis():
     u, v = Distortion("radial", k).undistort(x, y)
     r2 = (x * 1e3) ** 2 + (y * 1e3) ** 2
     np.testing.assert_allclose(u, x * (1 - (k[0] + k[1] * r2 + k[2] * r2 ** 2)), rtol=1e-15)
+    c = np.array([-0.0725, -0.00096499, 0.00098441, 8.5773e-06, -3.7438e-06, 0.0214, -0.0013796, 1.3502e-05,
+                  2.7251e-06, -6.1938e-06])
+    u, v = Distortion("kaguyalism", c).undistort(x, y)          # usgscsm's removeDistortion, KAGUYALISM
+    r = np.hypot(x * 1e3, y * 1e3)
+    np.testing.assert_allclose(u * 1e3, x * 1e3 + np.polyval(c[4:0:-1], r) + c[0], rtol=1e-14)
+    np.testing.assert_allclose(v * 1e3, y * 1e3 + np.polyval(c[9:5:-1], r) + c[5], rtol=1e-14)
 
 
 # ---------------------------------------------------------------------------------------------------- bad input

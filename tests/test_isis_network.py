@@ -81,6 +81,28 @@ def test_serial_numbers_of_labels_and_explicit_ones(tmp_path):
         serial_numbers_of_images([PAIR / "observationImageL.pvl", PAIR / "observationImageL.isd"])
 
 
+def test_constrained_point_sigmas_and_obsolete_names(tmp_path):
+    lat, lon = np.radians(27.2165), np.radians(3.60276)
+    radial = np.array([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)])
+    east = np.array([-np.sin(lon), np.cos(lon), 0.0])
+    north = np.cross(radial, east)
+    axes = np.stack([north, east, radial])
+    cov = axes.T @ np.diag([10.0 ** 2, 20.0 ** 2, 5.0 ** 2]) @ axes      # sigmas 10 m N, 20 m E, 5 m radial
+    matrix = ", ".join(repr(float(cov[i, j])) for i, j in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)])
+    path = _edited(tmp_path, "    AprioriZ         = 793843.57431071 <meters>\n",
+                   f"    AprioriZ         = 793843.57431071 <meters>\n    AprioriCovarianceMatrix = ({matrix})\n")
+    path.write_text(path.read_text().replace("PointType        = Fixed", "PointType = Ground", 1)
+                    .replace("MeasureType        = RegisteredSubPixel", "MeasureType = manual", 1))
+    net = read_isis_network(path)
+    assert net.point_types[0] == "Fixed" and net.measures.measure_types[0] == "Manual"
+    np.testing.assert_allclose(net.apriori_sigmas_m()[0], [10.0, 20.0, 5.0], rtol=1e-9)
+    assert np.isnan(net.apriori_sigmas_m()[2]).all()
+    no_coordinates = tmp_path / "no_coordinates.net"
+    no_coordinates.write_text(path.read_text().replace("PointType   = Free", "PointType = Constrained", 1))
+    with pytest.raises(InputError, match="expected a priori AprioriX, AprioriY, AprioriZ for a Constrained point"):
+        read_isis_network(no_coordinates)
+
+
 def test_pvl_reader():
     doc = parse_pvl('Object = A\n  K = "two\n   lines"  # comment\n  L = (1, 2 <m>,\n 3)\n  M = abc-\n    def\n'
                     '  Group = G\n    N = 4 <meters>\n  End_Group\nEnd_Object\nEnd\n')
@@ -106,7 +128,7 @@ def _edited(tmp_path, old, new, count=1):
                                                          "expected a Sample and a Line"),
     ("SerialNumber       = LRO/1/269182000:51104/NACR", "Comment = x", "measure 1 (line 26): expected a SerialNumber"),
     ("MeasureType        = RegisteredSubPixel", "MeasureType = Guessed", "expected MeasureType one of"),
-    ("PointType        = Fixed", "PointType = Tie", "point 'M102128467LE_bndry_11' (line 10): expected PointType"),
+    ("PointType        = Fixed", "PointType = Bogus", "point 'M102128467LE_bndry_11' (line 10): expected PointType"),
     ("    AprioriX         = 1540508.4661565 <meters>\n", "", "expected a priori AprioriX, AprioriY, AprioriZ for a "
                                                              "Fixed point"),
     ("AprioriX         = 1540508.4661565", "AprioriX = east", "(line 10), line 18: expected AprioriX a number, "

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ads40tri.errors import InputError
-from ads40tri.model.csm_distortion import COEFFICIENT_COUNTS, MONOMIALS, Distortion
+from ads40tri.model.csm_distortion import COEFFICIENT_COUNTS, KAGUYA_TERMS, MONOMIALS, Distortion
 from ads40tri.model.csm_linescan import (
     SCHEMES,
     CsmCamera,
@@ -113,7 +113,7 @@ class CsmIsd:
     def model(self, scheme: str = "usgscsm") -> LinescanModel:
         """The sensor model: line times, camera, the trajectory by ``scheme`` and the body's radii."""
         return LinescanModel(self.line_scan_rate, self.camera, self.trajectory(scheme), self.semi_major_m,
-                             self.semi_minor_m)
+                             self.semi_minor_m, self.lines)
 
 
 class _Reader:
@@ -221,6 +221,8 @@ def _distortion(r: _Reader) -> Distortion:
         c = np.zeros(2 * MONOMIALS)
         c[:x.size], c[MONOMIALS:MONOMIALS + y.size] = x, y
         return Distortion("transverse", c)
+    if name == "kaguyalism":
+        return _kaguyalism(r)
     if name not in COEFFICIENT_COUNTS:
         raise r.fail("optical_distortion", f"a known model ({', '.join(m for m in COEFFICIENT_COUNTS if m != 'none')}"
                                            f"), got {name!r}")
@@ -236,6 +238,17 @@ def _distortion(r: _Reader) -> Distortion:
     if c.size != COEFFICIENT_COUNTS[name]:
         raise r.fail(element, f"{COEFFICIENT_COUNTS[name]} coefficient(s) for the {name} model, got {c.size}")
     return Distortion(name, c)
+
+
+def _kaguyalism(r: _Reader) -> Distortion:
+    axes = []
+    for axis in ("x", "y"):
+        terms = r.array(f"optical_distortion.kaguyalism.{axis}", (None,))
+        if terms.size > KAGUYA_TERMS:
+            raise r.fail(f"optical_distortion.kaguyalism.{axis}", f"at most {KAGUYA_TERMS} coefficients")
+        axes.append(np.r_[r.number(f"optical_distortion.kaguyalism.boresight_{axis}"), terms,
+                          np.zeros(KAGUYA_TERMS - terms.size)])
+    return Distortion("kaguyalism", np.concatenate(axes))
 
 
 def _numbers(r: _Reader, element: str, value: Any) -> np.ndarray:

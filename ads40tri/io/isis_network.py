@@ -15,7 +15,8 @@ An ISIS control network holds tie and ground points (``ControlPoint``) and their
 Conventions
 -----------
 * Point types: ``Free`` (a tie point), ``Constrained`` (a priori coordinates with sigmas) and ``Fixed``
-  (a priori coordinates held); Version 2's obsolete ``Tie`` and ``Ground`` read as ``Free`` and ``Fixed``.
+  (a priori coordinates held); the obsolete ``Tie`` and ``Ground`` read as ``Free`` and ``Fixed``, and measure
+  types are matched without regard to case, as ISIS reads them.
 * A priori coordinates: body-fixed ``X, Y, Z`` in metres (NaN where absent), their covariance in m^2 (the
   upper triangle ``xx, xy, xz, yy, yz, zz`` as written; NaN where absent).
 * Image coordinates stay ISIS's own: ``(sample, line)``, the centre of the first pixel at ``(1.0, 1.0)``
@@ -39,6 +40,7 @@ from ads40tri.io.pvl_text import PvlBlock, parse_pvl
 POINT_TYPES = ("Free", "Constrained", "Fixed")
 MEASURE_TYPES = ("Candidate", "Manual", "RegisteredPixel", "RegisteredSubPixel")
 PROTO_POINT_TYPES = {0: "Free", 1: "Fixed", 2: "Free", 3: "Constrained", 4: "Fixed"}  # 0, 1: obsolete Tie, Ground
+PVL_POINT_TYPES = {"Free": "Free", "Tie": "Free", "Constrained": "Constrained", "Fixed": "Fixed", "Ground": "Fixed"}
 LABEL_SEARCH_BYTES = 65536   # ISIS writes the binary network's label in its first 64 kB
 
 # ControlPointFileEntryV0002 and its Measure: field number -> (name, wire kind)
@@ -109,6 +111,23 @@ class ControlNetwork:
     apriori_xyz_m: np.ndarray
     apriori_covariance_m2: np.ndarray
     measures: ControlMeasures
+
+    def apriori_sigmas_m(self) -> np.ndarray:
+        """A priori sigmas (p, 3), m, along the local north, east and radial directions at each point.
+
+        The covariance rotated into the axes of the sphere through the point (ISIS's latitude, longitude and
+        radius sigmas as distances on a spherical body); NaN where a point has no covariance or coordinates.
+        """
+        xyz = self.apriori_xyz_m
+        c = self.apriori_covariance_m2
+        cov = np.stack([c[:, [0, 1, 2]], c[:, [1, 3, 4]], c[:, [2, 4, 5]]], axis=1)
+        radial = xyz / np.linalg.norm(xyz, axis=1, keepdims=True)
+        east = np.cross([0.0, 0.0, 1.0], radial)
+        east /= np.linalg.norm(east, axis=1, keepdims=True)
+        north = np.cross(radial, east)
+        axes = np.stack([north, east, radial], axis=1)                     # rows: the local axes in body axes
+        local = axes @ cov @ np.swapaxes(axes, 1, 2)
+        return np.sqrt(np.diagonal(local, axis1=1, axis2=2))
 
     def serial_numbers(self) -> list[str]:
         """The distinct serial numbers of the measures, sorted."""
@@ -219,12 +238,15 @@ def _pvl_point(rows: _Rows, k: int, p: PvlBlock) -> None:
         if len(covariance) != 6:
             raise rows.fail(f"{where}, line {p.line_of('AprioriCovarianceMatrix')}",
                             "AprioriCovarianceMatrix of 6 numbers (xx, xy, xz, yy, yz, zz, m^2)")
-    rows.point(where, point_id, _text(p, "PointType"), _flag(p, "Ignore"), xyz, covariance)
+    point_type = _text(p, "PointType")
+    rows.point(where, point_id, PVL_POINT_TYPES.get(point_type, point_type), _flag(p, "Ignore"), xyz, covariance)
     for j, m in enumerate(p.children("ControlMeasure")):
         mwhere = f"point {point_id!r}, measure {j + 1} (line {m.line})"
         sigmas = (_number(rows, mwhere, m, "SampleSigma"), _number(rows, mwhere, m, "LineSigma"))
+        measure_type = _text(m, "MeasureType")
+        measure_type = next((t for t in MEASURE_TYPES if t.lower() == measure_type.lower()), measure_type)
         rows.measure(mwhere, _text(m, "SerialNumber"), _number(rows, mwhere, m, "Sample"),
-                     _number(rows, mwhere, m, "Line"), sigmas, _text(m, "MeasureType"), _flag(m, "Ignore"))
+                     _number(rows, mwhere, m, "Line"), sigmas, measure_type, _flag(m, "Ignore"))
 
 
 def _read_pvl_network(path: str, text: str) -> ControlNetwork:

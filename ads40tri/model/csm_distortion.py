@@ -27,6 +27,10 @@ Models (``x, y`` distorted, ``u, v`` undistorted, all in millimetres here)
     inverse is the closed-form root ``y = (1 - sqrt(1 - 4 k v^2)) / (2 k v)`` of ``k v y^2 - y + v = 0``;
     beyond ``|v| = 1 / (2 sqrt k)`` (117.5 mm for the NAC, far outside its 17.7 mm half-swath) there is none,
     and ``distort`` returns ``v`` unchanged, as ISIS and usgscsm do for positions far off the image.
+``kaguyalism``, coefficients ``(bx, a0..a3, by, b0..b3)``
+    Kaguya's TC and MI (ISIS ``KaguyaTcCameraDistortionMap``): ``u = x + sum a_i r^i + bx``,
+    ``v = y + sum b_i r^i + by`` with ``r = |(x, y)|`` (explicit from distorted to undistorted; the inverse by
+    Newton's method).
 """
 
 from __future__ import annotations
@@ -41,8 +45,11 @@ NEWTON_ITERATIONS = 30   # more than enough: every model here converges quadrati
 NEWTON_TOLERANCE_MM = 1e-14
 MONOMIALS = 10           # terms of the transverse model's cubic polynomial in (u, v)
 
-MODELS = ("none", "radial", "transverse", "lrolrocnac")
-COEFFICIENT_COUNTS = {"none": 0, "radial": 3, "transverse": 2 * MONOMIALS, "lrolrocnac": 1}
+KAGUYA_TERMS = 4        # powers 0..3 of r in each axis of the Kaguya LISM model
+
+MODELS = ("none", "radial", "transverse", "lrolrocnac", "kaguyalism")
+COEFFICIENT_COUNTS = {"none": 0, "radial": 3, "transverse": 2 * MONOMIALS, "lrolrocnac": 1,
+                      "kaguyalism": 2 * (KAGUYA_TERMS + 1)}
 
 
 def _monomials(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -66,7 +73,8 @@ class Distortion:
         One of :data:`MODELS`.
     coefficients : numpy.ndarray
         The ISD's coefficients, for millimetres: ``(k0, k1, k2)`` (radial), ``(a0..a9, b0..b9)`` (transverse,
-        the ``x`` polynomial then the ``y`` one), ``(k,)`` (lrolrocnac), ``()`` (none).
+        the ``x`` polynomial then the ``y`` one), ``(k,)`` (lrolrocnac), ``(bx, a0..a3, by, b0..b3)``
+        (kaguyalism), ``()`` (none).
     """
 
     model: str
@@ -141,6 +149,34 @@ class Distortion:
             if np.all(np.abs(du) + np.abs(dv) <= NEWTON_TOLERANCE_MM):
                 break
         return u, v
+
+    # --- kaguyalism
+    def _kaguya(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        c = self.coefficients
+        bx, a, by, b = c[0], c[1:1 + KAGUYA_TERMS], c[1 + KAGUYA_TERMS], c[2 + KAGUYA_TERMS:]
+        r = np.hypot(x, y)
+        powers = np.stack([r ** i for i in range(KAGUYA_TERMS)], axis=-1)
+        slopes = np.stack([i * r ** (i - 1) if i else np.zeros_like(r) for i in range(KAGUYA_TERMS)], axis=-1)
+        return x + powers @ a + bx, y + powers @ b + by, slopes @ a, slopes @ b, r
+
+    def _undistort_kaguyalism(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u, v, *_ = self._kaguya(x, y)
+        return u, v
+
+    def _distort_kaguyalism(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, y = u.copy(), v.copy()
+        for _ in range(NEWTON_ITERATIONS):
+            fu, fv, gx, gy, r = self._kaguya(x, y)
+            rs = np.where(r > 0.0, r, 1.0)
+            cx, cy = np.where(r > 0.0, x / rs, 0.0), np.where(r > 0.0, y / rs, 0.0)
+            j11, j12, j21, j22 = 1.0 + gx * cx, gx * cy, gy * cx, 1.0 + gy * cy
+            ru, rv = u - fu, v - fv
+            det = j11 * j22 - j12 * j21
+            dx, dy = (j22 * ru - j12 * rv) / det, (j11 * rv - j21 * ru) / det
+            x, y = x + dx, y + dy
+            if np.all(np.abs(dx) + np.abs(dy) <= NEWTON_TOLERANCE_MM):
+                break
+        return x, y
 
     # --- lrolrocnac
     def _undistort_lrolrocnac(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

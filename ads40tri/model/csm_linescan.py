@@ -53,7 +53,8 @@ SCHEMES = ("usgscsm", "direct")
 MIN_POSITION_NODES = 25          # usgscsm resamples positions onto at least this many equally spaced times
 LAGRANGE_ORDER = 8               # usgscsm's order of the uniform Lagrange interpolation
 GROUND_TO_IMAGE_TOLERANCE_LINES = 1e-10
-GROUND_TO_IMAGE_ITERATIONS = 40
+GROUND_TO_IMAGE_ITERATIONS = 60
+GROUND_TO_IMAGE_COARSE_LINES = 17   # lines over the image on which ground_to_image brackets its solution
 
 
 # ---------------------------------------------------------------------------------------------------- line times
@@ -406,6 +407,8 @@ class LinescanModel:
     trajectory : ResampledTrajectory or DirectTrajectory
     semi_major_m, semi_minor_m : float
         The body's radii (the ISD's ``radii``).
+    image_lines : int
+        The image's number of lines (where :meth:`ground_to_image` looks first).
     """
 
     line_scan_rate: LineScanRate
@@ -413,6 +416,7 @@ class LinescanModel:
     trajectory: ResampledTrajectory | DirectTrajectory
     semi_major_m: float
     semi_minor_m: float
+    image_lines: int
 
     def pose(self, line: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Body-fixed sensor position (..., 3), m, and ``body_R_sensor`` (..., 3, 3) of CSM image ``line``."""
@@ -446,33 +450,61 @@ class LinescanModel:
         scale = (-qb - np.sqrt(np.where(hits, disc, 0.0))) / (2.0 * qa)
         return origin + scale[..., None] * direction, hits
 
-    def ground_to_image(self, points_m: ArrayLike, first_line: ArrayLike | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def ground_to_image(self, points_m: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """CSM ``(line, sample)`` of body-fixed points (..., 3), m.
 
-        The line is found by the secant method on the line offset at which the camera of that line sees the
-        point (0 at the solution), to :data:`GROUND_TO_IMAGE_TOLERANCE_LINES`.
+        The line is where the camera of that line sees the point on its own detector line (line offset 0):
+        bracketed on :data:`GROUND_TO_IMAGE_COARSE_LINES` lines spread over the image, then found by the
+        secant method kept inside the bracket (bisection when a step leaves it), to
+        :data:`GROUND_TO_IMAGE_TOLERANCE_LINES`. A point outside the image's lines starts from the nearest
+        coarse line and is extrapolated.
         """
         x = np.asarray(points_m, dtype=float)
         shape = x.shape[:-1]
-        line0 = np.broadcast_to(self._middle_line() if first_line is None else np.asarray(first_line, float), shape)
-        offset0, _ = self._offset(line0, x)
-        line1 = line0 + offset0
-        offset1, sample = self._offset(line1, x)
+        flat = x.reshape(-1, 3)
+        low, high, low_sign, line, offset = self._bracket(flat)
+        bracketed = np.isfinite(low) & np.isfinite(high)
+        previous_line, previous_offset = line, offset
+        step = offset                                       # the first step: where this line's camera sees it
         for _ in range(GROUND_TO_IMAGE_ITERATIONS):
-            done = np.abs(offset1) <= GROUND_TO_IMAGE_TOLERANCE_LINES
+            done = np.abs(offset) <= GROUND_TO_IMAGE_TOLERANCE_LINES
             if np.all(done):
                 break
-            slope = np.where(done | (offset1 == offset0), -1.0, (offset1 - offset0) / (line1 - line0 + (line1 == line0)))
-            line2 = np.where(done, line1, line1 - offset1 / slope)
-            line0, offset0 = line1, offset1
-            line1 = line2
-            offset1, sample = self._offset(line1, x)
-        return line1 + offset1, sample
+            candidate = line + step
+            outside = bracketed & ~((candidate > np.minimum(low, high)) & (candidate < np.maximum(low, high)))
+            candidate = np.where(outside, 0.5 * (low + high), candidate)
+            candidate = np.where(done, line, candidate)
+            previous_line, previous_offset = line, offset
+            line = candidate
+            offset, _ = self._offset(line, flat)
+            moved = line != previous_line
+            slope = (offset - previous_offset) / np.where(moved, line - previous_line, 1.0)
+            ok = moved & (slope != 0.0) & np.isfinite(slope)
+            step = np.where(ok, -offset / np.where(ok, slope, 1.0), offset)
+            same = np.sign(offset) == low_sign
+            low = np.where(bracketed & same, line, low)
+            high = np.where(bracketed & ~same, line, high)
+        offset, sample = self._offset(line, flat)
+        return (line + offset).reshape(shape), sample.reshape(shape)
 
-    def _middle_line(self) -> float:
-        rate = self.line_scan_rate
-        return float(rate.line(0.0))
+    def _bracket(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per point: the two coarse lines around the solution (NaN when not bracketed), the sign of the
+        offset at the first, a start line and its offset."""
+        n_lines = self.image_lines
+        coarse = np.linspace(0.0, n_lines, GROUND_TO_IMAGE_COARSE_LINES)
+        offsets = np.stack([self._offset(np.full(points.shape[0], c), points)[0] for c in coarse], axis=1)
+        # a sign change across one coarse interval whose offsets add up to about its width (a spurious one, far off
+        # the image where the distortion model has no inverse, does not)
+        width = np.abs(offsets[:, :-1]) + np.abs(offsets[:, 1:])
+        change = (np.sign(offsets[:, :-1]) != np.sign(offsets[:, 1:])) & (width <= 3.0 * (coarse[1] - coarse[0]))
+        has = change.any(axis=1)
+        k = np.argmax(change, axis=1)
+        nearest = np.argmin(np.where(np.isfinite(offsets), np.abs(offsets), np.inf), axis=1)
+        rows = np.arange(points.shape[0])
+        low = np.where(has, coarse[k], np.nan)
+        high = np.where(has, coarse[np.minimum(k + 1, coarse.size - 1)], np.nan)
+        start = np.where(has, k + (np.abs(offsets[rows, k + 1]) < np.abs(offsets[rows, k])), nearest)
+        return low, high, np.sign(offsets[rows, k]), coarse[start], offsets[rows, start]
 
     def _offset(self, line: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         position, rotation = self.pose(line)
