@@ -189,6 +189,13 @@ def test_reader_fields_and_notes():
     assert np.abs(isd.instrument_position.positions_m).max() > 1e6    # km -> m
 
 
+def test_body_crs():
+    moon = read_csm_isd(PAIR / "observationImageL.isd").geographic_crs()
+    assert moon.to_authority() == ("IAU_2015", "30100")
+    synthetic = read_csm_isd(USGSCSM / "orbitalLineScan.json").geographic_crs()    # no NAIF id: from the radii
+    assert synthetic.ellipsoid.semi_major_metre == 1e6 and synthetic.is_geographic
+
+
 def test_uniform_lagrange_is_exact_on_polynomials():
     t = np.arange(20) * 0.5 - 3.0
     values = np.stack([t ** 7 - 2 * t ** 3, np.cos(t)], axis=1)

@@ -33,6 +33,8 @@ def test_observation_pair_network():
     assert np.isnan(net.apriori_xyz_m[1]).all()                     # a Free point has none
     assert net.measures.serial_numbers[0] == "LRO/1/269182000:51104/NACR"
     assert (net.measures.sample[0], net.measures.line[0]) == (153.00896361958, 1173.3491751455)   # ISIS's own
+    line, sample = net.measures.csm_line_sample()
+    assert (line[0], sample[0]) == (1173.3491751455 - 0.5, 153.00896361958 - 0.5)
     assert net.measures.measure_types[0] == "RegisteredSubPixel"
     assert net.serial_numbers() == ["LRO/1/269182000:51104/NACL", "LRO/1/269182000:51104/NACR"]
     assert not net.point_ignored.any() and not net.measures.ignored.any()

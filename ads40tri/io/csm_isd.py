@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pyproj import CRS
+from pyproj.exceptions import CRSError
 
 from ads40tri.errors import InputError
 from ads40tri.model.csm_distortion import COEFFICIENT_COUNTS, KAGUYA_TERMS, MONOMIALS, Distortion
@@ -44,6 +46,7 @@ LINE_SCANNER = "USGS_ASTRO_LINE_SCANNER_SENSOR_MODEL"
 UNITS_M = {"m": 1.0, "meters": 1.0, "metres": 1.0, "km": 1000.0, "kilometers": 1000.0, "kilometres": 1000.0}
 DEFAULT_POSITION_UNIT = "km"   # ALE writes instrument_position in km unless it says otherwise
 ISD_FOCAL_UNIT_M = 1e-3        # focal lengths and focal-plane coordinates of ISDs are millimetres
+RADII_MATCH_M = 1.0            # an IAU_2015 CRS is the body's when its axes are within this of the ISD's radii
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,29 @@ class CsmIsd:
     sun_position: StateTable | None
     naif_keywords: dict[str, Any]
     notes: tuple[str, ...]
+
+    def geographic_crs(self) -> CRS:
+        """The body's geographic CRS: IAU_2015 ``<naif id>00`` when its radii are the ISD's, else one from the radii.
+
+        Raises
+        ------
+        InputError
+            When pyproj cannot make a CRS of these radii.
+        """
+        if self.body_naif_id is not None:
+            try:
+                crs = CRS.from_authority("IAU_2015", f"{self.body_naif_id}00")
+            except CRSError:
+                crs = None
+            ellipsoid = None if crs is None else crs.ellipsoid
+            if crs is not None and ellipsoid is not None \
+                    and abs(ellipsoid.semi_major_metre - self.semi_major_m) <= RADII_MATCH_M \
+                    and abs(ellipsoid.semi_minor_metre - self.semi_minor_m) <= RADII_MATCH_M:
+                return crs
+        try:
+            return CRS.from_proj4(f"+proj=longlat +a={self.semi_major_m!r} +b={self.semi_minor_m!r} +no_defs +type=crs")
+        except CRSError as e:
+            raise InputError(f"no CRS for radii {self.semi_major_m!r}, {self.semi_minor_m!r} m: {e}", self.path) from None
 
     def trajectory(self, scheme: str = "usgscsm") -> ResampledTrajectory | DirectTrajectory:
         """The body-fixed trajectory read by ``scheme``: ``"usgscsm"`` or ``"direct"`` (see the model's notes)."""

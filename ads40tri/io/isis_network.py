@@ -80,6 +80,10 @@ class ControlMeasures:
     measure_types: np.ndarray
     ignored: np.ndarray
 
+    def csm_line_sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """CSM ``(line, sample)`` of the measures (the first pixel's centre at 0.5): ISIS's minus 0.5."""
+        return self.line - 0.5, self.sample - 0.5
+
 
 @dataclass(frozen=True)
 class ControlNetwork:

@@ -4,9 +4,9 @@ ISIS labels and PVL control networks use a small part of PVL: ``Object = Name`` 
 ``Group = Name`` ... ``End_Group`` blocks, ``Key = value`` statements whose value is a bare word, a number, a
 quoted string (which may run over several lines) or a parenthesised list (likewise), each optionally followed
 by ``<units>``, words broken over lines with a trailing ``-``, ``#`` and ``/* */`` comments, and a final
-``End``. This module reads exactly that, quickly (a
-general PVL library took 7.5 s for ISIS's 330 kB LidarNetwork test network; this reads it in well under a
-second), keeping the line of every statement for messages. Values stay text until asked for.
+``End``. This module reads exactly that, keeping the line of every statement for messages, about a hundred
+times faster than the general ``pvl`` package (``benchmarks/bench_networks.py``), which matters for networks
+of many thousand points. Values stay text until asked for.
 """
 
 from __future__ import annotations
