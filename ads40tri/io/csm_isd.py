@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -342,7 +342,7 @@ def parse_csm_isd(isd: Mapping[str, Any], path: str | PathLike[str] = "<isd>") -
     samples = int(r.number("image_samples"))
     naif = r.get("naif_keywords", {})
     sign = boresight_sign(camera, DirectTrajectory(position, pointing, body), 0.0, samples / 2.0)
-    camera = CsmCamera(**{**camera.__dict__, "boresight_sign": sign})
+    camera = replace(camera, boresight_sign=sign)
     return CsmIsd(str(path), r.text("name_platform"), r.text("name_sensor"), r.text("image_identifier"),
                   int(r.number("image_lines")), samples, center, r.number("starting_ephemeris_time"),
                   _line_scan_rate(r, center), camera, position, pointing, body, semi_major, semi_minor,

@@ -40,7 +40,7 @@ Interpolation (``scheme``)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -225,11 +225,15 @@ class RotationTable:
     quaternions: np.ndarray
     constant_rotation: np.ndarray
     angular_velocities_rad_s: np.ndarray | None = None
+    _nodes: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_nodes", quaternion_to_matrix(self.quaternions))
 
     def matrix(self, time_s: ArrayLike) -> np.ndarray:
         """``frame_R_j2000`` (..., 3, 3) at ``time_s``, slerped between the bracketing rows (extrapolated beyond)."""
         t = np.asarray(time_s, dtype=float)
-        nodes = quaternion_to_matrix(self.quaternions)
+        nodes = self._nodes
         if self.times_s.size == 1:
             r = np.broadcast_to(nodes[0], t.shape + (3, 3))
             if self.angular_velocities_rad_s is not None:
