@@ -48,6 +48,8 @@ _EXPORTS = {
     "read_dimap": "ads40tri.io.dimap",
     "dimap_block": "ads40tri.io.dimap_block",
     "import_dimap": "ads40tri.io.dimap_block",
+    "read_csm_isd": "ads40tri.io.csm_isd",
+    "read_isis_network": "ads40tri.io.isis_network",
     "TrajectoryInterpolation": "ads40tri.settings",
     # the block and its settings
     "Block": "ads40tri.model.block",
@@ -107,8 +109,10 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.api import adjust, factor_graph, load_block, prepare, simulate_to_folder, with_fix_spacing, with_switches
     from ads40tri.errors import Ads40Error, ConvergenceError, InputError, ResultsExistError, SettingsError, SingularDesignError
     from ads40tri.io.block_files import read_block, write_block
+    from ads40tri.io.csm_isd import read_csm_isd
     from ads40tri.io.dimap import read_dimap
     from ads40tri.io.dimap_block import dimap_block, import_dimap
+    from ads40tri.io.isis_network import read_isis_network
     from ads40tri.model.block import Block
     from ads40tri.model.sensor_model import Dem, SensorModel
     from ads40tri.quality.blunders import BlunderRun

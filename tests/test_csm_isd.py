@@ -272,3 +272,21 @@ def test_unreadable_isd(tmp_path):
         read_csm_isd(tmp_path / "missing.json")
     with pytest.raises(InputError, match="unknown interpolation scheme"):
         read_csm_isd(USGSCSM / "constVelocityLineScan.json").model("spline")
+
+
+def test_focal_plane_of_a_rotated_summed_detector():
+    """usgscsm's computeDistortedFocalPlaneCoordinates and its inverse, on HRSC-like transforms (ALE's
+    mexhrsc_isd.json: a slightly rotated focal2pixel with offsets, 4 x 4 summing)."""
+    from ads40tri.model.csm_linescan import CsmCamera
+    f2l = np.array([-7113.11359717265, 0.062856784318668, 142.857129028729])
+    f2s = np.array([-0.778052433438109, -142.857129028729, 0.062856784318668])
+    camera = CsmCamera(0.175, 0.0, 2592.0, 0.0, 80.0, 4.0, 4.0, f2l, f2s, Distortion("none", np.zeros(0)))
+    sample = np.array([0.5, 644.0, 1287.5])
+    x, y = camera.focal_plane(sample)
+    det_sample, det_line = sample * 4.0 + 80.0, 0.0
+    expected = np.linalg.solve(np.array([f2l[1:], f2s[1:]]), np.stack([det_line - 0.0 - f2l[0] + 0 * sample,
+                                                                        det_sample - 2592.0 - f2s[0]]))
+    np.testing.assert_allclose(np.stack([x, y]) * 1e3, expected, rtol=1e-13)
+    line, back = camera.pixel(x, y)
+    np.testing.assert_allclose(back, sample, atol=1e-9)
+    np.testing.assert_allclose(line, 0.0, atol=1e-9)
