@@ -264,6 +264,17 @@ def test_bad_isd_names_the_file_and_element(change, element):
     assert str(e.value).startswith("some/image.json: ") and repr(element) in str(e.value)
 
 
+def test_units_other_than_km_are_read_and_noted():
+    isd = _isd()
+    isd["instrument_position"]["unit"] = "m"
+    isd["instrument_position"]["positions"] = (np.array(isd["instrument_position"]["positions"]) * 1000).tolist()
+    isd["instrument_position"]["velocities"] = (np.array(isd["instrument_position"]["velocities"]) * 1000).tolist()
+    read = parse_csm_isd(isd, "m.json")
+    np.testing.assert_allclose(read.instrument_position.positions_m,
+                               parse_csm_isd(_isd()).instrument_position.positions_m, rtol=1e-15)
+    assert read.notes == ("instrument_position.unit is 'm': read so (usgscsm ignores the unit and reads km)",)
+
+
 def test_unreadable_isd(tmp_path):
     (tmp_path / "broken.json").write_text('{"name_model": ')
     with pytest.raises(InputError, match=r"broken\.json: not JSON"):

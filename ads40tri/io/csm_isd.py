@@ -195,15 +195,23 @@ def _increasing(r: _Reader, element: str, times: np.ndarray) -> np.ndarray:
 
 
 def _state_table(r: _Reader, element: str, center: float) -> StateTable:
-    unit = r.text(f"{element}.unit", DEFAULT_POSITION_UNIT).lower()
-    if unit not in UNITS_M:
-        raise r.fail(f"{element}.unit", f"one of {', '.join(UNITS_M)}, got {unit!r}")
+    unit = _length_unit(r, f"{element}.unit")
     times = _increasing(r, f"{element}.ephemeris_times", r.array(f"{element}.ephemeris_times", (None,)) - center)
     positions = r.array(f"{element}.positions", (times.size, 3)) * UNITS_M[unit]
     velocities = None
     if r.get(f"{element}.velocities", None) is not None:
         velocities = r.array(f"{element}.velocities", (times.size, 3)) * UNITS_M[unit]
     return StateTable(times, positions, velocities)
+
+
+def _length_unit(r: _Reader, element: str) -> str:
+    """The unit of a length element (default km); usgscsm ignores it and always reads km, so another is noted."""
+    unit = r.text(element, DEFAULT_POSITION_UNIT).lower()
+    if unit not in UNITS_M:
+        raise r.fail(element, f"one of {', '.join(UNITS_M)}, got {unit!r}")
+    if UNITS_M[unit] != UNITS_M[DEFAULT_POSITION_UNIT]:
+        r.notes.append(f"{element} is {unit!r}: read so (usgscsm ignores the unit and reads km)")
+    return unit
 
 
 def _rotation_table(r: _Reader, element: str, center: float) -> RotationTable:
@@ -300,9 +308,7 @@ def _camera(r: _Reader) -> CsmCamera:
 
 
 def _radii(r: _Reader) -> tuple[float, float]:
-    unit = r.text("radii.unit", "km").lower()
-    if unit not in UNITS_M:
-        raise r.fail("radii.unit", f"one of {', '.join(UNITS_M)}, got {unit!r}")
+    unit = _length_unit(r, "radii.unit")
     a, b = r.number("radii.semimajor") * UNITS_M[unit], r.number("radii.semiminor", r.number("radii.semimajor")) \
         * UNITS_M[unit]
     if not 0.0 < b <= a:
