@@ -13,14 +13,14 @@ import json
 import math
 import os
 import re
-from dataclasses import MISSING, asdict, fields
+from dataclasses import MISSING, asdict, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
-from ads40tri.io import mapping_files
+from ads40tri.io import block_cameras, mapping_files
 from ads40tri.io.tables import FLOAT64, read_table, read_text, write_table
 from ads40tri.io.trajectory_files import check_increasing, read_trajectory, write_trajectory
 from ads40tri.model.block import CONTROL_KINDS, Block, Calibration, ControlPoints, ImageObservations, Strip
@@ -176,7 +176,8 @@ def _trajectory_files(data: dict, folder: Path, path: Path) -> list[Path]:
             for i, st in enumerate(strips)]
 
 
-def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = None) -> tuple[Strip, ...]:
+def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = None,
+            cameras: tuple = ("camera",)) -> tuple[Strip, ...]:
     strips = []
     for i, st in enumerate(_get(data, "strips", "block", path, list)):
         where = f"strips[{i}]"
@@ -196,7 +197,11 @@ def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = Non
         line_times = None
         if "line_times" in st:
             line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows)
-        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times))
+        kind = block_cameras.trajectory_kind(st, where, path)
+        if kind != traj.kind:  # the samples are the projection centre itself
+            traj = replace(traj, kind=kind)
+        camera = block_cameras.strip_camera_index(st, where, path, cameras)
+        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times, camera))
     if not strips:
         raise InputError("block.strips is empty", path)
     names = [s.name for s in strips]
@@ -287,26 +292,35 @@ def _check_setting(value: Any, default: object, name: str, path: Path, positive:
         raise SettingsError(f"{name} must be {need}, got {value!r}", path)
 
 
-def _observations(folder: Path, camera: Camera, strips: tuple[Strip, ...],
+def _observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[Strip, ...],
                   sigma_px: float) -> tuple[np.ndarray, ImageObservations]:
     path = folder / IMAGE_POINTS
     cols = read_table(path, {"point_id": str, "strip": str, "line": str, "row": float, "col": float}, {"sigma_px": float})
     row = [int(r) for r in cols["_row"]]
     strip_lookup = {s.name: i for i, s in enumerate(strips)}
-    line_lookup = {n: i for i, n in enumerate(camera.line_names)}
-    for name, lookup, what in (("strip", strip_lookup, "strip"), ("line", line_lookup, "CCD line")):
-        known = np.isin(cols[name], list(lookup))
-        if not np.all(known):
-            i = int(np.argmin(known))
-            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(lookup)}", path, row[i])
+    known = np.isin(cols["strip"], list(strip_lookup))
+    if not np.all(known):
+        i = int(np.argmin(known))
+        raise InputError(f"unknown strip {cols['strip'][i]!r}; valid: {', '.join(strip_lookup)}", path, row[i])
     strip = np.array([strip_lookup[s] for s in cols["strip"]], dtype=np.int64)
-    line = np.array([line_lookup[s] for s in cols["line"]], dtype=np.int64)
+    line = np.zeros(strip.size, dtype=np.int64)
+    for cam_index in dict.fromkeys(s.camera_index for s in strips):  # the lines of each strip's own camera
+        line_lookup = {n: i for i, n in enumerate(cameras[cam_index].line_names)}
+        sel = np.nonzero(np.isin(strip, [i for i, s in enumerate(strips) if s.camera_index == cam_index]))[0]
+        known = np.isin(cols["line"][sel], list(line_lookup))
+        if not np.all(known):
+            i = int(sel[np.argmin(known)])
+            raise InputError(f"unknown CCD line {cols['line'][i]!r}; valid: {', '.join(line_lookup)}", path, row[i])
+        line[sel] = [line_lookup[s] for s in cols["line"][sel]]
+    pixels = np.zeros((len(strips), max(len(c.lines) for c in cameras)), dtype=np.int64)  # per strip and line
+    for i, st in enumerate(strips):
+        pixels[i, : len(cameras[st.camera_index].lines)] = [ln.pixels for ln in cameras[st.camera_index].lines]
     sig = cols.get("sigma_px", np.full(strip.size, sigma_px))
     if np.any(sig <= 0):
         i = int(np.argmax(sig <= 0))
         raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, row[i])
     for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]),
-                        ("col", np.array([ln.pixels for ln in camera.lines])[line])):
+                        ("col", pixels[strip, line])):
         v = cols[name]
         bad = (v < -0.5) | (v > limit - 0.5)
         if np.any(bad):
@@ -382,16 +396,16 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
     if version != FORMAT_VERSION:
         raise InputError(f"format_version is {version!r}; this version of ads40tri reads {FORMAT_VERSION}", path)
     frame = mapping_files.read_frame(data, path, lambda: _trajectory_files(data, folder, path))
-    camera = read_camera(data, folder, path)
-    strips = _strips(data, folder, path, frame)
+    cameras, camera_names = block_cameras.read_cameras(data, folder, path, read_camera)
+    strips = _strips(data, folder, path, frame, camera_names)
     cal = _get(data, "calibration", "block", path)
     calibration = Calibration(_vector3(cal, "lever_arm_m", "calibration", path),
                               _vector3(cal, "misalignment_deg", "calibration", path))
     settings = _settings(data, path)
-    point_ids, obs = _observations(folder, camera, strips, settings.stochastic.image_sigma_px)
+    point_ids, obs = _observations(folder, cameras, strips, settings.stochastic.image_sigma_px)
     control = _control(folder, point_ids, frame)
-    block = Block(str(data.get("name", folder.name)), camera, strips, calibration, point_ids, obs, control, settings,
-                  str(folder), frame)
+    block = Block(str(data.get("name", folder.name)), cameras, strips, calibration, point_ids, obs, control, settings,
+                  str(folder), frame, camera_names)
     block.check_consistency()
     return block
 
@@ -399,13 +413,14 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
 CALIBRATION_TABLE = "camera_table.csv"
 
 
-def _strip_json(st: Strip) -> dict:
+def _strip_json(st: Strip, block: Block) -> dict:
     out = {"name": st.name, "epoch_s": st.epoch_s, "first_line_time_s": st.first_line_time_s,
            "line_period_s": st.line_period_s, "n_rows": st.n_rows, "trajectory": f"trajectory_{st.name}.csv"}
     if st.line_times_s is not None:
         out["line_times"] = f"line_times_{st.name}.csv"
     if not st.trajectory.interpolation.is_default:
         out["interpolation"] = st.trajectory.interpolation.to_json()
+    out.update(block_cameras.strip_json(block, st))
     return out
 
 
@@ -440,14 +455,15 @@ def write_camera_file(cam: Camera, path: str | os.PathLike[str]) -> None:
 def block_to_json(block: Block) -> dict:
     """The ``block.json`` content of a block."""
     s = block.settings
-    camera = camera_to_json(block.camera)
+    cameras = {"camera": camera_to_json(block.camera)} if block.n_cameras == 1 else \
+        block_cameras.cameras_json(block, camera_to_json)
     out = {
         "format_version": FORMAT_VERSION,
         "name": block.name,
         "frame": "local Cartesian (east, north, up), metres",
         "angles": "degrees; omega, phi, kappa of world_R_body = Rx(omega) Ry(phi) Rz(kappa)",
-        "camera": camera,
-        "strips": [_strip_json(st) for st in block.strips],
+        **cameras,
+        "strips": [_strip_json(st, block) for st in block.strips],
         "calibration": {"lever_arm_m": [float(v) for v in block.calibration.lever_arm_m],
                         "misalignment_deg": [float(v) for v in block.calibration.misalignment_deg]},
         "stochastic": asdict(s.stochastic),
@@ -488,11 +504,14 @@ def write_block(block: Block, folder: str | os.PathLike[str]) -> None:
         if st.line_times_s is not None:
             write_table(folder / f"line_times_{st.name}.csv",
                         {"row": np.arange(st.line_times_s.size), "time_s": st.line_times_s}, {"time_s": FLOAT64})
-    _write_calibration_table(block.camera, folder)
+    if block.n_cameras == 1:
+        _write_calibration_table(block.camera, folder)
+    for name, cam in zip(block.camera_names if block.n_cameras > 1 else (), block.cameras):
+        _write_calibration_table(cam, folder, block_cameras.CAMERA_TABLE_PATTERN.format(name))
     obs = block.observations
     write_table(folder / IMAGE_POINTS,
                 {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-                 "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
+                 "line": block.observation_line_names(), "row": obs.row, "col": obs.col,
                  "sigma_px": obs.sigma_px},
                 {"row": "%.7f", "col": "%.7f", "sigma_px": "%.4f"})
     ctrl = block.control

@@ -5,7 +5,9 @@ tangent vector (:class:`ads40tri.solve.layout.Layout`), in this order:
 
 ``camera`` (``selfcal.CameraParameters.size``)
     Corrections of the focal plane (:mod:`ads40tri.model.selfcal`), metres or
-    radians; they enter every image observation.
+    radians; they enter every image observation. A block of several cameras
+    has the parameters of each camera, camera after camera (the image
+    observations of a strip depend on its camera's only).
 ``datum`` (7)
     The similarity ``T(p) = s (R p + t)`` from the ground (world) frame to
     the GPS frame (seed eq. 18: ``X_gps = X0 + lambda R X_ground`` with
@@ -27,17 +29,18 @@ here are whitened and vectorised like those of :mod:`ads40tri.solve.residuals`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ads40tri.geometry.rotation import exp_so3, log_so3, right_jacobian_inverse, skew
-from ads40tri.model.selfcal import UNITS, CameraParameters, Corrections, corrections
+from ads40tri.model.camera import Camera
+from ads40tri.model.selfcal import UNITS, CameraParameters, Corrections, block_parameters, corrections, focal_lengths_m
 
 if TYPE_CHECKING:
     from ads40tri.model.block import Block
-    from ads40tri.model.camera import Camera
     from ads40tri.settings import StochasticModel
 
 DATUM_SIZE = 7
@@ -65,7 +68,8 @@ class AdditionalParameters:
         ref = np.array([s.mid_scan_time_s() for s in block.strips])
         strip_gps = sw.strip_gps if sw.use_gps else "none"
         datum = bool(sw.estimate_datum and (sw.use_gps or sw.use_imu))
-        return cls(CameraParameters(names, block.camera.line_names), datum, strip_gps, tuple(block.strip_names), ref)
+        camera = block_parameters(names, block.cameras, block.camera_names)
+        return cls(camera, datum, strip_gps, tuple(block.strip_names), ref)
 
     @property
     def n_camera(self) -> int:
@@ -103,8 +107,7 @@ class AdditionalParameters:
 
     def units(self) -> list[str]:
         """The unit of each column's value (the datum scale as its logarithm, as the prior sees it)."""
-        out = [UNITS[n] for n in self.camera.common]
-        out += [UNITS[n] for n in self.camera.per_line] * len(self.camera.line_names)
+        out = _per_camera(self.camera, UNITS)
         if self.datum:
             out += ["rad"] * 3 + ["m"] * 3 + ["log scale"]
         out += (["m"] * 3 + ["m/s"] * 3)[: self.per_strip] * len(self.strip_names)
@@ -115,13 +118,22 @@ class AdditionalParameters:
         cam = {"offset_x": sto.camera_offset_sigma_m, "offset_y": sto.camera_offset_sigma_m,
                "focal": sto.camera_focal_sigma_m, "focal_per_line": sto.camera_focal_sigma_m,
                "rotation": sto.camera_rotation_sigma_rad, "bending": sto.camera_bending_sigma_m}
-        out = [cam[n] for n in self.camera.common] + [cam[n] for n in self.camera.per_line] * len(self.camera.line_names)
+        out = _per_camera(self.camera, cam)
         if self.datum:
             out += list(np.radians(sto.datum_rotation_sigma_deg)) + list(sto.datum_shift_sigma_m)
             out += [sto.datum_scale_sigma_ppm * 1e-6]
         strip = list(sto.strip_gps_shift_sigma_m) + list(sto.strip_gps_drift_sigma_m_s)
         out += strip[: self.per_strip] * len(self.strip_names)
         return np.asarray(out, dtype=float)
+
+
+def _per_camera(params: CameraParameters, table: dict) -> list:
+    """``table[name]`` for every element of the camera parameter vector, in its order."""
+    out = []
+    for n_lines in np.bincount(params.line_cameras(), minlength=params.n_cameras):
+        out += [table[n] for n in params.common]
+        out += [table[n] for n in params.per_line] * int(n_lines)
+    return out
 
 
 def display_unit(label: str, unit: str) -> tuple[str, float]:
@@ -181,15 +193,19 @@ class Values:
         return np.concatenate([log_so3(self.datum_R), self.datum_shift_m(), [np.log(self.datum_scale)]])
 
 
-def image_terms(params: AdditionalParameters, values: Values, camera: Camera, line: np.ndarray,
+def image_terms(params: AdditionalParameters, values: Values, camera: Camera | Sequence[Camera], line: np.ndarray,
                 xy0: np.ndarray) -> tuple[np.ndarray, float | np.ndarray, Corrections | None]:
     """Corrected measured coordinates (N, 2) and focal lengths (N,) of the image observations.
 
+    ``camera`` is the block's camera, or its cameras (then ``line`` indexes
+    the lines of all of them, :meth:`ads40tri.model.block.Block.observation_lines`).
     Returns ``(measured, focal, corrections)``; without camera parameters
     the a priori values and ``None``.
     """
     if params.n_camera == 0:
-        return xy0, camera.focal_length_m, None
+        if isinstance(camera, Camera):
+            return xy0, camera.focal_length_m, None
+        return xy0, focal_lengths_m(camera)[np.asarray(line)], None
     c = corrections(params.camera, values.camera, camera, line, xy0[:, 1])
     return xy0 + np.column_stack([c.dx, c.dy]), c.focal_m, c
 
@@ -316,7 +332,9 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
     Camera values in metres (radians for rotations), the datum rotation in
     radians, its shift ``X0`` in metres and its scale in ppm, strip shifts
     in metres and drifts in metres per second. ``parameters`` lists them
-    all flat, with the prior sigma and the correlations above 0.9.
+    all flat, with the prior sigma and the correlations above 0.9. A block
+    of several cameras has ``cameras`` (camera name -> the parameters of
+    that camera) in place of ``camera``.
     """
     v, c = reported(params, values, cov)
     sig = np.sqrt(np.diag(c)) if c is not None else np.full(v.size, np.nan)
@@ -329,9 +347,17 @@ def summary_section(params: AdditionalParameters, values: Values, cov: np.ndarra
     out: dict = {}
     if params.n_camera:
         cam = params.camera
-        out["camera"] = {n: item(cam.index(n)) for n in cam.common}
-        out["camera"]["lines"] = {ln: {n: item(cam.index(n, i)) for n in cam.per_line}
-                                  for i, ln in enumerate(cam.line_names)}
+
+        def camera_items(c: int) -> dict:
+            entry: dict = {n: item(cam.index(n, camera=c)) for n in cam.common}
+            entry["lines"] = {cam.line_names[i]: {n: item(cam.index(n, int(i))) for n in cam.per_line}
+                              for i in np.nonzero(cam.line_cameras() == c)[0]}
+            return entry
+
+        if cam.camera_names:  # several cameras: each by its name
+            out["cameras"] = {name: camera_items(c) for c, name in enumerate(cam.camera_names)}
+        else:
+            out["camera"] = camera_items(0)
     def items(cols: np.ndarray) -> dict:
         return {"values": [float(x) for x in v[cols]], "sigmas": [float(x) for x in sig[cols]]}
 

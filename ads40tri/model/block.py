@@ -51,6 +51,9 @@ class Strip:
     line_times_s : numpy.ndarray or None
         Optional per-row time table (length ``n_rows``) that replaces
         ``first_line_time_s + row * line_period_s``.
+    camera_index : int
+        The camera that flew the strip: its position in :attr:`Block.cameras`
+        (0 for a block of one camera).
     """
 
     name: str
@@ -60,6 +63,7 @@ class Strip:
     n_rows: int
     trajectory: Trajectory
     line_times_s: np.ndarray | None = field(default=None, compare=False)
+    camera_index: int = 0
 
     def row_to_time(self, row: ArrayLike) -> np.ndarray:
         """Level 0 rows (float) -> times, seconds from the epoch."""
@@ -144,7 +148,7 @@ class ControlPoints:
         """Observed coordinates per control point, boolean (C, 3)."""
         return np.array([CONTROL_MASK[k] for k in self.kind], dtype=bool).reshape(-1, 3)
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Block:
     """A whole triangulation block.
 
@@ -152,8 +156,11 @@ class Block:
     ----------
     name : str
         Block name.
-    camera : Camera
-        The focal plane.
+    cameras : tuple of Camera
+        The cameras of the block, one or more (a single :class:`Camera` is
+        taken as a tuple of one); each strip names its own by
+        :attr:`Strip.camera_index`. :attr:`camera` is the camera of a block
+        of one camera.
     strips : tuple of Strip
         Flight strips.
     calibration : Calibration
@@ -171,10 +178,23 @@ class Block:
     frame : LocalFrame or None
         The mapping CRS and the local frame of the block's coordinates
         (:mod:`ads40tri.geometry.frames`); None for a block in a local Cartesian frame only.
+    camera_names : tuple of str
+        The name of each camera (``cameras`` in ``block.json``); default
+        ``("camera",)`` for one camera and ``camera1``, ``camera2``, ... for several.
+    camera : Camera, keyword only
+        The camera of a block of one camera, in place of ``cameras``
+        (``Block(..., camera=cam)`` and ``dataclasses.replace(block, camera=cam)``
+        as before there were several).
+
+    Raises
+    ------
+    InputError
+        If a strip names a camera the block does not have, or camera names
+        are missing or repeated.
     """
 
     name: str
-    camera: Camera
+    cameras: tuple
     strips: tuple
     calibration: Calibration
     point_ids: np.ndarray
@@ -183,6 +203,115 @@ class Block:
     settings: BlockSettings = field(default_factory=BlockSettings)
     source: str = "block"
     frame: LocalFrame | None = field(default=None, compare=False)
+    camera_names: tuple = ()
+
+    def __init__(self, name: str, cameras: Camera | tuple | None = None, strips: tuple = (),
+                 calibration: Calibration | None = None, point_ids: np.ndarray | None = None,
+                 observations: ImageObservations | None = None, control: ControlPoints | None = None,
+                 settings: BlockSettings | None = None, source: str = "block", frame: LocalFrame | None = None,
+                 camera_names: tuple = (), *, camera: Camera | None = None) -> None:
+        # ``camera=`` is the one camera of a block of one camera (it replaces ``cameras``, as in dataclasses.replace)
+        if camera is not None:
+            if cameras is not None and not isinstance(cameras, Camera) and len(tuple(cameras)) > 1:
+                raise InputError(f"block {name} has {len(tuple(cameras))} cameras; give them as cameras, not camera",
+                                 source)
+            cameras = camera
+        if cameras is None or calibration is None or point_ids is None or observations is None or control is None:
+            raise TypeError("Block needs cameras (or camera), strips, calibration, point_ids, observations and control")
+        values = dict(name=name, cameras=cameras, strips=tuple(strips), calibration=calibration, point_ids=point_ids,
+                      observations=observations, control=control, settings=settings or BlockSettings(),
+                      source=source, frame=frame, camera_names=camera_names)
+        for key, value in values.items():
+            object.__setattr__(self, key, value)
+        self._check_cameras()
+
+    def _check_cameras(self) -> None:
+        cams = (self.cameras,) if isinstance(self.cameras, Camera) else tuple(self.cameras)
+        if not cams:
+            raise InputError("a block needs at least one camera", self.source)
+        object.__setattr__(self, "cameras", cams)
+        names = tuple(self.camera_names) or (("camera",) if len(cams) == 1 else
+                                             tuple(f"camera{i + 1}" for i in range(len(cams))))
+        if len(names) != len(cams) or len(set(names)) != len(names):
+            raise InputError(f"{len(cams)} cameras need as many distinct names, got {list(names)}", self.source)
+        object.__setattr__(self, "camera_names", names)
+        for st in self.strips:
+            if not 0 <= st.camera_index < len(cams):
+                raise InputError(f"strip {st.name} flies camera {st.camera_index}; the block has {len(cams)} "
+                                 f"({', '.join(names)})", self.source)
+
+    @property
+    def camera(self) -> Camera:
+        """The camera of a block of one camera.
+
+        Raises
+        ------
+        InputError
+            If the block has several cameras: then each strip has its own
+            (:meth:`strip_camera`).
+        """
+        if len(self.cameras) != 1:
+            raise InputError(f"block {self.name} has {len(self.cameras)} cameras ({', '.join(self.camera_names)}); "
+                             "ask for a strip's camera (Block.strip_camera) instead of the block's", self.source)
+        return self.cameras[0]
+
+    @property
+    def n_cameras(self) -> int:
+        """Number of cameras."""
+        return len(self.cameras)
+
+    def strip_camera(self, strip: int) -> Camera:
+        """The camera of strip ``strip`` (its index)."""
+        return self.cameras[self.strips[strip].camera_index]
+
+    def strip_cameras(self) -> np.ndarray:
+        """Camera index of each strip, (S,) int."""
+        return np.array([s.camera_index for s in self.strips], dtype=np.int64)
+
+    def line_offsets(self) -> np.ndarray:
+        """Where each camera's lines start in the block's list of all lines (camera after camera), (C,) int."""
+        counts = np.array([len(c.lines) for c in self.cameras], dtype=np.int64)
+        return np.cumsum(counts) - counts
+
+    def all_line_names(self) -> tuple:
+        """``(camera name, line name)`` of every line of every camera, camera after camera."""
+        return tuple((cn, ln) for cn, cam in zip(self.camera_names, self.cameras) for ln in cam.line_names)
+
+    def observation_cameras(self) -> np.ndarray:
+        """Camera index of every image observation, (N,) int."""
+        return self.strip_cameras()[self.observations.strip]
+
+    def observation_lines(self) -> np.ndarray:
+        """Every image observation's line in the block's list of all lines (:meth:`all_line_names`), (N,) int."""
+        return self.line_offsets()[self.observation_cameras()] + self.observations.line
+
+    def observation_line_names(self) -> np.ndarray:
+        """The CCD line name of every image observation (of its strip's camera), (N,) object."""
+        names = np.array([ln for _, ln in self.all_line_names()], dtype=object)
+        return names[self.observation_lines()]
+
+    def col_to_focal(self, cols: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Focal-plane ``x``, ``y`` (metres) and focal length (metres) of every image observation.
+
+        Each observation is taken through the camera of its strip;
+        ``cols`` replaces the observed Level 0 columns.
+        """
+        obs = self.observations
+        col = obs.col if cols is None else np.asarray(cols, dtype=float)
+        if len(self.cameras) == 1:
+            x, y = self.cameras[0].col_to_focal(obs.line, col)
+            return x, y, np.full(col.shape, self.cameras[0].focal_length_m)
+        x, y, f = np.empty(col.shape), np.empty(col.shape), np.empty(col.shape)
+        which = self.observation_cameras()
+        for i, cam in enumerate(self.cameras):
+            sel = which == i
+            x[sel], y[sel] = cam.col_to_focal(obs.line[sel], col[sel])
+            f[sel] = cam.focal_length_m
+        return x, y, f
+
+    def pixel_pitches_m(self) -> np.ndarray:
+        """Pixel pitch (metres) of every image observation's camera, (N,)."""
+        return np.array([c.pixel_pitch_m for c in self.cameras])[self.observation_cameras()]
 
     @property
     def strip_names(self) -> tuple:

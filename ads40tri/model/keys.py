@@ -7,7 +7,7 @@ letter      GTSAM type  meaning                                    index
 ``p``       Point3      tie, control or check point (world frame)  point index
 ``m``       Rot3        misalignment ``sensor_R_imu`` (boresight)   0
 ``l``       Point3      GPS lever arm in the sensor frame          0
-``c``       Vector      camera self-calibration parameters         0
+``c``       Vector      self-calibration parameters of a camera    camera index
 ``d``       Similarity3 datum ground -> GPS frame (eq. 18)          0
 ``g``       Vector      GPS shift (and drift) of one strip         strip index
 ==========  ==========  =========================================  ============
@@ -55,9 +55,9 @@ def lever_arm_key() -> int:
     return gtsam.symbol(LEVER_ARM, 0)
 
 
-def camera_key() -> int:
-    """Key of the camera's self-calibration parameters."""
-    return gtsam.symbol(CAMERA, 0)
+def camera_key(camera: int = 0) -> int:
+    """Key of the self-calibration parameters of camera ``camera`` (its index in ``Block.cameras``; 0 for one camera)."""
+    return gtsam.symbol(CAMERA, int(camera))
 
 
 def datum_key() -> int:
@@ -96,12 +96,16 @@ class KeyMap:
         User point id of each point index.
     strip_names : tuple of str
         Strip names in order (for the strip GPS keys).
+    camera_names : tuple of str
+        Camera names in order, for the camera keys of a block of several
+        cameras (empty: one camera).
     """
 
     fix_strip_names: tuple
     fix_local_index: tuple
     point_ids: tuple
     strip_names: tuple = ()
+    camera_names: tuple = ()
 
     def name(self, key: int) -> str:
         """Return a readable name such as ``"fix 3 of strip S2"`` or ``"point P17"``."""
@@ -113,6 +117,8 @@ class KeyMap:
             return f"point {self.point_ids[index]}"
         if letter == STRIP_GPS and index < len(self.strip_names):
             return f"GPS shift/drift of strip {self.strip_names[index]}"
+        if letter == CAMERA and index < len(self.camera_names):
+            return f"camera calibration of camera {self.camera_names[index]}"
         if letter in _LETTERS:
             return _LETTERS[letter]
         return f"variable {sym.string()}"

@@ -22,7 +22,7 @@ misalignment and of these parameters (the determinability report says so).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,12 +70,18 @@ def parse_selection(text: str | Iterable[object] | None) -> tuple[str, ...]:
 class CameraParameters:
     """Which camera parameters are estimated and their order in the parameter vector.
 
-    The vector holds the common parameters first, then, line after line, the
-    per-line parameters in the order of :data:`PER_LINE`.
+    The vector holds, camera after camera, the common parameters first,
+    then, line after line, the per-line parameters in the order of
+    :data:`PER_LINE`. ``line_names`` lists the lines of all cameras, camera
+    after camera; ``lines_per_camera`` says how many each camera has and
+    ``camera_names`` names them (empty: one camera, whose labels carry no
+    name). A line index (``line``) is a position in ``line_names``.
     """
 
-    names: tuple  # selected names (subset of PARAMETER_NAMES)
-    line_names: tuple
+    names: tuple  # selected names (subset of PARAMETER_NAMES), the same for every camera
+    line_names: tuple  # the lines of all cameras, camera after camera
+    camera_names: tuple = ()  # names of several cameras; empty for one camera
+    lines_per_camera: tuple = ()  # number of lines of each camera; empty: one camera with all lines
 
     @property
     def common(self) -> tuple[str, ...]:
@@ -86,41 +92,108 @@ class CameraParameters:
         return tuple(n for n in PER_LINE if n in self.names)
 
     @property
-    def size(self) -> int:
-        return len(self.common) + len(self.per_line) * len(self.line_names)
+    def n_cameras(self) -> int:
+        return len(self.lines_per_camera) or 1
 
-    def index(self, name: str, line: int | None = None) -> int:
-        """Position of a parameter (``line`` for the per-line ones)."""
+    def _lines_per_camera(self) -> np.ndarray:
+        return np.array(self.lines_per_camera or (len(self.line_names),), dtype=np.int64)
+
+    def camera_sizes(self) -> np.ndarray:
+        """Number of parameters of each camera, (C,)."""
+        return len(self.common) + len(self.per_line) * self._lines_per_camera()
+
+    def camera_offsets(self) -> np.ndarray:
+        """Where each camera's parameters start in the vector, (C,)."""
+        sizes = self.camera_sizes()
+        return np.cumsum(sizes) - sizes
+
+    def line_cameras(self) -> np.ndarray:
+        """Camera of each line, (L,)."""
+        return np.repeat(np.arange(self.n_cameras), self._lines_per_camera())
+
+    def first_lines(self) -> np.ndarray:
+        """Index of each camera's first line, (C,)."""
+        n = self._lines_per_camera()
+        return np.cumsum(n) - n
+
+    @property
+    def size(self) -> int:
+        return int(self.camera_sizes().sum())
+
+    def index(self, name: str, line: int | None = None, camera: int | None = None) -> int:
+        """Position of a parameter: ``line`` for the per-line ones, ``camera`` (or the camera of ``line``) for the common ones."""
         if name in self.common:
-            return self.common.index(name)
+            cam = camera if camera is not None else (int(self.line_cameras()[line]) if line is not None else 0)
+            return int(self.camera_offsets()[cam]) + self.common.index(name)
         if line is None:
             raise ValueError(f"{name} is a per-line parameter: its line is needed")
-        return len(self.common) + line * len(self.per_line) + self.per_line.index(name)
+        cam = int(self.line_cameras()[line])
+        local = line - int(self.first_lines()[cam])
+        return int(self.camera_offsets()[cam]) + len(self.common) + local * len(self.per_line) + self.per_line.index(name)
+
+    def camera_prefix(self, camera: int) -> str:
+        """``"camera"``, or ``"camera NAME"`` when there are several."""
+        return f"camera {self.camera_names[camera]}" if self.camera_names else "camera"
 
     def labels(self) -> list[str]:
-        """One readable name per element, e.g. ``"camera focal"``, ``"camera line F offset_x"``."""
-        out = [f"camera {n}" for n in self.common]
-        for ln in self.line_names:
-            out += [f"camera line {ln} {n}" for n in self.per_line]
+        """One readable name per element, e.g. ``"camera focal"``, ``"camera line F offset_x"``.
+
+        With several cameras the camera's name follows ``camera``:
+        ``"camera A focal"``, ``"camera A line F offset_x"``.
+        """
+        out: list[str] = []
+        lines = self.line_cameras()
+        for c in range(self.n_cameras):
+            prefix = self.camera_prefix(c)
+            out += [f"{prefix} {n}" for n in self.common]
+            for li in np.nonzero(lines == c)[0]:
+                out += [f"{prefix} line {self.line_names[li]} {n}" for n in self.per_line]
         return out
 
     def columns(self, line: np.ndarray) -> np.ndarray:
         """Per observation, the positions (N, p) of the parameters its line depends on."""
-        common = np.arange(len(self.common))
-        per = len(self.common) + np.asarray(line)[:, None] * len(self.per_line) + np.arange(len(self.per_line))
-        return np.concatenate([np.broadcast_to(common, (per.shape[0], common.size)), per], axis=1)
+        line = np.asarray(line)
+        cam = self.line_cameras()[line] if line.size else np.zeros(0, np.int64)
+        start = self.camera_offsets()[cam][:, None]
+        local = (line - self.first_lines()[cam])[:, None]
+        common = start + np.arange(len(self.common))
+        per = start + len(self.common) + local * len(self.per_line) + np.arange(len(self.per_line))
+        return np.concatenate([common, per], axis=1)
 
-    def as_dict(self, values: np.ndarray) -> dict:
-        """``{"focal": v, "lines": {"F": {"offset_x": v, ...}}}`` of a parameter vector."""
-        out: dict[str, float | dict[str, dict[str, float]]] = {n: float(values[self.index(n)]) for n in self.common}
-        out["lines"] = {ln: {n: float(values[self.index(n, i)]) for n in self.per_line}
-                        for i, ln in enumerate(self.line_names)}
+    def camera_dict(self, values: np.ndarray, camera: int = 0) -> dict:
+        """``{"focal": v, "lines": {"F": {"offset_x": v, ...}}}`` of one camera in a parameter vector."""
+        out: dict[str, float | dict[str, dict[str, float]]] = {
+            n: float(values[self.index(n, camera=camera)]) for n in self.common}
+        out["lines"] = {self.line_names[i]: {n: float(values[self.index(n, int(i))]) for n in self.per_line}
+                        for i in np.nonzero(self.line_cameras() == camera)[0]}
         return out
 
+    def as_dict(self, values: np.ndarray) -> dict:
+        """:meth:`camera_dict` of one camera; of several, ``{camera name: camera_dict}``."""
+        if not self.camera_names:
+            return self.camera_dict(values)
+        return {name: self.camera_dict(values, c) for c, name in enumerate(self.camera_names)}
 
-def half_lengths_m(camera: Camera) -> np.ndarray:
-    """Half the length of each CCD line, metres (the bending reaches its value there)."""
-    return np.array([0.5 * (ln.pixels - 1) * camera.pixel_pitch_m for ln in camera.lines])
+
+def block_parameters(names: tuple, cameras: Sequence[Camera], camera_names: tuple = ()) -> CameraParameters:
+    """The parameters ``names`` of every camera of a block (``camera_names`` only when there are several)."""
+    cameras = list(cameras)
+    lines = tuple(n for cam in cameras for n in cam.line_names)
+    if len(cameras) == 1:
+        return CameraParameters(tuple(names), lines)
+    return CameraParameters(tuple(names), lines, tuple(camera_names), tuple(len(c.lines) for c in cameras))
+
+
+def half_lengths_m(camera: Camera | Sequence[Camera]) -> np.ndarray:
+    """Half the length of each CCD line (of all cameras, camera after camera), metres (the bending reaches its value there)."""
+    cams = [camera] if isinstance(camera, Camera) else list(camera)
+    return np.array([0.5 * (ln.pixels - 1) * cam.pixel_pitch_m for cam in cams for ln in cam.lines])
+
+
+def focal_lengths_m(camera: Camera | Sequence[Camera]) -> np.ndarray:
+    """The focal length of each line's camera (lines of all cameras, camera after camera), metres."""
+    cams = [camera] if isinstance(camera, Camera) else list(camera)
+    return np.array([cam.focal_length_m for cam in cams for _ in cam.lines])
 
 
 @dataclass(frozen=True)
@@ -142,16 +215,20 @@ class Corrections:
     focal_col: int
 
 
-def corrections(params: CameraParameters, values: np.ndarray, camera: Camera, line: np.ndarray,
+def corrections(params: CameraParameters, values: np.ndarray, camera: Camera | Sequence[Camera], line: np.ndarray,
                 y0_m: np.ndarray) -> Corrections:
-    """Evaluate the additional parameters at observations on ``line`` with a priori ``y0_m``."""
+    """Evaluate the additional parameters at observations on ``line`` with a priori ``y0_m``.
+
+    ``camera`` is the camera, or the cameras of ``params`` in order (then
+    ``line`` indexes the lines of all of them, camera after camera).
+    """
     line = np.asarray(line)
     n = line.size
     cols = params.columns(line)
     vals = values[cols] if params.size else np.zeros((n, 0))
     jac = np.zeros((n, 2, cols.shape[1]))
     dx, dy = np.zeros(n), np.zeros(n)
-    f = np.full(n, camera.focal_length_m)
+    f = np.full(n, camera.focal_length_m) if isinstance(camera, Camera) else focal_lengths_m(camera)[line]
     terms = {  # axis and d(correction)/d(parameter), made only for the selected parameters
         "offset_x": (0, lambda: 1.0),
         "offset_y": (1, lambda: 1.0),
@@ -174,21 +251,27 @@ def corrections(params: CameraParameters, values: np.ndarray, camera: Camera, li
     return Corrections(dx, dy, f, jac, cols, focal_col)
 
 
-def adjusted_camera(camera: Camera, params: CameraParameters, values: np.ndarray) -> Camera:
+def adjusted_camera(camera: Camera, params: CameraParameters, values: np.ndarray, index: int = 0) -> Camera:
     """The camera with the parameters applied, as per-pixel calibration tables.
 
     The common focal correction changes the focal length; the per-line
     corrections (and a per-line focal length, by scaling the line's
     coordinates) go into a table at every integer column. Reading a block
     with this camera and zero parameters gives the same projections.
+    ``index`` is the camera's position among the cameras of ``params``.
     """
     values = np.asarray(values, dtype=float)
-    f_common = camera.focal_length_m + (values[params.index("focal")] if "focal" in params.common else 0.0)
+    focal = values[params.index("focal", camera=index)] if "focal" in params.common else 0.0
+    f_common = camera.focal_length_m + focal
+    # the camera's own parameters, as the parameters of a camera of its own
+    own = CameraParameters(params.names, camera.line_names)
+    start = int(params.camera_offsets()[index])
+    values = values[start : start + own.size]
     lines = []
     for i, ln in enumerate(camera.lines):
         cols = np.arange(ln.pixels, dtype=float)
         x0, y0 = camera.col_to_focal(np.full(cols.size, i), cols)
-        c = corrections(params, values, camera, np.full(cols.size, i), y0)
+        c = corrections(own, values, camera, np.full(cols.size, i), y0)
         scale = f_common / c.focal_m
         x, y = (x0 + c.dx) * scale, (y0 + c.dy) * scale
         if not np.all(np.diff(y) > 0) and not np.all(np.diff(y) < 0):
@@ -198,5 +281,5 @@ def adjusted_camera(camera: Camera, params: CameraParameters, values: np.ndarray
     return Camera(float(f_common), camera.pixel_pitch_m, tuple(lines))
 
 
-__all__ = ["ALL", "PARAMETER_NAMES", "CameraParameters", "Corrections", "adjusted_camera", "corrections",
-           "parse_selection"]
+__all__ = ["ALL", "PARAMETER_NAMES", "CameraParameters", "Corrections", "adjusted_camera", "block_parameters",
+           "corrections", "focal_lengths_m", "parse_selection"]

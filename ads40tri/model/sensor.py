@@ -333,9 +333,9 @@ def intersect_rays(
     return pts, eig
 
 
-def ray_directions(world_R_sensor: np.ndarray, xy: np.ndarray, focal_length_m: float) -> np.ndarray:
-    """World-frame ray directions through focal-plane points ``(x, y)``, (N, 3)."""
-    local = np.column_stack([xy[:, 0], xy[:, 1], np.full(xy.shape[0], -focal_length_m)])
+def ray_directions(world_R_sensor: np.ndarray, xy: np.ndarray, focal_length_m: float | np.ndarray) -> np.ndarray:
+    """World-frame ray directions through focal-plane points ``(x, y)``, (N, 3); one focal length or one per point."""
+    local = np.column_stack([xy[:, 0], xy[:, 1], np.broadcast_to(-np.asarray(focal_length_m, float), xy.shape[:1])])
     return np.einsum("nij,nj->ni", world_R_sensor, local)
 
 

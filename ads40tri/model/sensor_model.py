@@ -184,7 +184,7 @@ class SensorModel:
             return traj.sensor_poses(t, cal.lever_arm_m, cal.sensor_R_imu, "a line of the sensor model")
 
         t0, t1 = traj.span
-        return cls(block.camera, st, poses, (t0 + SPAN_MARGIN_S, t1 - SPAN_MARGIN_S), block.frame,
+        return cls(block.cameras[st.camera_index], st, poses, (t0 + SPAN_MARGIN_S, t1 - SPAN_MARGIN_S), block.frame,
                    "a priori orientation (GPS/IMU)")
 
     @classmethod
@@ -219,7 +219,8 @@ class SensorModel:
         if not (sw.interpolate_with_trajectory and (sw.use_gps or sw.use_imu)):  # poses between the fixes only
             ft = problem.fix_time_s[problem.fixes_of_strip(i)]
             t0, t1 = max(t0, float(ft[0])), min(t1, float(ft[-1]))
-        camera = results.adjusted_camera() or block.camera
+        adjusted = results.adjusted_cameras()  # the strip's own camera, adjusted if it was calibrated
+        camera = adjusted[block.camera_names[st.camera_index]] if adjusted else block.cameras[st.camera_index]
         return cls(camera, st, poses, (t0 + SPAN_MARGIN_S, t1 - SPAN_MARGIN_S), block.frame,
                    "adjusted orientation")
 

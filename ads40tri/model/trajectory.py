@@ -17,6 +17,13 @@ frame, metres) and misalignment ``M = sensor_R_imu``, is::
 
 which inverts the observation equations of the GPS (seed eq. 17) and of the
 IMU (seed eq. 9) at every sample.
+
+A trajectory of kind ``"projection_centre"`` holds the exterior orientation
+itself: its positions are the projection centre and its attitudes
+``world_R_sensor`` (as a satellite product or an external orientation
+gives them), so that ``X_sensor(t) = position(t)`` and ``world_R_sensor(t) =
+attitude(t)``; the lever arm and the misalignment do not apply to it. The
+sample arrays keep their names (``antenna_m``, ``world_R_imu``).
 """
 
 from __future__ import annotations
@@ -32,6 +39,9 @@ from ads40tri.model import interpolation
 from ads40tri.settings import TrajectoryInterpolation
 
 TIME_TOLERANCE_S = 1e-9  # a time this close outside the span is clamped
+GPS_IMU = "gps_imu"  # samples of the GPS antenna and the IMU attitude (the lever arm and misalignment apply)
+PROJECTION_CENTRE = "projection_centre"  # samples of the projection centre and world_R_sensor themselves
+TRAJECTORY_KINDS = (GPS_IMU, PROJECTION_CENTRE)
 
 
 @dataclass(frozen=True)
@@ -53,6 +63,10 @@ class Trajectory:
         ``interpolation.position = "hermite"``).
     interpolation : TrajectoryInterpolation
         How positions and attitudes are interpolated between samples.
+    kind : str
+        What the samples are: ``"gps_imu"`` (the GPS antenna and the IMU
+        attitude ``world_R_imu``) or ``"projection_centre"`` (the projection
+        centre and ``world_R_sensor``; see the module docstring).
     """
 
     time_s: np.ndarray
@@ -61,6 +75,7 @@ class Trajectory:
     source: str = "trajectory"
     velocity_m_s: np.ndarray | None = field(default=None, compare=False)
     interpolation: TrajectoryInterpolation = field(default_factory=TrajectoryInterpolation)
+    kind: str = GPS_IMU
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
     _tangents: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
@@ -76,6 +91,9 @@ class Trajectory:
                 self.source,
                 int(bad[0]) + 2,
             )
+        if self.kind not in TRAJECTORY_KINDS:
+            raise InputError(f"trajectory kind {self.kind!r} is unknown; valid: {', '.join(TRAJECTORY_KINDS)}",
+                             self.source)
         self._check_interpolation()
         # relative rotation between neighbouring samples, computed once
         rel = log_so3(np.swapaxes(self.world_R_imu[:-1], -1, -2) @ self.world_R_imu[1:])
@@ -84,6 +102,11 @@ class Trajectory:
         if self.interpolation.attitude == "cubic":
             tangents = interpolation.cubic_rotation_tangents(t, self.world_R_imu, rel)
         object.__setattr__(self, "_tangents", tangents)
+
+    @property
+    def is_projection_centre(self) -> bool:
+        """True if the samples are the projection centre and ``world_R_sensor`` (no lever arm, no misalignment)."""
+        return self.kind == PROJECTION_CENTRE
 
     def _check_interpolation(self) -> None:
         """Refuse an interpolation the samples cannot support."""
@@ -178,11 +201,16 @@ class Trajectory:
             A priori GPS lever arm in the sensor frame, metres.
         sensor_R_imu : numpy.ndarray, shape (3, 3)
             A priori misalignment (boresight).
+
+        A projection-centre trajectory returns its samples' interpolation
+        as they are (``lever_arm_m`` and ``sensor_R_imu`` do not apply).
         """
         pos, rot_imu = self.interpolate(t, what)
+        if self.is_projection_centre:
+            return rot_imu, pos
         r_sensor = rot_imu @ np.asarray(sensor_R_imu).T
         centre = pos - r_sensor @ np.asarray(lever_arm_m, dtype=float)
         return r_sensor, centre
 
 
-__all__ = ["TIME_TOLERANCE_S", "Trajectory"]
+__all__ = ["GPS_IMU", "PROJECTION_CENTRE", "TIME_TOLERANCE_S", "TRAJECTORY_KINDS", "Trajectory"]

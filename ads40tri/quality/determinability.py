@@ -206,11 +206,15 @@ def _additional_variables(problem: Problem, state: State, layout: Layout) -> lis
 
     out: list[CalibrationVariable] = []
     cam = ap.camera
+    # with several cameras a component names its camera: the common ones by the camera, the others "A line F"
+    owner = [f"{cam.camera_names[c]} " if cam.camera_names else "" for c in cam.line_cameras()]
     for name in cam.common:
-        out.append(variable(f"camera {name}", ("common",), np.array([cam.index(name)]), "camera"))
+        idx = np.array([cam.index(name, camera=c) for c in range(cam.n_cameras)])
+        out.append(variable(f"camera {name}", tuple(cam.camera_names) or ("common",), idx, "camera"))
     for name in cam.per_line:
         idx = np.array([cam.index(name, li) for li in range(len(cam.line_names))])
-        out.append(variable(f"camera {name}", tuple(f"line {n}" for n in cam.line_names), idx, "camera"))
+        out.append(variable(f"camera {name}", tuple(f"{o}line {n}" for o, n in zip(owner, cam.line_names)), idx,
+                            "camera"))
     if ap.datum:
         o = ap.datum_offset
         xyz = ("x", "y", "z")

@@ -66,7 +66,7 @@ def image_table(results: Results) -> dict[str, np.ndarray]:
     r = q.image.redundancy
     mdb = q.image.mdb(_delta0(results)) * obs.sigma_px[:, None]
     return {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-            "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
+            "line": block.observation_line_names(), "row": obs.row, "col": obs.col,
             "vx_px": res[:, 0], "vy_px": res[:, 1], "w_x": w[:, 0], "w_y": w[:, 1], "r_x": r[:, 0], "r_y": r[:, 1],
             "mdb_x_px": mdb[:, 0], "mdb_y_px": mdb[:, 1],
             "flagged": np.where(results.flagged("image"), "true", "false")}
@@ -97,8 +97,9 @@ def blunder_table(results: Results) -> dict[str, np.ndarray]:
     size = q.image.blunder_estimate * obs.sigma_px[:, None]
     stage = _stage_of(results, "image")
     for j in flagged:
+        line = block.strip_camera(int(obs.strip[j])).line_names[obs.line[j]]
         rows.append(("image", int(j), block.point_ids[obs.point[j]], block.strip_names[obs.strip[j]],
-                     block.camera.line_names[obs.line[j]], obs.row[j], obs.col[j], "", prob.obs_time_s[j],
+                     line, obs.row[j], obs.col[j], "", prob.obs_time_s[j],
                      float(np.nanmax(w[j])), float(np.hypot(*size[j])), "px", STAGES.get(int(stage[j]), "")))
     sto = block.settings.stochastic
     offset = 0  # rows of fix_residuals.csv: GPS first, then IMU

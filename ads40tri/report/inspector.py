@@ -215,7 +215,8 @@ class Inspector:
         block = prob.block
         if kind == "image":
             obs = block.observations
-            return f"{block.point_ids[obs.point[i]]} {block.strip_names[obs.strip[i]]}/{block.camera.line_names[obs.line[i]]}"
+            line = block.strip_camera(int(obs.strip[i])).line_names[obs.line[i]]
+            return f"{block.point_ids[obs.point[i]]} {block.strip_names[obs.strip[i]]}/{line}"
         if kind == "control":
             return f"control {block.point_ids[block.control.point[i]]} ({block.control.kind[i]})"
         return f"{kind.upper()} fix {int(prob.fix_local[i])} of strip {block.strip_names[prob.fix_strip[i]]}"

@@ -100,8 +100,15 @@ class ResultsData:
     @property
     def lines(self) -> list[str]:
         """CCD line names in order."""
-        cam = self.summary.get("camera", {}).get("lines")
-        return list(cam) if cam else list(dict.fromkeys(self.residuals["line"]))
+        cams = [self.summary["camera"]] if "camera" in self.summary else list(self.summary.get("cameras", {}).values())
+        names = [n for cam in cams for n in cam.get("lines", {})]
+        return list(dict.fromkeys(names)) if names else list(dict.fromkeys(self.residuals["line"]))
+
+    def strip_camera(self, strip: str) -> dict[str, Any]:
+        """The ``camera`` entry of ``summary.json`` of a strip (of its own camera in a block of several)."""
+        if "camera" in self.summary:
+            return self.summary["camera"]
+        return self.summary["cameras"][self.summary["strip_cameras"][strip]]
 
 
 PlotSource: TypeAlias = "Results | ResultsData | str | Path"
@@ -166,6 +173,8 @@ def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
     for key in ("sigma0", "redundancy", "gsd_m", "camera", "check_points"):
+        if key == "camera" and isinstance(summary, dict) and "cameras" in summary:  # a block of several cameras
+            continue
         if not isinstance(summary, dict) or key not in summary:
             raise InputError(f"missing field {key!r}; is this an ads40tri results folder?", path)
     return summary
@@ -289,7 +298,7 @@ def line_footprints(data: ResultsData, strip: str) -> dict[str, np.ndarray]:
     projection centres and attitudes of the strip's track, intersected
     with the horizontal plane at the mean height of the points.
     """
-    cam = data.summary["camera"]
+    cam = data.strip_camera(strip)
     tr = data.tracks[strip]
     step = max(1, len(tr["x"]) // FOOTPRINT_VERTICES)
     sel = np.unique(np.r_[0:len(tr["x"]):step, len(tr["x"]) - 1])
@@ -403,7 +412,7 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
     res = data.residuals
     strips, lines = data.strips, data.lines
     fig, axes = _panels(ax, len(strips), len(lines), (4.0, 4.0))
-    width = max(ln["pixels"] for ln in data.summary["camera"]["lines"].values())
+    width = max(ln["pixels"] for s in strips for ln in data.strip_camera(s)["lines"].values())
     v = np.column_stack([res["vy_px"], res["vx_px"]])
     scale = scale or _arrow_scale(v[~res["flagged"]], width)
     for (i, s), (j, ln) in ((a, b) for a in enumerate(strips) for b in enumerate(lines)):

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 import numpy.typing as npt
 
+from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import ADJUSTED_CAMERA, write_camera_file
@@ -62,6 +63,7 @@ from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import evaluate
 
 if TYPE_CHECKING:
+    from ads40tri.model.block import Block
     from ads40tri.quality.blunders import BlunderRun
     from ads40tri.quality.reliability import CustomReliability, Quality
     from ads40tri.quality.variance_components import VarianceComponents
@@ -177,7 +179,7 @@ class Results:
             "fix_interval_s": {n: float(np.mean(np.diff(prob.fix_time_s[prob.fix_strip == i])))
                                for i, n in enumerate(prob.block.strip_names)},
             # why the interval is what it is, when that is not the spacing asked for (e.g. a single-line camera)
-            "fix_interval_note": fix_interval_note(prob.block.settings.fix_spacing, prob.block.camera) or None,
+            "fix_interval_note": _interval_note(prob.block),
             "gsd_m": gsd,
             "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))] if res.size else [None, None],
             "misalignment_deg": calib(
@@ -200,9 +202,7 @@ class Results:
             "use_imu": sw.use_imu,
             "seconds": sol.seconds,
             "block": str(Path(prob.block.source).resolve()) if Path(prob.block.source).is_dir() else prob.block.source,
-            "camera": {"focal_length_m": prob.block.camera.focal_length_m,
-                       "pixel_pitch_m": prob.block.camera.pixel_pitch_m,
-                       "lines": {ln.name: {"x_m": ln.x_m, "pixels": ln.pixels} for ln in prob.block.camera.lines}},
+            **_camera_section(prob.block),
             "settings": {"fix_spacing": asdict(prob.block.settings.fix_spacing),
                          "stochastic": asdict(prob.block.settings.stochastic),
                          "switches": asdict(sw),
@@ -221,17 +221,36 @@ class Results:
         cov = self.covariances
         section = addparams.summary_section(prob.params, self.solution.state.extra, None if cov is None else cov.extra,
                                             prob.block.settings.stochastic)
-        if prob.params.n_camera:
+        if prob.params.n_camera and prob.block.n_cameras == 1:
             section["adjusted_camera"] = ADJUSTED_CAMERA
+        elif prob.params.n_camera:  # one file per camera
+            section["adjusted_cameras"] = {name: adjusted_camera_file(name) for name in prob.block.camera_names}
         return {"additional_parameters": section}
 
     def adjusted_camera(self) -> Camera | None:
-        """The camera with the estimated self-calibration applied (:func:`ads40tri.model.selfcal.adjusted_camera`), or None."""
+        """The camera with the estimated self-calibration applied (:func:`ads40tri.model.selfcal.adjusted_camera`), or None.
+
+        Raises
+        ------
+        InputError
+            For a block of several cameras (see :meth:`adjusted_cameras`).
+        """
+        block = self.problem.block
+        if block.n_cameras > 1:
+            raise InputError(f"block {block.name} has {block.n_cameras} cameras ({', '.join(block.camera_names)}); "
+                             "Results.adjusted_cameras() gives each of them")
+        cams = self.adjusted_cameras()
+        return None if cams is None else cams[block.camera_names[0]]
+
+    def adjusted_cameras(self) -> dict[str, Camera] | None:
+        """Camera name -> the camera with its estimated self-calibration applied, or None without self-calibration."""
         prob = self.problem
         if prob.params is None or prob.params.n_camera == 0:
             return None
         assert self.solution.state.extra is not None, "the values of the additional parameters"
-        return adjusted_camera(prob.block.camera, prob.params.camera, self.solution.state.extra.camera)
+        values = self.solution.state.extra.camera
+        return {name: adjusted_camera(cam, prob.params.camera, values, i)
+                for i, (name, cam) in enumerate(zip(prob.block.camera_names, prob.block.cameras))}
 
     def fix_corrections(self) -> FixCorrections:
         """Corrections of the fixes against GPS/IMU (:class:`ads40tri.model.sensor.FixCorrections`).
@@ -325,9 +344,12 @@ class Results:
                          "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
         if block.frame is not None:  # the same results in the mapping CRS and geographic terms
             write_mapping_results(self, folder, orientation_step)
-        camera = self.adjusted_camera()
-        if camera is not None:  # the calibration a block can use next time ("camera": "adjusted_camera.json")
-            write_camera_file(camera, folder / ADJUSTED_CAMERA)
+        cameras = self.adjusted_cameras()
+        if cameras is not None and block.n_cameras == 1:  # what a block can use next ("camera": "adjusted_camera.json")
+            write_camera_file(cameras[block.camera_names[0]], folder / ADJUSTED_CAMERA)
+        elif cameras is not None:  # one file per camera ("cameras": {"A": "adjusted_camera_A.json", ...})
+            for name, camera in cameras.items():
+                write_camera_file(camera, folder / adjusted_camera_file(name))
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state
@@ -355,6 +377,31 @@ class Results:
                      "s_rz_deg": "%.8f"})
 
 
+def adjusted_camera_file(name: str) -> str:
+    """The file of the adjusted camera ``name`` of a block of several cameras."""
+    return f"adjusted_camera_{name}.json"
+
+
+def _interval_note(block: Block) -> str | None:
+    """The fix interval notes of the block's cameras (:func:`ads40tri.model.fixes.fix_interval_note`), or None."""
+    notes = [fix_interval_note(block.settings.fix_spacing, cam) for cam in block.cameras]
+    if block.n_cameras > 1:
+        notes = [f"camera {name}: {n}" for name, n in zip(block.camera_names, notes) if n]
+    return "; ".join(n for n in notes if n) or None
+
+
+def _camera_section(block: Block) -> dict[str, object]:
+    """``camera`` of ``summary.json``; for several cameras ``cameras`` (name -> the same) and ``strip_cameras``."""
+    def describe(cam: Camera) -> dict[str, object]:
+        return {"focal_length_m": cam.focal_length_m, "pixel_pitch_m": cam.pixel_pitch_m,
+                "lines": {ln.name: {"x_m": ln.x_m, "pixels": ln.pixels} for ln in cam.lines}}
+
+    if block.n_cameras == 1:
+        return {"camera": describe(block.camera)}
+    return {"cameras": {name: describe(cam) for name, cam in zip(block.camera_names, block.cameras)},
+            "strip_cameras": {st.name: block.camera_names[st.camera_index] for st in block.strips}}
+
+
 @overload
 def strict_json(value: dict[str, object]) -> dict[str, object]: ...
 @overload
@@ -370,4 +417,4 @@ def strict_json(value: object) -> object:
     return value
 
 
-__all__ = ["RESULTS_MARKER", "Results", "strict_json"]
+__all__ = ["RESULTS_MARKER", "Results", "adjusted_camera_file", "strict_json"]

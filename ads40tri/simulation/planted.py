@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 DATUM_STREAM = 15485863  # prime that names the random stream of the datum error
 STRIP_GPS_STREAM = 32452843  # prime that names the random stream of the strip-wise GPS errors
 CAMERA_STREAM = 49979687  # prime that names the random stream of the camera error
+SECOND_CAMERA_STREAM = 67867967  # prime that names the random stream of the second camera's error
 STRIP_GPS_ERRORS = ("", "shift", "shift+drift")  # valid values of SimulationSettings.strip_gps_error
 
 
@@ -225,12 +226,13 @@ def noise_seed(s: SimulationSettings) -> int:
     return s.seed if s.noise_seed is None else s.noise_seed
 
 
-def plant_camera(s: SimulationSettings, camera: Camera) -> tuple[np.ndarray, Camera]:
+def plant_camera(s: SimulationSettings, camera: Camera, stream: int = CAMERA_STREAM) -> tuple[np.ndarray, Camera]:
     """True values of the planted camera parameters (zeros: none) and the camera that images.
 
-    ``s`` is a :class:`ads40tri.simulation.settings.SimulationSettings`; ``camera`` the nominal camera.
+    ``s`` is a :class:`ads40tri.simulation.settings.SimulationSettings`; ``camera`` the nominal camera;
+    ``stream`` the random stream of its error (:data:`SECOND_CAMERA_STREAM` for a second camera).
     """
-    rng = planted_rng(noise_seed(s), CAMERA_STREAM)
+    rng = planted_rng(noise_seed(s), stream)
     values = draw_camera(rng, camera, s.camera_focal_m, s.camera_offset_m, s.camera_rotation_rad, s.camera_bending_m)
     if not s.camera_error:
         return np.zeros_like(values), camera
@@ -282,6 +284,7 @@ def check_settings(s: SimulationSettings) -> None:
 
 
 __all__ = [
+    "SECOND_CAMERA_STREAM",
     "STRIP_GPS_ERRORS",
     "Datum",
     "StripGpsError",

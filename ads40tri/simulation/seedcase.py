@@ -90,7 +90,7 @@ def seed_block(view_angles_deg: dict | None = None, n_fixes: int = 4, along_frac
     spacing = FixSpacing(mode="seconds", value=span / (n_fixes - 1) * (1.0 + 1e-9))
     switches = ModelSwitches(use_gps=False, use_imu=False, estimate_lever_arm=False, estimate_misalignment=False)
     none = ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
-    return Block(name="seed-figure-10", camera=camera, strips=(strip,), calibration=Calibration(np.zeros(3), np.zeros(3)),
+    return Block(name="seed-figure-10", cameras=camera, strips=(strip,), calibration=Calibration(np.zeros(3), np.zeros(3)),
                  point_ids=np.array([f"T{i + 1}" for i in range(points.shape[0])], dtype=object),
                  observations=obs, control=none,
                  settings=BlockSettings(fix_spacing=spacing, switches=switches), source="simulated")

@@ -11,6 +11,7 @@ PRESETS = ("demo", "small", "large", "huge")
 CONTROL_LAYOUTS = ("corners", "corners+middle", "corners+thirds", "none")  # 4 full control points, 6, 8, or none
 HEADINGS = ("alternating", "same")  # strips fly back and forth, or all in the heading of the first
 CAMERA_LINES = ("F", "N", "B")  # the nominal ADS40 lines (+28, 0, -14 degrees) a simulated camera may keep
+TRAJECTORY_KINDS = ("gps_imu", "projection_centre")  # what the simulated trajectory files hold (model.trajectory)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,13 @@ class SimulationSettings:
     camera_offset_m: tuple[float, float] = (5e-6, 10e-6)  # range of the true per-line offset_x, offset_y magnitudes, metres
     camera_rotation_rad: float = 20e-6  # magnitude of the true per-line rotation in the focal plane, radians
     camera_bending_m: float = 3e-6  # magnitude of the true per-line bending at the line ends, metres
+    # a second camera flies the even-numbered strips (S2, S4, ...): camera "B", the first "A"; its own planted error
+    second_camera: bool = False
+    second_camera_focal_m: float = 0.08  # focal length of the second camera, metres (same pixels and pitch)
+    second_camera_angles_deg: tuple = (25.0, 0.0, -16.0)  # view angles of its lines F, N, B (camera_lines applies)
+    # "projection_centre": the trajectory files hold the (erroneous) projection centre and world_R_sensor
+    # themselves, with no lever arm and no misalignment (both zero, a priori and true)
+    trajectory_kind: str = "gps_imu"
 
     def __post_init__(self) -> None:
         if self.n_strips < 1 or self.tie_across < 2:
@@ -95,6 +103,12 @@ class SimulationSettings:
             raise SettingsError(f"camera_lines {list(lines)} must name distinct lines of {', '.join(CAMERA_LINES)} "
                                 "(one or more; empty for all three)")
         object.__setattr__(self, "camera_lines", lines)
+        if self.trajectory_kind not in TRAJECTORY_KINDS:
+            raise SettingsError(f"trajectory_kind {self.trajectory_kind!r} is unknown; valid: {', '.join(TRAJECTORY_KINDS)}")
+        if len(self.second_camera_angles_deg) != 3 or not self.second_camera_focal_m > 0:
+            raise SettingsError("second_camera_angles_deg needs 3 view angles (F, N, B) and second_camera_focal_m "
+                                "must be positive")
+        object.__setattr__(self, "second_camera_angles_deg", tuple(float(a) for a in self.second_camera_angles_deg))
         check_settings(self)  # the planted errors' fields (ads40tri.simulation.planted)
 
 
@@ -116,4 +130,4 @@ def preset(name: str, **overrides) -> SimulationSettings:
     return SimulationSettings(**{**base[name], **overrides})
 
 
-__all__ = ["CAMERA_LINES", "CONTROL_LAYOUTS", "HEADINGS", "PRESETS", "SimulationSettings", "preset"]
+__all__ = ["CAMERA_LINES", "CONTROL_LAYOUTS", "HEADINGS", "PRESETS", "TRAJECTORY_KINDS", "SimulationSettings", "preset"]

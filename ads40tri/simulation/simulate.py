@@ -42,6 +42,7 @@ from ads40tri.settings import BlockSettings, FixSpacing, StochasticModel
 from ads40tri.simulation.flight import StripFlight, Wobble
 from ads40tri.simulation.planted import (
     CAMERA_STREAM,
+    SECOND_CAMERA_STREAM,
     noise_seed,
     plant_camera,
     plant_trajectory_errors,
@@ -51,6 +52,7 @@ from ads40tri.simulation.settings import SimulationSettings
 from ads40tri.simulation.terrain import Terrain
 from ads40tri.simulation.truth import Truth
 
+SECOND_CAMERA_NAMES = ("A", "B")  # the camera names of a block with a second camera
 EDGE_MARGIN_PX = 2.0  # noise-free observations keep this far inside the scene, so that image noise cannot push them out
 
 # per strip: the true flight (flat, or placed on the earth), scan duration (s), line period (s), rows, swath (m)
@@ -148,12 +150,12 @@ def _control_positions(s: SimulationSettings, swath: float, terrain: Terrain) ->
     return np.column_stack([xy, z]), kinds, ids
 
 
-def _observe(rng: np.random.Generator, s: SimulationSettings, camera: Camera, strips_info: Sequence[_StripInfo],
-             points: np.ndarray) -> dict[str, np.ndarray]:
-    """All image observations (noise-free time and col, then noisy row and col)."""
-    cam = camera
+def _observe(rng: np.random.Generator, s: SimulationSettings, cameras: Sequence[Camera],
+             strips_info: Sequence[_StripInfo], points: np.ndarray) -> dict[str, np.ndarray]:
+    """All image observations (noise-free time and col, then noisy row and col); ``cameras``: that of each strip."""
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("point", "strip", "line", "row", "col", "rate")}
     for i, (flight, scan_s, period_s, n_rows, swath) in enumerate(strips_info):
+        cam = cameras[i]
         d = flight.direction()
         left = np.array([-d[1], d[0], 0.0])
         rel = points - flight.start_m
@@ -179,14 +181,14 @@ def _observe(rng: np.random.Generator, s: SimulationSettings, camera: Camera, st
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def _kept_observations(rng: np.random.Generator, s: SimulationSettings, camera: Camera,
+def _kept_observations(rng: np.random.Generator, s: SimulationSettings, cameras: Sequence[Camera],
                        strips_info: Sequence[_StripInfo], points: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Observations of the points with at least two rays, ordered by point, strip, line.
 
-    Returns the observations (``"point"`` still indexes ``points``) and the
-    mask of the points kept.
+    ``cameras`` holds the camera of each strip. Returns the observations
+    (``"point"`` still indexes ``points``) and the mask of the points kept.
     """
-    obs = _observe(rng, s, camera, strips_info, points)
+    obs = _observe(rng, s, cameras, strips_info, points)
     keep = np.bincount(obs["point"], minlength=len(points)) >= 2
     sel = keep[obs["point"]]
     order = np.lexsort((obs["line"][sel], obs["strip"][sel], obs["point"][sel]))
@@ -214,17 +216,17 @@ def _matched_noise(rng: np.random.Generator, s: SimulationSettings, obs: dict[st
     return tuple(np.where(found, d[at], f) if k0.size else f for d, f in zip(drawn, fresh))
 
 
-def _add_image_noise(nxy: tuple[np.ndarray, ...], s: SimulationSettings, camera: Camera, obs: dict[str, np.ndarray],
-                     strips_info: Sequence[_StripInfo]) -> tuple[np.ndarray, np.ndarray]:
+def _add_image_noise(nxy: tuple[np.ndarray, ...], s: SimulationSettings, cameras: Sequence[Camera],
+                     obs: dict[str, np.ndarray], strips_info: Sequence[_StripInfo]) -> tuple[np.ndarray, np.ndarray]:
     """Noisy rows and cols, the noise ``nxy`` (pixels, along and across the line) in the focal plane.
 
     Points are matched in the rectified Level 1 scenes and referred back to
     Level 0 (seed, section 2.2), so their noise is isotropic in the image
     geometry, not in Level 0 rows, whose ground spacing varies with the
-    aircraft's pitch rate and speed.
+    aircraft's pitch rate and speed. ``cameras`` holds the camera of each strip.
     """
     nx, ny = nxy
-    pitch = camera.pixel_pitch_m
+    pitch = np.array([c.pixel_pitch_m for c in cameras])[obs["strip"]]
     period = np.array([info[2] for info in strips_info])[obs["strip"]]
     # a time error dt moves the projection along x by rate * dt
     dt = -nx * pitch / obs["rate"]
@@ -235,13 +237,13 @@ def _add_image_noise(nxy: tuple[np.ndarray, ...], s: SimulationSettings, camera:
         sel = obs["strip"] == i
         if not np.any(sel):
             continue
-        flight = info[0]
+        flight, camera = info[0], cameras[i]
         t = row[sel] * info[2]
         rot, centre = flight.poses(t)
         pts = obs["points_m"][obs["point"][sel]]
         p = np.einsum("nji,nj->ni", rot, pts - centre)
         y = -camera.focal_length_m * p[:, 1] / p[:, 2]
-        col[sel] = camera.focal_to_col(obs["line"][sel], y - ny[sel] * pitch)
+        col[sel] = camera.focal_to_col(obs["line"][sel], y - ny[sel] * camera.pixel_pitch_m)
     return row, col
 
 
@@ -293,54 +295,72 @@ def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, tim
     return antenna + gps_err, imu @ exp_so3(imu_err)
 
 
+def _cameras(s: SimulationSettings) -> tuple[list[Camera], list[np.ndarray], list[Camera]]:
+    """The nominal cameras the block carries, their planted errors and the cameras that image (A, and B if asked)."""
+    angles = {"F": 28.0, "N": 0.0, "B": -14.0}  # the nominal lines (settings.CAMERA_LINES)
+    kept = {k: v for k, v in angles.items() if k in s.camera_lines} if s.camera_lines else angles
+    nominal = [nominal_camera(view_angles_deg=kept)]  # what the block carries; designs the flights and the tie points
+    if s.second_camera:  # the same lines at other angles behind another lens
+        second = dict(zip(angles, s.second_camera_angles_deg))
+        nominal.append(nominal_camera(focal_length_m=s.second_camera_focal_m,
+                                      view_angles_deg={k: second[k] for k in kept}))
+    planted = [plant_camera(s, cam, stream) for cam, stream in zip(nominal, (CAMERA_STREAM, SECOND_CAMERA_STREAM))]
+    return nominal, [v for v, _ in planted], [c for _, c in planted]  # the cameras that make the observations
+
+
+def _geometry(s: SimulationSettings, camera: Camera) -> tuple[float, float, float]:
+    """GSD (m), line period (s) and swath (m) of a camera at the nominal flying height and speed."""
+    gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
+    swath = s.flying_height_m * camera.lines[0].pixels * camera.pixel_pitch_m / camera.focal_length_m
+    return gsd, gsd / s.ground_speed_m_s, swath
+
+
 def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     """Simulate a block; returns the block (what a user has) and the truth."""
     rng = np.random.default_rng(s.seed)  # geometry
     noise = np.random.default_rng([noise_seed(s), 7919, int(s.noise_seed is not None)])
-    angles = {"F": 28.0, "N": 0.0, "B": -14.0}  # the nominal lines (settings.CAMERA_LINES)
-    kept = {k: v for k, v in angles.items() if k in s.camera_lines} if s.camera_lines else angles
-    camera = nominal_camera(view_angles_deg=kept)  # what the block carries; designs the flights and the tie points
-    camera_values, imaging = plant_camera(s, camera)  # the camera that makes the observations
+    nominal, camera_values, imaging = _cameras(s)
+    camera = nominal[0]
+    which = [i % len(nominal) for i in range(s.n_strips)]  # camera of each strip: A, B, A, ... with two
     terrain = Terrain.random(rng, s.terrain_mean_m, s.terrain_relief_m)
-    gsd = s.flying_height_m * camera.pixel_pitch_m / camera.focal_length_m
-    period = gsd / s.ground_speed_m_s
-    swath = s.flying_height_m * camera.lines[0].pixels * camera.pixel_pitch_m / camera.focal_length_m
+    gsd, _period, swath = _geometry(s, camera)  # camera A's: the strips' spacing and the control layout
     z_abs = s.terrain_mean_m + s.flying_height_m
     infos: list[_StripInfo] = []
     for i in range(s.n_strips):
-        flat, scan_s = _flight(rng, s, i, camera, swath, z_abs)
-        _check_unfolded(flat, s, camera)
-        infos.append((flat, scan_s, period, int(np.floor(scan_s / period)) + 1, swath))
-    ties = np.vstack([_pattern_points(rng, s, camera, f[0], terrain, f[1], period, i) for i, f in enumerate(infos)])
+        cam = nominal[which[i]]
+        flat, scan_s = _flight(rng, s, i, cam, swath, z_abs)
+        _check_unfolded(flat, s, cam)
+        _, per, sw = _geometry(s, cam)
+        infos.append((flat, scan_s, per, int(np.floor(scan_s / per)) + 1, sw))
+    ties = np.vstack([_pattern_points(rng, s, nominal[which[i]], f[0], terrain, f[1], f[2], i)
+                      for i, f in enumerate(infos)])
     ctrl_xyz, _ctrl_kind, ctrl_ids = _control_positions(s, swath, terrain)
     points = np.vstack([ctrl_xyz, ties])
     frame: LocalFrame | None = None
     if s.crs:  # the same block on the real earth, in the local frame of the crs (ads40tri.geometry.earth)
         infos, points, frame = _on_earth(s, infos, points, swath)
     ids = ctrl_ids + [f"P{i + 1:05d}" for i in range(len(ties))]
-    obs, keep = _kept_observations(rng, s, imaging, infos, points)
+    strip_imaging = [imaging[w] for w in which]
+    obs, keep = _kept_observations(rng, s, strip_imaging, infos, points)
     if s.camera_error:  # the noise of the observations the nominal camera would make, from the same stream
-        nominal, _ = _kept_observations(rng, s, camera, infos, points)
-        drawn = _image_noise_draws(noise, s, nominal["point"].size)
+        nominal_obs, _ = _kept_observations(rng, s, [nominal[w] for w in which], infos, points)
+        drawn = _image_noise_draws(noise, s, nominal_obs["point"].size)
         fresh = planted_rng(noise_seed(s), CAMERA_STREAM + 1)  # observations only the true camera makes
-        nxy = _matched_noise(fresh, s, obs, nominal, drawn)
+        nxy = _matched_noise(fresh, s, obs, nominal_obs, drawn)
     else:
         nxy = _image_noise_draws(noise, s, obs["point"].size)
     obs["point"] = (np.cumsum(keep) - 1)[obs["point"]]  # kept points renumbered in order
     points = points[keep]
     ids = [pid for pid, k in zip(ids, keep) if k]
     obs["points_m"] = points
-    row, col = _add_image_noise(nxy, s, imaging, obs, infos)
+    row, col = _add_image_noise(nxy, s, strip_imaging, obs, infos)
     # blunders from a stream of their own: the same block with and without them differs only there
     blunders = np.random.default_rng([noise_seed(s), 104729])
     blunder_px = _image_blunders(blunders, s, row.size)
     angle = blunders.uniform(0.0, 2 * np.pi, row.size)
-    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos, imaging)
-    cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
-    cal_true = Calibration(
-        cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
-        matrix_to_opk(cal_prior.sensor_R_imu @ exp_so3(noise.normal(0.0, 1.0, 3) * np.radians(s.misalignment_sigma_deg))),
-    )
+    row, col = _apply_blunders(row, col, blunder_px * np.cos(angle), blunder_px * np.sin(angle), obs, infos,
+                               strip_imaging)
+    cal_prior, cal_true = _calibrations(s, noise)
     sto = StochasticModel(
         image_sigma_px=s.image_sigma_px, gps_sigma_m=tuple(s.gps_sigma_m), imu_sigma_deg=tuple(s.imu_sigma_deg),
         lever_arm_sigma_m=tuple(s.lever_arm_sigma_m), misalignment_sigma_deg=tuple(s.misalignment_sigma_deg),
@@ -360,7 +380,8 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         else:
             antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
         name = f"S{i + 1}"
-        recorded.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
+        traj = Trajectory(t, antenna, imu, f"trajectory_{name}.csv", kind=s.trajectory_kind)
+        recorded.append(Strip(name, 0.0, 0.0, per, n_rows, traj, camera_index=which[i]))
     strips, datum, strip_gps = plant_trajectory_errors(s, recorded)
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])
     ctrl_idx = np.nonzero(ctrl_sel)[0]
@@ -378,13 +399,28 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         obs["point"], obs["strip"], obs["line"], row, col, np.full(n, s.image_sigma_px), np.arange(1, n + 1)
     )
     block = Block(
-        name=f"simulated-{s.seed}", camera=camera, strips=tuple(strips), calibration=cal_prior,
+        name=f"simulated-{s.seed}", cameras=tuple(nominal), strips=tuple(strips), calibration=cal_prior,
         point_ids=np.array(ids, dtype=object), observations=observations, control=control,
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated", frame=frame,
+        camera_names=SECOND_CAMERA_NAMES if s.second_camera else (),
     )
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
-                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging)
+                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values[0], imaging[0],
+                  tuple(zip(camera_values[1:], imaging[1:])))
     return block, truth
+
+
+def _calibrations(s: SimulationSettings, noise: np.random.Generator) -> tuple[Calibration, Calibration]:
+    """The a priori and the true lever arm and misalignment (both zero for projection-centre trajectories)."""
+    cal_prior = Calibration(np.array(s.lever_arm_prior_m, float), np.array(s.misalignment_prior_deg, float))
+    cal_true = Calibration(
+        cal_prior.lever_arm_m + noise.normal(0.0, 1.0, 3) * np.asarray(s.lever_arm_sigma_m),
+        matrix_to_opk(cal_prior.sensor_R_imu @ exp_so3(noise.normal(0.0, 1.0, 3) * np.radians(s.misalignment_sigma_deg))),
+    )
+    if s.trajectory_kind == "projection_centre":  # the draws above keep the noise stream as it is
+        zero = Calibration(np.zeros(3), np.zeros(3))
+        return zero, zero
+    return cal_prior, cal_true
 
 
 def _on_earth(s: SimulationSettings, infos: list[_StripInfo], points: np.ndarray,
@@ -408,10 +444,13 @@ def _image_blunders(rng: np.random.Generator, s: SimulationSettings, n: int) -> 
 
 
 def _apply_blunders(row: np.ndarray, col: np.ndarray, d_row: np.ndarray, d_col: np.ndarray, obs: dict[str, np.ndarray],
-                    infos: Sequence[_StripInfo], camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Add blunders to rows and cols, flipping a component that would leave the scene."""
+                    infos: Sequence[_StripInfo], cameras: Sequence[Camera]) -> tuple[np.ndarray, np.ndarray]:
+    """Add blunders to rows and cols, flipping a component that would leave the scene (``cameras``: of each strip)."""
     n_rows = np.array([info[3] for info in infos])[obs["strip"]]
-    pixels = np.array([ln.pixels for ln in camera.lines])[obs["line"]]
+    table = np.zeros((len(infos), max(len(c.lines) for c in cameras)), dtype=np.int64)  # pixels per strip and line
+    for i, cam in enumerate(cameras):
+        table[i, : len(cam.lines)] = [ln.pixels for ln in cam.lines]
+    pixels = table[obs["strip"], obs["line"]]
     r, c = row + d_row, col + d_col
     r = np.where((r < 0) | (r > n_rows - 1), row - d_row, r)
     c = np.where((c < 0) | (c > pixels - 1), col - d_col, c)
@@ -441,4 +480,4 @@ def _check_unfolded(flight: StripFlight, s: SimulationSettings, camera: Camera) 
         )
 
 
-__all__ = ["EDGE_MARGIN_PX", "simulate"]
+__all__ = ["EDGE_MARGIN_PX", "SECOND_CAMERA_NAMES", "simulate"]

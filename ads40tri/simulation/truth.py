@@ -50,6 +50,8 @@ class Truth:
     strip_gps: dict = field(default_factory=dict)  # strip name -> planted StripGpsError (zeros: none)
     camera_values: np.ndarray = field(default_factory=lambda: np.zeros(0))  # planted selfcal.ALL values (zeros: none)
     camera: Camera | None = None  # the true camera that made the observations
+    # the block's further cameras (a block of several): (planted selfcal.ALL values, true camera) of each
+    other_cameras: tuple = ()
 
 
 
@@ -77,20 +79,29 @@ def write_truth(block: Block, truth: Truth, folder: Path) -> None:
     obs = block.observations
     write_table(folder / "image_points_noise_free.csv",
                 {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-                 "line": np.array(block.camera.line_names, dtype=object)[obs.line],
+                 "line": block.observation_line_names(),
                  "row": truth.row_noise_free, "col": truth.col_noise_free},
                 {"row": "%.9f", "col": "%.9f"})
 
 
 def _planted_truth(block: Block, truth: Truth) -> dict:
-    """The planted systematic errors as written to ``calibration.json`` (identity / zeros when none)."""
-    params = camera_parameters(block.camera)
-    values = truth.camera_values if truth.camera_values.size == params.size else np.zeros(params.size)
+    """The planted systematic errors as written to ``calibration.json`` (identity / zeros when none).
+
+    The camera's as ``"camera"``; with several cameras each by its name in ``"cameras"``.
+    """
+    planted = [truth.camera_values] + [v for v, _ in truth.other_cameras]
+    cameras = {}
+    for name, cam, values in zip(block.camera_names, block.cameras, planted):
+        params = camera_parameters(cam)
+        cameras[name] = params.as_dict(values if values.size == params.size else np.zeros(params.size))
     strip_gps = {}
     for st in block.strips:
         err = truth.strip_gps.get(st.name) or StripGpsError(np.zeros(3), np.zeros(3), st.mid_scan_time_s())
         strip_gps[st.name] = err.as_dict()
-    return {"datum": truth.datum.as_dict(), "strip_gps": strip_gps, "camera": params.as_dict(values)}
+    out = {"datum": truth.datum.as_dict(), "strip_gps": strip_gps}
+    if block.n_cameras == 1:
+        return {**out, "camera": cameras[block.camera_names[0]]}
+    return {**out, "cameras": cameras}
 
 
 def _truth_folder(path: str | os.PathLike[str]) -> Path:
@@ -168,6 +179,21 @@ def _pair(est: dict[str, Any], truth: ArrayLike) -> dict:
     return {"error": [float(v) for v in e], "sigma": [float(v) for v in sig], "error_over_sigma": [float(v) for v in e / sig]}
 
 
+def _camera_errors(cam: dict, t: dict) -> dict:
+    """Errors of one camera's estimated parameters (``summary.json``) against the planted ones (``t``)."""
+    entry = {n: _pair(v, t.get(n, 0.0)) for n, v in cam.items() if n != "lines"}
+
+    def true_value(line: str, name: str) -> float:
+        own = t.get("lines", {}).get(line, {})
+        if name == "focal_per_line":  # a line's whole focal correction: the common one and its own
+            return float(t.get("focal", 0.0)) + float(own.get("focal_per_line", 0.0))
+        return float(own.get(name, 0.0))
+
+    entry["lines"] = {ln: {n: _pair(v, true_value(ln, n)) for n, v in params.items()}
+                      for ln, params in cam.get("lines", {}).items()}
+    return entry
+
+
 def _additional_errors(extra: dict, cal: dict) -> dict:
     """Errors of the estimated datum, strip GPS and camera parameters against the planted ones."""
     out: dict[str, object] = {}
@@ -183,18 +209,9 @@ def _additional_errors(extra: dict, cal: dict) -> dict:
             t = cal["strip_gps"].get(name, {})
             strip_gps[name] = {k: _pair(e[k], t.get(k, [0.0, 0.0, 0.0])) for k in ("shift_m", "drift_m_s") if k in e}
     if "camera" in extra and "camera" in cal:
-        cam, t = extra["camera"], cal["camera"]
-        entry = {n: _pair(v, t.get(n, 0.0)) for n, v in cam.items() if n != "lines"}
-
-        def true_value(line: str, name: str) -> float:
-            own = t.get("lines", {}).get(line, {})
-            if name == "focal_per_line":  # a line's whole focal correction: the common one and its own
-                return float(t.get("focal", 0.0)) + float(own.get("focal_per_line", 0.0))
-            return float(own.get(name, 0.0))
-
-        entry["lines"] = {ln: {n: _pair(v, true_value(ln, n)) for n, v in params.items()}
-                          for ln, params in cam.get("lines", {}).items()}
-        out["camera"] = entry
+        out["camera"] = _camera_errors(extra["camera"], cal["camera"])
+    if "cameras" in extra and "cameras" in cal:  # several cameras, each against its own planted error
+        out["cameras"] = {name: _camera_errors(cam, cal["cameras"].get(name, {})) for name, cam in extra["cameras"].items()}
     ratios: list[float] = []
 
     def collect(node: object) -> None:

@@ -23,7 +23,7 @@ from ads40tri.model.sensor import fix_corrections, pushbroom_residuals
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.linear_graph import ExtraColumns
 from ads40tri.solve.problem import Problem, State
-from ads40tri.solve.residuals import control_weights, gps_residuals, imu_residuals
+from ads40tri.solve.residuals import control_weights, gps_residuals, imu_residuals, problem_cameras
 
 
 def state_to_values(problem: Problem, state: State, keys: Iterable[int] | None = None) -> gtsam.Values:
@@ -50,8 +50,8 @@ def state_to_values(problem: Problem, state: State, keys: Iterable[int] | None =
         values.insert(K.lever_arm_key(), np.asarray(state.lever_arm_m, float))
     ap, ex = problem.params, state.extra
     if ap is not None and ex is not None:
-        if ap.n_camera:
-            values.insert(K.camera_key(), np.asarray(ex.camera, float))
+        for c, (start, size) in enumerate(_camera_slices(ap)):
+            values.insert(K.camera_key(c), np.asarray(ex.camera[start : start + size], float))
         if ap.datum:
             values.insert(K.datum_key(), gtsam.Similarity3(gtsam.Rot3(ex.datum_R), np.asarray(ex.datum_t, float),
                                                            float(ex.datum_scale)))
@@ -75,6 +75,13 @@ def values_to_state(problem: Problem, values: gtsam.Values, like: State | None =
     return State(rot, centre, pts.reshape(-1, 3), np.array(mis), np.array(lever, float), extra)
 
 
+def _camera_slices(ap: addparams.AdditionalParameters) -> list[tuple[int, int]]:
+    """(start, size) of each camera's self-calibration parameters in the camera vector (none without them)."""
+    if not ap.n_camera:
+        return []
+    return [(int(o), int(n)) for o, n in zip(ap.camera.camera_offsets(), ap.camera.camera_sizes())]
+
+
 def _pose(values: gtsam.Values, key: int) -> tuple[np.ndarray, np.ndarray]:
     p = values.atPose3(key)
     return p.rotation().matrix()[None], np.asarray(p.translation())[None]
@@ -84,7 +91,10 @@ def _extra_values(problem: Problem, values: gtsam.Values, like: addparams.Values
     """The additional parameters in ``values``; those absent from it from ``like`` (default: the initial values)."""
     base = like if like is not None else problem.initial.extra
     assert base is not None, "the values of a problem with additional parameters hold them"
-    cam = values.atVector(K.camera_key()) if values.exists(K.camera_key()) else base.camera
+    cam = np.array(base.camera, float)
+    for c, (start, size) in enumerate(_camera_slices(problem.params) if problem.params is not None else []):
+        if values.exists(K.camera_key(c)):
+            cam[start : start + size] = values.atVector(K.camera_key(c))
     r, t, s = base.datum_R, base.datum_t, base.datum_scale
     if values.exists(K.datum_key()):
         sim = values.atSimilarity3(K.datum_key())
@@ -109,14 +119,16 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
     keys = [K.point_key(int(problem.block.observations.point[j])), K.fix_key(k), K.fix_key(k + 1)]
     ap = problem.params
     with_camera = ap is not None and ap.n_camera > 0
+    strip = int(problem.block.observations.strip[j])
     if with_camera:
-        keys.append(K.camera_key())
+        keys.append(K.camera_key(problem.block.strips[strip].camera_index))
     extra = ExtraColumns(Layout.of(problem)) if with_camera else None
-    camera = problem.block.camera
+    camera = problem.block.strip_camera(strip)
+    cameras = problem_cameras(problem)
     pitch = camera.pixel_pitch_m
     f = camera.focal_length_m
     meas = problem.obs_xy_m[j : j + 1]
-    line = problem.block.observations.line[j : j + 1]
+    line = problem.lines[j : j + 1]
     obs_R, obs_c = problem.obs_R[j : j + 1], problem.obs_centre[j : j + 1]
     c = problem.obs_c[j : j + 1]
     ref_R, ref_c = problem.fix_ref_R[k : k + 2], problem.fix_ref_centre[k : k + 2]
@@ -131,7 +143,7 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
         focal: float | np.ndarray = f
         cam: Corrections | None = None
         if ap is not None and with_camera:
-            measured, focal, cam = addparams.image_terms(ap, _extra_values(problem, values), camera, line, meas)
+            measured, focal, cam = addparams.image_terms(ap, _extra_values(problem, values), cameras, line, meas)
         res, jac = pushbroom_residuals(measured, focal, obs_R, obs_c, c, corr, zero, point, jacobians is not None)
         if jacobians is not None:
             assert jac is not None
@@ -151,7 +163,8 @@ def pushbroom_factor(problem: Problem, j: int) -> gtsam.CustomFactor:
 def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     """CustomFactor of the GPS antenna position at fix ``k`` (eq. 17[, 18, strip GPS]); error in metres."""
     sw = problem.switches
-    has_lever = bool(sw.estimate_lever_arm)
+    centre = problem.fix_projection_centre is not None and bool(problem.fix_projection_centre[k])
+    has_lever = bool(sw.estimate_lever_arm) and not centre  # a projection-centre fix has no lever arm
     keys = [K.fix_key(k)] + ([K.lever_arm_key()] if has_lever else [])
     ap = problem.params
     if ap is not None:
@@ -159,7 +172,7 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
         keys += [K.strip_gps_key(int(problem.fix_strip[k]))] if ap.per_strip else []
     antenna = problem.gps_antenna_m[k : k + 1]
     zero = np.zeros_like(antenna)
-    fixed_lever = problem.initial.lever_arm_m
+    fixed_lever = np.zeros(3) if centre else problem.initial.lever_arm_m
     strip, time = problem.fix_strip[k : k + 1], problem.fix_time_s[k : k + 1]
     extra = ExtraColumns(Layout.of(problem)) if ap is not None else None
 
@@ -189,7 +202,8 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
 def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
     """CustomFactor of the IMU attitude at fix ``k`` (eq. 9[, datum rotation]); error in radians."""
     sw = problem.switches
-    has_mis = bool(sw.estimate_misalignment)
+    centre = problem.fix_projection_centre is not None and bool(problem.fix_projection_centre[k])
+    has_mis = bool(sw.estimate_misalignment) and not centre  # a projection-centre fix has no misalignment
     keys = [K.fix_key(k)] + ([K.misalignment_key()] if has_mis else [])
     ap = problem.params
     with_datum = ap is not None and ap.datum
@@ -197,7 +211,7 @@ def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
         keys.append(K.datum_key())
     extra = ExtraColumns(Layout.of(problem)) if with_datum else None
     imu = problem.imu_R[k : k + 1]
-    fixed_mis = problem.initial.sensor_R_imu
+    fixed_mis = np.eye(3) if centre else problem.initial.sensor_R_imu
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: gtsam.JacobianVector | None) -> np.ndarray:
         rot, _ = _pose(values, keys[0])
@@ -284,9 +298,9 @@ def extra_prior_factors(problem: Problem) -> list[gtsam.NonlinearFactor]:
         return []
     sig = ap.prior_sigmas(problem.block.settings.stochastic)
     out: list[gtsam.NonlinearFactor] = []
-    if ap.n_camera:
-        out.append(gtsam.PriorFactorVector(K.camera_key(), np.zeros(ap.n_camera),
-                                           gtsam.noiseModel.Diagonal.Sigmas(sig[: ap.n_camera])))
+    for c, (start, size) in enumerate(_camera_slices(ap)):  # each camera's parameters, with their own prior
+        out.append(gtsam.PriorFactorVector(K.camera_key(c), np.zeros(size),
+                                           gtsam.noiseModel.Diagonal.Sigmas(sig[start : start + size])))
     if ap.datum:
         o = ap.datum_offset
         key = K.datum_key()

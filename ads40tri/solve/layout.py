@@ -97,7 +97,8 @@ class Layout:
         ex = self.extra
         if ex is None:
             return []
-        out = [(K.camera_key(), ex.n_camera)] if ex.n_camera else []
+        out = ([(K.camera_key(c), int(size)) for c, size in enumerate(ex.camera.camera_sizes())]
+               if ex.n_camera else [])
         if ex.datum:
             out.append((K.datum_key(), 7))
         out += [(K.strip_gps_key(i), ex.per_strip) for i in range(len(ex.strip_names))] if ex.per_strip else []

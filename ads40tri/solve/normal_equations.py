@@ -317,7 +317,7 @@ def camera_columns(problem: Problem, layout: Layout) -> np.ndarray | None:
     ex = layout.extra
     if ex is None or ex.n_camera == 0:
         return None
-    lines = np.arange(len(problem.block.camera.lines))
+    lines = np.arange(len(ex.camera.line_names))  # the lines of all cameras
     return layout.extra_offset - layout.fix_offset + ex.camera.columns(lines)
 
 
@@ -329,7 +329,7 @@ def _image_structure(problem: Problem, layout: Layout) -> _ImageStructure:
     point, k = problem.block.observations.point, problem.obs_k
     n_points, n_fixes = problem.block.n_points, problem.n_fixes
     cam = camera_columns(problem, layout)
-    line = problem.block.observations.line if cam is not None else None
+    line = problem.lines if cam is not None else None
     for key_point, key_k, np_, nk_, key_cam, key_line, structure in problem.structures:
         if (np_ == n_points and nk_ == n_fixes and np.array_equal(key_point, point) and np.array_equal(key_k, k)
                 and _same(key_cam, cam) and _same(key_line, line)):

@@ -8,7 +8,8 @@ GTSAM; the factor graph and the batch linearizer both read a :class:`Problem`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -117,6 +118,11 @@ class Problem:
     initial: State
     keymap: KeyMap
     params: AdditionalParameters | None = None  # additional parameters estimated (None: none)
+    obs_line: np.ndarray | None = None  # (N,) line of each observation among all cameras' lines (None: the CCD line)
+    obs_focal_m: float | np.ndarray = 0.0  # focal length of each observation's camera (a scalar for one camera)
+    # (K,) True where the fix's strip has a projection-centre trajectory (no lever arm, no misalignment);
+    # None when no strip has one
+    fix_projection_centre: np.ndarray | None = None
     # structures derived from the image rows' pattern (ads40tri.solve.normal_equations), kept for the next
     # linearization of the same observations; not part of the problem's value
     structures: list[CachedStructure] = field(default_factory=list, repr=False, compare=False)
@@ -128,17 +134,52 @@ class Problem:
 
     @property
     def switches(self) -> ModelSwitches:
-        """The block's model switches."""
-        return self.block.settings.switches
+        """The model switches in effect: the block's, without the lever arm and misalignment when no strip needs them.
+
+        A block whose strips all have projection-centre trajectories has no
+        lever arm and no misalignment to estimate (:func:`calibration_note`).
+        """
+        sw = self.block.settings.switches
+        if self.fix_projection_centre is not None and bool(np.all(self.fix_projection_centre)):
+            return replace(sw, estimate_lever_arm=False, estimate_misalignment=False)
+        return sw
+
+    @property
+    def lines(self) -> np.ndarray:
+        """Line of each observation among the lines of all cameras (the CCD line for one camera)."""
+        return self.block.observations.line if self.obs_line is None else self.obs_line
 
     def gsd_m(self) -> float:
-        """Mean nadir ground sample distance of the block, metres."""
-        cam = self.block.camera
-        return float(np.mean(self.flying_height_m) * cam.pixel_pitch_m / cam.focal_length_m)
+        """Mean nadir ground sample distance of the block, metres (over the strips and their cameras)."""
+        if self.block.n_cameras == 1:
+            cam = self.block.camera
+            return float(np.mean(self.flying_height_m) * cam.pixel_pitch_m / cam.focal_length_m)
+        scale = np.array([self.block.strip_camera(i).pixel_pitch_m / self.block.strip_camera(i).focal_length_m
+                          for i in range(len(self.block.strips))])
+        return float(np.mean(self.flying_height_m * scale))
 
     def fixes_of_strip(self, strip: int) -> np.ndarray:
         """Global fix indices of one strip."""
         return np.nonzero(self.fix_strip == strip)[0]
+
+
+class ProjectionCentreNote(UserWarning):
+    """Issued when the lever arm and misalignment asked for are left out: every strip's trajectory is the projection centre."""
+
+
+def calibration_note(block: Block) -> str | None:
+    """Why the lever arm and misalignment are not estimated although the switches ask for them, or None.
+
+    A projection-centre trajectory (:mod:`ads40tri.model.trajectory`) is the
+    exterior orientation itself: no lever arm and no misalignment apply to
+    it. When every strip has one, the block has neither variable.
+    """
+    sw = block.settings.switches
+    asked = (sw.use_gps and sw.estimate_lever_arm) or (sw.use_imu and sw.estimate_misalignment)
+    if not asked or not all(s.trajectory.is_projection_centre for s in block.strips):
+        return None
+    return ("the lever arm and the misalignment are not estimated: every strip's trajectory is the projection "
+            "centre (trajectory_kind projection_centre), to which neither applies")
 
 
 def _reference_poses(block: Block, t: np.ndarray, strip: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -169,9 +210,13 @@ def _check_observation_times(block: Block, t: np.ndarray) -> None:
             )
 
 
-def initial_points(block: Block, obs_R: np.ndarray, obs_centre: np.ndarray, obs_xy: np.ndarray) -> np.ndarray:
-    """Forward intersection of all image rays through ``T_obs``; control where rays fail."""
-    d = ray_directions(obs_R, obs_xy, block.camera.focal_length_m)
+def initial_points(block: Block, obs_R: np.ndarray, obs_centre: np.ndarray, obs_xy: np.ndarray,
+                   focal_m: float | np.ndarray | None = None) -> np.ndarray:
+    """Forward intersection of all image rays through ``T_obs``; control where rays fail.
+
+    ``focal_m`` is the focal length of each observation's camera (default: the block's camera).
+    """
+    d = ray_directions(obs_R, obs_xy, block.camera.focal_length_m if focal_m is None else focal_m)
     pts, _cond = intersect_rays(block.observations.point, obs_centre, d, block.n_points)
     ctrl = block.control
     full = ctrl.kind == "full"
@@ -220,7 +265,7 @@ def _place_fixes(block: Block, t: np.ndarray, heights: np.ndarray,
     strip_of, local, times, intervals = [], [], [], []
     for i, s in enumerate(block.strips):
         sel = obs.strip == i
-        interval = fixes.fix_interval_s(sp, block.camera, heights[i], speeds[i])
+        interval = fixes.fix_interval_s(sp, block.strip_camera(i), heights[i], speeds[i])
         if sp.cover == "scan":  # all rows (a row may be measured up to half a line beyond the first and last)
             first = float(min(s.row_to_time(-0.5), t[sel].min()))
             last = float(max(s.row_to_time(s.n_rows - 0.5), t[sel].max()))
@@ -257,14 +302,18 @@ def build_problem(block: Block) -> Problem:
         observations and points whose rays do not intersect.
     """
     block.check_consistency()
+    note = calibration_note(block)
+    if note is not None:
+        warnings.warn(note, ProjectionCentreNote, stacklevel=2)
     obs = block.observations
-    cam = block.camera
+    several = block.n_cameras > 1
     t = block.observation_times()
     _check_observation_times(block, t)
-    x, y = cam.col_to_focal(obs.line, obs.col)
+    x, y, f = block.col_to_focal()
     obs_xy = np.column_stack([x, y])
+    focal: float | np.ndarray = f if several else block.camera.focal_length_m
     traj_R, traj_centre = _reference_poses(block, t, obs.strip, "an image observation")
-    points = initial_points(block, traj_R, traj_centre, obs_xy)
+    points = initial_points(block, traj_R, traj_centre, obs_xy, focal)
     heights, speeds = _strip_geometry(block, traj_centre, points, t)
     fix_strip, fix_local, fix_time, intervals = _place_fixes(block, t, heights, speeds)
     ref_R, ref_centre = _reference_poses(block, fix_time, fix_strip, "an orientation fix")
@@ -287,16 +336,20 @@ def build_problem(block: Block) -> Problem:
                     None if params is None else Values.zero(params))
     keymap = KeyMap(
         tuple(block.strip_names[i] for i in fix_strip), tuple(int(v) for v in fix_local), tuple(block.point_ids),
-        tuple(block.strip_names),
+        tuple(block.strip_names), tuple(block.camera_names) if several else (),
     )
+    centre_kind = np.array([s.trajectory.is_projection_centre for s in block.strips])
+    pitch = block.pixel_pitches_m() if several else block.camera.pixel_pitch_m
     return Problem(
         block=block, fix_strip=fix_strip, fix_local=fix_local, fix_time_s=fix_time,
         fix_interval_s=intervals, flying_height_m=heights, ground_speed_m_s=speeds,
         fix_ref_R=ref_R, fix_ref_centre=ref_centre, gps_antenna_m=gps, imu_R=imu,
         obs_time_s=t, obs_k=k, obs_c=c, obs_R=obs_R, obs_centre=obs_centre, obs_xy_m=obs_xy,
-        obs_sigma_m=obs.sigma_px * cam.pixel_pitch_m, prior_R_imu=cal.sensor_R_imu,
+        obs_sigma_m=obs.sigma_px * pitch, prior_R_imu=cal.sensor_R_imu,
         prior_lever_arm_m=np.asarray(cal.lever_arm_m, float), initial=initial, keymap=keymap, params=params,
+        obs_line=block.observation_lines() if several else None, obs_focal_m=focal,
+        fix_projection_centre=centre_kind[fix_strip] if np.any(centre_kind) else None,
     )
 
 
-__all__ = ["Problem", "State", "build_problem", "initial_points"]
+__all__ = ["Problem", "ProjectionCentreNote", "State", "build_problem", "calibration_note", "initial_points"]

@@ -14,6 +14,11 @@ Observation equations
   ``M = sensor_R_imu``;
 - control point: ``P - C``, metres, observed coordinates only;
 - priors: ``a - a0`` (metres), ``Log(M0^T M)`` (radians).
+
+At the fixes of a strip whose trajectory is the projection centre
+(``Problem.fix_projection_centre``) the GPS and IMU observations are of the
+projection centre and of ``world_R_sensor``: there ``a = 0`` and ``M = I``,
+and those rows do not depend on the lever arm or the misalignment.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import numpy as np
 
 from ads40tri.geometry.rotation import log_so3, right_jacobian_inverse, skew
 from ads40tri.model import addparams
+from ads40tri.model.camera import Camera
 from ads40tri.model.selfcal import Corrections
 from ads40tri.model.sensor import fix_corrections, pushbroom_residuals
 from ads40tri.solve.problem import Problem, State
@@ -31,8 +37,15 @@ from ads40tri.solve.weights import ObservationWeights
 
 
 def gps_residuals(world_R_fix: np.ndarray, fix_centre: np.ndarray, lever_arm: np.ndarray, antenna: np.ndarray,
-                  jacobians: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """GPS residuals (K, 3) and Jacobians w.r.t. fix (K, 3, 6) and lever arm (K, 3, 3) (None without ``jacobians``)."""
+                  jacobians: bool = False,
+                  centre_only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """GPS residuals (K, 3) and Jacobians w.r.t. fix (K, 3, 6) and lever arm (K, 3, 3) (None without ``jacobians``).
+
+    ``centre_only`` (K,) marks fixes whose observation is the projection
+    centre itself: there the lever arm is zero and its Jacobian too.
+    """
+    if centre_only is not None:
+        return _gps_residuals_masked(world_R_fix, fix_centre, lever_arm, antenna, jacobians, centre_only)
     r = fix_centre + np.einsum("kij,j->ki", world_R_fix, lever_arm) - antenna
     if not jacobians:
         return r, None, None
@@ -40,16 +53,38 @@ def gps_residuals(world_R_fix: np.ndarray, fix_centre: np.ndarray, lever_arm: np
     return r, j_fix, world_R_fix.copy()
 
 
+def _gps_residuals_masked(world_R_fix: np.ndarray, fix_centre: np.ndarray, lever_arm: np.ndarray, antenna: np.ndarray,
+                          jacobians: bool, centre_only: np.ndarray) -> tuple[np.ndarray, np.ndarray | None,
+                                                                             np.ndarray | None]:
+    """:func:`gps_residuals` with a lever arm per fix: zero where ``centre_only``."""
+    lever = np.where(np.asarray(centre_only, bool)[:, None], 0.0, np.asarray(lever_arm, float))
+    r = fix_centre + np.einsum("kij,kj->ki", world_R_fix, lever) - antenna
+    if not jacobians:
+        return r, None, None
+    j_fix = np.concatenate([-world_R_fix @ skew(lever), world_R_fix], axis=2)
+    return r, j_fix, np.where(np.asarray(centre_only, bool)[:, None, None], 0.0, world_R_fix)
+
+
 def imu_residuals(world_R_fix: np.ndarray, sensor_R_imu: np.ndarray, imu_R: np.ndarray,
                   jacobians: bool = False) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """IMU residuals (K, 3) and Jacobians w.r.t. fix (K, 3, 6) and misalignment (K, 3, 3) (None without ``jacobians``)."""
+    """IMU residuals (K, 3) and Jacobians w.r.t. fix (K, 3, 6) and misalignment (K, 3, 3) (None without ``jacobians``).
+
+    ``sensor_R_imu`` is one misalignment (3, 3) or one per fix (K, 3, 3).
+    """
     r = log_so3(np.swapaxes(imu_R, -1, -2) @ world_R_fix @ sensor_R_imu)
     if not jacobians:
         return r, None, None
     jr_inv = right_jacobian_inverse(r)
-    j_rot = jr_inv @ sensor_R_imu.T
+    j_rot = jr_inv @ np.swapaxes(sensor_R_imu, -1, -2)
     j_fix = np.concatenate([j_rot, np.zeros_like(j_rot)], axis=2)
     return r, j_fix, jr_inv
+
+
+def fix_misalignments(sensor_R_imu: np.ndarray, centre_only: np.ndarray | None) -> np.ndarray:
+    """The misalignment at each fix: ``sensor_R_imu`` (3, 3), or per fix (K, 3, 3) with the identity where ``centre_only``."""
+    if centre_only is None:
+        return sensor_R_imu
+    return np.where(np.asarray(centre_only, bool)[:, None, None], np.eye(3), sensor_R_imu)
 
 
 def rotation_prior_residual(rotation: np.ndarray, prior: np.ndarray,
@@ -141,11 +176,12 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     if weights is not None and weights.image is not None:
         row_scale = row_scale * weights.image
     measured: np.ndarray = problem.obs_xy_m
-    focal: float | np.ndarray = problem.block.camera.focal_length_m
+    focal: float | np.ndarray = problem.obs_focal_m
     cam: Corrections | None = None
     if ap is not None:
         assert state.extra is not None, "a state of a problem with additional parameters holds their values"
-        measured, focal, cam = addparams.image_terms(ap, state.extra, problem.block.camera, obs.line, problem.obs_xy_m)
+        measured, focal, cam = addparams.image_terms(ap, state.extra, problem_cameras(problem), problem.lines,
+                                                     problem.obs_xy_m)
     r, jac = pushbroom_residuals(
         measured, focal, problem.obs_R, problem.obs_centre,
         problem.obs_c, corr, problem.obs_k, pts, jacobians, row_scale=row_scale,
@@ -159,7 +195,8 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     if sw.use_gps:
         wg = 1.0 / np.asarray(sto.gps_sigma_m)
         antenna = problem.gps_antenna_m if ap is None else np.zeros_like(problem.gps_antenna_m)
-        r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, antenna, jacobians)
+        r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, antenna, jacobians,
+                                  problem.fix_projection_centre)
         if ap is not None:  # the datum and strip terms on top of the antenna positions
             assert state.extra is not None, "a state of a problem with additional parameters holds their values"
             r, jf, jl, jx, cx = addparams.gps_terms(ap, state.extra, r, jf, jl, problem.gps_antenna_m,
@@ -177,11 +214,14 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
         else:
             assert state.extra is not None, "a state of a problem with additional parameters holds their values"
             imu = addparams.imu_in_ground(state.extra, problem.imu_R)
-        r, jf, jm = imu_residuals(state.world_R_fix, state.sensor_R_imu, imu, jacobians)
+        mis = fix_misalignments(state.sensor_R_imu, problem.fix_projection_centre)
+        r, jf, jm = imu_residuals(state.world_R_fix, mis, imu, jacobians)
         if ap is not None and jm is not None:  # jm: with Jacobians
-            jx, cx = addparams.imu_datum_jacobian(ap, jm, state.world_R_fix, state.sensor_R_imu)
+            jx, cx = addparams.imu_datum_jacobian(ap, jm, state.world_R_fix, mis)
             if jx.shape[2]:
                 lin.imu_jx, lin.imu_xcols = jx * wi[:, None], cx
+        if jm is not None and problem.fix_projection_centre is not None:  # no misalignment at those fixes
+            jm = np.where(problem.fix_projection_centre[:, None, None], 0.0, jm)
         lin.imu_r = r * wi
         if jacobians:
             assert jf is not None and jm is not None
@@ -207,6 +247,12 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     return lin
 
 
+def problem_cameras(problem: Problem) -> Camera | tuple[Camera, ...]:
+    """The camera of a problem's block, or its cameras when it has several (whose lines ``Problem.lines`` indexes)."""
+    block = problem.block
+    return block.camera if block.n_cameras == 1 else block.cameras
+
+
 def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.ndarray | None,
                         imu: np.ndarray | None, control: np.ndarray | None) -> None:
     """Multiply each factor's whitened residual and Jacobian by a scale, in place."""
@@ -220,5 +266,5 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                 setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))
 
 
-__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "gps_residuals", "imu_residuals",
-           "rotation_prior_residual"]
+__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "fix_misalignments", "gps_residuals",
+           "imu_residuals", "problem_cameras", "rotation_prior_residual"]

@@ -57,7 +57,7 @@ class ObservationWeights:
 
 def group_names(problem: Problem) -> list[str]:
     """The observation groups of a problem, in a fixed order."""
-    names = [f"image:{n}" for n in problem.block.camera.line_names]
+    names = [f"image:{n}" for n in _line_names(problem)]
     sw = problem.switches
     if sw.use_gps:
         names.append("gps")
@@ -66,6 +66,11 @@ def group_names(problem: Problem) -> list[str]:
     if np.any(problem.block.control.kind != "check"):
         names.append("control")
     return names
+
+
+def _line_names(problem: Problem) -> tuple[str, ...]:
+    """The CCD line names of the block's cameras (a name that several cameras share once), in order."""
+    return tuple(dict.fromkeys(ln for _, ln in problem.block.all_line_names()))
 
 
 def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
@@ -83,7 +88,7 @@ def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
     sw = problem.switches
     known = {"image": True, "gps": sw.use_gps, "imu": sw.use_imu,
              "control": bool(np.any(block.control.kind != "check"))}
-    if not known.get(kind) or (line and kind != "image") or (line and line not in block.camera.line_names) \
+    if not known.get(kind) or (line and kind != "image") or (line and line not in _line_names(problem)) \
             or (strip and (strip not in block.strip_names or kind == "control")):
         raise SettingsError(f"unknown observation group {name!r}; valid: {valid}")
     masks = {"image": np.zeros(len(block.observations), bool), "gps": np.zeros(problem.n_fixes, bool),
@@ -91,7 +96,7 @@ def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
     if kind == "image":
         sel = np.ones(len(block.observations), bool)
         if line:
-            sel &= block.observations.line == block.camera.line_names.index(line)
+            sel &= block.observation_line_names() == line  # the line of that name of every camera
         if strip:
             sel &= block.observations.strip == block.strip_names.index(strip)
         masks["image"] = sel
