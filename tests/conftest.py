@@ -25,6 +25,9 @@ worst_reprojection_px
 moved_state, assert_graph_matches_batch, gtsam_optimum
     A state away from the initial one; the CustomFactor graph against the
     batch model there; the graph optimised by GTSAM's Levenberg-Marquardt.
+assert_model_jacobian
+    The whole model's whitened Jacobian (every factor) against central
+    differences of its residuals, on chosen columns.
 """
 
 from __future__ import annotations
@@ -152,6 +155,34 @@ def assert_graph_matches_batch(problem, state, cost_rtol: float = 1e-10, hessian
     h_batch = gaussian_graph(problem, lin, layout).augmentedHessian(order)
     assert np.abs(h_graph - h_batch).max() <= hessian_rtol * np.abs(h_graph).max()
     return values
+
+
+def assert_model_jacobian(problem, state, columns, step: float = 1e-6, rtol: float = 1e-5):
+    """The whitened Jacobian of every factor (``sparse_jacobian``) on ``columns`` against central differences.
+
+    Each column is a tangent direction of the :class:`~ads40tri.solve.layout.Layout`;
+    the residuals are moved by retracting the state along it (as the
+    adjustment does). Columns whose numerical derivative is zero are
+    checked to be zero.
+    """
+    from ads40tri.solve.layout import Layout, sparse_jacobian
+    from ads40tri.solve.residuals import evaluate
+
+    layout = Layout.of(problem)
+    jac, _ = sparse_jacobian(problem, evaluate(problem, state, jacobians=True), layout)
+    jac = jac.toarray()
+
+    def residuals(dx):
+        fix, pts, mis, lever = layout.split(dx)
+        moved = state.retract(fix, pts, mis, lever, layout.extra_tangent(dx), layout.extra)
+        return sparse_jacobian(problem, evaluate(problem, moved, jacobians=True), layout)[1]
+
+    for c in columns:
+        d = np.zeros(layout.size)
+        d[c] = step
+        num = (residuals(d) - residuals(-d)) / (2 * step)
+        scale = max(np.abs(num).max(), 1e-9)
+        assert np.abs(jac[:, c] - num).max() <= rtol * scale, (c, np.abs(jac[:, c] - num).max(), scale)
 
 
 def gtsam_optimum(problem, graph):
