@@ -81,13 +81,14 @@ def with_fix_spacing(block: Block, value: float, unit: str, sim: SimulationSetti
     """A copy of ``block`` with a fix spacing in ``unit`` (``short_base``, ``seconds``, ``metres``), not capped by the gyro.
 
     ``sim``, the settings the block was simulated with, gives the flying
-    height and speed a spacing in short bases is converted with.
+    height and speed a spacing in short bases is converted with (the short
+    base of the first camera for a block of several).
     """
     from ads40tri.model.fixes import short_base_m
 
     value, mode = float(value), unit
     if unit == "short_base":
-        mode, value = "seconds", value * short_base_m(block.camera, sim.flying_height_m) / sim.ground_speed_m_s
+        mode, value = "seconds", value * short_base_m(block.cameras[0], sim.flying_height_m) / sim.ground_speed_m_s
     fs = replace(block.settings.fix_spacing, mode=mode, value=value, gyro_stability_s=1e6)
     return replace(block, settings=replace(block.settings, fix_spacing=fs))
 

@@ -18,6 +18,11 @@ one per line (metres). All parameters are zero for the a priori camera.
 A common shift of all lines across track is a roll of the misalignment, a
 common shift along track nearly a pitch; both are held by the priors of the
 misalignment and of these parameters (the determinability report says so).
+
+A block of several cameras has these parameters for each camera, the same
+selection for all: the vector holds one camera's after the other's, and
+the lines are numbered over all cameras, camera after camera
+(:class:`CameraParameters`, :func:`block_parameters`).
 """
 
 from __future__ import annotations

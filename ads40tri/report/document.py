@@ -280,6 +280,8 @@ def additional_parameter_items(data: ResultsData) -> list[SectionItem]:
                  "scale); strip GPS shifts and drifts are in the GPS frame, drifts from the middle of each strip.")
     if extra.get("adjusted_camera"):
         items.append(f"The adjusted camera is in {extra['adjusted_camera']} (with its per-pixel table).")
+    for name, file in (extra.get("adjusted_cameras") or {}).items():  # a block of several cameras
+        items.append(f"The adjusted camera {name} is in {file} (with its per-pixel table).")
     return items
 
 
