@@ -142,6 +142,7 @@ def test_the_projection_centre_block_fits_its_noise(pc_block):
     lo, hi = np.sqrt(chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], r) / r)
     assert lo < s["sigma0"] < hi, (s["sigma0"], lo, hi)  # measured: 0.986, band 0.913-1.088 at r = 707
     assert s["lever_arm_m"]["estimated"] is False and s["misalignment_deg"]["estimated"] is False
+    assert "every strip's trajectory is the projection centre" in s["calibration_note"]
     assert s["check_points"]["rmse_gsd"][2] < 1.0
 
 

@@ -59,7 +59,7 @@ from ads40tri.report.orientation import line_poses
 from ads40tri.settings import QualitySettings
 from ads40tri.solve.covariances import Covariances
 from ads40tri.solve.lm import Solution
-from ads40tri.solve.problem import Problem
+from ads40tri.solve.problem import Problem, calibration_note
 from ads40tri.solve.residuals import evaluate
 
 if TYPE_CHECKING:
@@ -180,6 +180,8 @@ class Results:
                                for i, n in enumerate(prob.block.strip_names)},
             # why the interval is what it is, when that is not the spacing asked for (e.g. a single-line camera)
             "fix_interval_note": _interval_note(prob.block),
+            # why the lever arm and misalignment asked for are not estimated (every trajectory a projection centre)
+            "calibration_note": calibration_note(prob.block),
             "gsd_m": gsd,
             "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))] if res.size else [None, None],
             "misalignment_deg": calib(
