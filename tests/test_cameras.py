@@ -263,3 +263,22 @@ def test_a_line_of_another_camera_is_refused(tmp_path):
     with pytest.raises(InputError, match=r"unknown CCD line 'N'; valid: M") as err:
         read_block(folder)
     assert f"row {row}" in str(err.value)
+
+
+def test_gtsam_levenberg_marquardt_on_the_graph_finds_the_batch_solution():
+    """A tiny two-camera block with self-calibration of both: GTSAM's optimizer on the CustomFactor graph and the
+    batch engine reach the same cost, points and camera parameters."""
+    from conftest import gtsam_optimum
+
+    from ads40tri.solve.factor_graph import build_graph
+    from ads40tri.solve.lm import solve
+
+    block = ads40tri.simulate(ads40tri.preset("small", seed=3, second_camera=True, camera_error=True,
+                                              strip_length_m=1500.0, tie_across=4, n_check=2))[0]
+    problem = build_problem(with_switches(block, self_calibration=("offset_x", "offset_y", "focal")))
+    cost, theirs = gtsam_optimum(problem, build_graph(problem))
+    ours = solve(problem)
+    assert cost == pytest.approx(ours.cost, rel=1e-6)
+    assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < 1e-3
+    sig = problem.params.prior_sigmas(problem.block.settings.stochastic)[: problem.params.n_camera]
+    assert np.abs((theirs.extra.camera - ours.state.extra.camera) / sig).max() < 1e-3

@@ -127,7 +127,7 @@ def test_the_projection_centre_block_adjusts_as_the_equivalent_gps_imu_block(pc_
     """The same samples as a GPS/IMU trajectory with zero lever arm and identity misalignment, both fixed:
     the same adjustment."""
     a, b = quiet_adjust(pc_block), ads40tri.adjust(as_gps_imu(pc_block), quality=NO_BLUNDERS)
-    sa, sb = a.solution, b.solution
+    sa, sb = a.solution, b.solution  # measured: equal to the last bit (sigma0, points, fixes, sigmas)
     assert sa.sigma0 == pytest.approx(sb.sigma0, rel=SAME_RTOL)
     assert sa.redundancy == sb.redundancy and len(sa.iterations) == len(sb.iterations)
     np.testing.assert_allclose(sa.state.points_m, sb.state.points_m, rtol=0, atol=1e-7)
@@ -189,3 +189,21 @@ def test_the_command_line_says_once_why_there_is_no_lever_arm(run_cli, tmp_path)
     assert run.code == 0
     notes = [ln for ln in run.err.splitlines() if ln.startswith("ads40tri: note: ")]
     assert len(notes) == 1 and "lever arm and the misalignment are not estimated" in notes[0]
+
+
+def test_gtsam_levenberg_marquardt_on_the_graph_finds_the_batch_solution():
+    """A tiny block of one projection-centre and one GPS/IMU strip: GTSAM's optimizer on the CustomFactor graph and
+    the batch engine reach the same cost, points and lever arm."""
+    from conftest import gtsam_optimum
+
+    from ads40tri.solve.factor_graph import build_graph
+    from ads40tri.solve.lm import solve
+
+    block = mixed(ads40tri.simulate(ads40tri.preset("small", seed=3, strip_length_m=1500.0, tie_across=4,
+                                                    n_check=2))[0])
+    problem = build_problem(block)
+    cost, theirs = gtsam_optimum(problem, build_graph(problem))
+    ours = solve(problem)
+    assert cost == pytest.approx(ours.cost, rel=1e-6)
+    assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < 1e-3
+    np.testing.assert_allclose(theirs.lever_arm_m, ours.state.lever_arm_m, atol=1e-5)
