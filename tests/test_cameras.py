@@ -185,6 +185,14 @@ def test_the_results_name_each_camera(calibrated, tmp_path):
     assert offsets[:4] == ["A line F", "A line N", "A line B", "B line F"]
 
 
+@pytest.mark.slow  # the report draws every plot of a demo block
+def test_the_report_takes_each_strips_camera(calibrated, tmp_path):
+    folder = tmp_path / "res"
+    calibrated.write(folder)
+    ads40tri.write_report(folder)  # the footprints and residual panels of each strip through its own camera
+    assert "adjusted camera B is in adjusted_camera_B.json" in (folder / "report.txt").read_text()
+
+
 def test_the_adjusted_cameras_reproduce_the_adjusted_projections(calibrated):
     """Each camera with its parameters applied (its own file) projects as the adjustment did."""
     problem = calibrated.problem
