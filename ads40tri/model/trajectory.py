@@ -63,6 +63,10 @@ class Trajectory:
         ``interpolation.position = "hermite"``).
     interpolation : TrajectoryInterpolation
         How positions and attitudes are interpolated between samples.
+    file_frame : str
+        The frame of the file the samples came from, kept so that a block
+        written again keeps it: ``"ecef"`` for a file in the datum's ECEF,
+        ``""`` for the others (local Cartesian or geographic).
     kind : str
         What the samples are: ``"gps_imu"`` (the GPS antenna and the IMU
         attitude ``world_R_imu``) or ``"projection_centre"`` (the projection
@@ -75,6 +79,7 @@ class Trajectory:
     source: str = "trajectory"
     velocity_m_s: np.ndarray | None = field(default=None, compare=False)
     interpolation: TrajectoryInterpolation = field(default_factory=TrajectoryInterpolation)
+    file_frame: str = field(default="", compare=False)
     kind: str = GPS_IMU
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
