@@ -62,7 +62,16 @@ def _check_pleiades_scene(out):
     assert out["error_after_px"] < 0.01 * out["error_before_px"]  # measured: 66.5 px -> 0.26 px
 
 
+def _check_two_cameras(out):
+    for est, sigma, planted in out["focal"].values():  # each camera's own focal error, within its sigmas
+        assert abs(est - planted) < 4.0 * sigma  # measured: 0.6 (A) and 1.0 (B) sigmas
+    a, b = out["focal"]["A"][2], out["focal"]["B"][2]
+    assert a * b < 0  # the planted errors have opposite signs, so a common correction could not fit both
+    assert out["pc_lever_arm_estimated"] is False and "projection centre" in out["pc_note"]
+
+
 RESULTS = {"calibration_models.py": _check_calibration_models, "pleiades_scene.py": _check_pleiades_scene,
+           "two_cameras.py": _check_two_cameras,
            "mapping_crs.py": _check_mapping_crs,
            "extend_the_graph.py": _check_extend_the_graph, "simulate_and_adjust.py": _check_simulate_and_adjust,
            "fix_spacing.py": _check_fix_spacing}  # what each example exists to show, on what it returns
