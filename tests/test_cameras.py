@@ -290,3 +290,33 @@ def test_gtsam_levenberg_marquardt_on_the_graph_finds_the_batch_solution():
     assert np.abs(theirs.points_m - ours.state.points_m).max() / problem.gsd_m() < 1e-3
     sig = problem.params.prior_sigmas(problem.block.settings.stochastic)[: problem.params.n_camera]
     assert np.abs((theirs.extra.camera - ours.state.extra.camera) / sig).max() < 1e-3
+
+
+def test_a_factor_of_ones_own_on_one_cameras_key_moves_that_camera_only():
+    """A prior on camera B's focal correction (key c1) added as a factor of one's own: the adjustment (GTSAM's linear
+    engine, covariances by gtsam.Marginals) holds B's focal there, and A's follows only by their correlation."""
+    import gtsam
+
+    block = ads40tri.simulate(ads40tri.preset("small", seed=3, second_camera=True, camera_error=True,
+                                              strip_length_m=1500.0, tie_across=4, n_check=2))[0]
+    block = with_switches(block, self_calibration=("offset_x", "offset_y", "focal"))
+    plain = ads40tri.adjust(block, quality=QualitySettings(blunder_detection=False))
+    ap = plain.problem.params.camera
+    b_focal = ap.index("focal", camera=1)
+    target = np.zeros(ap.camera_sizes()[1])
+    target[0] = plain.solution.state.extra.camera[b_focal] + 5e-5  # 50 um away from the estimate
+    sigmas = np.full(target.size, 1e3)
+    sigmas[0] = 1e-7
+    extra = gtsam.NonlinearFactorGraph()
+    extra.add(gtsam.PriorFactorVector(K.camera_key(1), target, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+    held = ads40tri.adjust(block, extra_factors=extra, quality=QualitySettings(blunder_detection=False))
+    assert held.covariances.method == "marginals"
+    cam = held.solution.state.extra.camera
+    assert abs(cam[b_focal] - target[0]) < 1e-6
+    # camera A's focal follows as far as it correlates with B's (through the points both see), no further
+    a_focal = ap.index("focal", camera=0)
+    c = plain.covariances.extra / plain.covariances.scale  # the a priori covariance, as the added prior's weight
+    predicted = c[a_focal, b_focal] / c[b_focal, b_focal] * 5e-5
+    moved = cam[a_focal] - plain.solution.state.extra.camera[a_focal]
+    assert abs(moved - predicted) < 0.05 * abs(predicted)  # measured: 27.196 um moved, 27.208 um predicted
+    assert held.covariances.extra[b_focal, b_focal] < 1e-2 * plain.covariances.extra[b_focal, b_focal]
