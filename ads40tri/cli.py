@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from ads40tri.simulation.settings import SimulationSettings
 
 DEMO_MARKER = "block/truth/calibration.json"  # a demo folder holds the simulated block
+STRICT_EXIT = 3  # adjust --strict: the results were written, but with warnings
 
 
 def _say(msg: str) -> None:
@@ -152,7 +153,7 @@ def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> Qual
     changes: dict[str, Any] = {}
     if args.no_blunder_detection:
         changes["blunder_detection"] = False
-    for name in ("robust_loss", "robust_threshold", "alpha", "power"):
+    for name in ("robust_loss", "robust_threshold", "alpha", "alpha_family", "power"):
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
@@ -213,6 +214,10 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     summary = results.summary()
     summary["results"] = str(out)
     _say(_summary_text(summary))
+    for w in summary["warnings"]:
+        _say(f"ads40tri: warning: {w['message']}")
+    if args.strict and summary["warnings"]:
+        summary["exit_code"] = STRICT_EXIT
     return summary
 
 
@@ -261,8 +266,6 @@ def _summary_text(s: dict) -> str:
     for p in s.get("determinability", {}).get("parameters", []):
         if p["verdict"] != "determined":
             lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
-    for w in s.get("calibration_correlations", {}).get("warnings", []):
-        lines.append(f"warning: {w['a']} and {w['b']} correlate with rho = {w['rho']:+.3f} (weakly determined)")
     vc = s.get("variance_components")
     if vc:
         parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
@@ -458,6 +461,12 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--alpha", type=float, metavar="A",
                    help="size of the two-sided w-test of data snooping, between 0 and 1 (default: 0.001, "
                    "critical value 3.29)")
+    a.add_argument("--alpha-family", type=float, metavar="A",
+                   help="family-wise size of data snooping, between 0 and 1: the critical value of A / n for the "
+                   "n observation rows tested (Bonferroni), so that a blunder-free block of any size has A false "
+                   "alarms expected; replaces --alpha (default: the block file's quality.alpha_family, none)")
+    a.add_argument("--strict", action="store_true",
+                   help="exit with code 3 if the adjustment warns (the results are written all the same)")
     a.add_argument("--power", type=float, metavar="P",
                    help="power of the test for the minimal detectable blunder, between 0 and 1 (default: 0.8)")
     a.add_argument("--reliability-area", metavar="XMIN,YMIN,XMAX,YMAX",
@@ -543,11 +552,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # e.g. a results folder that cannot be written
         where = f"{exc.filename}: " if exc.filename else ""
         return _fail(f"{where}{exc.strerror or exc}")
+    code = result.pop("exit_code", 0) if isinstance(result, dict) else 0
     if args.json:
         from ads40tri.report.results import strict_json
 
         print(json.dumps(strict_json(result), default=str, allow_nan=False))
-    return 0
+    return code
 
 
 __all__ = ["build_parser", "cmd_adjust", "cmd_demo", "cmd_evaluate", "cmd_report", "cmd_simulate", "cmd_sweep", "main"]

@@ -159,7 +159,10 @@ class QualitySettings:
     robust_threshold: float | None = None  # threshold in sigmas; None: the loss's usual value
     prefilter_sigma: float = 6.0  # after the robust pass, exclude factors whose whitened norm exceeds this
     robust_max_iterations: int = 5  # IRLS steps of the robust pass (it only has to separate the blunders)
-    alpha: float = 0.001  # size of the two-sided w-test
+    alpha: float = 0.001  # size of the two-sided w-test of each observation row
+    # family-wise size: the critical value of alpha_family / n (n rows tested, Bonferroni); None: per row (alpha)
+    alpha_family: float | None = None
+    model_test_alpha: float = 0.01  # size of the two-sided chi-square test of each observation group
     power: float = 0.8  # power for the minimal detectable blunder
     max_snooping_rounds: int = 25  # data snooping rounds at most
     snooping_tolerance: float = 1e-6  # relative cost decrease that ends each least-squares adjustment of snooping
@@ -183,7 +186,7 @@ class QualitySettings:
         _positive("vce_tolerance", self.vce_tolerance)
         _positive("snooping_tolerance", self.snooping_tolerance)
         _positive("prefilter_sigma", self.prefilter_sigma)
-        for name in ("alpha", "power"):
+        for name in ("alpha", "power", "model_test_alpha") + (("alpha_family",) if self.alpha_family is not None else ()):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value < 1):
                 raise SettingsError(f"{name} must lie strictly between 0 and 1, got {value!r}")

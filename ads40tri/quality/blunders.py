@@ -13,6 +13,17 @@
 
 A point left with fewer than two rays loses them all (it cannot be
 determined) and is reported; it is held out of the adjustment.
+
+Control points are tested per component, horizontal (x, y) and vertical
+(z), as CAP-A does: a horizontal blunder excludes the plan coordinates and
+keeps the height. Detection never excludes the last control that holds a
+datum component GPS does not hold (:func:`datum_minimum`): such a component
+stays in, is marked in :attr:`BlunderRun.kept_control`, and the results warn.
+
+The critical value is that of the per-row size ``alpha``, or with
+``alpha_family`` the Bonferroni value of ``alpha_family / n`` for ``n``
+tested rows (:func:`snooping_limit`), which bounds the expected number of
+false alarms of the whole block instead of their rate.
 """
 
 from __future__ import annotations
@@ -26,7 +37,7 @@ import numpy as np
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
 from ads40tri.solve.lm import Solution, solve
-from ads40tri.solve.problem import Problem
+from ads40tri.solve.problem import Problem, State
 from ads40tri.solve.residuals import evaluate
 from ads40tri.solve.robust import RobustLoss, factor_norms
 from ads40tri.solve.weights import ObservationWeights
@@ -61,6 +72,11 @@ class BlunderRun:
     robust: Solution | None = None
     history: list[int] = field(default_factory=list)  # factors excluded in each snooping round
     quality: Quality | None = field(default=None, repr=False)  # at the final solution, if computed there
+    # (C, 3): control coordinates beyond the critical value kept in because they hold a datum component
+    kept_control: np.ndarray | None = None
+    limit: float = float("nan")  # the critical value of |w| data snooping used
+    row_alpha: float = float("nan")  # the size of the test of each row that it corresponds to
+    tested_rows: int = 0  # observation rows tested
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of the flagged factors of one kind."""
@@ -77,19 +93,98 @@ def critical_value(alpha: float) -> float:
     return float(stats.norm.ppf(1.0 - alpha / 2.0))
 
 
+def tested_rows(problem: Problem) -> int:
+    """Observation rows data snooping tests: two per image observation, three per GPS and IMU fix, the observed
+    coordinates of the control points."""
+    sw = problem.switches
+    ctrl = problem.block.control
+    return int(2 * len(problem.block.observations) + 3 * problem.n_fixes * (int(sw.use_gps) + int(sw.use_imu))
+               + ctrl.mask().sum())
+
+
+def snooping_limit(problem: Problem, quality: QualitySettings) -> tuple[float, float, int]:
+    """The critical value of |w|, the size of each row's test it stands for, and the number of rows tested.
+
+    Per row: the two-sided value of ``alpha``. Family-wise (``alpha_family``
+    set): the value of ``alpha_family / n`` (Bonferroni), so that the
+    expected number of false alarms on a blunder-free block, ``n`` times
+    the row's size, is ``alpha_family`` at any size.
+    """
+    n = tested_rows(problem)
+    row_alpha = quality.alpha if quality.alpha_family is None else quality.alpha_family / max(n, 1)
+    return critical_value(row_alpha), row_alpha, n
+
+
+def datum_minimum(problem: Problem) -> tuple[int, int]:
+    """Control points needed in plan and in height for the datum components GPS does not hold.
+
+    Without GPS, or with a datum transformation estimated, the control holds
+    position, height, scale and rotation: two plan points (position, scale,
+    rotation about z) and three height points (height, the tilts). With GPS
+    shifts per strip, the control holds the position and the height: one of
+    each. With GPS alone, none.
+    """
+    sw = problem.switches
+    if not sw.use_gps or sw.estimate_datum:
+        return 2, 3
+    if sw.strip_gps != "none":
+        return 1, 1
+    return 0, 0
+
+
+def control_components(w: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Per control point the score of its horizontal and of its vertical component, (C, 2).
+
+    ``w`` (C, 3) standardised residuals or whitened norms (NaN where not
+    observed), ``active`` (C, 3) the coordinates taking part.
+    """
+    a = np.where(active & np.isfinite(w), np.abs(np.nan_to_num(w, nan=0.0)), 0.0)
+    return np.column_stack([np.max(a[:, :2], axis=1), a[:, 2]])
+
+
+def protect_datum(problem: Problem, weights: ObservationWeights, axes: np.ndarray, score: np.ndarray,
+                  kept: np.ndarray) -> np.ndarray:
+    """The control coordinates ``axes`` (C, 3) to exclude, less those that hold the last of a datum component.
+
+    Candidates are taken worst ``score`` (C, 2: horizontal, vertical) first;
+    one kept in is marked in ``kept`` (C, 3), in place.
+    """
+    need_plan, need_height = datum_minimum(problem)
+    rows = weights.control_rows() * problem.block.control.mask()
+    left = [int(np.sum(rows[:, 0] > 0)), int(np.sum(rows[:, 2] > 0))]
+    need = (need_plan, need_height)
+    out = axes.copy()
+    cand = [(float(score[j, c]), j, c) for c in (0, 1) for j in np.nonzero(axes[:, 2 * c])[0]]
+    for _, j, c in sorted(cand, reverse=True):
+        cols = slice(0, 2) if c == 0 else slice(2, 3)
+        if left[c] - 1 < need[c]:
+            out[j, cols] = False
+            kept[j, cols] = True
+        else:
+            left[c] -= 1
+    return out
+
+
 def exclude(problem: Problem, weights: ObservationWeights, masks: dict[str, np.ndarray],
             flagged_by: dict[str, np.ndarray], stage: int) -> ObservationWeights:
-    """Exclude the masked factors; points left with fewer than two rays lose them all."""
+    """Exclude the masked factors (``control_axes``: control coordinates, (C, 3)); points left with fewer than
+    two rays lose them all."""
+    masks = dict(masks)
+    axes = masks.pop("control_axes", None)
     for kind, mask in masks.items():
         new = mask & (getattr(weights, kind) > 0)
         flagged_by[kind][new] = stage
     weights = weights.without(**masks)
+    if axes is not None and axes.any():
+        new = np.any(axes & (weights.control_rows() > 0), axis=1) & (flagged_by["control"] == 0)
+        flagged_by["control"][new] = stage
+        weights = weights.without_control_axes(axes)
     obs = problem.block.observations
     ctrl = problem.block.control
     active = weights.image > 0
     rays = np.bincount(obs.point[active], minlength=problem.block.n_points)
     held = np.zeros(problem.block.n_points, bool)
-    held[ctrl.point[(ctrl.kind == "full") & (weights.control > 0)]] = True
+    held[ctrl.point[(ctrl.kind == "full") & weights.control_whole()]] = True
     orphan = (rays < 2) & ~held
     lost = active & orphan[obs.point]
     if np.any(lost):
@@ -111,18 +206,35 @@ def _worst_per_group(score: np.ndarray, groups: np.ndarray, limit: float) -> np.
     return mask
 
 
-def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict[str, np.ndarray]:
+def _axes_of(components: np.ndarray) -> np.ndarray:
+    """(C, 2) horizontal / vertical choices -> (C, 3) coordinates."""
+    return np.column_stack([components[:, 0], components[:, 0], components[:, 1]])
+
+
+def snooping_candidates(problem: Problem, q: Quality, limit: float,
+                        kept: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The factors to exclude in one round: the largest |w| beyond ``limit`` first, then
     every further one that shares no point with one already taken (a blunder inflates
     the residuals of its point's other rays; the fixes are held by hundreds of
     observations and GPS/IMU, so its effect through them is small); a GPS or IMU fix
-    only if no other factor of that fix was taken."""
+    only if no other factor of that fix was taken. Control points are tested per
+    component (``control_axes``, (C, 3)); those in ``kept`` (C, 3) are not candidates again."""
     kinds: list[str] = []
     scores: list[np.ndarray] = []
     index: list[np.ndarray] = []
     for kind in KINDS:
         rq = getattr(q, kind)
         if rq is None:
+            continue
+        if kind == "control":
+            comp = control_components(rq.standardised, rq.active_rows)
+            if kept is not None:
+                comp = np.where(kept[:, [0, 2]], 0.0, comp)
+            for c, name in enumerate(("control_h", "control_v")):
+                cand = np.nonzero(comp[:, c] > limit)[0]
+                kinds += [name] * cand.size
+                scores.append(comp[cand, c])
+                index.append(cand)
             continue
         w = np.abs(rq.standardised)
         score = np.where(rq.active & np.any(np.isfinite(w), axis=1), np.nanmax(np.nan_to_num(w, nan=0.0), axis=1), 0.0)
@@ -131,6 +243,9 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict[str,
         scores.append(score[cand])
         index.append(cand)
     masks = {k: np.zeros(getattr(q, k).weight.size, bool) for k in KINDS if getattr(q, k) is not None}
+    axes = np.zeros((len(problem.block.control), 3), bool)
+    if q.control is not None:
+        masks["control_axes"] = axes
     if not kinds:
         return masks
     all_scores, all_index = np.concatenate(scores), np.concatenate(index)
@@ -142,13 +257,18 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict[str,
         point: int | None
         if kind == "image":
             point, fixes = int(obs.point[i]), {int(problem.obs_k[i]), int(problem.obs_k[i]) + 1}
-        elif kind == "control":
+        elif kind.startswith("control"):
             point, fixes = int(ctrl.point[i]), set()
         else:
             point, fixes = None, {i}
         if (point is not None and point in used_points) or (point is None and fixes & used_fixes):
             continue
-        masks[kind][i] = True
+        if kind == "control_h":
+            axes[i, :2] = True
+        elif kind == "control_v":
+            axes[i, 2] = True
+        else:
+            masks[kind][i] = True
         if point is not None:
             used_points.add(point)
         else:
@@ -159,12 +279,34 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float) -> dict[str,
 def prefilter_candidates(problem: Problem, norms: dict[str, np.ndarray | None], limit: float,
                          weights: ObservationWeights) -> dict[str, np.ndarray]:
     """Active factors beyond ``limit`` sigmas after the robust pass: the worst of each point, of
-    each strip's GPS and IMU fixes and of the control points (the next, if still beyond, in the
-    next pass)."""
-    groups = {"image": problem.block.observations.point, "gps": problem.fix_strip, "imu": problem.fix_strip,
-              "control": np.zeros(len(problem.block.control), int)}
-    return {k: _worst_per_group(np.where(getattr(weights, k) > 0, v, 0.0), groups[k], limit)
-            for k, v in norms.items() if v is not None}
+    each strip's GPS and IMU fixes and of the control components (``norms["control"]``: (C, 2),
+    horizontal and vertical; the next, if still beyond, in the next pass)."""
+    groups = {"image": problem.block.observations.point, "gps": problem.fix_strip, "imu": problem.fix_strip}
+    out = {k: _worst_per_group(np.where(getattr(weights, k) > 0, v, 0.0), groups[k], limit)
+           for k, v in norms.items() if v is not None and k != "control"}
+    comp = norms.get("control")
+    if comp is not None:
+        worst = _worst_per_group(comp.ravel(), np.zeros(comp.size, int), limit).reshape(comp.shape)
+        out["control"] = np.zeros(comp.shape[0], bool)
+        out["control_axes"] = _axes_of(worst)
+    return out
+
+
+def _control_norms(problem: Problem, state: State, weights: ObservationWeights, kept: np.ndarray) -> np.ndarray | None:
+    """Whitened norms of the horizontal and the vertical component of every control point, (C, 2)."""
+    lin = evaluate(problem, state, weights=weights)
+    if lin.ctrl_r is None:
+        return None
+    comp = control_components(lin.ctrl_r, weights.control_rows() > 0)
+    return np.where(kept[:, [0, 2]], 0.0, comp)
+
+
+def _protect(problem: Problem, weights: ObservationWeights, masks: dict[str, np.ndarray], score: np.ndarray | None,
+             kept: np.ndarray) -> dict[str, np.ndarray]:
+    axes = masks.get("control_axes")
+    if axes is None or score is None or not axes.any():
+        return masks
+    return {**masks, "control_axes": protect_datum(problem, weights, axes, score, kept)}
 
 
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
@@ -183,6 +325,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
                      max_iterations=quality.robust_max_iterations)
     weights = ObservationWeights.ones(problem)
     flagged_by = {k: np.zeros(getattr(weights, k).size, dtype=np.int8) for k in KINDS}
+    kept = np.zeros((len(problem.block.control), 3), bool)
     robust_solution = None
     say = progress or (lambda msg: None)
     start = None
@@ -192,14 +335,16 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         lin = evaluate(problem, robust_solution.state, weights=weights)
         norms = factor_norms(lin)
         while True:  # the robust solution hardly feels a blunder: peel them off point by point
+            norms["control"] = _control_norms(problem, robust_solution.state, weights, kept)
             masks = prefilter_candidates(problem, norms, quality.prefilter_sigma, weights)
+            masks = _protect(problem, weights, masks, norms["control"], kept)
             if not any(m.any() for m in masks.values()):
                 break
             weights = exclude(problem, weights, masks, flagged_by, stage=1)
         start = robust_solution.state
         n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
         say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
-    limit = critical_value(quality.alpha)
+    limit, row_alpha, n_rows = snooping_limit(problem, quality)
     # the least-squares adjustments of snooping start near their solution and converge within two or
     # three steps; iterating on from snooping_tolerance (1e-6) to 1e-10 changes the cost by 3e-13
     # relative (tests/test_quality.py)
@@ -213,8 +358,12 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     for rounds in range(1, quality.max_snooping_rounds + 1):
         q = observation_quality(problem, solution)
         scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
-        masks = snooping_candidates(problem, q, limit * scale)
-        n_new = int(sum(m.sum() for m in masks.values()))
+        masks = snooping_candidates(problem, q, limit * scale, kept)
+        score = None if q.control is None else control_components(q.control.standardised, q.control.active_rows)
+        masks = _protect(problem, weights, masks, score, kept)
+        n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
+        if "control_axes" in masks:
+            n_new += int(masks["control_axes"][:, [0, 2]].sum())
         history.append(n_new)
         if n_new == 0:
             rounds -= 1
@@ -224,7 +373,9 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         solution = solve(problem, ls, extra_factors, weights=weights, start=solution.state, check=False)
         q = None
     solution.determinability = design
-    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q)
+    if kept.any():
+        say(f"{int(np.any(kept, axis=1).sum())} control points beyond the critical value kept: they hold the datum")
+    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q, kept, limit, row_alpha, n_rows)
     return solution, run
 
 
@@ -232,9 +383,14 @@ __all__ = [
     "KINDS",
     "ROUGH_TOLERANCE",
     "BlunderRun",
+    "control_components",
     "critical_value",
+    "datum_minimum",
     "detect_blunders",
     "exclude",
     "prefilter_candidates",
+    "protect_datum",
     "snooping_candidates",
+    "snooping_limit",
+    "tested_rows",
 ]

@@ -34,7 +34,7 @@ from ads40tri.solve.elimination import SchurSystem, factor_schur
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.normal_equations import fix_rows, prior_rows
 from ads40tri.solve.problem import Problem
-from ads40tri.solve.residuals import Linearization, apply_factor_scales, evaluate
+from ads40tri.solve.residuals import Linearization, apply_factor_scales, evaluate, exclude_control_axes
 from ads40tri.solve.weights import ObservationWeights
 
 if TYPE_CHECKING:
@@ -61,6 +61,7 @@ class RowQuality:
     weight: np.ndarray  # (n,) the static weight s of each factor
     aqa: np.ndarray  # a Q a^T of the unweighted whitened row
     point_shift_per_sigma: np.ndarray | None = None  # (n, d, 3) shift of the own point per sigma of blunder
+    row_weight: np.ndarray | None = None  # (n, d) weight of each row, where rows of a factor are excluded on their own
 
     @property
     def active(self) -> np.ndarray:
@@ -68,30 +69,39 @@ class RowQuality:
         return self.weight > 0
 
     @property
+    def rows(self) -> np.ndarray:
+        """The weight of every row, (n, d)."""
+        return self.weight[:, None] * np.ones(self.residual.shape[1]) if self.row_weight is None else self.row_weight
+
+    @property
+    def active_rows(self) -> np.ndarray:
+        """Whether each row takes part, (n, d)."""
+        return self.rows > 0
+
+    @property
     def redundancy(self) -> np.ndarray:
         """Redundancy numbers (excluded rows: NaN)."""
-        s2 = (self.weight**2)[:, None]
-        return np.where(self.active[:, None], 1.0 - s2 * self.aqa, np.nan)
+        return np.where(self.active_rows, 1.0 - self.rows**2 * self.aqa, np.nan)
 
     @property
     def standardised(self) -> np.ndarray:
         """Standardised residuals (prediction test for excluded rows)."""
-        s = self.weight[:, None]
+        s = self.rows
         r = np.clip(1.0 - s**2 * self.aqa, 1e-12, None)
         predicted = np.clip(1.0 + self.aqa, 1.0, None)  # a Q a^T >= 0; rounding may push it below
-        return np.where(self.active[:, None], s * self.residual / np.sqrt(r), self.residual / np.sqrt(predicted))
+        return np.where(self.active_rows, s * self.residual / np.sqrt(r), self.residual / np.sqrt(predicted))
 
     @property
     def blunder_estimate(self) -> np.ndarray:
         """Estimated blunder in a priori sigmas."""
         r = np.clip(self.redundancy, 1e-12, None)
-        return np.where(self.active[:, None], self.residual / r, self.residual)
+        return np.where(self.active_rows, self.residual / r, self.residual)
 
     def mdb(self, delta0: float) -> np.ndarray:
         """Minimal detectable blunder in a priori sigmas (NaN where r is about 0)."""
         r = self.redundancy
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(r > 1e-9, delta0 / (self.weight[:, None] * np.sqrt(r)), np.nan)
+            return np.where(r > 1e-9, delta0 / (self.rows * np.sqrt(r)), np.nan)
 
     def external(self, delta0: float) -> np.ndarray:
         """Baarda's external reliability ``delta0 sqrt((1 - r) / r)`` (sigmas of the unknowns)."""
@@ -184,7 +194,8 @@ def _fix_rows(cols: np.ndarray, a: np.ndarray, r: np.ndarray, system: SchurSyste
     return RowQuality(r, weight, aqa)
 
 
-def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem, weight: np.ndarray) -> RowQuality:
+def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
+                  weights: ObservationWeights) -> RowQuality:
     ctrl = problem.block.control
     q_pp = system.point_covariances()[ctrl.point]
     w = lin_plain.ctrl_w
@@ -193,7 +204,7 @@ def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSyste
     aqa = np.where(w > 0, aqa, np.nan)
     res = np.where(w > 0, lin_plain.ctrl_r, np.nan)
     shift = np.einsum("nij,nj->nji", q_pp, w)[:, :, :]
-    return RowQuality(res, weight, aqa, shift)
+    return RowQuality(res, weights.control, aqa, shift, None if weights.control_axes is None else weights.control_rows())
 
 
 def observation_quality(problem: Problem, solution: Solution) -> Quality:
@@ -203,12 +214,13 @@ def observation_quality(problem: Problem, solution: Solution) -> Quality:
     lin = evaluate(problem, solution.state, True)
     lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
     apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
+    exclude_control_axes(lin_w, weights.control_axes)
     system = factor_schur(problem, lin_w, layout, solution.anchored)
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
     gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None
     imu = _fix_rows(*next(rows), system, weights.imu) if lin.imu_r is not None else None
-    control = _control_rows(problem, lin, system, weights.control) if lin.ctrl_r is not None else None
+    control = _control_rows(problem, lin, system, weights) if lin.ctrl_r is not None else None
     priors = [1.0 - np.einsum("ri,ij,rj->r", j, system.s_inv[off : off + j.shape[1], off : off + j.shape[1]], j)
               for off, j, _ in prior_rows(lin, layout)]
     return Quality(image, gps, imu, control, np.concatenate(priors) if priors else np.zeros(0), system)

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, SupportsFloat, TypeAlias
 import numpy as np
 
 from ads40tri.io.tables import FLOAT64, write_table
+from ads40tri.quality.model_test import model_tests
 from ads40tri.quality.precision import CORRELATION_WARNING, correlations, ellipses
 from ads40tri.quality.reliability import MAX_CUSTOM_POINTS, noncentrality
 
@@ -221,8 +222,13 @@ def quality_summary(results: Results) -> dict[str, object]:
     out: dict[str, object] = {
         "blunders_flagged": int(sum(results.flagged(k).sum() for k in ("image", "gps", "imu", "control")))}
     out["blunders_by_kind"] = {k: int(results.flagged(k).sum()) for k in ("image", "gps", "imu", "control")}
-    if results.blunders is not None:
-        out["snooping_rounds"] = results.blunders.rounds
+    run = results.blunders
+    if run is not None:
+        out["snooping_rounds"] = run.rounds
+        out["snooping"] = {"critical_value": run.limit, "row_alpha": run.row_alpha, "tested_rows": run.tested_rows,
+                           "alpha_family": results.quality_settings.alpha_family if results.quality_settings else None,
+                           "expected_false_alarms": run.row_alpha * run.tested_rows}
+    out["model_test"] = model_tests(results)
     if results.variance_components is not None:
         out["variance_components"] = results.variance_components.as_dict()
     qs = results.quality_settings

@@ -7,11 +7,13 @@ copy of the folder anywhere) and writes two files into it:
 - ``report.txt``: plain text in the manner of ISIS ``bundleout.txt`` and
   CAP-A listings, the same sections without the figures.
 
-Sections (see :data:`SECTIONS`): settings, sigma0 and degrees of freedom,
-residual statistics per observation group, residuals per strip and CCD line,
+Sections (see :data:`SECTIONS`): the warnings first, sigma0 and degrees of
+freedom with the global model test per group, residual statistics per
+observation group (GPS and IMU from ``fix_residuals.csv``), residuals per strip and CCD line,
 the blunder list, variance components, calibration with sigmas, its
 determinability (a verdict next to each estimate) and correlations, check
-points (metres and GSD), precision and reliability, and the figures. Both files are written completely or not at all.
+points (metres and GSD), precision and reliability, the figures, and last the
+settings. Both files are written completely or not at all.
 """
 
 from __future__ import annotations
@@ -32,9 +34,9 @@ from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
-SECTIONS = ("Settings", "Sigma0 and degrees of freedom", "Residual statistics per group",
+SECTIONS = ("Warnings", "Sigma0 and degrees of freedom", "Residual statistics per group",
             "Residuals per strip and CCD line", "Blunders", "Variance components", "Calibration", "Check points",
-            "Precision", "Reliability", "Figures")  # section headings, in order
+            "Precision", "Reliability", "Figures", "Settings")  # section headings, in order: the results first
 REPORT_FILES = ("report.html", "report.txt")
 FIGURE_DPI = 90  # resolution of the embedded PNG figures
 WEAKEST_SHOWN = 10  # image observations with the largest MDB listed under reliability
@@ -85,6 +87,30 @@ def _max_abs(v: np.ndarray) -> float:
     return float(v.max()) if v.size else float("nan")
 
 
+def warnings_section(data: ResultsData) -> Section:
+    """The warnings of the adjustment (summary.json, ``warnings``), before anything else."""
+    found = data.summary.get("warnings") or []
+    if not found:
+        return Section(SECTIONS[0], ["No warnings."])
+    return Section(SECTIONS[0], [f"{len(found)} warning{'s' if len(found) != 1 else ''}: look at these before "
+                                 "trusting the results.",
+                                 Table(["code", "concerns", "message"],
+                                       [[w["code"], ", ".join(w["concerns"]) if isinstance(w["concerns"], list)
+                                         else str(w["concerns"]), w["message"]] for w in found])])
+
+
+def model_test_table(data: ResultsData) -> Table | None:
+    """The global model test per observation group (summary.json, ``model_test``)."""
+    mt = data.summary.get("model_test")
+    if not mt:
+        return None
+    rows = [[name, _f(t.get("redundancy"), ".1f"), _f(t.get("sigma_factor"), ".3f"), _f(t.get("p_value"), ".3g"),
+             {True: "passed", False: "FAILED", None: NA}[t.get("passed")]]
+            for name, t in [("all", mt["global"]), *mt["groups"].items()]]
+    return Table(["group", "redundancy", "sigma factor", "p-value", f"test (two-sided, alpha {mt['alpha']:g})"], rows,
+                 "Global model test: the sigma factor of each group against the a priori model")
+
+
 def settings_section(data: ResultsData) -> Section:
     """The settings of ``summary.json``, one row per field."""
     rows = []
@@ -97,7 +123,7 @@ def settings_section(data: ResultsData) -> Section:
             rows.append([group, key, text])
     items: list[SectionItem] = ([Table(["section", "setting", "value"], rows)] if rows
                                 else ["No settings recorded in summary.json."])
-    return Section(SECTIONS[0], items)
+    return Section(SECTIONS[11], items)
 
 
 def sigma0_section(data: ResultsData) -> Section:
@@ -120,7 +146,8 @@ def sigma0_section(data: ResultsData) -> Section:
             ["GPS / IMU used", f"{s.get('use_gps', NA)} / {s.get('use_imu', NA)}"],
             ["covariances scaled by sigma0^2", str(s.get("covariances_scaled_by_sigma0", NA))],
             ["flagged observations", str(s.get("blunders_flagged", NA))]]
-    return Section(SECTIONS[1], [Table(["quantity", "value"], rows)])
+    test = model_test_table(data)
+    return Section(SECTIONS[1], [Table(["quantity", "value"], rows), *([test] if test else [])])
 
 
 def _group_info(data: ResultsData, group: str) -> list[str]:
@@ -140,11 +167,16 @@ def group_section(data: ResultsData) -> Section:
         rows.append([f"image:{ln}", str(sel.sum()), str((sel & res["flagged"]).sum()), _f(_rms(res["vx_px"][ok])),
                      _f(_rms(res["vy_px"][ok])), "", "px", _f(_max_abs(np.r_[res["w_x"][ok], res["w_y"][ok]]), ".2f"),
                      *_group_info(data, f"image:{ln}")])
-    by_kind = data.summary.get("blunders_by_kind", {})
+    fr = data.fix_residuals
     for kind in ("gps", "imu"):
-        if data.summary.get(f"use_{kind}", True):
-            rows.append([kind, str(data.summary.get("n_fixes", NA)), str(by_kind.get(kind, NA)), NA, NA, NA,
-                         "m" if kind == "gps" else "deg", NA, *_group_info(data, kind)])
+        if fr is not None and np.any(fr["sensor"] == kind):
+            sel = fr["sensor"] == kind
+            ok = sel & ~fr["flagged"]
+            w = np.r_[fr["w_x"][ok], fr["w_y"][ok], fr["w_z"][ok]]
+            fmt = ".3f" if kind == "gps" else ".5f"
+            rows.append([kind, str(sel.sum()), str((sel & fr["flagged"]).sum()), _f(_rms(fr["vx"][ok]), fmt),
+                         _f(_rms(fr["vy"][ok]), fmt), _f(_rms(fr["vz"][ok]), fmt), "m" if kind == "gps" else "deg",
+                         _f(_max_abs(w), ".2f"), *_group_info(data, kind)])
     ctrl = data.control
     if ctrl is not None and np.any(ctrl["kind"] != "check"):
         sel = ctrl["kind"] != "check"
@@ -156,7 +188,8 @@ def group_section(data: ResultsData) -> Section:
     header = ["group", "count", "flagged", "RMS x/along", "RMS y/across", "RMS z", "unit", "max |w|", "redundancy",
               "mean r", "variance factor"]
     notes = ["RMS and max |w| over the observations not flagged; image residuals v = projected - measured, "
-             "control v = adjusted - given. GPS and IMU residuals are not part of the results folder (n/a)."]
+             "control v = adjusted - given, GPS and IMU v = adjusted - observed (fix_residuals.csv; GPS in the "
+             "world frame, IMU about the IMU axes)."]
     return Section(SECTIONS[2], [Table(header, rows), *notes])
 
 
@@ -388,9 +421,9 @@ def figures_section(names: Iterable[str]) -> Section:
 
 def build_sections(data: ResultsData) -> list[Section]:
     """Every section of the report, in the order of :data:`SECTIONS`."""
-    makers = (settings_section, sigma0_section, group_section, strip_line_section, blunder_section, vce_section,
+    makers = (warnings_section, sigma0_section, group_section, strip_line_section, blunder_section, vce_section,
               calibration_section, check_section, precision_section, reliability_section)
-    return [m(data) for m in makers] + [figures_section(PLOTS)]
+    return [m(data) for m in makers] + [figures_section(PLOTS), settings_section(data)]
 
 
 def _numeric(cell: object) -> bool:

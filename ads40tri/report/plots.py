@@ -62,6 +62,8 @@ BLUNDERS = {"kind": TEXT, "point_id": TEXT, "strip": TEXT, "line": TEXT, "row": 
             "time_s": NUMBER, "w": NUMBER, "size": NUMBER, "unit": TEXT, "stage": TEXT}
 CONTROL = {"point_id": TEXT, "kind": TEXT, "vx": NUMBER, "vy": NUMBER, "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER,
            "w_z": NUMBER, "flagged": BOOL}
+FIX_RESIDUALS = {"sensor": TEXT, "strip": TEXT, "fix": INT, "time_s": NUMBER, "vx": NUMBER, "vy": NUMBER,
+                 "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER, "w_z": NUMBER, "flagged": BOOL}
 TRACK = {"time_s": NUMBER, "x": NUMBER, "y": NUMBER, "z": NUMBER, **ANGLES}
 CORRECTIONS = (("dx_m", "dx (m)"), ("dy_m", "dy (m)"), ("dz_m", "dz (m)"), ("phi_x_deg", "phi x (deg)"),
                ("phi_y_deg", "phi y (deg)"), ("phi_z_deg", "phi z (deg)"))  # fixes.csv columns, world / sensor
@@ -91,6 +93,7 @@ class ResultsData:
     blunders: dict[str, np.ndarray]
     control: dict[str, np.ndarray] | None = None
     tracks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    fix_residuals: dict[str, np.ndarray] | None = None  # fix_residuals.csv (None without GPS and IMU)
 
     @property
     def strips(self) -> list[str]:
@@ -185,6 +188,8 @@ def read_results_folder(folder: str | PathLike[str]) -> ResultsData:
     for name in data.strips:
         path = folder / f"orientation_{name}.csv"
         data.tracks[name] = read_csv(path, TRACK) if path.exists() else _fix_track(data.fixes, name)
+    fix_res = folder / "fix_residuals.csv"
+    data.fix_residuals = read_csv(fix_res, FIX_RESIDUALS) if fix_res.exists() else None
     return data
 
 
@@ -211,7 +216,7 @@ def _normalised(table: Mapping[str, npt.ArrayLike], spec: Mapping[str, str]) -> 
 
 def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
     """:class:`ResultsData` of a :class:`ads40tri.Results` object (what its results folder would hold)."""
-    from ads40tri.quality.summary import blunder_table, control_table, image_table, precision_table
+    from ads40tri.quality.summary import blunder_table, control_table, fix_table, image_table, precision_table
     from ads40tri.report.results import strict_json
 
     block = results.problem.block
@@ -224,6 +229,8 @@ def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
                        _normalised(precision_table(results), PRECISION),
                        _normalised(blunder_table(results), BLUNDERS), control)
     data.tracks = {name: _track(results, i, track_step) for i, name in enumerate(block.strip_names)}
+    fixes = fix_table(results)
+    data.fix_residuals = _normalised(fixes, FIX_RESIDUALS) if fixes else None
     return data
 
 

@@ -116,7 +116,11 @@ class Results:
         weights = self.solution.weights
         size = {"image": len(self.problem.block.observations), "gps": self.problem.n_fixes,
                 "imu": self.problem.n_fixes, "control": len(self.problem.block.control)}[kind]
-        return np.zeros(size, bool) if weights is None else getattr(weights, kind) == 0
+        if weights is None:
+            return np.zeros(size, bool)
+        if kind == "control":  # a control point with its horizontal or its vertical component excluded, too
+            return ~np.all(weights.control_rows() > 0, axis=1) & np.any(self.problem.block.control.mask(), axis=1)
+        return getattr(weights, kind) == 0
 
     @property
     def sigma0(self) -> float:
@@ -149,6 +153,12 @@ class Results:
         return dict(self._summary)
 
     def _make_summary(self) -> dict[str, Any]:
+        from ads40tri.quality import alerts
+
+        summary = self._summary_figures()
+        return {"warnings": alerts.collect(self, summary), **summary}
+
+    def _summary_figures(self) -> dict[str, Any]:
         sol, prob = self.solution, self.problem
         gsd = prob.gsd_m()
         err = self.check_point_errors()

@@ -57,6 +57,7 @@ class SimulationSettings:
     image_blunder_px: tuple[float, float] = (5.0, 50.0)  # size range of image blunders, pixels (random direction)
     control_blunders: int = 0  # number of full control points given a blunder
     control_blunder_m: tuple[float, float] = (0.5, 2.0)  # size range of control blunders, metres (random direction)
+    control_blunder_direction: str = "3d"  # 3d (random direction) | horizontal (random in x, y) | vertical
     crs: str = ""  # mapping CRS (EPSG:CODE or WKT) to simulate the block on the real earth in; "": a flat frame
     crs_heights: str = ""  # "ellipsoidal" adds ellipsoidal heights to a 2D crs
     earth_centre_deg: tuple = ()  # (lat, lon) of the block's centre on the earth; (): the middle of the crs's area
@@ -88,6 +89,9 @@ class SimulationSettings:
                 raise SettingsError(f"{f} must be positive")
         if len(self.true_sigma_factors) != 3 or min(self.true_sigma_factors) <= 0:
             raise SettingsError("true_sigma_factors needs 3 positive factors (image, GPS, IMU)")
+        if self.control_blunder_direction not in ("3d", "horizontal", "vertical"):
+            raise SettingsError(f"control_blunder_direction must be 3d, horizontal or vertical, "
+                                f"got {self.control_blunder_direction!r}")
         if not 0.0 <= self.image_blunder_fraction < 0.5:
             raise SettingsError(f"image_blunder_fraction must be in [0, 0.5), got {self.image_blunder_fraction}")
         lines = tuple(self.camera_lines)

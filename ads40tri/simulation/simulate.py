@@ -368,6 +368,8 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     survey = noise.normal(0.0, 1.0, (ctrl_idx.size, 3)) * np.asarray(s.control_sigma_m)
     ctrl_blunder = _control_blunders(blunders, s, kinds)
     direction = blunders.normal(0.0, 1.0, (ctrl_idx.size, 3))
+    if s.control_blunder_direction != "3d":  # the same draws, projected onto the plane or the vertical
+        direction[:, 2 if s.control_blunder_direction == "horizontal" else slice(0, 2)] = 0.0
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     control = ControlPoints(
         ctrl_idx, points[ctrl_idx] + survey + ctrl_blunder[:, None] * direction,

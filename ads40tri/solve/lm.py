@@ -120,7 +120,7 @@ def anchored_points(problem: Problem, weights: ObservationWeights | None) -> np.
     rays = np.bincount(obs.point, weights=(weights.image > 0).astype(float), minlength=problem.block.n_points)
     ctrl = problem.block.control
     held = np.zeros(problem.block.n_points, bool)
-    held[ctrl.point[(ctrl.kind == "full") & (weights.control > 0)]] = True
+    held[ctrl.point[(ctrl.kind == "full") & weights.control_whole()]] = True
     return np.nonzero((rays < 2) & ~held)[0]
 
 

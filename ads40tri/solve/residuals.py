@@ -204,7 +204,15 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
         lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
     if weights is not None:
         apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
+        exclude_control_axes(lin, weights.control_axes)
     return lin
+
+
+def exclude_control_axes(lin: Linearization, axes: np.ndarray | None) -> None:
+    """Zero the control coordinates excluded on their own (``axes`` (C, 3), 0 = excluded), in place."""
+    if axes is not None and lin.ctrl_r is not None and lin.ctrl_w is not None:
+        lin.ctrl_r = lin.ctrl_r * axes
+        lin.ctrl_w = lin.ctrl_w * axes
 
 
 def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.ndarray | None,
@@ -220,5 +228,5 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                 setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))
 
 
-__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "gps_residuals", "imu_residuals",
-           "rotation_prior_residual"]
+__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
+           "gps_residuals", "imu_residuals", "rotation_prior_residual"]

@@ -24,12 +24,18 @@ from ads40tri.solve.problem import Problem
 
 @dataclass(frozen=True)
 class ObservationWeights:
-    """Multipliers of the whitened residuals: ``image`` (N,), ``gps`` and ``imu`` (K,), ``control`` (C,)."""
+    """Multipliers of the whitened residuals: ``image`` (N,), ``gps`` and ``imu`` (K,), ``control`` (C,).
+
+    ``control_axes`` (C, 3), optional: 0 for a coordinate of a control point
+    excluded on its own (its horizontal or its vertical component), else 1;
+    None: every observed coordinate takes part.
+    """
 
     image: np.ndarray
     gps: np.ndarray
     imu: np.ndarray
     control: np.ndarray
+    control_axes: np.ndarray | None = None
 
     @classmethod
     def ones(cls, problem: Problem) -> ObservationWeights:
@@ -40,6 +46,21 @@ class ObservationWeights:
     def excluded(self) -> dict[str, np.ndarray]:
         """Boolean masks of the excluded factors per kind."""
         return {k: getattr(self, k) == 0 for k in ("image", "gps", "imu", "control")}
+
+    def control_rows(self) -> np.ndarray:
+        """The multipliers of the control coordinates, (C, 3): the point's weight times its axis weight."""
+        axes = np.ones((self.control.size, 3)) if self.control_axes is None else self.control_axes
+        return self.control[:, None] * axes
+
+    def control_whole(self) -> np.ndarray:
+        """Control points that take part with every coordinate, (C,) boolean."""
+        return np.all(self.control_rows() > 0, axis=1)
+
+    def without_control_axes(self, mask: npt.ArrayLike) -> ObservationWeights:
+        """A copy with the control coordinates selected by the boolean (C, 3) ``mask`` excluded."""
+        axes = np.ones((self.control.size, 3)) if self.control_axes is None else self.control_axes.copy()
+        axes[np.asarray(mask, dtype=bool)] = 0.0
+        return replace(self, control_axes=axes)
 
     def without(self, **masks: npt.ArrayLike) -> ObservationWeights:
         """A copy with the factors selected by boolean ``masks`` (per kind) excluded."""
