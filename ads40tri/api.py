@@ -49,6 +49,31 @@ def load_block(block: Block | str | PathLike[str]) -> Block:
     return block if isinstance(block, Block) else read_block(block)
 
 
+def check(block: Block | str | PathLike[str], drop_orphans: bool = False) -> tuple[Block | None, list[InputError],
+                                                                                   list[str]]:
+    """Read and validate a whole block; every problem at once.
+
+    Returns
+    -------
+    block : Block or None
+        The block (None if it could not be read: the reading error is then the one problem).
+    problems : list of InputError
+        Every problem found (:func:`ads40tri.model.checks.block_problems`), one each.
+    dropped : list of str
+        With ``drop_orphans``, the ids of the points removed before checking (fewer than two rays).
+    """
+    from ads40tri.model import checks
+
+    try:
+        found = load_block(block)
+    except InputError as exc:
+        return None, [exc], []
+    dropped: list[str] = []
+    if drop_orphans:
+        found, dropped = checks.drop_orphans(found)
+    return found, checks.block_problems(found), dropped
+
+
 def prepare(block: Block | str | PathLike[str]) -> Problem:
     """Check a block against its trajectories and build the arrays of the adjustment.
 
@@ -173,6 +198,7 @@ def check_results_target(block_folder: str | PathLike[str], results_folder: str 
 __all__ = [
     "ModelSwitches",
     "adjust",
+    "check",
     "factor_graph",
     "load_block",
     "prepare",

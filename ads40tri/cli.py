@@ -1,4 +1,4 @@
-"""Command line: ``ads40tri simulate | adjust | evaluate | report | demo | sweep``.
+"""Command line: ``ads40tri simulate | check | adjust | evaluate | report | demo | sweep``.
 
 Thin shims over :mod:`ads40tri.api`. ``--json`` prints one JSON object to
 stdout; human messages go to stderr. Errors in the input print one line
@@ -200,7 +200,10 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     out = Path(args.output) if args.output else _default_output(args.block)
     api.check_results_target(args.block, out)
     _check_output(out, args.force, RESULTS_MARKER)
-    problem = api.prepare(_block_with_options(args))
+    block, problems, dropped = api.check(_block_with_options(args), args.drop_orphans)
+    _refuse(problems, dropped)
+    assert block is not None  # no problems: it was read
+    problem = api.prepare(block)
     block = problem.block
     if block.settings.quality.variance_components:
         vce.validate_groups(problem, block.settings.quality.vce_groups)
@@ -221,63 +224,47 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     return summary
 
 
-def _with_verdict(value: float, sigma: float | None, verdict: str) -> str:
-    """``value±sigma``, with the verdict when the component is not determined."""
-    text = f"{value:.4f}" + ("" if sigma is None else f"±{sigma:.4f}")
-    return text if verdict == "determined" else f"{text} ({verdict})"
+def _refuse(problems: list, dropped: list[str]) -> None:
+    """Say what --drop-orphans removed; print every problem, one line each, and fail on the first."""
+    if dropped:
+        _say(f"dropped {len(dropped)} points with fewer than two rays: {', '.join(dropped)}")
+    if len(problems) == 1:
+        raise problems[0]
+    for p in problems:
+        _say(f"ads40tri: problem: {p}")
+    if problems:
+        raise InputError(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in the block (listed above); "
+                         "'ads40tri check' lists them", problems[0].path)
+
+
+def cmd_check(args: argparse.Namespace) -> dict:
+    from ads40tri import api
+    from ads40tri.io.block_files import write_block
+    from ads40tri.model.checks import problem_record
+
+    block, problems, dropped = api.check(args.block, args.drop_orphans)
+    out: dict[str, Any] = {"block": str(args.block), "problems": [problem_record(p) for p in problems],
+                           "dropped": dropped}
+    for p in problems:
+        _say(f"{p}")
+    if block is not None and args.write and not problems:
+        from ads40tri.io.atomic import atomic_folder
+
+        _check_output(Path(args.write), False, "block.json")
+        with atomic_folder(args.write, False, "block.json") as tmp:
+            write_block(block, tmp)
+        out["written"] = str(args.write)
+    _say(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in {args.block}"
+         + (f"; dropped {len(dropped)} points: {', '.join(dropped)}" if dropped else ""))
+    if problems:
+        out["exit_code"] = 2
+    return out
 
 
 def _summary_text(s: dict) -> str:
-    cp = s["check_points"]
-    lines = [
-        f"sigma0 {s['sigma0']:.3f} ({'converged' if s['converged'] else 'NOT converged'} after "
-        f"{s['iterations']} iterations), redundancy {s['redundancy']}",
-        f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
-        f"GSD {s['gsd_m']:.3f} m",
-    ]
-    if cp["count"]:
-        r = cp["rmse_m"]
-        g = cp["rmse_gsd"]
-        lines.append(f"check points ({cp['count']}): RMSE x {r[0]:.3f} y {r[1]:.3f} z {r[2]:.3f} m "
-                     f"({g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD)")
-    verdicts = {p["name"]: p["verdict"] for p in s.get("determinability", {}).get("parameters", [])}
-    for key, unit, comps in (("misalignment_deg", "deg", ("omega", "phi", "kappa")), ("lever_arm_m", "m", "xyz")):
-        c = s[key]
-        if c["estimated"]:
-            name = key.split('_')[0].replace('lever', 'lever arm')
-            vals = ", ".join(_with_verdict(v, e, verdicts.get(f"{name} {n}", "determined"))
-                             for v, e, n in zip(c["values"], c["sigmas"], comps))
-            lines.append(f"{name} ({unit}): {vals}")
-    extra = s.get("additional_parameters", {}).get("parameters", [])
-    if extra:
-        lines.append(f"additional parameters ({len(extra)}): summary.json, 'additional_parameters'")
-        datum = s["additional_parameters"].get("datum")
-        if datum is not None:
-            def shown(v: float, e: float | None, k: float, fmt: str) -> str:
-                if e is None or e != e:  # None or NaN without covariances
-                    return f"{v * k:{fmt}}"
-                return f"{v * k:{fmt}}±{e * k:{fmt}}"
+    from ads40tri.report.console import summary_text
 
-            rot, sh, sc = datum["rotation_rad"], datum["shift_m"], datum["scale_ppm"]
-            lines.append("datum: rotation (urad) "
-                         + ", ".join(shown(v, e, 1e6, ".1f") for v, e in zip(rot["values"], rot["sigmas"]))
-                         + "; shift (m) " + ", ".join(shown(v, e, 1.0, ".3f") for v, e in zip(sh["values"], sh["sigmas"]))
-                         + f"; scale {shown(sc['value'], sc['sigma'], 1.0, '.1f')} ppm")
-    for p in s.get("determinability", {}).get("parameters", []):
-        if p["verdict"] != "determined":
-            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
-    vc = s.get("variance_components")
-    if vc:
-        parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
-                 for g, v in vc.items() if g != "_meta"]
-        lines.append("variance components (sigma factors): " + ", ".join(parts))
-    if s.get("blunders_flagged"):
-        k = s["blunders_by_kind"]
-        lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "
-                     f"IMU {k['imu']}, control {k['control']}); see blunders.csv")
-    if "results" in s:
-        lines.append(f"results in {s['results']}")
-    return "\n".join(lines)
+    return summary_text(s)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict:
@@ -465,6 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="family-wise size of data snooping, between 0 and 1: the critical value of A / n for the "
                    "n observation rows tested (Bonferroni), so that a blunder-free block of any size has A false "
                    "alarms expected; replaces --alpha (default: the block file's quality.alpha_family, none)")
+    a.add_argument("--drop-orphans", action="store_true",
+                   help="remove points left with fewer than two rays before adjusting, and say which")
     a.add_argument("--strict", action="store_true",
                    help="exit with code 3 if the adjustment warns (the results are written all the same)")
     a.add_argument("--power", type=float, metavar="P",
@@ -479,6 +468,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "image:<line>, image@<strip>, image:<line>@<strip>, gps, gps@<strip>, imu, imu@<strip>, "
                    "control (e.g. image:N,gps,imu); implies --vce")
     a.set_defaults(func=cmd_adjust)
+
+    c = sub.add_parser("check", parents=[common], help="read and validate a block; list every problem",
+                       description="Read and validate a whole block and list every problem at once, one line each "
+                       "(file, row, what is wrong, what was expected); exit code 2 if there is any. adjust runs the "
+                       "same checks first.")
+    c.add_argument("block", help="the block folder (holds block.json)")
+    c.add_argument("--drop-orphans", action="store_true",
+                   help="remove points left with fewer than two rays (and their control entries) and say which")
+    c.add_argument("--write", metavar="FOLDER", help="write the checked block (after --drop-orphans) to this new folder")
+    c.set_defaults(func=cmd_check)
 
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "
@@ -560,7 +559,8 @@ def main(argv: list[str] | None = None) -> int:
     return code
 
 
-__all__ = ["build_parser", "cmd_adjust", "cmd_demo", "cmd_evaluate", "cmd_report", "cmd_simulate", "cmd_sweep", "main"]
+__all__ = ["build_parser", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_report", "cmd_simulate",
+           "cmd_sweep", "main"]
 
 
 if __name__ == "__main__":

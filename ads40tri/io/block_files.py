@@ -392,8 +392,7 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
     control = _control(folder, point_ids, frame)
     block = Block(str(data.get("name", folder.name)), camera, strips, calibration, point_ids, obs, control, settings,
                   str(folder), frame)
-    block.check_consistency()
-    return block
+    return block  # points with too few rays: listed by ads40tri.model.checks, refused by build_problem
 
 
 CALIBRATION_TABLE = "camera_table.csv"

@@ -1,0 +1,66 @@
+"""The summary of an adjustment as the lines the command line prints."""
+
+from __future__ import annotations
+
+
+def with_verdict(value: float, sigma: float | None, verdict: str) -> str:
+    """``value±sigma``, with the verdict when the component is not determined."""
+    text = f"{value:.4f}" + ("" if sigma is None else f"±{sigma:.4f}")
+    return text if verdict == "determined" else f"{text} ({verdict})"
+
+
+def summary_text(s: dict) -> str:
+    """The lines ``adjust`` prints about a summary (``summary.json``'s content)."""
+    cp = s["check_points"]
+    lines = [
+        f"sigma0 {s['sigma0']:.3f} ({'converged' if s['converged'] else 'NOT converged'} after "
+        f"{s['iterations']} iterations), redundancy {s['redundancy']}",
+        f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
+        f"GSD {s['gsd_m']:.3f} m",
+    ]
+    if cp["count"]:
+        r = cp["rmse_m"]
+        g = cp["rmse_gsd"]
+        lines.append(f"check points ({cp['count']}): RMSE x {r[0]:.3f} y {r[1]:.3f} z {r[2]:.3f} m "
+                     f"({g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD)")
+    verdicts = {p["name"]: p["verdict"] for p in s.get("determinability", {}).get("parameters", [])}
+    for key, unit, comps in (("misalignment_deg", "deg", ("omega", "phi", "kappa")), ("lever_arm_m", "m", "xyz")):
+        c = s[key]
+        if c["estimated"]:
+            name = key.split('_')[0].replace('lever', 'lever arm')
+            vals = ", ".join(with_verdict(v, e, verdicts.get(f"{name} {n}", "determined"))
+                             for v, e, n in zip(c["values"], c["sigmas"], comps))
+            lines.append(f"{name} ({unit}): {vals}")
+    extra = s.get("additional_parameters", {}).get("parameters", [])
+    if extra:
+        lines.append(f"additional parameters ({len(extra)}): summary.json, 'additional_parameters'")
+        datum = s["additional_parameters"].get("datum")
+        if datum is not None:
+            def shown(v: float, e: float | None, k: float, fmt: str) -> str:
+                if e is None or e != e:  # None or NaN without covariances
+                    return f"{v * k:{fmt}}"
+                return f"{v * k:{fmt}}±{e * k:{fmt}}"
+
+            rot, sh, sc = datum["rotation_rad"], datum["shift_m"], datum["scale_ppm"]
+            lines.append("datum: rotation (urad) "
+                         + ", ".join(shown(v, e, 1e6, ".1f") for v, e in zip(rot["values"], rot["sigmas"]))
+                         + "; shift (m) " + ", ".join(shown(v, e, 1.0, ".3f") for v, e in zip(sh["values"], sh["sigmas"]))
+                         + f"; scale {shown(sc['value'], sc['sigma'], 1.0, '.1f')} ppm")
+    for p in s.get("determinability", {}).get("parameters", []):
+        if p["verdict"] != "determined":
+            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
+    vc = s.get("variance_components")
+    if vc:
+        parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
+                 for g, v in vc.items() if g != "_meta"]
+        lines.append("variance components (sigma factors): " + ", ".join(parts))
+    if s.get("blunders_flagged"):
+        k = s["blunders_by_kind"]
+        lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "
+                     f"IMU {k['imu']}, control {k['control']}); see blunders.csv")
+    if "results" in s:
+        lines.append(f"results in {s['results']}")
+    return "\n".join(lines)
+
+
+__all__ = ["summary_text", "with_verdict"]

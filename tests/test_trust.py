@@ -1,0 +1,203 @@
+"""Trustworthy results: warnings of a likely systematic error, control kept for the datum, per-component
+control tests, the global model test, family-wise thresholds, and every input problem at once.
+
+Every block is simulated with a fixed seed; bands come from the simulated noise and the tests' nominal levels.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import edit_json, read_rows, write_rows
+from scipy import stats
+
+import ads40tri
+from ads40tri import with_switches
+from ads40tri.model.checks import block_problems
+from ads40tri.quality.blunders import datum_minimum, protect_datum, snooping_limit
+from ads40tri.quality.model_test import truncation_factor
+from ads40tri.settings import QualitySettings
+from ads40tri.solve.problem import build_problem
+from ads40tri.solve.weights import ObservationWeights
+
+
+def systematic_block(preset: str, case: str, seed: int = 1):
+    """A block with an unmodelled systematic error: camera, datum, or x and y swapped in the control file."""
+    kw = {"camera": dict(camera_error=True), "datum": dict(datum_error=True), "swap": {}}[case]
+    block, _ = ads40tri.simulate(ads40tri.preset(preset, seed=seed, **kw))
+    if case == "swap":
+        c = block.control
+        xyz = c.xyz_m.copy()
+        xyz[:, [0, 1]] = xyz[:, [1, 0]]
+        block = replace(block, control=replace(c, xyz_m=xyz))
+    return block
+
+
+def codes(results) -> list[str]:
+    return [w["code"] for w in results.summary()["warnings"]]
+
+
+@pytest.mark.parametrize("preset", ["small", pytest.param("demo", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("case", ["camera", "datum", "swap"])
+def test_a_systematic_error_is_named_and_the_datum_stays_held(preset, case):
+    res = ads40tri.adjust(systematic_block(preset, case))
+    s = res.summary()
+    assert "systematic_error_likely" in codes(res), s["warnings"]
+    w = next(w for w in s["warnings"] if w["code"] == "systematic_error_likely")
+    for option in ("--self-calibration", "--datum", "--strip-gps"):
+        assert option in w["message"]
+    assert s["use_gps"]  # GPS holds the datum here: position, height, scale and rotation stay determined
+    assert s["design"]["rank_defect"] == 0
+
+
+def test_without_gps_the_last_datum_control_is_kept():
+    """With a datum transformation estimated, the control holds the datum: two plan and three height points stay."""
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1))
+    problem = build_problem(with_switches(block, estimate_datum=True))
+    assert datum_minimum(problem) == (2, 3)
+    weights = ObservationWeights.ones(problem)
+    n = len(block.control)
+    axes = np.tile(block.control.mask(), 1)  # every control coordinate beyond the critical value
+    kept = np.zeros((n, 3), bool)
+    out = protect_datum(problem, weights, axes, np.ones((n, 2)), kept)
+    rows = weights.without_control_axes(out).control_rows() * block.control.mask()
+    assert np.sum(rows[:, 0] > 0) == 2 and np.sum(rows[:, 2] > 0) == 3
+    assert kept.any()
+    assert datum_minimum(build_problem(block)) == (0, 0)  # GPS holds it: nothing kept
+
+
+def test_strict_exits_3_on_a_warning(simulated_block, block_copy, run_cli, tmp_path):
+    folder = block_copy(simulated_block("small", seed=1))
+    header, rows = read_rows(folder / "control_points.csv")
+    ix, iy = header.index("x"), header.index("y")
+    for r in rows:
+        r[ix], r[iy] = r[iy], r[ix]
+    write_rows(folder / "control_points.csv", header, rows)
+    run = run_cli(["check", folder])
+    assert run.code == 2 and "x and y are probably swapped" in run.err
+    run = run_cli(["adjust", folder, "-o", tmp_path / "r", "--strict", "--no-covariances"])
+    assert run.code == 2  # adjust runs the same checks first
+    clean = simulated_block("small", seed=1, datum_error=True)
+    run = run_cli(["adjust", clean, "-o", tmp_path / "r2", "--strict", "--no-covariances"])
+    assert run.code == 3, run.err
+    assert "ads40tri: warning:" in run.err and "systematic error" in run.err
+    run = run_cli(["adjust", clean, "-o", tmp_path / "r3", "--no-covariances"])
+    assert run.code == 0
+
+
+@pytest.mark.slow  # 10 blocks
+def test_a_horizontal_control_blunder_keeps_its_height():
+    kept = planted = 0
+    for seed in range(1, 11):
+        block, truth = ads40tri.simulate(ads40tri.preset("small", seed=seed, control_blunders=2,
+                                                         control_blunder_direction="horizontal"))
+        res = ads40tri.adjust(block)
+        rows = res.solution.weights.control_rows()
+        pl = truth.control_blunder_m > 0
+        assert np.all(rows[pl, :2] == 0)  # every horizontal blunder found (0.5 m at least: 17 sigma)
+        kept += int(np.sum(rows[pl, 2] > 0))
+        planted += int(pl.sum())
+    assert kept == planted
+
+
+@pytest.mark.slow  # 20 blocks
+def test_the_global_model_test_holds_its_size_on_ideal_blocks():
+    """On blocks whose errors the stochastic model describes exactly, the test of size 0.05 fails about 5%."""
+    p = []
+    for seed in range(1, 21):
+        block, _ = ads40tri.simulate(ads40tri.preset("small", seed=seed, ideal=True))
+        p.append(ads40tri.adjust(block).summary()["model_test"]["global"]["p_value"])
+    fails = int(np.sum(np.array(p) < 0.05))
+    assert fails <= stats.binom.ppf(0.999, 20, 0.05), p
+
+
+def test_the_model_test_fails_for_a_camera_error():
+    res = ads40tri.adjust(systematic_block("small", "camera"))
+    mt = res.summary()["model_test"]
+    assert mt["global"]["passed"] is False and mt["global"]["direction"] == "high"
+    assert any(w["code"] == "model_test_failed" and w["concerns"].startswith("image") for w in res.summary()["warnings"])
+
+
+def test_truncation_factor_matches_a_truncated_normal():
+    rng = np.random.default_rng(1)
+    w = rng.standard_normal(2_000_000)
+    w = w[np.abs(w) < 3.29]
+    assert truncation_factor(3.29) == pytest.approx(np.mean(w**2), abs=4 * np.sqrt(2 / w.size))
+    assert truncation_factor(np.inf) == 1.0
+
+
+def test_family_wise_threshold_scales_with_the_block():
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1))
+    problem = build_problem(block)
+    c_row, a_row, n = snooping_limit(problem, QualitySettings())
+    c_fam, a_fam, _ = snooping_limit(problem, QualitySettings(alpha_family=0.05))
+    assert a_row == 0.001 and a_fam == pytest.approx(0.05 / n)
+    assert c_fam > c_row and c_fam == pytest.approx(stats.norm.isf(0.025 / n))
+    s = ads40tri.adjust(block, quality=QualitySettings(alpha_family=0.05)).summary()
+    assert s["snooping"]["expected_false_alarms"] == pytest.approx(0.05)
+
+
+def broken_block(simulated_block, block_copy):
+    """A small block with seven different input errors."""
+    folder = block_copy(simulated_block("small", seed=1))
+
+    def mm(data):
+        cam = data["camera"]
+        cam["focal_length_m"] *= 1000.0  # 1: focal length in millimetres
+        cam["pixel_pitch_m"] *= 1e6  # 2: pixel pitch in micrometres
+    edit_json(folder / "block.json", mm)
+    header, rows = read_rows(folder / "trajectory_S2.csv")  # 3: angles in radians
+    for c in ("omega_deg", "phi_deg", "kappa_deg"):
+        i = header.index(c)
+        for r in rows:
+            r[i] = repr(float(np.radians(float(r[i]))))
+    write_rows(folder / "trajectory_S2.csv", header, rows)
+    header, rows = read_rows(folder / "trajectory_S1.csv")  # 4: observations beyond the trajectory's end
+    write_rows(folder / "trajectory_S1.csv", header, rows[: len(rows) * 3 // 4])
+    header, rows = read_rows(folder / "control_points.csv")  # 5: x and y swapped
+    ix, iy = header.index("x"), header.index("y")
+    for r in rows:
+        r[ix], r[iy] = r[iy], r[ix]
+    write_rows(folder / "control_points.csv", header, rows)
+    check_id = next(r[0] for r in rows if r[header.index("kind")] == "check")
+    controlled = {r[0] for r in rows}
+    header, rows = read_rows(folder / "image_points.csv")
+    tie_id = next(r[0] for r in rows if r[0] not in controlled)
+    for pid in (tie_id, check_id):  # 6 and 7: a tie point and a check point with one ray
+        first = next(i for i, r in enumerate(rows) if r[0] == pid)
+        rows = [r for i, r in enumerate(rows) if r[0] != pid or i == first]
+    write_rows(folder / "image_points.csv", header, rows)
+    return folder, tie_id, check_id
+
+
+def test_check_lists_seven_input_errors_at_once(simulated_block, block_copy, run_cli, tmp_path):
+    folder, tie_id, check_id = broken_block(simulated_block, block_copy)
+    run = run_cli(["--json", "check", folder])
+    assert run.code == 2
+    import json
+
+    found = json.loads(run.out)["problems"]
+    text = "\n".join(p["problem"] for p in found)
+    for needle in ("focal_length_m", "millimetres", "pixel_pitch_m", "micrometres", "look like radians",
+                   "outside the trajectory span", "x and y are probably swapped", f"point {tie_id} has 1 ray",
+                   f"point {check_id} has 1 ray; a check point"):
+        assert needle in text, (needle, text)
+    assert len(found) == 7, text
+    run = run_cli(["adjust", folder, "-o", tmp_path / "r"])
+    assert run.code == 2
+    assert run.err.count("ads40tri: problem:") == 7 and "7 problems" in run.err
+
+
+def test_drop_orphans_removes_points_with_one_ray(simulated_block, block_copy, run_cli, tmp_path):
+    folder = block_copy(simulated_block("small", seed=1))
+    controlled = {r[0] for r in read_rows(folder / "control_points.csv")[1]}
+    header, rows = read_rows(folder / "image_points.csv")
+    tie_id = next(r[0] for r in rows if r[0] not in controlled)
+    first = next(i for i, r in enumerate(rows) if r[0] == tie_id)
+    write_rows(folder / "image_points.csv", header, [r for i, r in enumerate(rows) if r[0] != tie_id or i == first])
+    assert run_cli(["check", folder]).code == 2
+    run = run_cli(["check", folder, "--drop-orphans", "--write", tmp_path / "fixed"])
+    assert run.code == 0 and tie_id in run.err
+    assert run_cli(["check", tmp_path / "fixed"]).code == 0
+    block = ads40tri.load_block(tmp_path / "fixed")
+    assert block_problems(block) == [] and tie_id not in set(block.point_ids)
