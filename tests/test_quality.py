@@ -21,7 +21,10 @@ from ads40tri.solve.covariances import covariances
 from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import build_problem
 
-BLUNDERS = dict(image_blunder_fraction=0.02, control_blunders=2)
+# control blunders in plan, as the usual misidentified point: control is tested per component, so the vertical
+# part of a blunder in a random direction is found only where it exceeds the height's own MDB
+# (test_trust.py tests vertical blunders)
+BLUNDERS = dict(image_blunder_fraction=0.02, control_blunders=2, control_blunder_direction="horizontal")
 N_BLUNDER_SEEDS = 10
 
 

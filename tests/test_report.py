@@ -18,7 +18,7 @@ from matplotlib.path import Path as MplPath
 
 import ads40tri
 from ads40tri.errors import InputError
-from ads40tri.report.document import REPORT_FILES, SECTIONS, write_report
+from ads40tri.report.document import FIGURES, REPORT_FILES, SECTIONS, write_report
 from ads40tri.report.plots import (
     PLOTS,
     footprint_path,
@@ -74,7 +74,7 @@ def test_html_has_every_section(report):
 def test_html_images_are_embedded_pngs(report):
     _, _, page, _, _ = report
     sources = re.findall(r"<img[^>]*src=\"([^\"]*)\"", page)
-    assert len(sources) == len(PLOTS)
+    assert len(sources) == len(FIGURES)  # the plots of ads40tri.report.plots and the GPS/IMU residuals
     for src in sources:
         assert src.startswith("data:image/png;base64,")
         png = base64.b64decode(src.split(",", 1)[1], validate=True)
@@ -169,6 +169,13 @@ def test_invalid_files_are_named(adjusted, tmp_path):
     with pytest.raises(InputError, match=r"residuals.csv, row 3"):
         write_report(copy)
     assert not any((copy / r).exists() for r in REPORT_FILES)
+
+
+def test_the_report_has_the_gps_and_imu_residuals(report):
+    _, _, page, text, _ = report
+    assert "GPS and IMU residuals along the strips" in page
+    assert "not part of the results folder" not in text
+    assert re.search(r"^gps +\S+ +\S+ +\d+\.\d+", text, re.M), "GPS residual RMS in the group table"
 
 
 @pytest.mark.slow  # the report (fixture `report`) draws every plot from the folder in the fast tests already

@@ -100,6 +100,21 @@ def test_a_horizontal_control_blunder_keeps_its_height():
     assert kept == planted
 
 
+@pytest.mark.slow  # 10 blocks
+def test_a_vertical_control_blunder_keeps_its_plan_position():
+    """Vertical blunders of 0.5-2 m (10-40 sigma) are found; the plan coordinates of at least 90% stay in."""
+    kept = planted = 0
+    for seed in range(1, 11):
+        block, truth = ads40tri.simulate(ads40tri.preset("small", seed=seed, control_blunders=2,
+                                                         control_blunder_direction="vertical"))
+        rows = ads40tri.adjust(block).solution.weights.control_rows()
+        pl = truth.control_blunder_m > 0
+        assert np.all(rows[pl, 2] == 0)
+        kept += int(np.sum(rows[pl, 0] > 0))
+        planted += int(pl.sum())
+    assert kept >= 0.9 * planted, (kept, planted)
+
+
 @pytest.mark.slow  # 20 blocks
 def test_the_global_model_test_holds_its_size_on_ideal_blocks():
     """On blocks whose errors the stochastic model describes exactly, the test of size 0.05 fails about 5%."""

@@ -32,12 +32,14 @@ from matplotlib.figure import Figure
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
+from ads40tri.report.fix_plots import plot_fix_residuals
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
 SECTIONS = ("Warnings", "Sigma0 and degrees of freedom", "Residual statistics per group",
             "Residuals per strip and CCD line", "Blunders", "Variance components", "Calibration", "Check points",
             "Precision", "Reliability", "Figures", "Settings")  # section headings, in order: the results first
 REPORT_FILES = ("report.html", "report.txt")
+FIGURES = {**PLOTS, "GPS and IMU residuals along the strips": plot_fix_residuals}  # the report's figures, in order
 FIGURE_DPI = 90  # resolution of the embedded PNG figures
 WEAKEST_SHOWN = 10  # image observations with the largest MDB listed under reliability
 NA = "n/a"
@@ -423,7 +425,7 @@ def build_sections(data: ResultsData) -> list[Section]:
     """Every section of the report, in the order of :data:`SECTIONS`."""
     makers = (warnings_section, sigma0_section, group_section, strip_line_section, blunder_section, vce_section,
               calibration_section, check_section, precision_section, reliability_section)
-    return [m(data) for m in makers] + [figures_section(PLOTS), settings_section(data)]
+    return [m(data) for m in makers] + [figures_section(FIGURES), settings_section(data)]
 
 
 def _numeric(cell: object) -> bool:
@@ -522,7 +524,7 @@ def write_report(results_folder: str | PathLike[str]) -> list[Path]:
     data = read_results_folder(folder)
     sections = build_sections(data)
     figures: dict[str, str] = {}
-    for name, plot in PLOTS.items():
+    for name, plot in FIGURES.items():
         fig = plot(data)
         assert isinstance(fig, Figure), "with no Axes given, a plot draws into a new Figure"
         figures[name] = figure_png_base64(fig)

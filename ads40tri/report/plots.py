@@ -70,6 +70,8 @@ CORRECTIONS = (("dx_m", "dx (m)"), ("dy_m", "dy (m)"), ("dz_m", "dz (m)"), ("phi
 TRACK_STEP = 200  # Level 0 rows between track samples taken from a Results object
 FOOTPRINT_VERTICES = 100  # track samples per footprint edge, at most
 W_RANGE = 5.0  # histograms of w span -W_RANGE .. W_RANGE
+VECTORS_SHOWN = 2000  # residual vectors drawn one by one in a panel, at most; beyond: grid means
+GRID_CELLS = (24, 12)  # rows x columns of the grid of mean residual vectors
 
 
 @dataclass
@@ -392,10 +394,12 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
                          ax: Panels | None = None) -> Figure | SubFigure:
     """Image residual vectors at their Level 0 position, one panel per strip and CCD line.
 
-    Columns on the x axis, rows on the y axis (pixels); arrows ``(vy_px,
-    vx_px)`` magnified by ``scale`` (default: a round number making the
-    median vector about 4% of the image width). Flagged observations are red,
-    their arrows capped at 10% of the width (direction only).
+    Columns on the x axis, rows on the y axis (pixels); beyond :data:`VECTORS_SHOWN`
+    observations a panel shows the mean vector of each cell of a :data:`GRID_CELLS`
+    grid (the systematic pattern stays visible at any block size). Arrows ``(vy_px,
+    vx_px)`` magnified by ``scale`` (default: the median drawn vector about 4% of
+    the image width), a reference arrow of a round length; flagged observations
+    red, their arrows capped at 10% of the width (direction only).
 
     Parameters
     ----------
@@ -409,22 +413,47 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
     data = load(source)
     res = data.residuals
     strips, lines = data.strips, data.lines
-    fig, axes = _panels(ax, len(strips), len(lines), (4.0, 4.0))
+    fig, axes = _panels(ax, len(strips), len(lines), (4.0, 4.0) if len(strips) <= 3 else (3.0, 2.4))
     width = max(ln["pixels"] for ln in data.summary["camera"]["lines"].values())
     v = np.column_stack([res["vy_px"], res["vx_px"]])
-    scale = scale or _arrow_scale(v[~res["flagged"]], width)
-    for (i, s), (j, ln) in ((a, b) for a in enumerate(strips) for b in enumerate(lines)):
-        _residual_panel(axes[i, j], res, (res["strip"] == s) & (res["line"] == ln), v, scale, 0.1 * width)
-        axes[i, j].set_title(f"strip {s}, line {ln}", fontsize="medium")
-    fig.suptitle(f"image residuals (arrows x {scale:g}; red: flagged, length capped)")
+    panels = [(i, j, (res["strip"] == s) & (res["line"] == n)) for i, s in enumerate(strips) for j, n in enumerate(lines)]
+    shown = [_shown_vectors(res, sel & ~res["flagged"], v) for _, _, sel in panels]
+    drawn = np.concatenate([d[2] for d in shown]) if shown else np.zeros((0, 2))
+    scale = scale or _arrow_scale(drawn, width)
+    ref = _nice(float(np.nanmedian(np.hypot(drawn[:, 0], drawn[:, 1])))) if len(drawn) else 1.0
+    means = any(d[3] for d in shown)
+    for (i, j, sel), d in zip(panels, shown):
+        q = _residual_panel(axes[i, j], res, sel, v, d, scale, 0.1 * width)
+        if q is not None and i == 0 and j == len(lines) - 1 and np.isfinite(ref) and ref > 0:
+            axes[i, j].quiverkey(q, 0.97, 1.16, ref * scale, f"{ref:g} px", labelpos="W", coordinates="axes")
+        axes[i, j].set_title(f"strip {strips[i]}, line {lines[j]}", fontsize="medium")
+    fig.suptitle(f"image residuals (arrows x {scale:g}{'; grid cell means' if means else ''}; red: flagged, length capped)")
     return fig
 
 
-def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np.ndarray, scale: float,
-                    cap: float) -> None:
-    ok, bad = sel & ~res["flagged"], sel & res["flagged"]
-    ax.quiver(res["col"][ok], res["row"][ok], v[ok, 0] * scale, v[ok, 1] * scale, angles="xy", scale_units="xy",
-              scale=1.0, width=0.004, color="tab:blue")
+def _shown_vectors(res: dict[str, np.ndarray], ok: np.ndarray,
+                   v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Positions and vectors drawn for the good observations ``ok`` of a panel: each, or the mean of each grid cell."""
+    x, y, vv = res["col"][ok], res["row"][ok], v[ok]
+    if ok.sum() <= VECTORS_SHOWN:
+        return x, y, vv, False
+    cx = np.clip(((x - x.min()) / max(np.ptp(x), 1.0) * GRID_CELLS[1]).astype(int), 0, GRID_CELLS[1] - 1)
+    cy = np.clip(((y - y.min()) / max(np.ptp(y), 1.0) * GRID_CELLS[0]).astype(int), 0, GRID_CELLS[0] - 1)
+    cell = cy * GRID_CELLS[1] + cx
+    n = np.bincount(cell, minlength=GRID_CELLS[0] * GRID_CELLS[1])
+    has = n > 0
+    mx, my = (np.bincount(cell, w, n.size)[has] / n[has] for w in (x, y))
+    return mx, my, np.column_stack([np.bincount(cell, vv[:, k], n.size)[has] / n[has] for k in (0, 1)]), True
+
+
+def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np.ndarray,
+                    shown: tuple[np.ndarray, np.ndarray, np.ndarray, bool], scale: float,
+                    cap: float) -> Any:
+    """Draw one panel; the quiver of the good observations (None if there are none)."""
+    bad = sel & res["flagged"]
+    x, y, vv, _ = shown
+    q = ax.quiver(x, y, vv[:, 0] * scale, vv[:, 1] * scale, angles="xy", scale_units="xy", scale=1.0, width=0.004,
+                  color="tab:blue") if len(x) else None
     if bad.any():
         vb = v[bad] * scale
         n = np.hypot(vb[:, 0], vb[:, 1])[:, None]
@@ -432,6 +461,7 @@ def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np
         ax.quiver(res["col"][bad], res["row"][bad], vb[:, 0], vb[:, 1], angles="xy", scale_units="xy", scale=1.0,
                   width=0.006, color="red")
     ax.set(xlabel="column (px)", ylabel="row (px)")
+    return q
 
 
 def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes | None = None) -> Figure | SubFigure:
