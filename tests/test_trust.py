@@ -216,3 +216,25 @@ def test_drop_orphans_removes_points_with_one_ray(simulated_block, block_copy, r
     assert run_cli(["check", tmp_path / "fixed"]).code == 0
     block = ads40tri.load_block(tmp_path / "fixed")
     assert block_problems(block) == [] and tie_id not in set(block.point_ids)
+
+
+def test_fixed_control_is_held(simulated_block, block_copy, run_cli, tmp_path):
+    """Sigma 0 is read as a fixed coordinate: the adjusted point keeps it to a tenth of a millimetre."""
+    folder = block_copy(simulated_block("small", seed=1))
+    header, rows = read_rows(folder / "control_points.csv")
+    for r in rows:
+        if r[header.index("kind")] == "full":
+            for c in ("sx", "sy", "sz"):
+                r[header.index(c)] = "0"
+    write_rows(folder / "control_points.csv", header, rows)
+    block = ads40tri.load_block(folder)
+    assert block.control.fixed().sum() == 3 * np.sum(block.control.kind == "full")
+    res = ads40tri.adjust(block)
+    ctrl = block.control
+    full = ctrl.kind == "full"
+    moved = res.solution.state.points_m[ctrl.point[full]] - ctrl.xyz_m[full]
+    assert np.max(np.abs(moved)) < 1e-4, moved
+    assert not res.flagged("control").any()
+    free = ads40tri.adjust(ads40tri.load_block(simulated_block("small", seed=1)))
+    moved_free = free.solution.state.points_m[ctrl.point[full]] - ctrl.xyz_m[full]
+    assert np.max(np.abs(moved_free)) > 10 * np.max(np.abs(moved))  # with its sigmas the control moves

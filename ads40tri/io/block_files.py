@@ -344,12 +344,10 @@ def _control(folder: Path, point_ids: np.ndarray, frame: LocalFrame | None = Non
         if pid not in lookup:
             raise InputError(f"point {pid} has no image observations in {IMAGE_POINTS}", path, row[i])
     sig = np.column_stack([cols["sx"], cols["sy"], cols["sz"]])
-    observed = {"full": (1, 1, 1), "horizontal": (1, 1, 0), "vertical": (0, 0, 1), "check": (0, 0, 0)}
-    mask = np.array([observed[k] for k in cols["kind"]], bool)
-    bad = np.nonzero(np.any((sig <= 0) & mask.reshape(-1, 3), axis=1) | np.any(sig < 0, axis=1))[0]
+    bad = np.nonzero(np.any(~(sig >= 0), axis=1))[0]  # 0: a fixed coordinate (ads40tri.model.block.FIXED_SIGMA_M)
     if bad.size:
-        raise InputError(f"sigmas (sx, sy, sz) {sig[bad[0]].tolist()}; expected positive numbers (0 allowed "
-                         "for a coordinate the kind does not observe)", path, row[bad[0]])
+        raise InputError(f"sigmas (sx, sy, sz) {sig[bad[0]].tolist()}; expected positive numbers, or 0 to hold "
+                         "a coordinate fixed", path, row[bad[0]])
     _, first, counts = np.unique(cols["point_id"].astype(str), return_index=True, return_counts=True)
     if np.any(counts > 1):
         i = int(first[np.argmax(counts > 1)])

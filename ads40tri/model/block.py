@@ -20,6 +20,7 @@ from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import BlockSettings
 
 CONTROL_KINDS = ("full", "horizontal", "vertical", "check")
+FIXED_SIGMA_M = 1e-5  # sigma of the constraint that holds a control coordinate given with sigma 0 (fixed), metres
 # which coordinates each kind of control point observes (x, y, z)
 CONTROL_MASK = {
     "full": (True, True, True),
@@ -144,6 +145,15 @@ class ControlPoints:
         """Observed coordinates per control point, boolean (C, 3)."""
         return np.array([CONTROL_MASK[k] for k in self.kind], dtype=bool).reshape(-1, 3)
 
+    def fixed(self) -> np.ndarray:
+        """Observed coordinates given with sigma 0: held fixed, boolean (C, 3)."""
+        return self.mask() & (self.sigma_m == 0)
+
+    def effective_sigma_m(self) -> np.ndarray:
+        """The sigmas the adjustment uses, (C, 3): a fixed coordinate (sigma 0) is held by a constraint of
+        :data:`FIXED_SIGMA_M`, tight enough that it does not move (a thousandth of a survey's centimetres)."""
+        return np.where(self.fixed(), FIXED_SIGMA_M, self.sigma_m)
+
 @dataclass(frozen=True)
 class Block:
     """A whole triangulation block.
@@ -223,4 +233,4 @@ class Block:
             )
 
 
-__all__ = ["CONTROL_KINDS", "CONTROL_MASK", "Block", "Calibration", "ControlPoints", "ImageObservations", "Strip"]
+__all__ = ["CONTROL_KINDS", "CONTROL_MASK", "FIXED_SIGMA_M", "Block", "Calibration", "ControlPoints", "ImageObservations", "Strip"]

@@ -19,6 +19,7 @@ Control points are tested per component, horizontal (x, y) and vertical
 keeps the height. Detection never excludes the last control that holds a
 datum component GPS does not hold (:func:`datum_minimum`): such a component
 stays in, is marked in :attr:`BlunderRun.kept_control`, and the results warn.
+Fixed control coordinates (sigma 0) are never tested.
 
 The critical value is that of the per-row size ``alpha``, or with
 ``alpha_family`` the Bonferroni value of ``alpha_family / n`` for ``n``
@@ -227,7 +228,7 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float,
         if rq is None:
             continue
         if kind == "control":
-            comp = control_components(rq.standardised, rq.active_rows)
+            comp = control_components(rq.standardised, rq.active_rows & ~problem.block.control.fixed())
             if kept is not None:
                 comp = np.where(kept[:, [0, 2]], 0.0, comp)
             for c, name in enumerate(("control_h", "control_v")):
@@ -297,7 +298,7 @@ def _control_norms(problem: Problem, state: State, weights: ObservationWeights, 
     lin = evaluate(problem, state, weights=weights)
     if lin.ctrl_r is None:
         return None
-    comp = control_components(lin.ctrl_r, weights.control_rows() > 0)
+    comp = control_components(lin.ctrl_r, (weights.control_rows() > 0) & ~problem.block.control.fixed())
     return np.where(kept[:, [0, 2]], 0.0, comp)
 
 
@@ -359,7 +360,8 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         q = observation_quality(problem, solution)
         scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
         masks = snooping_candidates(problem, q, limit * scale, kept)
-        score = None if q.control is None else control_components(q.control.standardised, q.control.active_rows)
+        score = None if q.control is None else control_components(q.control.standardised,
+                                                                   q.control.active_rows & ~problem.block.control.fixed())
         masks = _protect(problem, weights, masks, score, kept)
         n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
         if "control_axes" in masks:

@@ -229,7 +229,7 @@ def control_factor(problem: Problem, j: int) -> gtsam.NonlinearFactor | None:
     key = K.point_key(int(ctrl.point[j]))
     target = ctrl.xyz_m[j]
     if rows.size == 3:
-        return gtsam.PriorFactorPoint3(key, target, gtsam.noiseModel.Diagonal.Sigmas(ctrl.sigma_m[j]))
+        return gtsam.PriorFactorPoint3(key, target, gtsam.noiseModel.Diagonal.Sigmas(ctrl.effective_sigma_m()[j]))
     sel = np.eye(3)[rows]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: gtsam.JacobianVector | None) -> np.ndarray:
@@ -237,7 +237,7 @@ def control_factor(problem: Problem, j: int) -> gtsam.NonlinearFactor | None:
             jacobians[0] = sel.copy()
         return sel @ (np.asarray(values.atPoint3(key)) - target)
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(ctrl.sigma_m[j][rows]), [key], error)
+    return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(ctrl.effective_sigma_m()[j][rows]), [key], error)
 
 
 def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:

@@ -120,7 +120,8 @@ class Linearization:
 def control_weights(problem: Problem) -> np.ndarray:
     """Inverse sigmas (C, 3) of the control points, 0 for unobserved coordinates."""
     ctrl = problem.block.control
-    return np.where(ctrl.mask(), 1.0 / ctrl.sigma_m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.where(ctrl.mask(), 1.0 / ctrl.effective_sigma_m(), 0.0)
 
 
 def evaluate(problem: Problem, state: State, jacobians: bool = False,
