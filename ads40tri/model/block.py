@@ -233,4 +233,5 @@ class Block:
             )
 
 
-__all__ = ["CONTROL_KINDS", "CONTROL_MASK", "FIXED_SIGMA_M", "Block", "Calibration", "ControlPoints", "ImageObservations", "Strip"]
+__all__ = ["CONTROL_KINDS", "CONTROL_MASK", "FIXED_SIGMA_M", "Block", "Calibration", "ControlPoints", "ImageObservations",
+           "Strip"]
