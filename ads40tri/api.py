@@ -173,6 +173,8 @@ def adjust(
         known = None
     cov = None
     if settings.compute_covariances:
+        if stage is not None:
+            stage(f"covariances of {problem.block.n_points} points and {problem.n_fixes} fixes ...")
         cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors,
                           system=None if known is None or has_extra else known.system)
     return Results(problem, solution, cov, run, components, quality, known_quality=known)

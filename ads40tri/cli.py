@@ -213,6 +213,7 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
         _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
     results = api.adjust(problem, progress=progress, stage=_say)
+    _say(f"writing {out} ...")
     results.write(out, force=args.force, orientation_step=args.orientation_step)
     summary = results.summary()
     summary["results"] = str(out)

@@ -238,3 +238,39 @@ def test_fixed_control_is_held(simulated_block, block_copy, run_cli, tmp_path):
     free = ads40tri.adjust(ads40tri.load_block(simulated_block("small", seed=1)))
     moved_free = free.solution.state.points_m[ctrl.point[full]] - ctrl.xyz_m[full]
     assert np.max(np.abs(moved_free)) > 10 * np.max(np.abs(moved))  # with its sigmas the control moves
+
+
+def test_latitude_and_longitude_swapped_are_named(simulated_block, block_copy, run_cli):
+    folder = block_copy(simulated_block("small", seed=4, crs="EPSG:25832", crs_heights="ellipsoidal",
+                                        earth_centre_deg=(51.0, 10.2)))
+    path = folder / "trajectory_S1.csv"
+    header, rows = read_rows(path)
+    ia, io = header.index("lat_deg"), header.index("lon_deg")
+    for r in rows:
+        r[ia], r[io] = r[io], r[ia]
+    write_rows(path, header, rows)
+    run = run_cli(["check", folder])
+    assert run.code == 2
+    assert "trajectory_S1.csv, row 1" in run.err and "lat_deg and lon_deg are probably swapped" in run.err
+
+
+def test_unit_mistakes_are_named_one_by_one(simulated_block, block_copy):
+    """Each unit mistake alone gets a message naming its probable cause."""
+    base = simulated_block("small", seed=1)
+    cases = {"focal": ("focal_length_m", "millimetres"), "pitch": ("pixel_pitch_m", "millimetres"),
+             "radians": ("look like radians", "expected omega_deg")}
+    for name, needles in cases.items():
+        folder = block_copy(base, name)
+        if name in ("focal", "pitch"):
+            key = {"focal": "focal_length_m", "pitch": "pixel_pitch_m"}[name]
+            edit_json(folder / "block.json", lambda d, key=key: d["camera"].__setitem__(key, d["camera"][key] * 1e3))
+        else:
+            header, rows = read_rows(folder / "trajectory_S2.csv")
+            for c in ("omega_deg", "phi_deg", "kappa_deg"):
+                i = header.index(c)
+                for r in rows:
+                    r[i] = repr(float(np.radians(float(r[i]))))
+            write_rows(folder / "trajectory_S2.csv", header, rows)
+        problems = block_problems(ads40tri.load_block(folder))
+        assert len(problems) == 1, problems
+        assert all(n in str(problems[0]) for n in needles), problems[0]

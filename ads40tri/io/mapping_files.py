@@ -166,6 +166,7 @@ def read_geographic_trajectory(path: Path, frame: LocalFrame | None,
     rows = cols["_row"]
     lat, lon, h = cols["lat_deg"], cols["lon_deg"], cols["h_m"]
     _check_latitudes(lat, lon, path, rows)
+    _check_swapped(frame, lat, lon, path, rows)
     frame.check_area(lat, lon, "the trajectory sample", path, rows)
     t = cols["time_s"]
     if t.size < 2:
@@ -180,6 +181,18 @@ def read_geographic_trajectory(path: Path, frame: LocalFrame | None,
     level = level_R_body(cols["roll_deg"], cols["pitch_deg"], cols["heading_deg"], frame.settings.local_level)
     return Trajectory(t, antenna, frame.level_to_local_attitude(lat, lon, level), str(path), None,
                       interpolation or TrajectoryInterpolation())
+
+
+def _check_swapped(frame: LocalFrame, lat: np.ndarray, lon: np.ndarray, path: Path, rows: np.ndarray) -> None:
+    """Refuse latitudes and longitudes that lie outside the CRS's area of use and inside it exchanged."""
+    outside = frame.outside_area(lat, lon)
+    if not outside.any() or frame.settings.allow_outside_area or np.any(np.abs(lon) > 90.0):
+        return
+    if not frame.outside_area(lon, lat).any():
+        i = int(np.argmax(outside))
+        raise InputError(f"latitude {lat[i]!r}, longitude {lon[i]!r} lie outside the area of use of the CRS "
+                         f"({frame.area_text()}) and inside it with latitude and longitude exchanged: lat_deg and "
+                         "lon_deg are probably swapped; expected lat_deg, then lon_deg", path, int(rows[i]))
 
 
 def _check_latitudes(lat: np.ndarray, lon: np.ndarray, path: Path, rows: np.ndarray) -> None:

@@ -75,7 +75,7 @@ class Covariances:
             names += ["lever arm x", "lever arm y", "lever arm z"]
             keys_.append(K.lever_arm_key())
         if self.misalignment is not None:
-            names += ["misalignment x", "misalignment y", "misalignment z"]
+            names += ["misalignment omega", "misalignment phi", "misalignment kappa"]  # as in the determinability
             keys_.append(K.misalignment_key())
         lay = self.layout
         if lay is not None and lay.extra is not None:
