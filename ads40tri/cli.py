@@ -226,9 +226,14 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
 
 
 def _refuse(problems: list, dropped: list[str]) -> None:
-    """Say what --drop-orphans removed; print every problem, one line each, and fail on the first."""
+    """Say what --drop-orphans removed; with a problem that stops the adjustment, print every problem, one line
+    each, and fail (a lone suspicion is left to the adjustment's warnings)."""
+    from ads40tri.model.checks import blocking
+
     if dropped:
         _say(f"dropped {len(dropped)} points with fewer than two rays: {', '.join(dropped)}")
+    if not blocking(problems):
+        return
     if len(problems) == 1:
         raise problems[0]
     for p in problems:

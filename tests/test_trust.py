@@ -43,6 +43,7 @@ def test_a_systematic_error_is_named_and_the_datum_stays_held(preset, case):
     res = ads40tri.adjust(systematic_block(preset, case))
     s = res.summary()
     assert "systematic_error_likely" in codes(res), s["warnings"]
+    assert ("suspect_input" in codes(res)) == (case == "swap")
     w = next(w for w in s["warnings"] if w["code"] == "systematic_error_likely")
     for option in ("--self-calibration", "--datum", "--strip-gps"):
         assert option in w["message"]
@@ -76,7 +77,8 @@ def test_strict_exits_3_on_a_warning(simulated_block, block_copy, run_cli, tmp_p
     run = run_cli(["check", folder])
     assert run.code == 2 and "x and y are probably swapped" in run.err
     run = run_cli(["adjust", folder, "-o", tmp_path / "r", "--strict", "--no-covariances"])
-    assert run.code == 2  # adjust runs the same checks first
+    assert run.code == 3, run.err  # adjusted, with the suspicion and the systematic error among the warnings
+    assert "x and y are probably swapped" in run.err and "systematic error is more likely" in run.err
     clean = simulated_block("small", seed=1, datum_error=True)
     run = run_cli(["adjust", clean, "-o", tmp_path / "r2", "--strict", "--no-covariances"])
     assert run.code == 3, run.err

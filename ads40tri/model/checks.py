@@ -3,7 +3,7 @@
 :func:`block_problems` returns one :class:`~ads40tri.errors.InputError` per
 problem (the file, the row, what is wrong and what was expected), so that
 ``ads40tri check`` lists them all in one run and ``adjust`` refuses a block
-with the same list. Unit mistakes are named by their probable cause:
+with the same list (a :class:`SuspectInput` alone, it adjusts and warns). Unit mistakes are named by their probable cause:
 
 - a focal length or pixel pitch off by 1000 (millimetres or micrometres
   for metres): the value lies outside the plausible range and the value
@@ -28,6 +28,16 @@ HEADING_TOLERANCE_DEG = 20.0  # kappa within this of the flight direction "follo
 SWAP_MIN_M = 10.0  # control this far (median) from their rays' intersection ...
 SWAP_RATIO = 10.0  # ... and this many times nearer with x and y exchanged: swapped
 UNIT_FACTORS = ((1e-3, "millimetres"), (1e-6, "micrometres"), (1e3, "kilometres"))
+
+
+class SuspectInput(InputError):
+    """A probable mistake that does not stop the adjustment (control x and y swapped): ``check`` lists it, ``adjust``
+    runs and warns (``summary.json`` ``warnings``, code ``suspect_input``)."""
+
+
+def blocking(problems: list[InputError]) -> list[InputError]:
+    """The problems that stop an adjustment (all but the :class:`SuspectInput` ones)."""
+    return [p for p in problems if not isinstance(p, SuspectInput)]
 
 
 def _inside(value: float, bounds: tuple[float, float]) -> bool:
@@ -128,7 +138,7 @@ def control_problems(block: Block) -> list[InputError]:
     swapped = float(np.median(np.linalg.norm(given[:, ::-1] - pts[seen, :2], axis=1)))
     if not (straight > SWAP_MIN_M and swapped < straight / SWAP_RATIO):
         return []
-    return [InputError(f"the control points lie {straight:.0f} m (median) from where their rays meet, and "
+    return [SuspectInput(f"the control points lie {straight:.0f} m (median) from where their rays meet, and "
                        f"{swapped:.1f} m with x and y exchanged: x and y are probably swapped; expected x, y in "
                        "the block's frame", f"{block.source}/control_points.csv")]
 
@@ -173,8 +183,9 @@ def block_problems(block: Block) -> list[InputError]:
 
 
 def problem_record(error: InputError) -> dict[str, object]:
-    """A problem as a JSON object: file, row, message."""
-    return {"file": error.path, "row": error.row, "problem": error.detail}
+    """A problem as a JSON object: file, row, message, and whether it stops an adjustment."""
+    return {"file": error.path, "row": error.row, "problem": error.detail,
+            "blocks_adjustment": not isinstance(error, SuspectInput)}
 
 
 def drop_orphans(block: Block) -> tuple[Block, list[str]]:
@@ -200,5 +211,5 @@ def drop_orphans(block: Block) -> tuple[Block, list[str]]:
     return replace(block, point_ids=block.point_ids[keep], observations=observations, control=control), removed
 
 
-__all__ = ["block_problems", "camera_problems", "control_problems", "drop_orphans", "problem_record",
-           "structure_problems", "trajectory_problems"]
+__all__ = ["SuspectInput", "block_problems", "blocking", "camera_problems", "control_problems", "drop_orphans",
+           "problem_record", "structure_problems", "trajectory_problems"]

@@ -12,6 +12,8 @@ is any. Codes:
   kept because they hold a datum component GPS does not hold;
 - ``model_test_failed``: the global model test of an observation group
   failed (:mod:`ads40tri.quality.model_test`);
+- ``suspect_input``: a probable input mistake that does not stop the
+  adjustment (control x and y swapped, :mod:`ads40tri.model.checks`);
 - ``not_converged``: the adjustment stopped before converging;
 - ``calibration_correlation``: two calibration parameters correlate beyond
   the warning threshold.
@@ -22,6 +24,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from ads40tri.model.checks import control_problems
 
 if TYPE_CHECKING:
     from ads40tri.report.results import Results
@@ -90,6 +94,7 @@ def collect(results: Results, summary: dict[str, Any]) -> list[dict[str, Any]]:
         out.append(warning("not_converged", f"the adjustment did not converge ({summary.get('stop_reason')})",
                            "adjustment"))
     out += control_warnings(results)
+    out += [warning("suspect_input", p.detail, p.path or "input") for p in control_problems(results.problem.block)]
     tests = summary.get("model_test")
     if tests:
         out += model_test_warnings(tests)
