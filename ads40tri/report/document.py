@@ -32,14 +32,16 @@ from matplotlib.figure import Figure
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
-from ads40tri.report.fix_plots import plot_fix_residuals
+from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
 SECTIONS = ("Warnings", "Sigma0 and degrees of freedom", "Residual statistics per group",
             "Residuals per strip and CCD line", "Blunders", "Variance components", "Calibration", "Check points",
             "Precision", "Reliability", "Figures", "Settings")  # section headings, in order: the results first
 REPORT_FILES = ("report.html", "report.txt")
-FIGURES = {**PLOTS, "GPS and IMU residuals along the strips": plot_fix_residuals}  # the report's figures, in order
+# the report's figures, in order: the plots, the fix corrections strip after strip on a block of many strips
+FIGURES = {**PLOTS, "fix corrections (seed figure 7)": plot_fix_corrections_along_block,
+           "GPS and IMU residuals along the strips": plot_fix_residuals}
 FIGURE_DPI = 90  # resolution of the embedded PNG figures
 WEAKEST_SHOWN = 10  # image observations with the largest MDB listed under reliability
 NA = "n/a"
