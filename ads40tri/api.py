@@ -49,9 +49,10 @@ def load_block(block: Block | str | PathLike[str]) -> Block:
     return block if isinstance(block, Block) else read_block(block)
 
 
-def check(block: Block | str | PathLike[str], drop_orphans: bool = False) -> tuple[Block | None, list[InputError],
-                                                                                   list[str]]:
-    """Read and validate a whole block; every problem at once.
+def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
+          write_to: str | PathLike[str] | None = None) -> tuple[Block | None, list[InputError], list[str]]:
+    """Read and validate a whole block; every problem at once; without problems, write it to ``write_to`` (a new
+    folder), all or nothing.
 
     Returns
     -------
@@ -71,7 +72,11 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False) -> tup
     dropped: list[str] = []
     if drop_orphans:
         found, dropped = checks.drop_orphans(found)
-    return found, checks.block_problems(found), dropped
+    problems = checks.block_problems(found)
+    if write_to is not None and not problems:
+        with atomic_folder(write_to, False, "block.json") as tmp:
+            write_block(found, tmp)
+    return found, problems, dropped
 
 
 def prepare(block: Block | str | PathLike[str]) -> Problem:
