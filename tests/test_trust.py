@@ -276,3 +276,59 @@ def test_unit_mistakes_are_named_one_by_one(simulated_block, block_copy):
         problems = block_problems(ads40tri.load_block(folder))
         assert len(problems) == 1, problems
         assert all(n in str(problems[0]) for n in needles), problems[0]
+
+
+PLANTED = dict(image_blunder_fraction=0.02, control_blunders=2, control_blunder_direction="horizontal")
+
+
+def without_planted(block, truth):
+    """The block with its planted image blunders and blundered control entries deleted."""
+    from ads40tri.model.checks import drop_orphans
+
+    obs, ctrl = block.observations, block.control
+    keep, kc = truth.image_blunder_px == 0, truth.control_blunder_m == 0
+    o = type(obs)(obs.point[keep], obs.strip[keep], obs.line[keep], obs.row[keep], obs.col[keep], obs.sigma_px[keep],
+                  obs.source_row[keep])
+    c = type(ctrl)(ctrl.point[kc], ctrl.xyz_m[kc], ctrl.sigma_m[kc], ctrl.kind[kc])
+    return drop_orphans(replace(block, observations=o, control=c))[0]
+
+
+@pytest.mark.slow  # 20 adjustments
+def test_family_wise_snooping_on_planted_blunders():
+    """alpha_family 0.05 on 10 seeds of small: recall of blunders of 8 sigma or more >= 95%, false alarms on points
+    without a blunder within Poisson(10 x 0.05) (<= 4 at 0.999), the heights of plan-blundered control kept, and
+    the check-point RMSE within 10% of plain least squares on the blocks with the planted blunders deleted."""
+    q = QualitySettings(alpha_family=0.05)
+    found = big_total = free = kept = planted = 0
+    e_det, e_ref = [], []
+    for seed in range(1, 11):
+        block, truth = ads40tri.simulate(ads40tri.preset("small", seed=seed, **PLANTED))
+        res = ads40tri.adjust(block, quality=q)
+        obs = block.observations
+        ok = truth.image_blunder_px == 0
+        hit = np.zeros(block.n_points, bool)
+        hit[obs.point[~ok]] = True
+        big = truth.image_blunder_px / obs.sigma_px >= 8
+        found += int((res.flagged("image") & big).sum())
+        big_total += int(big.sum())
+        free += int((res.flagged("image") & ok & ~hit[obs.point]).sum())
+        pl = truth.control_blunder_m > 0
+        kept += int((res.solution.weights.control_rows()[pl, 2] > 0).sum())
+        planted += int(pl.sum())
+        e_det.append(res.check_point_errors())
+        ref = ads40tri.adjust(without_planted(block, truth), quality=replace(q, blunder_detection=False))
+        e_ref.append(ref.check_point_errors())
+    assert found >= 0.95 * big_total, (found, big_total)
+    assert free <= stats.poisson.ppf(0.999, 10 * 0.05), free
+    assert kept == planted
+    after, plain = (np.sqrt(np.mean(np.concatenate(e) ** 2)) for e in (e_det, e_ref))
+    assert after <= 1.10 * plain, (after, plain)
+
+
+@pytest.mark.slow  # the large preset: 1e5 image observations, about 25 s
+def test_family_wise_snooping_keeps_a_clean_large_block():
+    """On a clean large block alpha_family 0.05 expects 0.05 false alarms: at most 0.05% are excluded."""
+    block, _ = ads40tri.simulate(ads40tri.preset("large", seed=1))
+    res = ads40tri.adjust(block, quality=QualitySettings(alpha_family=0.05))
+    assert res.summary()["snooping"]["expected_false_alarms"] == pytest.approx(0.05)
+    assert res.flagged("image").sum() <= 0.0005 * len(block.observations)
