@@ -1,4 +1,4 @@
-"""Command line: ``ads40tri simulate | adjust | evaluate | report | demo | sweep``.
+"""Command line: ``ads40tri simulate | check | adjust | evaluate | report | demo | sweep``.
 
 Thin shims over :mod:`ads40tri.api`. ``--json`` prints one JSON object to
 stdout; human messages go to stderr. Errors in the input print one line
@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from ads40tri.simulation.settings import SimulationSettings
 
 DEMO_MARKER = "block/truth/calibration.json"  # a demo folder holds the simulated block
+STRICT_EXIT = 3  # adjust --strict: the results were written, but with warnings
 
 
 def _say(msg: str) -> None:
@@ -167,7 +168,7 @@ def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> Qual
     changes: dict[str, Any] = {}
     if args.no_blunder_detection:
         changes["blunder_detection"] = False
-    for name in ("robust_loss", "robust_threshold", "alpha", "power"):
+    for name in ("robust_loss", "robust_threshold", "alpha", "alpha_family", "power"):
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
@@ -214,7 +215,10 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     out = Path(args.output) if args.output else _default_output(args.block)
     api.check_results_target(args.block, out)
     _check_output(out, args.force, RESULTS_MARKER)
-    problem = api.prepare(_block_with_options(args))
+    block, problems, dropped = api.check(_block_with_options(args), args.drop_orphans)
+    _refuse(problems, dropped)
+    assert block is not None  # no problems: it was read
+    problem = api.prepare(block)
     block = problem.block
     if block.settings.quality.variance_components:
         vce.validate_groups(problem, block.settings.quality.vce_groups)
@@ -224,72 +228,50 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
         _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
     results = api.adjust(problem, progress=progress, stage=_say)
+    _say(f"writing {out} ...")
     results.write(out, force=args.force, orientation_step=args.orientation_step)
     summary = results.summary()
     summary["results"] = str(out)
     _say(_summary_text(summary))
+    for w in summary["warnings"]:
+        _say(f"ads40tri: warning: {w['message']}")
+    if args.strict and summary["warnings"]:
+        summary["exit_code"] = STRICT_EXIT
     return summary
 
 
-def _with_verdict(value: float, sigma: float | None, verdict: str) -> str:
-    """``value±sigma``, with the verdict when the component is not determined."""
-    text = f"{value:.4f}" + ("" if sigma is None else f"±{sigma:.4f}")
-    return text if verdict == "determined" else f"{text} ({verdict})"
+def _refuse(problems: list, dropped: list[str]) -> None:
+    """Say what --drop-orphans removed; with a problem that stops the adjustment, print every problem, one line
+    each, and fail (a lone suspicion is left to the adjustment's warnings)."""
+    from ads40tri.model.checks import blocking
+
+    if dropped:
+        _say(f"dropped {len(dropped)} points with fewer than two rays: {', '.join(dropped)}")
+    if blocking(problems) and len(problems) == 1:
+        raise problems[0]
+    if blocking(problems):
+        for p in problems:
+            _say(f"ads40tri: problem: {p}")
+        raise InputError(f"{len(problems)} problems in the block (listed above)", problems[0].path)
+
+
+def cmd_check(args: argparse.Namespace) -> dict:
+    from ads40tri import api
+    from ads40tri.model.checks import problem_record
+
+    _, problems, dropped = api.check(args.block, args.drop_orphans, args.write)
+    for p in problems:
+        _say(f"{p}")
+    _say(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in {args.block}"
+         + (f"; dropped {len(dropped)} points: {', '.join(dropped)}" if dropped else ""))
+    return {"block": str(args.block), "problems": [problem_record(p) for p in problems], "dropped": dropped,
+            "written": str(args.write) if args.write and not problems else None, "exit_code": 2 if problems else 0}
 
 
 def _summary_text(s: dict) -> str:
-    cp = s["check_points"]
-    lines = [
-        f"sigma0 {s['sigma0']:.3f} ({'converged' if s['converged'] else 'NOT converged'} after "
-        f"{s['iterations']} iterations), redundancy {s['redundancy']}",
-        f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
-        f"GSD {s['gsd_m']:.3f} m",
-    ]
-    if cp["count"]:
-        r = cp["rmse_m"]
-        g = cp["rmse_gsd"]
-        lines.append(f"check points ({cp['count']}): RMSE x {r[0]:.3f} y {r[1]:.3f} z {r[2]:.3f} m "
-                     f"({g[0]:.2f} / {g[1]:.2f} / {g[2]:.2f} GSD)")
-    verdicts = {p["name"]: p["verdict"] for p in s.get("determinability", {}).get("parameters", [])}
-    for key, unit, comps in (("misalignment_deg", "deg", ("omega", "phi", "kappa")), ("lever_arm_m", "m", "xyz")):
-        c = s[key]
-        if c["estimated"]:
-            name = key.split('_')[0].replace('lever', 'lever arm')
-            vals = ", ".join(_with_verdict(v, e, verdicts.get(f"{name} {n}", "determined"))
-                             for v, e, n in zip(c["values"], c["sigmas"], comps))
-            lines.append(f"{name} ({unit}): {vals}")
-    extra = s.get("additional_parameters", {}).get("parameters", [])
-    if extra:
-        lines.append(f"additional parameters ({len(extra)}): summary.json, 'additional_parameters'")
-        datum = s["additional_parameters"].get("datum")
-        if datum is not None:
-            def shown(v: float, e: float | None, k: float, fmt: str) -> str:
-                if e is None or e != e:  # None or NaN without covariances
-                    return f"{v * k:{fmt}}"
-                return f"{v * k:{fmt}}±{e * k:{fmt}}"
+    from ads40tri.report.console import summary_text
 
-            rot, sh, sc = datum["rotation_rad"], datum["shift_m"], datum["scale_ppm"]
-            lines.append("datum: rotation (urad) "
-                         + ", ".join(shown(v, e, 1e6, ".1f") for v, e in zip(rot["values"], rot["sigmas"]))
-                         + "; shift (m) " + ", ".join(shown(v, e, 1.0, ".3f") for v, e in zip(sh["values"], sh["sigmas"]))
-                         + f"; scale {shown(sc['value'], sc['sigma'], 1.0, '.1f')} ppm")
-    for p in s.get("determinability", {}).get("parameters", []):
-        if p["verdict"] != "determined":
-            lines.append(f"{p['name']} {p['verdict']}: {p['reasons'][0]} (summary.json, 'determinability')")
-    for w in s.get("calibration_correlations", {}).get("warnings", []):
-        lines.append(f"warning: {w['a']} and {w['b']} correlate with rho = {w['rho']:+.3f} (weakly determined)")
-    vc = s.get("variance_components")
-    if vc:
-        parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
-                 for g, v in vc.items() if g != "_meta"]
-        lines.append("variance components (sigma factors): " + ", ".join(parts))
-    if s.get("blunders_flagged"):
-        k = s["blunders_by_kind"]
-        lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "
-                     f"IMU {k['imu']}, control {k['control']}); see blunders.csv")
-    if "results" in s:
-        lines.append(f"results in {s['results']}")
-    return "\n".join(lines)
+    return summary_text(s)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict:
@@ -473,6 +455,14 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--alpha", type=float, metavar="A",
                    help="size of the two-sided w-test of data snooping, between 0 and 1 (default: 0.001, "
                    "critical value 3.29)")
+    a.add_argument("--alpha-family", type=float, metavar="A",
+                   help="family-wise size of data snooping, between 0 and 1: the critical value of A / n for the "
+                   "n observation rows tested (Bonferroni), so that a blunder-free block of any size has A false "
+                   "alarms expected; replaces --alpha (default: the block file's quality.alpha_family, none)")
+    a.add_argument("--drop-orphans", action="store_true",
+                   help="remove points left with fewer than two rays before adjusting, and say which")
+    a.add_argument("--strict", action="store_true",
+                   help="exit with code 3 if the adjustment warns (the results are written all the same)")
     a.add_argument("--power", type=float, metavar="P",
                    help="power of the test for the minimal detectable blunder, between 0 and 1 (default: 0.8)")
     a.add_argument("--reliability-area", metavar="XMIN,YMIN,XMAX,YMAX",
@@ -485,6 +475,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "image:<line>, image@<strip>, image:<line>@<strip>, gps, gps@<strip>, imu, imu@<strip>, "
                    "control (e.g. image:N,gps,imu); implies --vce")
     a.set_defaults(func=cmd_adjust)
+
+    c = sub.add_parser("check", parents=[common], help="read and validate a block; list every problem",
+                       description="Read and validate a whole block and list every problem at once, one line each "
+                       "(file, row, what is wrong, what was expected); exit code 2 if there is any. adjust runs the "
+                       "same checks first.")
+    c.add_argument("block", help="the block folder (holds block.json)")
+    c.add_argument("--drop-orphans", action="store_true",
+                   help="remove points left with fewer than two rays (and their control entries) and say which")
+    c.add_argument("--write", metavar="FOLDER", help="write the checked block (after --drop-orphans) to this new folder")
+    c.set_defaults(func=cmd_check)
 
     im = sub.add_parser("import", help="make a block folder from a sensor product",
                         description="Make a block folder from a product's own sensor model, without measurements.")
@@ -579,15 +579,16 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # e.g. a results folder that cannot be written
         where = f"{exc.filename}: " if exc.filename else ""
         return _fail(f"{where}{exc.strerror or exc}")
+    code = result.pop("exit_code", 0) if isinstance(result, dict) else 0
     if args.json:
         from ads40tri.report.results import strict_json
 
         print(json.dumps(strict_json(result), default=str, allow_nan=False))
-    return 0
+    return code
 
 
-__all__ = ["build_parser", "cmd_adjust", "cmd_demo", "cmd_evaluate", "cmd_import", "cmd_report", "cmd_simulate",
-           "cmd_sweep", "main"]
+__all__ = ["build_parser", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_import", "cmd_report",
+           "cmd_simulate", "cmd_sweep", "main"]
 
 
 if __name__ == "__main__":

@@ -155,7 +155,8 @@ class Linearization:
 def control_weights(problem: Problem) -> np.ndarray:
     """Inverse sigmas (C, 3) of the control points, 0 for unobserved coordinates."""
     ctrl = problem.block.control
-    return np.where(ctrl.mask(), 1.0 / ctrl.sigma_m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.where(ctrl.mask(), 1.0 / ctrl.effective_sigma_m(), 0.0)
 
 
 def evaluate(problem: Problem, state: State, jacobians: bool = False,
@@ -244,6 +245,7 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
         lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
     if weights is not None:
         apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
+        exclude_control_axes(lin, weights.control_axes)
     return lin
 
 
@@ -251,6 +253,13 @@ def problem_cameras(problem: Problem) -> Camera | tuple[Camera, ...]:
     """The camera of a problem's block, or its cameras when it has several (whose lines ``Problem.lines`` indexes)."""
     block = problem.block
     return block.camera if block.n_cameras == 1 else block.cameras
+
+
+def exclude_control_axes(lin: Linearization, axes: np.ndarray | None) -> None:
+    """Zero the control coordinates excluded on their own (``axes`` (C, 3), 0 = excluded), in place."""
+    if axes is not None and lin.ctrl_r is not None and lin.ctrl_w is not None:
+        lin.ctrl_r = lin.ctrl_r * axes
+        lin.ctrl_w = lin.ctrl_w * axes
 
 
 def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.ndarray | None,
@@ -266,5 +275,5 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                 setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))
 
 
-__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "fix_misalignments", "gps_residuals",
-           "imu_residuals", "problem_cameras", "rotation_prior_residual"]
+__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
+           "fix_misalignments", "gps_residuals", "imu_residuals", "problem_cameras", "rotation_prior_residual"]
