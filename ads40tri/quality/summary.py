@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, SupportsFloat, TypeAlias
 import numpy as np
 
 from ads40tri.io.tables import FLOAT64, write_table
+from ads40tri.quality.model_test import model_tests
 from ads40tri.quality.precision import CORRELATION_WARNING, correlations, ellipses
 from ads40tri.quality.reliability import MAX_CUSTOM_POINTS, noncentrality
 
@@ -66,7 +67,7 @@ def image_table(results: Results) -> dict[str, np.ndarray]:
     r = q.image.redundancy
     mdb = q.image.mdb(_delta0(results)) * obs.sigma_px[:, None]
     return {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-            "line": np.array(block.camera.line_names, dtype=object)[obs.line], "row": obs.row, "col": obs.col,
+            "line": block.observation_line_names(), "row": obs.row, "col": obs.col,
             "vx_px": res[:, 0], "vy_px": res[:, 1], "w_x": w[:, 0], "w_y": w[:, 1], "r_x": r[:, 0], "r_y": r[:, 1],
             "mdb_x_px": mdb[:, 0], "mdb_y_px": mdb[:, 1],
             "flagged": np.where(results.flagged("image"), "true", "false")}
@@ -97,8 +98,9 @@ def blunder_table(results: Results) -> dict[str, np.ndarray]:
     size = q.image.blunder_estimate * obs.sigma_px[:, None]
     stage = _stage_of(results, "image")
     for j in flagged:
+        line = block.strip_camera(int(obs.strip[j])).line_names[obs.line[j]]
         rows.append(("image", int(j), block.point_ids[obs.point[j]], block.strip_names[obs.strip[j]],
-                     block.camera.line_names[obs.line[j]], obs.row[j], obs.col[j], "", prob.obs_time_s[j],
+                     line, obs.row[j], obs.col[j], "", prob.obs_time_s[j],
                      float(np.nanmax(w[j])), float(np.hypot(*size[j])), "px", STAGES.get(int(stage[j]), "")))
     sto = block.settings.stochastic
     offset = 0  # rows of fix_residuals.csv: GPS first, then IMU
@@ -221,8 +223,13 @@ def quality_summary(results: Results) -> dict[str, object]:
     out: dict[str, object] = {
         "blunders_flagged": int(sum(results.flagged(k).sum() for k in ("image", "gps", "imu", "control")))}
     out["blunders_by_kind"] = {k: int(results.flagged(k).sum()) for k in ("image", "gps", "imu", "control")}
-    if results.blunders is not None:
-        out["snooping_rounds"] = results.blunders.rounds
+    run = results.blunders
+    if run is not None:
+        out["snooping_rounds"] = run.rounds
+        out["snooping"] = {"critical_value": run.limit, "row_alpha": run.row_alpha, "tested_rows": run.tested_rows,
+                           "alpha_family": results.quality_settings.alpha_family if results.quality_settings else None,
+                           "expected_false_alarms": run.row_alpha * run.tested_rows}
+    out["model_test"] = model_tests(results)
     if results.variance_components is not None:
         out["variance_components"] = results.variance_components.as_dict()
     qs = results.quality_settings

@@ -62,12 +62,16 @@ BLUNDERS = {"kind": TEXT, "point_id": TEXT, "strip": TEXT, "line": TEXT, "row": 
             "time_s": NUMBER, "w": NUMBER, "size": NUMBER, "unit": TEXT, "stage": TEXT}
 CONTROL = {"point_id": TEXT, "kind": TEXT, "vx": NUMBER, "vy": NUMBER, "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER,
            "w_z": NUMBER, "flagged": BOOL}
+FIX_RESIDUALS = {"sensor": TEXT, "strip": TEXT, "fix": INT, "time_s": NUMBER, "vx": NUMBER, "vy": NUMBER,
+                 "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER, "w_z": NUMBER, "flagged": BOOL}
 TRACK = {"time_s": NUMBER, "x": NUMBER, "y": NUMBER, "z": NUMBER, **ANGLES}
 CORRECTIONS = (("dx_m", "dx (m)"), ("dy_m", "dy (m)"), ("dz_m", "dz (m)"), ("phi_x_deg", "phi x (deg)"),
                ("phi_y_deg", "phi y (deg)"), ("phi_z_deg", "phi z (deg)"))  # fixes.csv columns, world / sensor
 TRACK_STEP = 200  # Level 0 rows between track samples taken from a Results object
 FOOTPRINT_VERTICES = 100  # track samples per footprint edge, at most
 W_RANGE = 5.0  # histograms of w span -W_RANGE .. W_RANGE
+VECTORS_SHOWN = 2000  # residual vectors drawn one by one in a panel, at most; beyond: grid means
+GRID_CELLS = (24, 12)  # rows x columns of the grid of mean residual vectors
 
 
 @dataclass
@@ -91,6 +95,7 @@ class ResultsData:
     blunders: dict[str, np.ndarray]
     control: dict[str, np.ndarray] | None = None
     tracks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    fix_residuals: dict[str, np.ndarray] | None = None  # fix_residuals.csv (None without GPS and IMU)
 
     @property
     def strips(self) -> list[str]:
@@ -100,8 +105,15 @@ class ResultsData:
     @property
     def lines(self) -> list[str]:
         """CCD line names in order."""
-        cam = self.summary.get("camera", {}).get("lines")
-        return list(cam) if cam else list(dict.fromkeys(self.residuals["line"]))
+        cams = [self.summary["camera"]] if "camera" in self.summary else list(self.summary.get("cameras", {}).values())
+        names = [n for cam in cams for n in cam.get("lines", {})]
+        return list(dict.fromkeys(names)) if names else list(dict.fromkeys(self.residuals["line"]))
+
+    def strip_camera(self, strip: str) -> dict[str, Any]:
+        """The ``camera`` entry of ``summary.json`` of a strip (of its own camera in a block of several)."""
+        if "camera" in self.summary:
+            return self.summary["camera"]
+        return self.summary["cameras"][self.summary["strip_cameras"][strip]]
 
 
 PlotSource: TypeAlias = "Results | ResultsData | str | Path"
@@ -166,6 +178,8 @@ def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
     for key in ("sigma0", "redundancy", "gsd_m", "camera", "check_points"):
+        if key == "camera" and isinstance(summary, dict) and "cameras" in summary:  # a block of several cameras
+            continue
         if not isinstance(summary, dict) or key not in summary:
             raise InputError(f"missing field {key!r}; is this an ads40tri results folder?", path)
     return summary
@@ -185,6 +199,8 @@ def read_results_folder(folder: str | PathLike[str]) -> ResultsData:
     for name in data.strips:
         path = folder / f"orientation_{name}.csv"
         data.tracks[name] = read_csv(path, TRACK) if path.exists() else _fix_track(data.fixes, name)
+    fix_res = folder / "fix_residuals.csv"
+    data.fix_residuals = read_csv(fix_res, FIX_RESIDUALS) if fix_res.exists() else None
     return data
 
 
@@ -211,7 +227,7 @@ def _normalised(table: Mapping[str, npt.ArrayLike], spec: Mapping[str, str]) -> 
 
 def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
     """:class:`ResultsData` of a :class:`ads40tri.Results` object (what its results folder would hold)."""
-    from ads40tri.quality.summary import blunder_table, control_table, image_table, precision_table
+    from ads40tri.quality.summary import blunder_table, control_table, fix_table, image_table, precision_table
     from ads40tri.report.results import strict_json
 
     block = results.problem.block
@@ -224,6 +240,8 @@ def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
                        _normalised(precision_table(results), PRECISION),
                        _normalised(blunder_table(results), BLUNDERS), control)
     data.tracks = {name: _track(results, i, track_step) for i, name in enumerate(block.strip_names)}
+    fixes = fix_table(results)
+    data.fix_residuals = _normalised(fixes, FIX_RESIDUALS) if fixes else None
     return data
 
 
@@ -289,7 +307,7 @@ def line_footprints(data: ResultsData, strip: str) -> dict[str, np.ndarray]:
     projection centres and attitudes of the strip's track, intersected
     with the horizontal plane at the mean height of the points.
     """
-    cam = data.summary["camera"]
+    cam = data.strip_camera(strip)
     tr = data.tracks[strip]
     step = max(1, len(tr["x"]) // FOOTPRINT_VERTICES)
     sel = np.unique(np.r_[0:len(tr["x"]):step, len(tr["x"]) - 1])
@@ -385,10 +403,12 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
                          ax: Panels | None = None) -> Figure | SubFigure:
     """Image residual vectors at their Level 0 position, one panel per strip and CCD line.
 
-    Columns on the x axis, rows on the y axis (pixels); arrows ``(vy_px,
-    vx_px)`` magnified by ``scale`` (default: a round number making the
-    median vector about 4% of the image width). Flagged observations are red,
-    their arrows capped at 10% of the width (direction only).
+    Columns on the x axis, rows on the y axis (pixels); beyond :data:`VECTORS_SHOWN`
+    observations a panel shows the mean vector of each cell of a :data:`GRID_CELLS`
+    grid (the systematic pattern stays visible at any block size). Arrows ``(vy_px,
+    vx_px)`` magnified by ``scale`` (default: the median drawn vector about 4% of
+    the image width), a reference arrow of a round length; flagged observations
+    red, their arrows capped at 10% of the width (direction only).
 
     Parameters
     ----------
@@ -402,22 +422,47 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
     data = load(source)
     res = data.residuals
     strips, lines = data.strips, data.lines
-    fig, axes = _panels(ax, len(strips), len(lines), (4.0, 4.0))
-    width = max(ln["pixels"] for ln in data.summary["camera"]["lines"].values())
+    fig, axes = _panels(ax, len(strips), len(lines), (4.0, 4.0) if len(strips) <= 3 else (3.0, 2.4))
+    width = max(ln["pixels"] for s in strips for ln in data.strip_camera(s)["lines"].values())
     v = np.column_stack([res["vy_px"], res["vx_px"]])
-    scale = scale or _arrow_scale(v[~res["flagged"]], width)
-    for (i, s), (j, ln) in ((a, b) for a in enumerate(strips) for b in enumerate(lines)):
-        _residual_panel(axes[i, j], res, (res["strip"] == s) & (res["line"] == ln), v, scale, 0.1 * width)
-        axes[i, j].set_title(f"strip {s}, line {ln}", fontsize="medium")
-    fig.suptitle(f"image residuals (arrows x {scale:g}; red: flagged, length capped)")
+    panels = [(i, j, (res["strip"] == s) & (res["line"] == n)) for i, s in enumerate(strips) for j, n in enumerate(lines)]
+    shown = [_shown_vectors(res, sel & ~res["flagged"], v) for _, _, sel in panels]
+    drawn = np.concatenate([d[2] for d in shown]) if shown else np.zeros((0, 2))
+    scale = scale or _arrow_scale(drawn, width)
+    ref = _nice(float(np.nanmedian(np.hypot(drawn[:, 0], drawn[:, 1])))) if len(drawn) else 1.0
+    means = any(d[3] for d in shown)
+    for (i, j, sel), d in zip(panels, shown):
+        q = _residual_panel(axes[i, j], res, sel, v, d, scale, 0.1 * width)
+        if q is not None and i == 0 and j == len(lines) - 1 and np.isfinite(ref) and ref > 0:
+            axes[i, j].quiverkey(q, 0.97, 1.16, ref * scale, f"{ref:g} px", labelpos="W", coordinates="axes")
+        axes[i, j].set_title(f"strip {strips[i]}, line {lines[j]}", fontsize="medium")
+    fig.suptitle(f"image residuals (arrows x {scale:g}{'; grid cell means' if means else ''}; red: flagged, length capped)")
     return fig
 
 
-def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np.ndarray, scale: float,
-                    cap: float) -> None:
-    ok, bad = sel & ~res["flagged"], sel & res["flagged"]
-    ax.quiver(res["col"][ok], res["row"][ok], v[ok, 0] * scale, v[ok, 1] * scale, angles="xy", scale_units="xy",
-              scale=1.0, width=0.004, color="tab:blue")
+def _shown_vectors(res: dict[str, np.ndarray], ok: np.ndarray,
+                   v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Positions and vectors drawn for the good observations ``ok`` of a panel: each, or the mean of each grid cell."""
+    x, y, vv = res["col"][ok], res["row"][ok], v[ok]
+    if ok.sum() <= VECTORS_SHOWN:
+        return x, y, vv, False
+    cx = np.clip(((x - x.min()) / max(np.ptp(x), 1.0) * GRID_CELLS[1]).astype(int), 0, GRID_CELLS[1] - 1)
+    cy = np.clip(((y - y.min()) / max(np.ptp(y), 1.0) * GRID_CELLS[0]).astype(int), 0, GRID_CELLS[0] - 1)
+    cell = cy * GRID_CELLS[1] + cx
+    n = np.bincount(cell, minlength=GRID_CELLS[0] * GRID_CELLS[1])
+    has = n > 0
+    mx, my = (np.bincount(cell, w, n.size)[has] / n[has] for w in (x, y))
+    return mx, my, np.column_stack([np.bincount(cell, vv[:, k], n.size)[has] / n[has] for k in (0, 1)]), True
+
+
+def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np.ndarray,
+                    shown: tuple[np.ndarray, np.ndarray, np.ndarray, bool], scale: float,
+                    cap: float) -> Any:
+    """Draw one panel; the quiver of the good observations (None if there are none)."""
+    bad = sel & res["flagged"]
+    x, y, vv, _ = shown
+    q = ax.quiver(x, y, vv[:, 0] * scale, vv[:, 1] * scale, angles="xy", scale_units="xy", scale=1.0, width=0.004,
+                  color="tab:blue") if len(x) else None
     if bad.any():
         vb = v[bad] * scale
         n = np.hypot(vb[:, 0], vb[:, 1])[:, None]
@@ -425,6 +470,7 @@ def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np
         ax.quiver(res["col"][bad], res["row"][bad], vb[:, 0], vb[:, 1], angles="xy", scale_units="xy", scale=1.0,
                   width=0.006, color="red")
     ax.set(xlabel="column (px)", ylabel="row (px)")
+    return q
 
 
 def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes | None = None) -> Figure | SubFigure:
@@ -544,20 +590,6 @@ PLOTS: dict[str, Callable[[PlotSource], Figure | SubFigure]] = {  # name -> plot
     "standardised residual histograms": plot_residual_histograms}
 
 
-__all__ = [
-    "PLOTS",
-    "ResultsData",
-    "flagged_points",
-    "footprint_path",
-    "line_footprints",
-    "load",
-    "plot_block_overview",
-    "plot_error_ellipses",
-    "plot_fix_corrections",
-    "plot_image_residuals",
-    "plot_residual_histograms",
-    "read_csv",
-    "read_results_folder",
-    "read_summary",
-    "results_data",
-]
+__all__ = ["PLOTS", "ResultsData", "flagged_points", "footprint_path", "line_footprints", "load", "plot_block_overview",
+           "plot_error_ellipses", "plot_fix_corrections", "plot_image_residuals", "plot_residual_histograms", "read_csv",
+           "read_results_folder", "read_summary", "results_data"]

@@ -24,12 +24,18 @@ from ads40tri.solve.problem import Problem
 
 @dataclass(frozen=True)
 class ObservationWeights:
-    """Multipliers of the whitened residuals: ``image`` (N,), ``gps`` and ``imu`` (K,), ``control`` (C,)."""
+    """Multipliers of the whitened residuals: ``image`` (N,), ``gps`` and ``imu`` (K,), ``control`` (C,).
+
+    ``control_axes`` (C, 3), optional: 0 for a coordinate of a control point
+    excluded on its own (its horizontal or its vertical component), else 1;
+    None: every observed coordinate takes part.
+    """
 
     image: np.ndarray
     gps: np.ndarray
     imu: np.ndarray
     control: np.ndarray
+    control_axes: np.ndarray | None = None
 
     @classmethod
     def ones(cls, problem: Problem) -> ObservationWeights:
@@ -40,6 +46,21 @@ class ObservationWeights:
     def excluded(self) -> dict[str, np.ndarray]:
         """Boolean masks of the excluded factors per kind."""
         return {k: getattr(self, k) == 0 for k in ("image", "gps", "imu", "control")}
+
+    def control_rows(self) -> np.ndarray:
+        """The multipliers of the control coordinates, (C, 3): the point's weight times its axis weight."""
+        axes = np.ones((self.control.size, 3)) if self.control_axes is None else self.control_axes
+        return self.control[:, None] * axes
+
+    def control_whole(self) -> np.ndarray:
+        """Control points that take part with every coordinate, (C,) boolean."""
+        return np.all(self.control_rows() > 0, axis=1)
+
+    def without_control_axes(self, mask: npt.ArrayLike) -> ObservationWeights:
+        """A copy with the control coordinates selected by the boolean (C, 3) ``mask`` excluded."""
+        axes = np.ones((self.control.size, 3)) if self.control_axes is None else self.control_axes.copy()
+        axes[np.asarray(mask, dtype=bool)] = 0.0
+        return replace(self, control_axes=axes)
 
     def without(self, **masks: npt.ArrayLike) -> ObservationWeights:
         """A copy with the factors selected by boolean ``masks`` (per kind) excluded."""
@@ -57,7 +78,7 @@ class ObservationWeights:
 
 def group_names(problem: Problem) -> list[str]:
     """The observation groups of a problem, in a fixed order."""
-    names = [f"image:{n}" for n in problem.block.camera.line_names]
+    names = [f"image:{n}" for n in _line_names(problem)]
     sw = problem.switches
     if sw.use_gps:
         names.append("gps")
@@ -66,6 +87,11 @@ def group_names(problem: Problem) -> list[str]:
     if np.any(problem.block.control.kind != "check"):
         names.append("control")
     return names
+
+
+def _line_names(problem: Problem) -> tuple[str, ...]:
+    """The CCD line names of the block's cameras (a name that several cameras share once), in order."""
+    return tuple(dict.fromkeys(ln for _, ln in problem.block.all_line_names()))
 
 
 def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
@@ -83,7 +109,7 @@ def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
     sw = problem.switches
     known = {"image": True, "gps": sw.use_gps, "imu": sw.use_imu,
              "control": bool(np.any(block.control.kind != "check"))}
-    if not known.get(kind) or (line and kind != "image") or (line and line not in block.camera.line_names) \
+    if not known.get(kind) or (line and kind != "image") or (line and line not in _line_names(problem)) \
             or (strip and (strip not in block.strip_names or kind == "control")):
         raise SettingsError(f"unknown observation group {name!r}; valid: {valid}")
     masks = {"image": np.zeros(len(block.observations), bool), "gps": np.zeros(problem.n_fixes, bool),
@@ -91,7 +117,7 @@ def group_masks(problem: Problem, name: str) -> dict[str, np.ndarray]:
     if kind == "image":
         sel = np.ones(len(block.observations), bool)
         if line:
-            sel &= block.observations.line == block.camera.line_names.index(line)
+            sel &= block.observation_line_names() == line  # the line of that name of every camera
         if strip:
             sel &= block.observations.strip == block.strip_names.index(strip)
         masks["image"] = sel
