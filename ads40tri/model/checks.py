@@ -22,7 +22,7 @@ from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk
 from ads40tri.model.block import Block
 
-FOCAL_RANGE_M = (0.005, 2.0)  # plausible focal lengths of an airborne camera, metres
+FOCAL_RANGE_M = (0.005, 30.0)  # plausible focal lengths, metres: airborne cameras to satellite telescopes (13 m)
 PITCH_RANGE_M = (5e-7, 5e-5)  # plausible pixel pitches, metres
 HEADING_TOLERANCE_DEG = 20.0  # kappa within this of the flight direction "follows" it
 SWAP_MIN_M = 10.0  # control this far (median) from their rays' intersection ...
@@ -50,17 +50,18 @@ def _wrap_deg(a: np.ndarray | float) -> np.ndarray:
 
 def camera_problems(block: Block) -> list[InputError]:
     """A focal length or pixel pitch off by a unit factor."""
-    cam = block.camera
     where = f"{block.source}/block.json"
     out = []
-    for name, value, bounds in (("focal_length_m", cam.focal_length_m, FOCAL_RANGE_M),
-                                ("pixel_pitch_m", cam.pixel_pitch_m, PITCH_RANGE_M)):
-        if _inside(value, bounds):
-            continue
-        cause = next((f"; it looks like {unit}: {value:g} {unit[:-1]}s = {value * f:g} m" for f, unit in UNIT_FACTORS
-                      if _inside(value * f, bounds)), "")
-        out.append(InputError(f"camera {name} is {value:g} m, outside the plausible {bounds[0]:g} .. {bounds[1]:g} m"
-                              f"{cause}; expected metres", where))
+    for label, cam in zip(block.camera_names, block.cameras):
+        which = "camera" if block.n_cameras == 1 else f"camera {label}"
+        for name, value, bounds in (("focal_length_m", cam.focal_length_m, FOCAL_RANGE_M),
+                                    ("pixel_pitch_m", cam.pixel_pitch_m, PITCH_RANGE_M)):
+            if _inside(value, bounds):
+                continue
+            cause = next((f"; it looks like {unit}: {value:g} {unit[:-1]}s = {value * f:g} m"
+                          for f, unit in UNIT_FACTORS if _inside(value * f, bounds)), "")
+            out.append(InputError(f"{which} {name} is {value:g} m, outside the plausible {bounds[0]:g} .. "
+                                  f"{bounds[1]:g} m{cause}; expected metres", where))
     return out
 
 
@@ -107,9 +108,8 @@ def control_problems(block: Block) -> list[InputError]:
     ctrl, obs = block.control, block.observations
     if not len(ctrl):
         return []
-    cam = block.camera
-    cam = replace(cam, focal_length_m=_plausible(cam.focal_length_m, FOCAL_RANGE_M),
-                  pixel_pitch_m=_plausible(cam.pixel_pitch_m, PITCH_RANGE_M))
+    cams = [replace(c, focal_length_m=_plausible(c.focal_length_m, FOCAL_RANGE_M),
+                    pixel_pitch_m=_plausible(c.pixel_pitch_m, PITCH_RANGE_M)) for c in block.cameras]
     radians = {p.path for p in trajectory_problems(block)}
     slot = np.full(block.n_points, -1)
     slot[ctrl.point] = np.arange(len(ctrl))
@@ -124,6 +124,7 @@ def control_problems(block: Block) -> list[InputError]:
             continue
         r, x = s.trajectory.sensor_poses(t[sel], block.calibration.lever_arm_m, block.calibration.sensor_R_imu,
                                          "an image observation")
+        cam = cams[s.camera_index]
         fx, fy = cam.col_to_focal(obs.line[sel], obs.col[sel])
         centre[sel], direction[sel] = x, ray_directions(r, np.column_stack([fx, fy]), cam.focal_length_m)
     ok = np.isfinite(centre[:, 0])
