@@ -293,8 +293,9 @@ def test_gtsam_levenberg_marquardt_on_the_graph_finds_the_batch_solution():
 
 
 def test_a_factor_of_ones_own_on_one_cameras_key_moves_that_camera_only():
-    """A prior on camera B's focal correction (key c1) added as a factor of one's own: the adjustment (GTSAM's linear
-    engine, covariances by gtsam.Marginals) holds B's focal there, and A's follows only by their correlation."""
+    """A prior on camera B's focal correction (key c1) added as a factor of one's own: the adjustment (the prior
+    folded into the Schur complement, covariances as gtsam.Marginals gives them) holds B's focal there, and A's
+    follows only by their correlation."""
     import gtsam
 
     block = ads40tri.simulate(ads40tri.preset("small", seed=3, second_camera=True, camera_error=True,
@@ -310,7 +311,11 @@ def test_a_factor_of_ones_own_on_one_cameras_key_moves_that_camera_only():
     extra = gtsam.NonlinearFactorGraph()
     extra.add(gtsam.PriorFactorVector(K.camera_key(1), target, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     held = ads40tri.adjust(block, extra_factors=extra, quality=QualitySettings(blunder_detection=False))
-    assert held.covariances.method == "marginals"
+    assert held.covariances.method == "schur"
+    from ads40tri.solve.covariances import covariances
+
+    marg = covariances(held.problem, held.solution, method="marginals")
+    np.testing.assert_allclose(held.covariances.extra, marg.extra, rtol=0, atol=1e-8 * np.abs(marg.extra).max())
     cam = held.solution.state.extra.camera
     assert abs(cam[b_focal] - target[0]) < 1e-6
     # camera A's focal follows as far as it correlates with B's (through the points both see), no further
