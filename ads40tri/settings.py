@@ -25,6 +25,7 @@ _SettingsT = TypeVar("_SettingsT", bound="DataclassInstance")
 FIX_SPACING_MODES = ("auto", "seconds", "metres")
 FIX_COVER_MODES = ("observations", "scan")
 STRIP_GPS_MODELS = ("none", "shift", "shift+drift")
+GPS_IMU_ERROR_MODELS = ("white", "gauss-markov")  # how the GPS/IMU errors at the fixes are correlated in time
 POSITION_INTERPOLATIONS = ("linear", "lagrange", "hermite")  # of a trajectory's antenna positions
 ATTITUDE_INTERPOLATIONS = ("slerp", "cubic")  # of a trajectory's IMU attitudes
 LAGRANGE_ORDERS = (2, 20)  # smallest and largest number of samples of a Lagrange window
@@ -251,6 +252,42 @@ class TrajectoryInterpolation:
 
 
 @dataclass(frozen=True)
+class GpsImuErrors:
+    """How the GPS and IMU errors at the fixes are correlated in time.
+
+    ``model`` is ``"white"`` (independent from fix to fix, the seed's model)
+    or ``"gauss-markov"``: per strip, each axis of the GPS antenna error and
+    of the IMU attitude error is a first-order Gauss-Markov process
+    ``e_{k+1} = exp(-dt/tau) e_k + w_k`` with the steady-state sigma of the
+    :class:`StochasticModel` (``gps_sigma_m``, ``imu_sigma_deg``) and the
+    correlation times here (``docs/model.md``, time-correlated GPS/IMU
+    errors). A correlation time of 0 is the white model on that axis.
+    """
+
+    model: str = "white"  # white | gauss-markov
+    gps_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the GPS error, world x, y, z, seconds
+    imu_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the IMU error about IMU x, y, z, seconds
+
+    def __post_init__(self) -> None:
+        if self.model not in GPS_IMU_ERROR_MODELS:
+            raise SettingsError(f"gps_imu_errors model {self.model!r} is unknown; "
+                                f"valid: {', '.join(GPS_IMU_ERROR_MODELS)}")
+        for name in ("gps_tau_s", "imu_tau_s"):
+            value = getattr(self, name)
+            if isinstance(value, (int, float)):
+                value = (value, value, value)
+            if not isinstance(value, (list, tuple)) or len(value) != 3:
+                raise SettingsError(f"{name} needs 3 values, got {value!r}")
+            _positive(name, value, allow_zero=True)
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+
+    @property
+    def correlated(self) -> bool:
+        """True when the Gauss-Markov model is on."""
+        return self.model == "gauss-markov"
+
+
+@dataclass(frozen=True)
 class BlockSettings:
     """All settings a block file carries."""
 
@@ -259,6 +296,7 @@ class BlockSettings:
     switches: ModelSwitches = field(default_factory=ModelSwitches)
     adjustment: AdjustmentSettings = field(default_factory=AdjustmentSettings)
     quality: QualitySettings = field(default_factory=QualitySettings)
+    gps_imu_errors: GpsImuErrors = field(default_factory=GpsImuErrors)
 
 
 def settings_from_dict(cls: type[_SettingsT], data: object, where: str) -> _SettingsT:
@@ -282,6 +320,7 @@ __all__ = [
     "DEFAULT_LAGRANGE_ORDER",
     "FIX_COVER_MODES",
     "FIX_SPACING_MODES",
+    "GPS_IMU_ERROR_MODELS",
     "HEIGHT_CHOICES",
     "LAGRANGE_ORDERS",
     "POSITION_INTERPOLATIONS",
@@ -290,6 +329,7 @@ __all__ = [
     "AdjustmentSettings",
     "BlockSettings",
     "FixSpacing",
+    "GpsImuErrors",
     "ModelSwitches",
     "QualitySettings",
     "StochasticModel",

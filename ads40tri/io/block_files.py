@@ -29,6 +29,7 @@ from ads40tri.settings import (
     AdjustmentSettings,
     BlockSettings,
     FixSpacing,
+    GpsImuErrors,
     ModelSwitches,
     QualitySettings,
     StochasticModel,
@@ -50,7 +51,7 @@ CALIBRATION_TABLE = "camera_table.csv"
 LOOK_COLUMNS = ("dx", "dy", "dz")  # look directions in the sensor frame, read instead of x_m, y_m
 MAX_WHOLE_NUMBER = 2**53  # larger whole numbers in block.json are refused (they do not fit a float exactly)
 SETTING_SECTIONS = (("stochastic", StochasticModel), ("fix_spacing", FixSpacing), ("switches", ModelSwitches),
-                    ("adjustment", AdjustmentSettings), ("quality", QualitySettings))
+                    ("adjustment", AdjustmentSettings), ("quality", QualitySettings), ("gps_imu_errors", GpsImuErrors))
 
 
 def _is_number(value: object) -> bool:
@@ -266,6 +267,8 @@ def _settings(data: dict, path: Path) -> BlockSettings:
     parts: dict[str, Any] = {}  # section name -> its settings (a different class each)
     for key, cls in SETTING_SECTIONS:
         section = data.get(key)
+        if key == "gps_imu_errors" and isinstance(section, str):  # "gps_imu_errors": "gauss-markov", default taus
+            section = {"model": section}
         _check_section(cls, section, key, path)
         try:
             parts[key] = settings_from_dict(cls, section, key)
@@ -484,6 +487,8 @@ def block_to_json(block: Block) -> dict:
         "adjustment": asdict(s.adjustment),
         "quality": asdict(s.quality),
     }
+    if s.gps_imu_errors != GpsImuErrors():  # written when set, so blocks of the white model keep their files
+        out["gps_imu_errors"] = asdict(s.gps_imu_errors)
     if block.frame is not None:
         out[mapping_files.SECTION] = mapping_files.frame_to_json(block.frame)
     return out

@@ -206,6 +206,7 @@ class Results:
             "settings": {"fix_spacing": asdict(prob.block.settings.fix_spacing),
                          "stochastic": asdict(prob.block.settings.stochastic),
                          "switches": asdict(sw),
+                         "gps_imu_errors": asdict(prob.block.settings.gps_imu_errors),
                          "quality": asdict(self.quality_settings) if self.quality_settings is not None else None},
             **quality_summary(self),
             **determinability_section(self),

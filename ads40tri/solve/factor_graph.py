@@ -20,6 +20,7 @@ from ads40tri.model import addparams
 from ads40tri.model import keys as K
 from ads40tri.model.selfcal import Corrections
 from ads40tri.model.sensor import fix_corrections, pushbroom_residuals
+from ads40tri.solve import gauss_markov
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.linear_graph import ExtraColumns
 from ads40tri.solve.problem import Problem, State
@@ -253,11 +254,15 @@ def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
         graph.add(pushbroom_factor(problem, j))
     sw = problem.switches
     sto = problem.block.settings.stochastic
+    errs = problem.block.settings.gps_imu_errors
+    groups = []  # per group, its factor of each fix; GPS/IMU errors correlated in time: ads40tri.solve.gauss_markov
+    for use, make, tau in ((sw.use_gps, gps_factor, errs.gps_tau_s), (sw.use_imu, imu_factor, errs.imu_tau_s)):
+        if use:
+            white = [make(problem, k) for k in range(problem.n_fixes)]
+            groups.append(gauss_markov.correlated_factors(problem, white, tau) if errs.correlated else white)
     for k in range(problem.n_fixes):
-        if sw.use_gps:
-            graph.add(gps_factor(problem, k))
-        if sw.use_imu:
-            graph.add(imu_factor(problem, k))
+        for factors in groups:
+            graph.add(factors[k])
     for j in range(len(problem.block.control)):
         factor = control_factor(problem, j)
         if factor is not None:

@@ -151,14 +151,19 @@ def sparse_jacobian(problem: Problem, lin: Linearization, layout: Layout,
     res.append(lin.image_r.ravel())
     n_rows += lin.image_r.size
     kk = np.arange(problem.n_fixes)
-    for r, jf, jc, has_c, off, jx, xc in (
-        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset, lin.gps_jx, lin.gps_xcols),
-        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset, lin.imu_jx, lin.imu_xcols),
+    for r, jf, jc, has_c, off, jx, xc, jprev in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset, lin.gps_jx, lin.gps_xcols,
+         lin.gps_jprev),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset, lin.imu_jx, lin.imu_xcols,
+         lin.imu_jprev),
     ):
         if r is None:
             continue
         assert jf is not None and jc is not None, "a linearization with Jacobians"
         block(jf, fo + 6 * kk)
+        if jprev is not None:  # Gauss-Markov rows (zero blocks at the start of a strip)
+            assert lin.fix_prev is not None, "the previous fixes come with their Jacobians"
+            block(jprev, fo + 6 * lin.fix_prev)
         if has_c:
             block(jc, np.full(kk.size, off))
         if jx is not None:

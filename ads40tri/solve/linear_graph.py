@@ -33,16 +33,21 @@ def gaussian_graph(problem: Problem, lin: Linearization, layout: Layout,
     fk = K.fix_keys(np.arange(problem.n_fixes))
     extra = ExtraColumns(layout)
     add_image_factors(gfg, problem, lin, extra, range(lin.image_r.shape[0]))
-    for r, jf, jc, has_c, ckey, jx, xc in (
-        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, K.lever_arm_key(), lin.gps_jx, lin.gps_xcols),
-        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, K.misalignment_key(), lin.imu_jx, lin.imu_xcols),
+    for r, jf, jc, has_c, ckey, jx, xc, jprev in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, K.lever_arm_key(), lin.gps_jx, lin.gps_xcols,
+         lin.gps_jprev),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, K.misalignment_key(), lin.imu_jx, lin.imu_xcols,
+         lin.imu_jprev),
     ):
         if r is None:
             continue
         assert jf is not None and jc is not None, "a linearization with Jacobians"
         assert jx is None or xc is not None, "the columns come with the Jacobian"
+        prev = lin.fix_prev
         for k in range(r.shape[0]):
             terms = [(fk[k], jf[k])] + ([(ckey, jc[k])] if has_c else [])
+            if jprev is not None and prev is not None and prev[k] != k:  # Gauss-Markov rows
+                terms.append((fk[int(prev[k])], jprev[k]))
             if jx is not None and xc is not None:
                 terms += extra.terms(jx[k], xc[k])
             add_linear_factor(gfg, terms, -r[k])

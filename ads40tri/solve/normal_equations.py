@@ -423,20 +423,28 @@ def fix_rows(lin: Linearization, layout: Layout) -> list[tuple[np.ndarray, np.nd
     """The GPS and IMU rows as ``(reduced columns (K, c), whitened Jacobian (K, 3, c), residual (K, 3))``.
 
     Each row touches its fix and the calibration variables it depends on
-    (lever arm or misalignment, datum, strip GPS).
+    (lever arm or misalignment, datum, strip GPS), and with GPS/IMU errors
+    correlated in time the previous fix of its strip (repeating the fix's
+    own columns, with zero blocks, at the start of a strip).
     """
     fo = layout.fix_offset
     n_k = layout.n_fixes
     fixes = 6 * np.arange(n_k)[:, None] + np.arange(6)
     out: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    for res, jfix, jcal, has_cal, off, jx, xc in (
-        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset - fo, lin.gps_jx, lin.gps_xcols),
-        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset - fo, lin.imu_jx, lin.imu_xcols),
+    for res, jfix, jcal, has_cal, off, jx, xc, jprev in (
+        (lin.gps_r, lin.gps_jfix, lin.gps_jlever, layout.lever, layout.lever_offset - fo, lin.gps_jx, lin.gps_xcols,
+         lin.gps_jprev),
+        (lin.imu_r, lin.imu_jfix, lin.imu_jmis, layout.misalignment, layout.mis_offset - fo, lin.imu_jx, lin.imu_xcols,
+         lin.imu_jprev),
     ):
         if res is None:
             continue
         assert jfix is not None, "a linearization with Jacobians"
         cols, a = [fixes], [jfix]
+        if jprev is not None:  # Gauss-Markov rows: the previous fix of the strip too
+            assert lin.fix_prev is not None, "the previous fixes come with their Jacobians"
+            cols.append(fixes[lin.fix_prev])
+            a.append(jprev)
         if has_cal:
             assert jcal is not None, "a linearization with Jacobians"
             cols.append(np.broadcast_to(off + np.arange(3), (n_k, 3)))

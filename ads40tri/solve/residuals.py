@@ -26,6 +26,7 @@ from ads40tri.geometry.rotation import log_so3, right_jacobian_inverse, skew
 from ads40tri.model import addparams
 from ads40tri.model.selfcal import Corrections
 from ads40tri.model.sensor import fix_corrections, pushbroom_residuals
+from ads40tri.solve import gauss_markov
 from ads40tri.solve.problem import Problem, State
 from ads40tri.solve.weights import ObservationWeights
 
@@ -76,6 +77,11 @@ class Linearization:
     the start of their group: ``image_jx`` (N, 2, p) on ``image_xcols``
     (N, p), ``gps_jx`` (K, 3, p) on ``gps_xcols``, ``imu_jx`` on
     ``imu_xcols``, and their priors ``x_prior_r`` (q,), ``x_prior_j`` (q, q).
+
+    GPS/IMU errors correlated in time (:mod:`ads40tri.solve.gauss_markov`):
+    each GPS and IMU row also touches the previous fix of its strip,
+    ``fix_prev`` (K,), with ``gps_jprev``/``imu_jprev`` (K, 3, 6) (zero at
+    the start of a strip); ``None`` for the white model.
     """
 
     image_r: np.ndarray
@@ -102,6 +108,9 @@ class Linearization:
     imu_xcols: np.ndarray | None = None
     x_prior_r: np.ndarray | None = None
     x_prior_j: np.ndarray | None = None
+    gps_jprev: np.ndarray | None = None
+    imu_jprev: np.ndarray | None = None
+    fix_prev: np.ndarray | None = None
     robust_cost: float | None = None  # cost under a robust loss, when one is used
 
     def prior_residuals(self) -> tuple[np.ndarray, ...]:
@@ -202,6 +211,8 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     if ap is not None:
         assert state.extra is not None, "a state of a problem with additional parameters holds their values"
         lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
+    if problem.block.settings.gps_imu_errors.correlated and (sw.use_gps or sw.use_imu):
+        gauss_markov.correlate(problem, lin)
     if weights is not None:
         apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
     return lin
@@ -211,8 +222,8 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                         imu: np.ndarray | None, control: np.ndarray | None) -> None:
     """Multiply each factor's whitened residual and Jacobian by a scale, in place."""
     for names, s in ((("image_r", "image_jk", "image_jk1", "image_jp", "image_jx"), image),
-                     (("gps_r", "gps_jfix", "gps_jlever", "gps_jx"), gps),
-                     (("imu_r", "imu_jfix", "imu_jmis", "imu_jx"), imu),
+                     (("gps_r", "gps_jfix", "gps_jlever", "gps_jx", "gps_jprev"), gps),
+                     (("imu_r", "imu_jfix", "imu_jmis", "imu_jx", "imu_jprev"), imu),
                      (("ctrl_r", "ctrl_w"), control)):
         for name in names:
             arr = getattr(lin, name)
