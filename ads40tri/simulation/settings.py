@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from ads40tri.errors import SettingsError
+from ads40tri.simulation.markov import TRAJECTORY_ERROR_MODELS
 from ads40tri.simulation.planted import check_settings
 
 PRESETS = ("demo", "small", "large", "huge")
@@ -44,6 +45,9 @@ class SimulationSettings:
     imu_sigma_deg: tuple = (0.004, 0.004, 0.007)  # IMU error at a fix (ideal) or total RMS, degrees
     imu_white_deg: float = 0.0002  # white part of the IMU error (non-ideal), degrees
     error_periods_s: tuple = (45.0, 110.0, 260.0)  # periods of the slowly varying GPS/IMU errors
+    trajectory_errors: str = "sinusoids"  # the slow GPS/IMU errors (non-ideal): sinusoids or gauss-markov
+    gps_tau_s: float = 60.0  # gauss-markov: correlation time of the slow GPS error, seconds
+    imu_tau_s: float = 60.0  # gauss-markov: correlation time of the slow IMU error, seconds
     lever_arm_prior_m: tuple = (0.10, 0.00, 1.20)  # a priori lever arm (sensor frame)
     lever_arm_sigma_m: tuple = (0.05, 0.05, 0.05)  # prior sigma; truth differs by this much
     misalignment_prior_deg: tuple = (0.0, 0.0, 0.0)  # a priori misalignment (opk)
@@ -95,6 +99,12 @@ class SimulationSettings:
             raise SettingsError(f"camera_lines {list(lines)} must name distinct lines of {', '.join(CAMERA_LINES)} "
                                 "(one or more; empty for all three)")
         object.__setattr__(self, "camera_lines", lines)
+        if self.trajectory_errors not in TRAJECTORY_ERROR_MODELS:
+            raise SettingsError(f"trajectory_errors {self.trajectory_errors!r} is unknown; "
+                                f"valid: {', '.join(TRAJECTORY_ERROR_MODELS)}")
+        for f in ("gps_tau_s", "imu_tau_s"):
+            if not getattr(self, f) >= 0:
+                raise SettingsError(f"{f} must be >= 0, got {getattr(self, f)}")
         check_settings(self)  # the planted errors' fields (ads40tri.simulation.planted)
 
 

@@ -40,6 +40,7 @@ from ads40tri.model.projection import ground_to_image, image_to_ground
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import BlockSettings, FixSpacing, StochasticModel
 from ads40tri.simulation.flight import StripFlight, Wobble
+from ads40tri.simulation.markov import gauss_markov
 from ads40tri.simulation.planted import (
     CAMERA_STREAM,
     noise_seed,
@@ -273,8 +274,9 @@ def _trajectory_errors_ideal(rng: np.random.Generator, s: SimulationSettings, st
 
 
 def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, times: np.ndarray, true_R: np.ndarray,
-                            true_c: np.ndarray, cal_true: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """GPS/IMU with slowly varying errors plus white noise."""
+                            true_c: np.ndarray, cal_true: Calibration
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """GPS/IMU with slowly varying errors plus white noise; the errors too (world metres, IMU-axis radians)."""
     n = times.size
     antenna = true_c + true_R @ cal_true.lever_arm_m
     imu = true_R @ cal_true.sensor_R_imu
@@ -282,15 +284,19 @@ def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, tim
     imu_err = np.zeros((n, 3))
     gps_slow = np.sqrt(np.maximum(np.square(s.gps_sigma_m) - s.gps_white_m**2, 0.0))
     imu_slow = np.sqrt(np.maximum(np.square(s.imu_sigma_deg) - s.imu_white_deg**2, 0.0))
-    for a in range(3):
-        # sqrt(2): a sinusoid of amplitude A has RMS A / sqrt(2)
-        gps_err[:, a] = Wobble.random(rng, np.sqrt(2) * gps_slow[a], s.error_periods_s)(times)
-        imu_err[:, a] = np.radians(Wobble.random(rng, np.sqrt(2) * imu_slow[a], s.error_periods_s)(times))
+    if s.trajectory_errors == "gauss-markov":  # ads40tri.simulation.markov
+        gps_err[:] = gauss_markov(rng, times, gps_slow, s.gps_tau_s)
+        imu_err[:] = np.radians(gauss_markov(rng, times, imu_slow, s.imu_tau_s))
+    else:
+        for a in range(3):
+            # sqrt(2): a sinusoid of amplitude A has RMS A / sqrt(2)
+            gps_err[:, a] = Wobble.random(rng, np.sqrt(2) * gps_slow[a], s.error_periods_s)(times)
+            imu_err[:, a] = np.radians(Wobble.random(rng, np.sqrt(2) * imu_slow[a], s.error_periods_s)(times))
     gps_err += rng.normal(0.0, s.gps_white_m, (n, 3))
     imu_err += rng.normal(0.0, np.radians(s.imu_white_deg), (n, 3))
     gps_err *= s.true_sigma_factors[1]
     imu_err *= s.true_sigma_factors[2]
-    return antenna + gps_err, imu @ exp_so3(imu_err)
+    return antenna + gps_err, imu @ exp_so3(imu_err), gps_err, imu_err
 
 
 def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
@@ -348,6 +354,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     interval = min(_along_base_m(s, camera) / s.ground_speed_m_s, FixSpacing().gyro_stability_s)
     spacing = FixSpacing(mode="seconds", value=interval, cover="scan") if s.ideal else FixSpacing()
     recorded = []  # strips with the GPS/IMU as recorded, before the planted trajectory errors
+    markov_errors: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # Gauss-Markov errors per strip, for the truth
     for i, (flight, scan_s, per, n_rows, _) in enumerate(infos):
         t = np.arange(-s.trajectory_margin_s, scan_s + s.trajectory_margin_s, 1.0 / s.trajectory_rate_hz)
         rot, centre = flight.poses(t)
@@ -358,7 +365,9 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
                 noise, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior
             )
         else:
-            antenna, imu = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
+            antenna, imu, gps_err, imu_err = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
+            if s.trajectory_errors == "gauss-markov":
+                markov_errors[f"S{i + 1}"] = (t, gps_err, imu_err)
         name = f"S{i + 1}"
         recorded.append(Strip(name, 0.0, 0.0, per, n_rows, Trajectory(t, antenna, imu, f"trajectory_{name}.csv")))
     strips, datum, strip_gps = plant_trajectory_errors(s, recorded)
@@ -383,7 +392,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         settings=BlockSettings(stochastic=sto, fix_spacing=spacing), source="simulated", frame=frame,
     )
     truth = Truth(points, cal_true, [info[0] for info in infos], gsd, s, obs["row"].copy(), obs["col"].copy(), terrain,
-                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging)
+                  blunder_px, ctrl_blunder, datum, strip_gps, camera_values, imaging, markov_errors)
     return block, truth
 
 

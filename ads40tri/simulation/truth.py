@@ -50,6 +50,9 @@ class Truth:
     strip_gps: dict = field(default_factory=dict)  # strip name -> planted StripGpsError (zeros: none)
     camera_values: np.ndarray = field(default_factory=lambda: np.zeros(0))  # planted selfcal.ALL values (zeros: none)
     camera: Camera | None = None  # the true camera that made the observations
+    # strip name -> (times (n,), GPS errors (n, 3) world metres, IMU errors (n, 3) radians about the IMU axes) of the
+    # Gauss-Markov GPS/IMU errors at the trajectory samples (empty: the errors were not drawn so)
+    trajectory_errors: dict = field(default_factory=dict)
 
 
 
@@ -63,6 +66,8 @@ def write_truth(block: Block, truth: Truth, folder: Path) -> None:
            "misalignment_deg": [float(v) for v in truth.calibration.misalignment_deg],
            "gsd_m": truth.gsd_m, "seed": truth.settings.seed, "ideal": truth.settings.ideal}
     cal.update(_planted_truth(block, truth))
+    if truth.trajectory_errors:
+        cal["gps_imu_errors"] = _markov_truth(block, truth, folder)
     (folder / "calibration.json").write_text(json.dumps(cal, indent=2) + "\n", encoding="utf-8")
     for st, flight in zip(block.strips, truth.flights):
         t0, t1 = st.trajectory.span
@@ -91,6 +96,26 @@ def _planted_truth(block: Block, truth: Truth) -> dict:
         err = truth.strip_gps.get(st.name) or StripGpsError(np.zeros(3), np.zeros(3), st.mid_scan_time_s())
         strip_gps[st.name] = err.as_dict()
     return {"datum": truth.datum.as_dict(), "strip_gps": strip_gps, "camera": params.as_dict(values)}
+
+
+def _markov_truth(block: Block, truth: Truth, folder: Path) -> dict:
+    """Write ``gps_imu_errors_<strip>.csv`` (the drawn errors); their sigmas and correlation times."""
+    s = truth.settings
+    for st in block.strips:
+        t, gps, imu = truth.trajectory_errors[st.name]
+        deg = np.degrees(imu)
+        write_table(folder / f"gps_imu_errors_{st.name}.csv",
+                    {"time_s": t, "gps_x_m": gps[:, 0], "gps_y_m": gps[:, 1], "gps_z_m": gps[:, 2],
+                     "imu_x_deg": deg[:, 0], "imu_y_deg": deg[:, 1], "imu_z_deg": deg[:, 2]},
+                    {"time_s": FLOAT64, **{f"gps_{a}_m": "%.7f" for a in "xyz"},
+                     **{f"imu_{a}_deg": "%.9f" for a in "xyz"}})
+    slow = np.sqrt(np.maximum(np.square(s.gps_sigma_m) - s.gps_white_m**2, 0.0))
+    slow_imu = np.sqrt(np.maximum(np.square(s.imu_sigma_deg) - s.imu_white_deg**2, 0.0))
+    f = s.true_sigma_factors
+    return {"model": "gauss-markov", "gps_sigma_m": [float(v) * f[1] for v in slow], "gps_tau_s": s.gps_tau_s,
+            "gps_white_m": s.gps_white_m * f[1], "imu_sigma_deg": [float(v) * f[2] for v in slow_imu],
+            "imu_tau_s": s.imu_tau_s, "imu_white_deg": s.imu_white_deg * f[2],
+            "files": [f"gps_imu_errors_{st.name}.csv" for st in block.strips]}
 
 
 def _truth_folder(path: str | os.PathLike[str]) -> Path:
