@@ -19,19 +19,26 @@ bending). ``--errors ideal`` plants GPS/IMU errors white at the fixes, as
 the stochastic model assumes; ``real`` the slowly varying ones of the
 default simulation (part of them looks like a strip shift and drift).
 
+``--gps-imu-errors gauss-markov --tau 30`` adjusts every block with the
+GPS/IMU errors as Gauss-Markov processes of that correlation time (GPS and
+IMU alike) instead of white.
+
     python benchmarks/calibration_recovery.py [--preset demo] [--seeds 1,2,3,4,5] [--cases datum,strip,camera]
                                               [--errors ideal,real] [--control corners+middle]
+                                              [--gps-imu-errors white|gauss-markov] [--tau SECONDS]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from ads40tri.api import with_switches
 from ads40tri.model.addparams import reported
+from ads40tri.settings import GpsImuErrors
 from ads40tri.simulation.settings import preset
 from ads40tri.simulation.simulate import simulate
 from ads40tri.solve import lm
@@ -48,8 +55,11 @@ CASES = {
 
 
 
+ERRORS = GpsImuErrors()  # the GPS/IMU error model of every adjustment (--gps-imu-errors, --tau)
+
+
 def _adjust(block, truth, covariances=False):
-    p = build_problem(block)
+    p = build_problem(replace(block, settings=replace(block.settings, gps_imu_errors=ERRORS)))
     sol = lm.solve(p)
     cov = marginal_covariances(p, sol, scale_by_sigma0=False) if covariances else None
     chk = block.control.point[block.control.kind == "check"]
@@ -96,11 +106,15 @@ def main() -> None:
     ap.add_argument("--cases", default="datum,strip,camera")
     ap.add_argument("--errors", default="ideal,real")
     ap.add_argument("--control", default=CONTROL, help="control layout of the datum and strip cases")
+    ap.add_argument("--gps-imu-errors", default="white", help="white or gauss-markov")
+    ap.add_argument("--tau", type=float, default=60.0, help="gauss-markov: correlation time, seconds")
     args = ap.parse_args()
+    global ERRORS
+    ERRORS = GpsImuErrors(args.gps_imu_errors, (args.tau,) * 3, (args.tau,) * 3)
     for case in ("datum", "strip"):
         CASES[case][0]["control_layout"] = args.control
     seeds = [int(s) for s in args.seeds.split(",")]
-    print(f"preset {args.preset}, seeds {seeds}, control {args.control} (datum, strip); "
+    print(f"preset {args.preset}, seeds {seeds}, control {args.control} (datum, strip), GPS/IMU errors {ERRORS}; "
           "RMSE 3D of the check points, metres, pooled over the seeds")
     print(f"{'case':<7} {'errors':<6} {'undisturbed':>11} {'no model':>9} {'model':>7} {'no/with':>8} {'with/undist':>11} "
           f"{'params':>6} {'max|z|':>7} {'<3 sigma':>8} {'mean z^2':>8} {'sigma0':>6} {'seconds':>7}")

@@ -1,60 +1,114 @@
-"""Consistency of the reported precision with the true errors, over many seeds.
+"""Consistency of the reported precision with the true errors, over many seeds, for white and correlated GPS/IMU errors.
 
-For each seed of the ``small`` preset: adjust, take the check points' errors
-against truth and their joint covariance (once unscaled, from the a priori
-stochastic model, once scaled by sigma0^2), and accumulate ``e^T Sigma^-1 e``. Prints the sum with
-its two-sided 95% chi-square band, the mean of (error / sigma)^2 per
-coordinate and sigma0, for ``--ideal`` blocks and for realistic ones.
+For each seed of a preset: simulate once, then adjust with each GPS/IMU error
+model (``white``, and ``gauss-markov`` with each correlation time of
+``--taus``, the same for GPS and IMU), take the check points' errors against
+truth and their joint covariance (from the a priori stochastic model, or
+scaled by sigma0^2 with ``--scaled``), and accumulate ``e^T Sigma^-1 e``.
+Prints per model the sum with its two-sided 95% chi-square band, the mean of
+(error / sigma)^2 per coordinate, the check points' RMSE per coordinate,
+sigma0, and the correlation time picked per seed by the restricted
+likelihood over the grid (:func:`restricted_likelihood`; ``--taus`` is the
+grid).
 
-    python benchmarks/consistency.py [--seeds 20] [--preset small]
+    python benchmarks/consistency.py [--seeds 20] [--preset small] [--ideal] [--taus 15,30,60,120,240]
+        [--set trajectory_errors=gauss-markov --set gps_tau_s=30 ...] [--scaled]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from dataclasses import replace
 
 import numpy as np
 from scipy import stats
 
 import ads40tri
+from ads40tri.settings import GpsImuErrors
 from ads40tri.solve.covariances import covariances
+from ads40tri.solve.elimination import factor_schur
+from ads40tri.solve.gauss_markov import coefficients
+from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import build_problem
+from ads40tri.solve.residuals import evaluate
 
 
-def run(preset: str, seeds: int, ideal: bool, scale: bool) -> dict:
-    chi2, dof, ratios, s0 = 0.0, 0, [], []
-    for seed in range(1, seeds + 1):
-        block, truth = ads40tri.simulate(ads40tri.preset(preset, seed=seed, ideal=ideal))
-        problem = build_problem(block)
-        sol = solve(problem)
-        cov = covariances(problem, sol, scale_by_sigma0=scale)
-        idx = block.control.point[block.control.kind == "check"]
-        e = (sol.state.points_m[idx] - truth.points_m[idx]).ravel()
-        joint = cov.joint_points(idx)
-        chi2 += float(e @ np.linalg.solve(joint, e))
-        dof += e.size
-        ratios.append((e / np.sqrt(np.diag(joint))) ** 2)
-        s0.append(sol.sigma0)
-    lo, hi = stats.chi2.ppf([0.025, 0.975], dof)
-    r = np.concatenate(ratios).reshape(-1, 3).mean(axis=0)
-    return {"chi2": chi2, "dof": dof, "band": (lo, hi), "ratio": r, "sigma0": np.array(s0)}
+def restricted_likelihood(problem, sol) -> float:
+    """``-2 log`` of the restricted (REML) likelihood at the solution, up to a constant common to all taus.
+
+    ``2 cost + log det C + log det H``: ``C`` the GPS/IMU covariance of the
+    model (its tau-dependent part ``sum log(1 - phi^2)``), ``H = J^T J`` the
+    normal matrix at the solution (points and reduced system).
+    """
+    errs = problem.block.settings.gps_imu_errors
+    logdet_c = 0.0
+    if errs.correlated:
+        for tau in (errs.gps_tau_s, errs.imu_tau_s):
+            phi, _ = coefficients(problem, tau)
+            logdet_c += float(np.sum(np.log1p(-phi**2)))
+    lin = evaluate(problem, sol.state, True)
+    system = factor_schur(problem, lin, Layout.of(problem))
+    logdet_h = -float(np.sum(np.linalg.slogdet(system.hpp_inv)[1])) - float(np.linalg.slogdet(system.s_inv)[1])
+    return 2.0 * sol.cost + logdet_c + logdet_h
+
+
+def adjust(block, truth, errors: GpsImuErrors, scale: bool) -> dict:
+    problem = build_problem(replace(block, settings=replace(block.settings, gps_imu_errors=errors)))
+    sol = solve(problem)
+    cov = covariances(problem, sol, scale_by_sigma0=scale)
+    idx = block.control.point[block.control.kind == "check"]
+    e = sol.state.points_m[idx] - truth.points_m[idx]
+    joint = cov.joint_points(idx)
+    return {"chi2": float(e.ravel() @ np.linalg.solve(joint, e.ravel())), "dof": e.size,
+            "ratio": (e.ravel() / np.sqrt(np.diag(joint))).reshape(-1, 3) ** 2, "sq": e**2, "sigma0": sol.sigma0,
+            "reml": restricted_likelihood(problem, sol)}
+
+
+def _value(text: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=1)
     p.add_argument("--preset", default="small")
+    p.add_argument("--ideal", action="store_true", help="blocks with --ideal (errors white at the fixes)")
+    p.add_argument("--taus", default="15,30,60,120,240", help="correlation times of the gauss-markov runs, seconds")
+    p.add_argument("--scaled", action="store_true", help="covariances scaled by sigma0^2 (default: a priori)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a simulation setting")
     args = p.parse_args()
-    for ideal in (True, False):
-        for scale in (False, True):
-            r = run(args.preset, args.seeds, ideal, scale)
-            inside = r["band"][0] < r["chi2"] < r["band"][1]
-            print(f"{'ideal    ' if ideal else 'realistic'} covariance {'x sigma0^2' if scale else 'a priori  '}: "
-                  f"sum e'S^-1e = {r['chi2']:.1f} for {r['dof']} dof, 95% band {r['band'][0]:.1f}..{r['band'][1]:.1f} "
-                  f"({'inside' if inside else 'OUTSIDE'}); mean (e/s)^2 x {r['ratio'][0]:.3f} y {r['ratio'][1]:.3f} "
-                  f"z {r['ratio'][2]:.3f}; sigma0 mean {r['sigma0'].mean():.3f} "
-                  f"[{r['sigma0'].min():.3f}, {r['sigma0'].max():.3f}]", flush=True)
+    taus = [float(t) for t in args.taus.split(",") if t]
+    models = [("white", GpsImuErrors())] + [(f"gauss-markov tau {t:g} s", GpsImuErrors("gauss-markov", (t,) * 3, (t,) * 3))
+                                            for t in taus]
+    over = dict(kv.split("=", 1) for kv in args.set)
+    runs: dict[str, list[dict]] = {name: [] for name, _ in models}
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        s = ads40tri.preset(args.preset, seed=seed, ideal=args.ideal, **{k: _value(v) for k, v in over.items()})
+        block, truth = ads40tri.simulate(s)
+        for name, errors in models:
+            runs[name].append(adjust(block, truth, errors, args.scaled))
+    reml = np.array([[r["reml"] for r in runs[name]] for name, _ in models])  # (models, seeds)
+    best = [models[i][0] for i in np.argmin(reml[1:], axis=0) + 1] if taus else []
+    print(f"{args.preset}, {args.seeds} seeds from {args.first_seed}, {'ideal' if args.ideal else 'realistic'}, "
+          f"covariances {'x sigma0^2' if args.scaled else 'a priori'}, settings {over or 'preset'}")
+    for i, (name, _) in enumerate(models):
+        rs = runs[name]
+        chi2, dof = sum(r["chi2"] for r in rs), sum(r["dof"] for r in rs)
+        lo, hi = stats.chi2.ppf([0.025, 0.975], dof)
+        ratio = np.concatenate([r["ratio"] for r in rs]).mean(axis=0)
+        rmse = np.sqrt(np.concatenate([r["sq"] for r in rs]).mean(axis=0))
+        s0 = np.array([r["sigma0"] for r in rs])
+        picked = sum(b == name for b in best)
+        print(f"{name:24s}: NEES {chi2:7.1f} for {dof} dof, 95% band {lo:.1f}..{hi:.1f} "
+              f"({'inside' if lo < chi2 < hi else 'OUTSIDE'}); mean (e/s)^2 x {ratio[0]:.3f} y {ratio[1]:.3f} "
+              f"z {ratio[2]:.3f}; RMSE x {rmse[0]:.4f} y {rmse[1]:.4f} z {rmse[2]:.4f} m; sigma0 {s0.mean():.3f}; "
+              f"REML {np.mean(reml[i] - reml[0]):+9.2f} vs white, best on {picked} seeds", flush=True)
 
 
 if __name__ == "__main__":
