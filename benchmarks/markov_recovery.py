@@ -35,7 +35,7 @@ from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import build_problem
 
 sys.path.insert(0, str(Path(__file__).parent))
-from consistency import restricted_likelihood  # noqa: E402  (the benchmarks folder is not a package)
+from consistency import restricted_likelihood  # the benchmarks folder is not a package
 
 GRID = np.array([0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5])  # times the true tau
 

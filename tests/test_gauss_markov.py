@@ -163,3 +163,24 @@ def test_command_line_switches_the_model(simulated_block, run_cli, tmp_path):
     assert summary["sigma0"] != pytest.approx(white["sigma0"], rel=1e-6)
     bad = run_cli(["adjust", block, "-o", tmp_path / "bad", "--gps-imu-errors", "pink"])
     assert bad.code == 2 and "gauss-markov" in bad.error_line()
+
+
+def test_the_gps_shift_nuisance_follows_the_correlated_rows(tiny_block):
+    """Quality's free GPS shift: J^T J_n and J_n^T J_n with J_n the rows' derivative by a shift of all antennas."""
+    from ads40tri.quality._nuisances import gps_shift
+
+    problem = build_problem(with_errors(tiny_block, TAUS))
+    lay = Layout.of(problem)
+    state = moved(problem)
+    lin = evaluate(problem, state, True)
+    jac, _ = sparse_jacobian(problem, lin, lay)
+    jn = np.empty((jac.shape[0], 3))
+    for a in range(3):
+        rows = []
+        for sign in (1.0, -1.0):
+            shifted = replace(problem, gps_antenna_m=problem.gps_antenna_m + sign * 1e-3 * np.eye(3)[a])
+            rows.append(sparse_jacobian(shifted, evaluate(shifted, state, True), lay)[1])
+        jn[:, a] = -(rows[0] - rows[1]) / 2e-3  # the residual is centre - antenna: a shift of the antenna enters with -1
+    nuisance = gps_shift(problem, lin, lay)
+    np.testing.assert_allclose(nuisance.c, jn.T @ jn, rtol=1e-6)
+    np.testing.assert_allclose(nuisance.b, (jac[:, lay.fix_offset :].T @ jn), rtol=1e-6, atol=1e-6 * np.abs(nuisance.b).max())

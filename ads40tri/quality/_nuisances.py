@@ -45,8 +45,16 @@ def gps_shift(problem: Problem, lin: Linearization, layout: Layout,
     wg = 1.0 / np.asarray(problem.block.settings.stochastic.gps_sigma_m, float)
     w = np.ones(k) if gps_weight is None else np.asarray(gps_weight, float)
     jt = w[:, None, None] * np.diag(wg)[None]  # (K, 3, 3): whitened d residual / d shift
+    if lin.gps_jprev is not None:  # Gauss-Markov rows: a shift enters as scale (1 - phi) (ads40tri.solve.gauss_markov)
+        from ads40tri.solve.gauss_markov import coefficients
+
+        phi, scale = coefficients(problem, problem.block.settings.gps_imu_errors.gps_tau_s)
+        jt = jt * (scale * (1.0 - phi))[:, :, None]
     b = np.zeros((f, 3))
     b[: 6 * k] = np.einsum("kri,krj->kij", lin.gps_jfix, jt).reshape(6 * k, 3)
+    if lin.gps_jprev is not None and lin.fix_prev is not None:  # the rows' share on the previous fixes
+        prev = np.einsum("kri,krj->kij", lin.gps_jprev, jt)
+        np.add.at(b[: 6 * k].reshape(k, 6, 3), lin.fix_prev, prev)
     if layout.lever:
         assert lin.gps_jlever is not None, "the lever arm's Jacobian comes with the fixes'"
         off = layout.lever_offset - layout.fix_offset
