@@ -156,9 +156,7 @@ def _block_with_options(args: argparse.Namespace) -> Block:
     if args.unscaled_covariances:
         changes["scale_covariance_by_sigma0"] = False
     adj = replace(adj, **changes) if changes else adj
-    errs = st.gps_imu_errors
-    if getattr(args, "gps_imu_errors", None) is not None:  # refused by GpsImuErrors, listing the valid values
-        errs = replace(errs, model=args.gps_imu_errors)
+    errs = replace(st.gps_imu_errors, model=args.gps_imu_errors) if args.gps_imu_errors else st.gps_imu_errors
     return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj,
                                            quality=_quality_options(args, st.quality), gps_imu_errors=errs))
 
@@ -450,10 +448,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--strip-gps", metavar="|".join(STRIP_GPS_MODELS),
                    help="estimate per strip a GPS shift (shift), a shift and a drift (shift+drift), or neither "
                    "(none); only with GPS on (default: the block file's switches)")
-    a.add_argument("--gps-imu-errors", metavar="|".join(GPS_IMU_ERROR_MODELS),
-                   help="GPS/IMU errors at the fixes independent (white) or, per strip and axis, first-order "
-                   "Gauss-Markov processes with the block file's gps_imu_errors correlation times (gauss-markov) "
-                   "(default: the block file's gps_imu_errors.model, white if it sets none)")
+    a.add_argument("--gps-imu-errors", metavar="|".join(GPS_IMU_ERROR_MODELS), help="GPS/IMU errors at the fixes "
+                   "independent (white) or Gauss-Markov processes per strip and axis with the block file's correlation "
+                   "times (gauss-markov) (default: the block file's gps_imu_errors.model, white if it sets none)")
     a.add_argument("--fix-spacing", metavar="auto|<seconds>s|<metres>m",
                    help="spacing of the orientation fixes: auto (the short base), <seconds>s (e.g. 6s) or "
                    "<metres>m along the flight (e.g. 400m); auto and metres are capped by the gyro stability "
