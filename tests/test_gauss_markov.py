@@ -184,3 +184,13 @@ def test_the_gps_shift_nuisance_follows_the_correlated_rows(tiny_block):
     nuisance = gps_shift(problem, lin, lay)
     np.testing.assert_allclose(nuisance.c, jn.T @ jn, rtol=1e-6)
     np.testing.assert_allclose(nuisance.b, (jac[:, lay.fix_offset :].T @ jn), rtol=1e-6, atol=1e-6 * np.abs(nuisance.b).max())
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:the lever arm and the misalignment are not estimated")
+@pytest.mark.parametrize("kind", [dict(trajectory_kind="projection_centre"), dict(second_camera=True)])
+def test_graph_equals_batch_with_correlated_errors_on_other_blocks(kind):
+    """Projection-centre trajectories and a block of two cameras: the same correlated rows on both paths."""
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=5, **TINY, **kind))
+    problem = build_problem(with_errors(block, TAUS))
+    assert_graph_matches_batch(problem, moved(problem))
