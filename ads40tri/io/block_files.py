@@ -13,9 +13,10 @@ import json
 import math
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import MISSING, asdict, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -291,37 +292,58 @@ def _observations(folder: Path, camera: Camera, strips: tuple[Strip, ...],
                   sigma_px: float) -> tuple[np.ndarray, ImageObservations]:
     path = folder / IMAGE_POINTS
     cols = read_table(path, {"point_id": str, "strip": str, "line": str, "row": float, "col": float}, {"sigma_px": float})
-    row = [int(r) for r in cols["_row"]]
-    strip_lookup = {s.name: i for i, s in enumerate(strips)}
-    line_lookup = {n: i for i, n in enumerate(camera.line_names)}
-    for name, lookup, what in (("strip", strip_lookup, "strip"), ("line", line_lookup, "CCD line")):
-        known = np.isin(cols[name], list(lookup))
-        if not np.all(known):
-            i = int(np.argmin(known))
-            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(lookup)}", path, row[i])
-    strip = np.array([strip_lookup[s] for s in cols["strip"]], dtype=np.int64)
-    line = np.array([line_lookup[s] for s in cols["line"]], dtype=np.int64)
+    row = cols["_row"]
+    codes = {}
+    for name, names, what in (("strip", [s.name for s in strips], "strip"), ("line", camera.line_names, "CCD line")):
+        code = _codes(cols[name], names)
+        if np.any(code < 0):
+            i = int(np.argmax(code < 0))
+            raise InputError(f"unknown {what} {cols[name][i]!r}; valid: {', '.join(names)}", path, int(row[i]))
+        codes[name] = code
+    strip, line = codes["strip"], codes["line"]
     sig = cols.get("sigma_px", np.full(strip.size, sigma_px))
     if np.any(sig <= 0):
         i = int(np.argmax(sig <= 0))
-        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, row[i])
+        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, int(row[i]))
     for name, limit in (("row", np.array([s.n_rows for s in strips])[strip]),
                         ("col", np.array([ln.pixels for ln in camera.lines])[line])):
         v = cols[name]
         bad = (v < -0.5) | (v > limit - 0.5)
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, row[i])
-    key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1)
-    _, first, counts = np.unique(key.astype(str), axis=0, return_index=True, return_counts=True)
-    dup = np.nonzero(counts > 1)[0]
-    if dup.size:
-        i = int(first[dup[0]])
-        raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, "
-                         f"line {cols['line'][i]} (again in row {_second(key.astype(str), i, row)})", path, row[i])
-    ids, point = np.unique(cols["point_id"].astype(str), return_inverse=True)
-    obs = ImageObservations(point.astype(np.int64), strip, line, cols["row"], cols["col"], sig, cols["_row"])
-    return np.array(ids, dtype=object), obs
+            raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, int(row[i]))
+    ids, point = _factorize(cols["point_id"])
+    if np.unique((point * len(strips) + strip) * len(camera.lines) + line).size < point.size:
+        _duplicate(cols, path)
+    obs = ImageObservations(point, strip, line, cols["row"], cols["col"], sig, row)
+    return ids, obs
+
+
+def _codes(values: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """The index of each value in ``names`` (-1 where it is not one of them)."""
+    lookup = {n: i for i, n in enumerate(names)}
+    return np.fromiter((lookup.get(v, -1) for v in values), np.int64, len(values))
+
+
+def _factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sorted distinct values (object array) and the index of each value among them."""
+    first: dict[str, int] = {}
+    seen = np.fromiter((first.setdefault(v, len(first)) for v in values), np.int64, len(values))
+    names = list(first)
+    order = sorted(range(len(names)), key=names.__getitem__)
+    rank = np.empty(len(names), np.int64)
+    rank[order] = np.arange(len(names))
+    return np.array([names[i] for i in order], dtype=object), rank[seen]
+
+
+def _duplicate(cols: dict[str, np.ndarray], path: Path) -> NoReturn:
+    """Raise the error of the first observation (in point, strip, line order) that is given twice."""
+    row = [int(r) for r in cols["_row"]]
+    key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1).astype(str)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    i = int(first[np.nonzero(counts > 1)[0][0]])
+    raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, "
+                     f"line {cols['line'][i]} (again in row {_second(key, i, row)})", path, row[i])
 
 
 def _second(keys: np.ndarray, first: int, row: list) -> int:
