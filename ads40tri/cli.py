@@ -209,7 +209,7 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
         _say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
     results = api.adjust(problem, progress=progress, stage=_say)
-    results.write(out, force=args.force, orientation_step=args.orientation_step)
+    results.write(out, force=args.force, orientation_step=args.orientation_step, large_tables=args.large_tables)
     summary = results.summary()
     summary["results"] = str(out)
     _say(_summary_text(summary))
@@ -299,7 +299,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 def cmd_report(args: argparse.Namespace) -> dict:
     from ads40tri.report.document import write_report
 
-    written = write_report(args.results)
+    written = write_report(args.results, progress=_say)
     for path in written:
         _say(f"wrote {path}")
     return {"written": [str(p) for p in written]}
@@ -447,6 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--orientation-step", type=_positive_int, default=1, metavar="N",
                    help="write the orientation of every N-th Level 0 line to orientation_<strip>.csv, "
                    "a whole number >= 1 (default: 1, every line)")
+    a.add_argument("--large-tables", choices=("csv", "npz"), default="csv",
+                   help="format of the files that are large by nature, orientation_<strip> and residuals: csv, or "
+                   "npz (NumPy's binary columnar form, unrounded, written and read in a fraction of the time; "
+                   "'ads40tri report' and 'evaluate' read either) (default: csv)")
     a.add_argument("--no-blunder-detection", action="store_true",
                    help="plain least squares: no robust pass, no data snooping, nothing flagged")
     a.add_argument("--robust-loss", choices=ROBUST_CHOICES,

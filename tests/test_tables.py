@@ -162,3 +162,27 @@ def test_plain_files_and_tables_take_the_vectorised_paths(tmp_path, monkeypatch)
                                             "n": np.array([1, 2])}, {"x": "%.3f"})
     assert path.read_text(encoding="utf-8") == "name,x,n\na,0.500,1\nb,2.000,2\n"
     assert read_table(path, KINDS)["x"].tolist() == [0.5, 2.0]
+
+
+def test_large_tables_in_binary_form_are_read_by_report_and_evaluate(small_block_dir, tmp_path, run_cli):
+    csv_out, npz_out = tmp_path / "csv", tmp_path / "npz"
+    base = ["adjust", str(small_block_dir), "--no-blunder-detection"]
+    assert run_cli(base + ["-o", str(csv_out)]).code == 0
+    assert run_cli(base + ["-o", str(npz_out), "--large-tables", "npz"]).code == 0
+    assert (npz_out / "residuals.npz").is_file() and not (npz_out / "residuals.csv").exists()
+    assert (npz_out / "orientation_S1.npz").is_file() and not (npz_out / "orientation_S1.csv").exists()
+    orientation = read_binary_table(npz_out / "orientation_S1.npz", ["row", "x", "extrapolated"])
+    text = read_table(csv_out / "orientation_S1.csv", {"row": int, "x": float})
+    np.testing.assert_array_equal(orientation["row"], text["row"])
+    np.testing.assert_allclose(orientation["x"], text["x"], rtol=0, atol=0.5e-4)  # the CSV rounds to 0.1 mm
+    assert {"true", "false"} >= set(orientation["extrapolated"].tolist())
+    from ads40tri.report.plots import read_results_folder
+
+    a, b = read_results_folder(csv_out), read_results_folder(npz_out)
+    assert a.residuals["point_id"].tolist() == b.residuals["point_id"].tolist()
+    np.testing.assert_array_equal(a.residuals["flagged"], b.residuals["flagged"])
+    np.testing.assert_allclose(a.residuals["vx_px"], b.residuals["vx_px"], rtol=0, atol=0.5e-5)
+    np.testing.assert_allclose(a.tracks["S1"]["time_s"], b.tracks["S1"]["time_s"], rtol=0, atol=0)
+    assert run_cli(["report", str(npz_out)]).code == 0 and (npz_out / "report.html").is_file()
+    ev = run_cli(["--json", "evaluate", str(npz_out), str(small_block_dir)])
+    assert ev.code == 0 and set(ev.json()["orientation"]) == {"S1", "S2"}

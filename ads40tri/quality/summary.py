@@ -259,12 +259,12 @@ def quality_summary(results: Results) -> dict[str, object]:
     return out
 
 
-def write_quality_tables(results: Results, folder: Path) -> None:
-    """Write residuals, control residuals, blunders and precision tables."""
+def write_quality_tables(results: Results, folder: Path, binary: bool = False) -> None:
+    """Write residuals (``binary``: in their binary columnar form), control residuals, blunders and precision tables."""
     f4, f5 = "%.4f", "%.5f"
     write_table(folder / "residuals.csv", image_table(results),
                 {"row": f4, "col": f4, "vx_px": f5, "vy_px": f5, "w_x": "%.3f", "w_y": "%.3f", "r_x": f4, "r_y": f4,
-                 "mdb_x_px": "%.3f", "mdb_y_px": "%.3f"})
+                 "mdb_x_px": "%.3f", "mdb_y_px": "%.3f"}, binary)
     if len(results.problem.block.control):
         write_table(folder / "control_residuals.csv", control_table(results),
                     {"vx": f4, "vy": f4, "vz": f4, "w_x": "%.3f", "w_y": "%.3f", "w_z": "%.3f"})

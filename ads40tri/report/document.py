@@ -19,7 +19,7 @@ from __future__ import annotations
 import base64
 import html
 import io
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -170,11 +170,12 @@ def _strip_line_row(res: dict[str, np.ndarray], sel: np.ndarray, strip: str, lin
 def strip_line_section(data: ResultsData) -> Section:
     """Image residuals per strip and CCD line (and per strip over all lines)."""
     res = data.residuals
+    strips, lines = res["strip"].astype(str), res["line"].astype(str)  # compared in C, not object by object
     rows = []
     for s in data.strips:
         for ln in data.lines:
-            rows.append(_strip_line_row(res, (res["strip"] == s) & (res["line"] == ln), s, ln))
-        rows.append(_strip_line_row(res, res["strip"] == s, s, "all"))
+            rows.append(_strip_line_row(res, (strips == s) & (lines == ln), s, ln))
+        rows.append(_strip_line_row(res, strips == s, s, "all"))
     rows.append(_strip_line_row(res, np.ones(res["strip"].size, bool), "all", "all"))
     header = ["strip", "line", "observations", "flagged", "RMS vx (px)", "RMS vy (px)", "max |v| (px)", "max |w|"]
     return Section(SECTIONS[3], [Table(header, rows), "Statistics over the observations not flagged."])
@@ -374,7 +375,8 @@ def _weakest_table(data: ResultsData) -> Table:
     """The image observations with the largest minimal detectable blunder."""
     res = data.residuals
     mdb = np.fmax(res["mdb_x_px"], res["mdb_y_px"])
-    order = [i for i in np.argsort(-np.nan_to_num(mdb, nan=-1.0)) if np.isfinite(mdb[i])][:WEAKEST_SHOWN]
+    order = np.argsort(-np.nan_to_num(mdb, nan=-1.0))
+    order = order[np.isfinite(mdb[order])][:WEAKEST_SHOWN]
     rows = [[res["point_id"][i], res["strip"][i], res["line"][i], _f(res["mdb_x_px"][i], ".2f"),
              _f(res["mdb_y_px"][i], ".2f")] for i in order]
     return Table(["point", "strip", "line", "MDB x (px)", "MDB y (px)"], rows,
@@ -466,13 +468,15 @@ def render_html(sections: list[Section], figures: dict[str, str], folder: Path, 
     return "\n".join(parts + ["</body></html>\n"])
 
 
-def write_report(results_folder: str | PathLike[str]) -> list[Path]:
+def write_report(results_folder: str | PathLike[str], progress: Callable[[str], object] | None = None) -> list[Path]:
     """Write ``report.html`` and ``report.txt`` into a results folder.
 
     Parameters
     ----------
     results_folder : str or pathlib.Path
         A folder written by ``ads40tri adjust`` or :meth:`Results.write`.
+    progress : callable, optional
+        ``progress(message)`` after reading the folder and before each figure and the writing.
 
     Returns
     -------
@@ -485,14 +489,18 @@ def write_report(results_folder: str | PathLike[str]) -> list[Path]:
         If the folder or one of its files is missing or invalid (naming the
         file); nothing is written then.
     """
+    say = progress or (lambda message: None)
     folder = Path(results_folder)
-    data = read_results_folder(folder)
+    data = read_results_folder(folder)  # errors come alone, before any progress
+    say(f"read {folder}: {data.residuals['row'].size} image observations, {data.points['x'].size} points")
     sections = build_sections(data)
     figures: dict[str, str] = {}
     for name, plot in PLOTS.items():
+        say(f"drawing {name}")
         fig = plot(data)
         assert isinstance(fig, Figure), "with no Axes given, a plot draws into a new Figure"
         figures[name] = figure_png_base64(fig)
+    say("writing the report")
     return write_texts({folder / REPORT_FILES[0]: render_html(sections, figures, folder, data.summary),
                        folder / REPORT_FILES[1]: render_text(sections, folder, data.summary)})
 

@@ -24,17 +24,14 @@ Plots:
 
 from __future__ import annotations
 
-import csv
-import io
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
-import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure, SubFigure
@@ -43,12 +40,12 @@ from matplotlib.path import Path as MplPath
 
 from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, opk_to_matrix
-from ads40tri.io.tables import read_text
+from ads40tri.io.tables import BINARY_SUFFIX, read_text
+from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, as_kinds, read_csv, read_results_table
 
 if TYPE_CHECKING:
     from ads40tri.report.results import Results
 
-NUMBER, INT, TEXT, BOOL = "number", "int", "text", "bool"  # column kinds of the results tables
 ANGLES = {"omega_deg": NUMBER, "phi_deg": NUMBER, "kappa_deg": NUMBER}  # world_R_sensor
 POINTS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "sx": NUMBER, "sy": NUMBER, "sz": NUMBER,
           "n_rays": INT, "kind": TEXT}
@@ -68,6 +65,9 @@ CORRECTIONS = (("dx_m", "dx (m)"), ("dy_m", "dy (m)"), ("dz_m", "dz (m)"), ("phi
 TRACK_STEP = 200  # Level 0 rows between track samples taken from a Results object
 FOOTPRINT_VERTICES = 100  # track samples per footprint edge, at most
 W_RANGE = 5.0  # histograms of w span -W_RANGE .. W_RANGE
+MAX_ARROWS = 1_500  # residual arrows drawn per panel at most (every n-th beyond; flagged ones all)
+MAX_LAID_OUT_PANELS = 12  # figures with more panels get fixed margins instead of the constrained layout
+MAX_ELLIPSES = 25_000  # error ellipses of tie points drawn at most (every n-th beyond; control and check all)
 
 
 @dataclass
@@ -110,54 +110,6 @@ Panels: TypeAlias = "Figure | Sequence[Axes] | np.ndarray"
 """Where a multi-panel plot draws: a Figure, or Axes (a sequence or an array of them), one per panel."""
 
 
-def read_csv(path: str | PathLike[str], columns: Mapping[str, str]) -> dict[str, np.ndarray]:
-    """Read the named ``columns`` of a CSV file (other columns are ignored).
-
-    Kinds: ``number`` (float; empty or ``nan`` gives NaN), ``int``, ``text``
-    (may be empty), ``bool`` (``true`` / ``false``).
-
-    Raises
-    ------
-    InputError
-        Missing file or column, or a value of the wrong kind (naming the row).
-    """
-    reader = csv.reader(io.StringIO(read_text(Path(path)), newline=""))
-    header = [h.strip() for h in next(reader, [])]
-    missing = [c for c in columns if c not in header]
-    if missing:
-        raise InputError(f"missing column {missing[0]!r}; expected columns: {', '.join(columns)}", path)
-    index = {c: header.index(c) for c in columns}
-    raw: dict[str, list[tuple[str, int]]] = {c: [] for c in columns}
-    for rec in reader:
-        if not any(f.strip() for f in rec):
-            continue
-        if len(rec) != len(header):
-            raise InputError(f"{len(rec)} fields, expected {len(header)}", path, reader.line_num - 1)
-        for c, j in index.items():
-            raw[c].append((rec[j].strip(), reader.line_num - 1))
-    return {c: _column(raw[c], kind, c, path) for c, kind in columns.items()}
-
-
-def _column(values: list[tuple[str, int]], kind: str, name: str, path: str | PathLike[str]) -> np.ndarray:
-    """One column of :func:`read_csv` converted to its kind."""
-    out: list[object] = []
-    for text, row in values:
-        try:
-            if kind == TEXT:
-                out.append(text)
-            elif kind == BOOL:
-                out.append({"true": True, "false": False}[text.lower()])
-            elif kind == INT:
-                out.append(int(text))
-            else:
-                out.append(float(text) if text else np.nan)
-        except (KeyError, ValueError):
-            raise InputError(f"column {name!r} has {text!r}; expected {'a number' if kind != BOOL else 'true or false'}",
-                             path, row) from None
-    dtype = {TEXT: object, BOOL: bool, INT: np.int64, NUMBER: float}[kind]
-    return np.array(out, dtype=dtype)
-
-
 def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
     """The content of ``summary.json`` of a results folder (InputError naming the file if absent or invalid)."""
     path = Path(folder) / "summary.json"
@@ -179,34 +131,20 @@ def read_results_folder(folder: str | PathLike[str]) -> ResultsData:
     summary = read_summary(folder)
     control = folder / "control_residuals.csv"
     data = ResultsData(summary, read_csv(folder / "points.csv", POINTS), read_csv(folder / "fixes.csv", FIXES),
-                       read_csv(folder / "residuals.csv", RESIDUALS), read_csv(folder / "precision.csv", PRECISION),
-                       read_csv(folder / "blunders.csv", BLUNDERS),
+                       read_results_table(folder, "residuals", RESIDUALS),
+                       read_csv(folder / "precision.csv", PRECISION), read_csv(folder / "blunders.csv", BLUNDERS),
                        read_csv(control, CONTROL) if control.exists() else None)
     for name in data.strips:
-        path = folder / f"orientation_{name}.csv"
-        data.tracks[name] = read_csv(path, TRACK) if path.exists() else _fix_track(data.fixes, name)
+        stem = f"orientation_{name}"
+        found = any((folder / f"{stem}{suffix}").exists() for suffix in (".csv", BINARY_SUFFIX))
+        data.tracks[name] = (read_results_table(folder, stem, TRACK, TRACK_STEP) if found
+                             else _fix_track(data.fixes, name))
     return data
 
 
 def _fix_track(fixes: dict[str, np.ndarray], strip: str) -> dict[str, np.ndarray]:
     sel = fixes["strip"] == strip
     return {k: fixes[k][sel] for k in TRACK}
-
-
-def _normalised(table: Mapping[str, npt.ArrayLike], spec: Mapping[str, str]) -> dict[str, np.ndarray]:
-    """Columns of a table computed in memory, in the kinds of ``spec`` (as :func:`read_csv` gives them)."""
-    out: dict[str, np.ndarray] = {}
-    for name, kind in spec.items():
-        values = np.asarray(table[name])
-        if kind == NUMBER and values.dtype.kind in "fiub":
-            out[name] = values.astype(float)
-        elif kind == NUMBER:
-            out[name] = np.array([np.nan if v is None or v == "" else float(v) for v in values], dtype=float)
-        elif kind == BOOL:
-            out[name] = np.array([v is True or str(v).lower() == "true" for v in values], dtype=bool)
-        else:
-            out[name] = values.astype(np.int64) if kind == INT else np.array([str(v) for v in values], dtype=object)
-    return out
 
 
 def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
@@ -218,11 +156,11 @@ def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
     pts, sig = results.solution.state.points_m, results.point_sigmas()
     points = {"point_id": block.point_ids, "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "sx": sig[:, 0],
               "sy": sig[:, 1], "sz": sig[:, 2], "n_rays": block.rays_per_point(), "kind": results.point_kinds()}
-    control = _normalised(control_table(results), CONTROL) if len(block.control) else None
-    data = ResultsData(strict_json(results.summary()), _normalised(points, POINTS), _fix_table(results),
-                       _normalised(image_table(results), RESIDUALS),
-                       _normalised(precision_table(results), PRECISION),
-                       _normalised(blunder_table(results), BLUNDERS), control)
+    control = as_kinds(control_table(results), CONTROL) if len(block.control) else None
+    data = ResultsData(strict_json(results.summary()), as_kinds(points, POINTS), _fix_table(results),
+                       as_kinds(image_table(results), RESIDUALS),
+                       as_kinds(precision_table(results), PRECISION),
+                       as_kinds(blunder_table(results), BLUNDERS), control)
     data.tracks = {name: _track(results, i, track_step) for i, name in enumerate(block.strip_names)}
     return data
 
@@ -238,7 +176,7 @@ def _fix_table(results: Results) -> dict[str, np.ndarray]:
     for a, axis in enumerate("xyz"):
         table[f"d{axis}_m"] = corr.d[:, a]
         table[f"phi_{axis}_deg"] = np.degrees(corr.phi[:, a])
-    return _normalised(table, FIXES)
+    return as_kinds(table, FIXES)
 
 
 def _track(results: Results, strip: int, step: int) -> dict[str, np.ndarray]:
@@ -265,7 +203,11 @@ def _panels(ax: Axes | Panels | None, nrows: int, ncols: int,
             size: tuple[float, float] = (4.0, 3.2)) -> tuple[Figure | SubFigure, np.ndarray]:
     """The Figure and an (nrows, ncols) array of Axes: new, inside a given Figure, or the given Axes."""
     if ax is None:
-        fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
+        many = nrows * ncols > MAX_LAID_OUT_PANELS
+        fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout=None if many else "constrained")
+        if many:  # fixed margins: the constrained layout measures every tick label of every panel, twice
+            fig.subplots_adjust(left=0.8 / (size[0] * ncols), right=1 - 0.2 / (size[0] * ncols),
+                                bottom=0.6 / (size[1] * nrows), top=1 - 0.7 / (size[1] * nrows), wspace=0.3, hspace=0.45)
         return fig, fig.subplots(nrows, ncols, squeeze=False)
     if isinstance(ax, Figure):
         return ax, ax.subplots(nrows, ncols, squeeze=False)
@@ -406,16 +348,23 @@ def plot_image_residuals(source: PlotSource, scale: float | None = None,
     width = max(ln["pixels"] for ln in data.summary["camera"]["lines"].values())
     v = np.column_stack([res["vy_px"], res["vx_px"]])
     scale = scale or _arrow_scale(v[~res["flagged"]], width)
+    thinned = 1
+    strip_of, line_of = res["strip"].astype(str), res["line"].astype(str)  # compared in C, not object by object
     for (i, s), (j, ln) in ((a, b) for a in enumerate(strips) for b in enumerate(lines)):
-        _residual_panel(axes[i, j], res, (res["strip"] == s) & (res["line"] == ln), v, scale, 0.1 * width)
+        sel = (strip_of == s) & (line_of == ln)
+        thinned = max(thinned, _residual_panel(axes[i, j], res, sel, v, scale, 0.1 * width))
         axes[i, j].set_title(f"strip {s}, line {ln}", fontsize="medium")
-    fig.suptitle(f"image residuals (arrows x {scale:g}; red: flagged, length capped)")
+    every = f"; every {thinned}th unflagged one drawn" if thinned > 1 else ""
+    fig.suptitle(f"image residuals (arrows x {scale:g}; red: flagged, length capped{every})")
     return fig
 
 
 def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np.ndarray, scale: float,
-                    cap: float) -> None:
-    ok, bad = sel & ~res["flagged"], sel & res["flagged"]
+                    cap: float) -> int:
+    """Draw one panel; the n of "every n-th unflagged arrow" drawn (1: all)."""
+    ok, bad = np.flatnonzero(sel & ~res["flagged"]), sel & res["flagged"]
+    every = -(-ok.size // MAX_ARROWS)
+    ok = ok[::max(1, every)]
     ax.quiver(res["col"][ok], res["row"][ok], v[ok, 0] * scale, v[ok, 1] * scale, angles="xy", scale_units="xy",
               scale=1.0, width=0.004, color="tab:blue")
     if bad.any():
@@ -425,6 +374,7 @@ def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np
         ax.quiver(res["col"][bad], res["row"][bad], vb[:, 0], vb[:, 1], angles="xy", scale_units="xy", scale=1.0,
                   width=0.006, color="red")
     ax.set(xlabel="column (px)", ylabel="row (px)")
+    return max(1, every)
 
 
 def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes | None = None) -> Figure | SubFigure:
@@ -447,6 +397,11 @@ def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes
     ok = np.isfinite(pr["a"]) & np.isfinite(pr["b"]) & np.isfinite(pr["theta_deg"])
     extent = max(np.ptp(pts["x"]), np.ptp(pts["y"]), 1.0)
     med = np.median(pr["a"][ok]) if ok.any() else np.nan
+    tie = np.flatnonzero(ok & (pts["kind"] == "tie"))
+    every = max(1, -(-tie.size // MAX_ELLIPSES))
+    if every > 1:  # every n-th tie point, every control and check point
+        ok = ok & (pts["kind"] != "tie")
+        ok[tie[::every]] = True
     scale = scale or (_nice(0.015 * extent / med) if np.isfinite(med) and med > 0 else 1.0)
     colours = {"tie": "tab:blue", "check": "tab:green"}
     xy = np.column_stack([pts["x"], pts["y"]])[ok]
@@ -459,7 +414,8 @@ def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.legend(loc="best", fontsize="small")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"1-sigma horizontal error ellipses, magnified x {scale:g}")
+    shown = f" (every {every}th tie point)" if every > 1 else ""
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"1-sigma horizontal error ellipses, magnified x {scale:g}{shown}")
     return fig
 
 
@@ -558,6 +514,7 @@ __all__ = [
     "plot_residual_histograms",
     "read_csv",
     "read_results_folder",
+    "read_results_table",
     "read_summary",
     "results_data",
 ]

@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 import numpy.typing as npt
 
+from ads40tri.errors import SettingsError
 from ads40tri.geometry.rotation import matrix_to_opk
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import ADJUSTED_CAMERA, write_camera_file
@@ -67,6 +68,7 @@ if TYPE_CHECKING:
     from ads40tri.quality.variance_components import VarianceComponents
 
 RESULTS_MARKER = "summary.json"  # a folder with this file is an ads40tri results folder
+LARGE_TABLE_FORMATS = ("csv", "npz")  # the forms of orientation_<strip> and residuals (Results.write)
 
 
 @dataclass
@@ -288,16 +290,24 @@ class Results:
             self._orientation[key] = (rows, *line_poses(self.problem, self.solution.state, key[0], rows))
         return self._orientation[key]
 
-    def write(self, folder: str | PathLike[str], force: bool = False, orientation_step: int = 1) -> Path:
-        """Write the results folder completely or not at all (see module docstring)."""
+    def write(self, folder: str | PathLike[str], force: bool = False, orientation_step: int = 1,
+              large_tables: str = "csv") -> Path:
+        """Write the results folder completely or not at all (see module docstring).
+
+        ``large_tables``: ``csv``, or ``npz`` for ``orientation_<strip>`` and
+        ``residuals`` in their binary columnar form, unrounded
+        (:func:`ads40tri.io.tables.write_table`; ``docs/file-formats.md``).
+        """
+        if large_tables not in LARGE_TABLE_FORMATS:
+            raise SettingsError(f"large_tables {large_tables!r}: expected one of {', '.join(LARGE_TABLE_FORMATS)}")
         try:
             with atomic_folder(folder, force, RESULTS_MARKER) as tmp:
-                self._write_into(tmp, orientation_step)
+                self._write_into(tmp, orientation_step, large_tables == "npz")
         finally:
             self._orientation.clear()  # the per-line poses of every line: not kept after the files
         return Path(folder)
 
-    def _write_into(self, folder: Path, orientation_step: int) -> None:
+    def _write_into(self, folder: Path, orientation_step: int, binary: bool = False) -> None:
         prob, state = self.problem, self.solution.state
         block = prob.block
         summary = json.dumps(strict_json(self.summary()), indent=2, allow_nan=False)
@@ -312,7 +322,7 @@ class Results:
                      "kind": self.point_kinds()},
                     {"x": "%.4f", "y": "%.4f", "z": "%.4f", "sx": f6, "sy": f6, "sz": f6})
         self._write_fixes(folder)
-        write_quality_tables(self, folder)
+        write_quality_tables(self, folder, binary)
         for i, st in enumerate(block.strips):
             rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
             opk = matrix_to_opk(rot)
@@ -322,7 +332,7 @@ class Results:
                          "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
                          "extrapolated": np.where(extra, "true", "false")},
                         {"time_s": FLOAT64, "x": "%.4f", "y": "%.4f", "z": "%.4f",
-                         "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"})
+                         "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"}, binary)
         if block.frame is not None:  # the same results in the mapping CRS and geographic terms
             write_mapping_results(self, folder, orientation_step)
         camera = self.adjusted_camera()
@@ -370,4 +380,4 @@ def strict_json(value: object) -> object:
     return value
 
 
-__all__ = ["RESULTS_MARKER", "Results", "strict_json"]
+__all__ = ["LARGE_TABLE_FORMATS", "RESULTS_MARKER", "Results", "strict_json"]

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 
 from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import log_so3, matrix_to_opk, opk_to_matrix
-from ads40tri.io.tables import FLOAT64, MAYBE_FLOAT, read_table, write_table
+from ads40tri.io.tables import BINARY_SUFFIX, FLOAT64, MAYBE_FLOAT, read_binary_table, read_table, write_table
 from ads40tri.model.block import Block, Calibration
 from ads40tri.model.camera import Camera
 from ads40tri.model.trajectory import Trajectory
@@ -212,13 +212,16 @@ def _additional_errors(extra: dict, cal: dict) -> dict:
 
 def _orientation_errors(results_folder: Path, truth: Path) -> dict:
     out = {}
-    for path in sorted(results_folder.glob("orientation_*.csv")):
-        name = path.stem[len("orientation_"):]
+    paths = {p.stem: p for p in sorted(results_folder.glob(f"orientation_*{BINARY_SUFFIX}"))}
+    paths.update((p.stem, p) for p in sorted(results_folder.glob("orientation_*.csv")))  # the binary form, or CSV
+    for stem, path in sorted(paths.items()):
+        name = stem[len("orientation_"):]
         tpath = truth / f"trajectory_{name}.csv"
         if not tpath.is_file():
             continue
         cols = ("time_s", "x", "y", "z", "omega_deg", "phi_deg", "kappa_deg")
-        est = read_table(path, dict.fromkeys(cols, float))
+        est = (read_binary_table(path, cols) if path.suffix == BINARY_SUFFIX
+               else read_table(path, dict.fromkeys(cols, float)))
         tru = read_table(tpath, dict.fromkeys(cols, float))
         t = est["time_s"]
         true_traj = Trajectory(tru["time_s"], np.column_stack([tru[c] for c in ("x", "y", "z")]),
