@@ -9,6 +9,7 @@ written to and checked in ``block.json``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -313,7 +314,8 @@ def _observations(folder: Path, camera: Camera, strips: tuple[Strip, ...],
             i = int(np.argmax(bad))
             raise InputError(f"{name} {v[i]} is outside the scene (0 .. {limit[i] - 1})", path, int(row[i]))
     ids, point = _factorize(cols["point_id"])
-    if np.unique((point * len(strips) + strip) * len(camera.lines) + line).size < point.size:
+    key = np.sort((point * len(strips) + strip) * len(camera.lines) + line)
+    if np.any(key[1:] == key[:-1]):
         _duplicate(cols, path)
     obs = ImageObservations(point, strip, line, cols["row"], cols["col"], sig, row)
     return ids, obs
@@ -322,7 +324,7 @@ def _observations(folder: Path, camera: Camera, strips: tuple[Strip, ...],
 def _codes(values: np.ndarray, names: Sequence[str]) -> np.ndarray:
     """The index of each value in ``names`` (-1 where it is not one of them)."""
     lookup = {n: i for i, n in enumerate(names)}
-    return np.fromiter((lookup.get(v, -1) for v in values), np.int64, len(values))
+    return np.fromiter(map(lookup.get, values, itertools.repeat(-1)), np.int64, len(values))
 
 
 def _factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
