@@ -17,6 +17,13 @@ frame, metres) and misalignment ``M = sensor_R_imu``, is::
 
 which inverts the observation equations of the GPS (seed eq. 17) and of the
 IMU (seed eq. 9) at every sample.
+
+A trajectory of kind ``"projection_centre"`` holds the exterior orientation
+itself: its positions are the projection centre and its attitudes
+``world_R_sensor`` (as a satellite product or an external orientation
+gives them), so that ``X_sensor(t) = position(t)`` and ``world_R_sensor(t) =
+attitude(t)``; the lever arm and the misalignment do not apply to it. The
+sample arrays keep their names (``antenna_m``, ``world_R_imu``).
 """
 
 from __future__ import annotations
@@ -32,6 +39,9 @@ from ads40tri.model import interpolation
 from ads40tri.settings import TrajectoryInterpolation
 
 TIME_TOLERANCE_S = 1e-9  # a time this close outside the span is clamped
+GPS_IMU = "gps_imu"  # samples of the GPS antenna and the IMU attitude (the lever arm and misalignment apply)
+PROJECTION_CENTRE = "projection_centre"  # samples of the projection centre and world_R_sensor themselves
+TRAJECTORY_KINDS = (GPS_IMU, PROJECTION_CENTRE)
 
 
 @dataclass(frozen=True)
@@ -57,6 +67,10 @@ class Trajectory:
         The frame of the file the samples came from, kept so that a block
         written again keeps it: ``"ecef"`` for a file in the datum's ECEF,
         ``""`` for the others (local Cartesian or geographic).
+    kind : str
+        What the samples are: ``"gps_imu"`` (the GPS antenna and the IMU
+        attitude ``world_R_imu``) or ``"projection_centre"`` (the projection
+        centre and ``world_R_sensor``; see the module docstring).
     """
 
     time_s: np.ndarray
@@ -66,6 +80,7 @@ class Trajectory:
     velocity_m_s: np.ndarray | None = field(default=None, compare=False)
     interpolation: TrajectoryInterpolation = field(default_factory=TrajectoryInterpolation)
     file_frame: str = field(default="", compare=False)
+    kind: str = GPS_IMU
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
     _tangents: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
@@ -83,6 +98,9 @@ class Trajectory:
                 self.source,
                 int(bad[0]) + 2,
             )
+        if self.kind not in TRAJECTORY_KINDS:
+            raise InputError(f"trajectory kind {self.kind!r} is unknown; valid: {', '.join(TRAJECTORY_KINDS)}",
+                             self.source)
         self._check_interpolation()
         # relative rotation between neighbouring samples, computed once
         rel = log_so3(np.swapaxes(self.world_R_imu[:-1], -1, -2) @ self.world_R_imu[1:])
@@ -96,6 +114,11 @@ class Trajectory:
         if how.position == "lagrange" and how.order is not None:
             denominators = interpolation.lagrange_denominators(t, how.order)
         object.__setattr__(self, "_denominators", denominators)
+
+    @property
+    def is_projection_centre(self) -> bool:
+        """True if the samples are the projection centre and ``world_R_sensor`` (no lever arm, no misalignment)."""
+        return self.kind == PROJECTION_CENTRE
 
     def _check_interpolation(self) -> None:
         """Refuse an interpolation the samples cannot support."""
@@ -190,11 +213,16 @@ class Trajectory:
             A priori GPS lever arm in the sensor frame, metres.
         sensor_R_imu : numpy.ndarray, shape (3, 3)
             A priori misalignment (boresight).
+
+        A projection-centre trajectory returns its samples' interpolation
+        as they are (``lever_arm_m`` and ``sensor_R_imu`` do not apply).
         """
         pos, rot_imu = self.interpolate(t, what)
+        if self.is_projection_centre:
+            return rot_imu, pos
         r_sensor = rot_imu @ np.asarray(sensor_R_imu).T
         centre = pos - r_sensor @ np.asarray(lever_arm_m, dtype=float)
         return r_sensor, centre
 
 
-__all__ = ["TIME_TOLERANCE_S", "Trajectory"]
+__all__ = ["GPS_IMU", "PROJECTION_CENTRE", "TIME_TOLERANCE_S", "TRAJECTORY_KINDS", "Trajectory"]
