@@ -297,8 +297,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 def cmd_report(args: argparse.Namespace) -> dict:
     from ads40tri.report.document import write_report
 
-    written = write_report(args.results, progress=_say)
-    for path in written:
+    for path in (written := write_report(args.results, progress=_say)):
         _say(f"wrote {path}")
     return {"written": [str(p) for p in written]}
 
@@ -448,10 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--orientation-step", type=_positive_int, default=1, metavar="N",
                    help="write the orientation of every N-th Level 0 line to orientation_<strip>.csv, "
                    "a whole number >= 1 (default: 1, every line)")
-    a.add_argument("--large-tables", choices=("csv", "npz"), default="csv",
-                   help="format of the files that are large by nature, orientation_<strip> and residuals: csv, or "
-                   "npz (NumPy's binary columnar form, unrounded, written and read in a fraction of the time; "
-                   "'ads40tri report' and 'evaluate' read either) (default: csv)")
+    a.add_argument("--large-tables", choices=("csv", "npz"), default="csv", help="orientation_<strip> and residuals "
+                   "as csv or npz (NumPy's binary form, unrounded; report and evaluate read either) (default: csv)")
     a.add_argument("--no-blunder-detection", action="store_true",
                    help="plain least squares: no robust pass, no data snooping, nothing flagged")
     a.add_argument("--robust-loss", choices=ROBUST_CHOICES,
