@@ -230,7 +230,7 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
 
     results = api.adjust(problem, progress=progress, stage=_say)
     _say(f"writing {out} ...")
-    results.write(out, force=args.force, orientation_step=args.orientation_step)
+    results.write(out, force=args.force, orientation_step=args.orientation_step, large_tables=args.large_tables)
     summary = results.summary()
     summary["results"] = str(out)
     _say(_summary_text(summary))
@@ -297,8 +297,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 def cmd_report(args: argparse.Namespace) -> dict:
     from ads40tri.report.document import write_report
 
-    written = write_report(args.results)
-    for path in written:
+    for path in (written := write_report(args.results, progress=_say)):
         _say(f"wrote {path}")
     return {"written": [str(p) for p in written]}
 
@@ -448,6 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--orientation-step", type=_positive_int, default=1, metavar="N",
                    help="write the orientation of every N-th Level 0 line to orientation_<strip>.csv, "
                    "a whole number >= 1 (default: 1, every line)")
+    a.add_argument("--large-tables", choices=("csv", "npz"), default="csv", help="orientation_<strip> and residuals "
+                   "as csv or npz (NumPy's binary form, unrounded; report and evaluate read either) (default: csv)")
     a.add_argument("--no-blunder-detection", action="store_true",
                    help="plain least squares: no robust pass, no data snooping, nothing flagged")
     a.add_argument("--robust-loss", choices=ROBUST_CHOICES,

@@ -15,7 +15,7 @@ import os
 import re
 from dataclasses import MISSING, asdict, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -348,7 +348,7 @@ def _observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[Strip
     sig = cols.get("sigma_px", np.full(strip.size, sigma_px))
     if np.any(sig <= 0):
         i = int(np.argmax(sig <= 0))
-        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, row[i])
+        raise InputError(f"sigma_px is {sig[i]}; expected a positive number", path, int(row[i]))
     for name, lo, hi in (("row", np.array([s.first_row for s in strips])[strip],
                           np.array([s.last_row for s in strips])[strip]),
                          ("col", first_col[strip, line], last_col[strip, line])):
@@ -356,17 +356,34 @@ def _observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[Strip
         bad = (v < lo - 0.5) | (v > hi + 0.5)
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise InputError(f"{name} {v[i]} is outside the scene ({lo[i]} .. {hi[i]})", path, row[i])
-    key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1)
-    _, first, counts = np.unique(key.astype(str), axis=0, return_index=True, return_counts=True)
-    dup = np.nonzero(counts > 1)[0]
-    if dup.size:
-        i = int(first[dup[0]])
-        raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, "
-                         f"line {cols['line'][i]} (again in row {_second(key.astype(str), i, row)})", path, row[i])
-    ids, point = np.unique(cols["point_id"].astype(str), return_inverse=True)
-    obs = ImageObservations(point.astype(np.int64), strip, line, cols["row"], cols["col"], sig, cols["_row"])
-    return np.array(ids, dtype=object), obs
+            raise InputError(f"{name} {v[i]} is outside the scene ({lo[i]} .. {hi[i]})", path, int(row[i]))
+    ids, point = _factorize(cols["point_id"])
+    key = np.sort((point * len(strips) + strip) * first_col.shape[1] + line)
+    if np.any(key[1:] == key[:-1]):
+        _duplicate(cols, path)
+    obs = ImageObservations(point, strip, line, cols["row"], cols["col"], sig, cols["_row"])
+    return ids, obs
+
+
+def _factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sorted distinct values (object array) and the index of each value among them."""
+    first: dict[str, int] = {}
+    seen = np.fromiter((first.setdefault(v, len(first)) for v in values), np.int64, len(values))
+    names = list(first)
+    order = sorted(range(len(names)), key=names.__getitem__)
+    rank = np.empty(len(names), np.int64)
+    rank[order] = np.arange(len(names))
+    return np.array([names[i] for i in order], dtype=object), rank[seen]
+
+
+def _duplicate(cols: dict[str, np.ndarray], path: Path) -> NoReturn:
+    """Raise the error of the first observation (in point, strip, line order) that is given twice."""
+    row = [int(r) for r in cols["_row"]]
+    key = np.stack([cols["point_id"], cols["strip"], cols["line"]], axis=1).astype(str)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    i = int(first[np.nonzero(counts > 1)[0][0]])
+    raise InputError(f"point {cols['point_id'][i]} is observed twice on strip {cols['strip'][i]}, "
+                     f"line {cols['line'][i]} (again in row {_second(key, i, row)})", path, row[i])
 
 
 def _second(keys: np.ndarray, first: int, row: list) -> int:
