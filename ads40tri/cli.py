@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -103,9 +103,15 @@ def cmd_import(args: argparse.Namespace) -> dict:
     from ads40tri.io.dimap_block import IMPORT_FILE, import_dimap
 
     out = Path(args.out)
-    _check_output(out, args.force, IMPORT_FILE)  # refused before any work
-    done = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "")
-    info = done.summary()
+    _check_output(out, args.force, IMPORT_FILE)  # refused before any work (every import writes import.json)
+    if args.format != "dimap":
+        from ads40tri.io.csm_block import import_csm
+        from ads40tri.io.isis_block import import_isis
+        made = import_csm(args.isds, out, args.step, args.force) if args.format == "csm" else \
+            import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights)
+        _say("\n".join(made.lines()))
+        return made.summary()
+    info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()
     _say(f"read {args.product}: {info['platform'] or 'a product'} ({info['layout']}), {info['rows']} rows x "
          f"{info['cols']} columns from UTC {info['start_s']:.6f} s of {info['epoch_utc'][:10]}, "
          f"{info['ephemeris_points']} ephemeris points, {info['attitude_samples']} attitude samples")
@@ -115,12 +121,9 @@ def cmd_import(args: argparse.Namespace) -> dict:
 
 
 def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
-    from dataclasses import replace
-
     if text == "auto":
         return replace(current, mode="auto", value=None)
-    unit = text[-1]
-    modes = {"s": "seconds", "m": "metres"}
+    unit, modes = text[-1], {"s": "seconds", "m": "metres"}
     try:
         value = float(text[:-1])
     except ValueError:
@@ -131,39 +134,28 @@ def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
 
 
 def _block_with_options(args: argparse.Namespace) -> Block:
-    from dataclasses import replace
-
     from ads40tri import api
 
     block = api.load_block(args.block)
     st = block.settings
     sw = replace(st.switches, use_gps=st.switches.use_gps and not args.no_gps, use_imu=st.switches.use_imu and not args.no_imu)
-    models = {}  # the command line wins over the block file
-    if args.self_calibration is not None:
-        models["self_calibration"] = args.self_calibration
+    # the command line wins over the block file
+    models = {k: v for k, v in (("self_calibration", args.self_calibration), ("strip_gps", args.strip_gps)) if v is not None}
     if args.datum or args.no_datum:
         models["estimate_datum"] = bool(args.datum)
-    if args.strip_gps is not None:
-        models["strip_gps"] = args.strip_gps
-    sw = replace(sw, **models) if models else sw
+    sw = replace(sw, **models)
     fs = _fix_spacing(args.fix_spacing, st.fix_spacing) if args.fix_spacing else st.fix_spacing
     adj = st.adjustment
-    changes = {}
-    if args.max_iterations is not None:
-        changes["max_iterations"] = args.max_iterations
-    if args.no_covariances:
-        changes["compute_covariances"] = False
-    if args.unscaled_covariances:
-        changes["scale_covariance_by_sigma0"] = False
-    adj = replace(adj, **changes) if changes else adj
+    changes = {k: v for k, v in (("max_iterations", args.max_iterations),
+                                 ("compute_covariances", False if args.no_covariances else None),
+                                 ("scale_covariance_by_sigma0", False if args.unscaled_covariances else None)) if v is not None}
+    adj = replace(adj, **changes)
     return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj,
                                            quality=_quality_options(args, st.quality)))
 
 
 def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> QualitySettings:
     """The block's quality settings with the command line's options on top."""
-    from dataclasses import replace
-
     changes: dict[str, Any] = {}
     if args.no_blunder_detection:
         changes["blunder_detection"] = False
@@ -176,10 +168,9 @@ def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> Qual
             changes["reliability_area"] = tuple(float(v) for v in args.reliability_area.split(","))
         except ValueError:
             raise SettingsError(f"--reliability-area {args.reliability_area!r}: expected XMIN,YMIN,XMAX,YMAX in metres") from None
-    if args.vce:
+    if args.vce or args.vce_groups:
         changes["variance_components"] = True
     if args.vce_groups:
-        changes["variance_components"] = True
         changes["vce_groups"] = args.vce_groups  # QualitySettings splits the names
     return replace(quality, **changes) if changes else quality
 
@@ -489,12 +480,13 @@ def build_parser() -> argparse.ArgumentParser:
     im = sub.add_parser("import", help="make a block folder from a sensor product",
                         description="Make a block folder from a product's own sensor model, without measurements.")
     formats = im.add_subparsers(dest="format", required=True, metavar="FORMAT")
-    dm = formats.add_parser("dimap", parents=[common], help="a Pleiades DIMAP product (PHRDIMAP_*.XML)",
+    target = argparse.ArgumentParser(add_help=False, parents=[common])
+    target.add_argument("-o", "--out", type=Path, required=True, help="the block folder to write (must not exist)")
+    target.add_argument("--force", action="store_true", help="replace a folder that an import wrote (import.json)")
+    dm = formats.add_parser("dimap", parents=[target], help="a Pleiades DIMAP product (PHRDIMAP_*.XML)",
                             description="One strip in ECEF with the product's ephemeris, attitude and line dating, a "
                             "per-pixel look table from its look angles; rows and columns as the product counts them.")
     dm.add_argument("product", type=Path, help="the product's metadata file (PHRDIMAP_*.XML)")
-    dm.add_argument("-o", "--out", type=Path, required=True, help="the block folder to write (must not exist, or "
-                    "give --force)")
     dm.add_argument("--crs", default="EPSG:4979", metavar="EPSG:CODE",
                     help="the block's mapping CRS, for control points and results (default: EPSG:4979, WGS 84 "
                     "latitude, longitude, ellipsoidal height; EPSG:4978 for ECEF)")
@@ -503,9 +495,22 @@ def build_parser() -> argparse.ArgumentParser:
                     + " (heights above the ellipsoid of the CRS's datum)")
     dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS",
                     help="time between trajectory samples, 0.001 .. 0.25 s (default: 0.05)")
-    dm.add_argument("--force", action="store_true", help="replace an existing folder, but only one that an import "
-                    "wrote (it holds import.json)")
-    dm.set_defaults(func=cmd_import)
+    planetary = argparse.ArgumentParser(add_help=False, parents=[target])
+    planetary.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
+                           help="time between trajectory samples, 0.0005 .. 0.1 s (default: 0.01)")
+    what = "each image a strip with its own camera and a body-fixed projection-centre trajectory"
+    cs = formats.add_parser("csm", parents=[planetary], help="CSM line-scan ISDs", description=f"CSM ISDs: {what}.")
+    cs.add_argument("isds", nargs="+", metavar="ISD", help="the images' ISDs (JSON)")
+    ns = formats.add_parser("isis", parents=[planetary], help="an ISIS control network and its images' ISDs",
+                            description=f"An ISIS control network and its images: {what}; measures as rows and "
+                            "columns counted from 1, Fixed and Constrained points as control, Free as tie points.")
+    ns.add_argument("network", type=Path, help="the control network (PVL or binary)")
+    ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL",
+                    help="the images: ISDs (a label beside each), labels (an ISD beside each) or SERIAL=ISD")
+    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M",
+                    help="hold free points' heights at their a priori ones with this sigma, m (jigsaw's radius=no)")
+    for fmt in (dm, cs, ns):
+        fmt.set_defaults(func=cmd_import)
 
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "

@@ -1,0 +1,177 @@
+"""`ads40tri import csm` and `ads40tri import isis`: blocks made from CSM line-scan ISDs and ISIS control networks,
+held against the readers' own sensor models (the "direct" scheme, ISIS's reading of the ISDs)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ads40tri.io.block_files import read_block
+from ads40tri.io.csm_block import csm_block
+from ads40tri.io.csm_isd import read_csm_isd
+from ads40tri.io.isis_network import read_isis_network
+from ads40tri.model.sensor_model import SensorModel
+
+DATA = Path(__file__).parent / "data"
+PAIR = DATA / "isis_observation_pair"
+NETWORK = PAIR / "observationPair.net"
+IMAGES = [PAIR / "observationImageL.isd", PAIR / "observationImageR.isd"]
+OTHER_ISDS = [DATA / "usgscsm_isds" / "ctxLineScan.json", DATA / "usgscsm_isds" / "toughLroNacLineScan.json",
+              DATA / "ale_isds" / "chandrayaan2_tmc2_isd.json", DATA / "ale_isds" / "kaguyatc_isd.json"]
+
+
+@pytest.fixture(scope="module")
+def pair_folder(tmp_path_factory):
+    """The observationPair network imported by the command line, heights held."""
+    from ads40tri import cli
+
+    folder = tmp_path_factory.mktemp("import") / "pair"
+    assert cli.main(["import", "isis", str(NETWORK), "--images", *map(str, IMAGES), "-o", str(folder),
+                     "--hold-heights", "0.01"]) == 0
+    return folder
+
+
+def image_grid(isd, n=9):
+    """CSM (line, sample) on a grid over the image, edges included."""
+    lines, samples = np.meshgrid(np.linspace(0.5, isd.lines - 0.5, n), np.linspace(0.5, isd.samples - 0.5, n))
+    return lines.ravel(), samples.ravel()
+
+
+def block_misfit(block, isds, heights=(-2000.0, 0.0, 2000.0)):
+    """Largest |row|, |col| difference (px) between the block's ground_to_image and the readers' image positions."""
+    worst = 0.0
+    for k, isd in enumerate(isds):
+        model = isd.model("direct")
+        sensor = SensorModel.from_block(block, block.strips[k].name)
+        for h in heights:
+            line, sample = image_grid(isd)
+            ground, hits = model.image_to_ground(line, sample, h)
+            row, col = sensor.ground_to_image(block.frame.ecef_to_local(ground[hits]))
+            assert hits.sum() >= 0.8 * hits.size and np.all(np.isfinite(row)) and np.all(np.isfinite(col))
+            worst = max(worst, np.abs(row - (line[hits] + 0.5)).max(), np.abs(col - (sample[hits] + 0.5)).max())
+    return worst
+
+
+def test_the_imported_pair_reproduces_the_readers_model(pair_folder):
+    """Measured 4e-4 px over the images at -2, 0 and 2 km (trajectory samples every 0.01 s); rows 1 to 1029,
+    before the ISDs' tables, included (the reader's extrapolation, followed)."""
+    block = read_block(pair_folder)
+    assert block_misfit(block, [read_csm_isd(p) for p in IMAGES]) < 1e-3
+
+
+@pytest.mark.parametrize("path", OTHER_ISDS, ids=lambda p: p.stem)
+def test_other_line_scanners_make_blocks_of_their_own_model(path):
+    """usgscsm's CTX and LRO NAC test ISDs and ALE's TMC-2 and Kaguya TC ISDs: the block sees the ground where the
+    reader does (measured 1e-4, 2e-4, 2e-5 and 2e-4 px)."""
+    isd = read_csm_isd(path)
+    step = min(0.01, 0.2 * float(isd.line_scan_rate.line_durations_s[0]) * isd.lines)
+    block = csm_block([isd], step_s=max(step, 5e-4))
+    assert block_misfit(block, [isd], heights=(0.0,)) < 1e-3
+
+
+def test_the_block_is_the_networks(pair_folder):
+    block = read_block(pair_folder)
+    net = read_isis_network(NETWORK)
+    # two strips, each with its own camera and a projection-centre trajectory in the body-fixed frame
+    assert block.strip_names == ("observationImageL", "observationImageR") == block.camera_names
+    assert [st.camera_index for st in block.strips] == [0, 1]
+    assert all(st.trajectory.kind == "projection_centre" and st.trajectory.file_frame == "ecef" for st in block.strips)
+    assert all(st.first_row == 1 and st.n_rows == 52224 for st in block.strips)
+    assert all(cam.lines[0].first_col == 1 and cam.lines[0].pixels == 5064 for cam in block.cameras)
+    assert block.frame.settings.crs == "IAU_2015:30100" and block.frame.settings.heights == "ellipsoidal"
+    # measures as rows and columns: ISIS's line and sample unchanged
+    order = np.lexsort((block.observations.col, block.observations.row))
+    want = np.lexsort((net.measures.sample, net.measures.line))
+    assert np.allclose(block.observations.row[order], net.measures.line[want], atol=1e-7)
+    assert np.allclose(block.observations.col[order], net.measures.sample[want], atol=1e-7)
+    # 2 Fixed points as full control at their a priori coordinates, the 44 free ones' heights held
+    full = block.control.kind == "full"
+    assert full.sum() == 2 and (block.control.kind == "vertical").sum() == 44
+    fixed = np.isin(net.point_ids, block.point_ids[block.control.point[full]])
+    got = block.frame.local_to_ecef(block.control.xyz_m[full])
+    assert np.abs(got - net.apriori_xyz_m[fixed]).max() < 1e-3  # written to 1e-11 degrees and 0.1 mm
+
+
+def test_the_command_reports_what_it_read(tmp_path, run_cli):
+    out = tmp_path / "pair"
+    run = run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", out, "--json"])
+    assert run.code == 0, run.err
+    info = json.loads(run.out)
+    counts = info["counts"]
+    assert (counts["points"], counts["fixed"], counts["free"], counts["measures_used"]) == (46, 2, 44, 92)
+    assert counts["points_ignored"] == counts["measures_ignored"] == counts["heights_held"] == 0
+    assert info["crs"] == "IAU_2015:30100" and info["body"]["naif_id"] == 301
+    assert [im["rows_outside_tables"] for im in info["images"]] == [[1029, 0], [1029, 0]]
+    assert "body: radii 1737.4000, 1737.4000 km, CRS IAU_2015:30100" in run.err
+    assert "note: optical_distortion.lrolrocnac.coefficients is a scalar" in run.err
+    record = json.loads((out / "import.json").read_text())
+    assert record["serial_numbers"] == {"observationImageL": "LRO/1/269182000:51104/NACL",
+                                        "observationImageR": "LRO/1/269182000:51104/NACR"}
+    # labels in place of ISDs, the ISDs beside them
+    again = run_cli(["import", "isis", NETWORK, "--images", *[p.with_suffix(".pvl") for p in IMAGES], "-o",
+                     tmp_path / "again"])
+    assert again.code == 0, again.err
+    # import csm: the images alone
+    csm = run_cli(["import", "csm", *IMAGES, "-o", tmp_path / "csm", "--json"])
+    assert csm.code == 0 and len(json.loads(csm.out)["images"]) == 2
+    assert len(read_block(tmp_path / "csm").observations) == 0
+
+
+def test_ignored_points_and_measures_are_left_out_and_counted(tmp_path, run_cli):
+    text = NETWORK.read_text(encoding="latin-1")
+    points = text.split("Object = ControlPoint")
+    # the third point ignored; the first measure of the fourth ignored (leaving it one ray: left out too)
+    points[3] = points[3].replace("PointType ", "Ignore = True\n    PointType ", 1)
+    points[4] = points[4].replace("MeasureType", "Ignore = True\n      MeasureType", 1)
+    network = tmp_path / "edited.net"
+    network.write_text("Object = ControlPoint".join(points), encoding="latin-1")
+    run = run_cli(["import", "isis", network, "--images", *IMAGES, "-o", tmp_path / "b", "--json"])
+    assert run.code == 0, run.err
+    counts = json.loads(run.out)["counts"]
+    assert (counts["points_ignored"], counts["measures_ignored"], counts["points_too_few_measures"]) == (1, 1, 1)
+    assert (counts["points_used"], counts["measures_used"], counts["measures_of_ignored_points"]) == (44, 88, 2)
+    assert "left out: 1 ignored points, 1 ignored measures" in run.err
+
+
+def _missing_key(tmp_path):
+    isd = json.loads(IMAGES[0].read_text())
+    del isd["focal_length_model"]
+    path = tmp_path / "observationImageL.isd"
+    path.write_text(json.dumps(isd))
+    (tmp_path / "observationImageL.pvl").write_text((PAIR / "observationImageL.pvl").read_text(encoding="latin-1"),
+                                                   encoding="latin-1")
+    return ["isis", NETWORK, "--images", path, IMAGES[1]], "focal_length_model"
+
+
+def _frame_camera(tmp_path):
+    isd = json.loads(IMAGES[0].read_text())
+    isd["name_model"] = "USGS_ASTRO_FRAME_SENSOR_MODEL"
+    path = tmp_path / "frame.json"
+    path.write_text(json.dumps(isd))
+    return ["csm", path], "name_model"
+
+
+def _unknown_serial(tmp_path):
+    return ["isis", NETWORK, "--images", IMAGES[0]], "matches no image"
+
+
+def _truncated_binary(tmp_path):
+    path = tmp_path / "control.net"
+    path.write_bytes((DATA / "asp_ctx_network" / "control.net").read_bytes()[:-100])
+    return ["isis", path, "--images", *IMAGES], str(path)
+
+
+@pytest.mark.parametrize("case", [_missing_key, _frame_camera, _unknown_serial, _truncated_binary],
+                         ids=lambda f: f.__name__.strip("_"))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, run_cli, case):
+    argv, expected = case(tmp_path)
+    out = tmp_path / "out" / "block"
+    run = run_cli(["import", *argv, "-o", out])
+    assert run.code == 2 and run.out == ""
+    lines = run.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ads40tri: error: "), run.err
+    assert expected in lines[0]
+    assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
