@@ -175,3 +175,47 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, run_cli, c
     assert len(lines) == 1 and lines[0].startswith("ads40tri: error: "), run.err
     assert expected in lines[0]
     assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spacing, fixes, mean_px, max_px", [("60s", 2, 0.0917, 0.3720), ("17s", 4, 0.0843, 0.3272)])
+def test_the_pair_adjusted_with_orientation_fixes(tmp_path, run_cli, spacing, fixes, mean_px, max_px):
+    """observationPair's 46 points and 92 measures adjusted with 2 and 4 orientation fixes per image, positions held (1 cm),
+    attitudes 0.02 degrees a priori, heights held (1 cm) where the a priori rays meet, no robust loss: the residuals
+    computed as ISIS does (the mean and the largest of the measures' residual magnitudes) measured 0.0917 / 0.3720 px
+    (2 fixes) and 0.0843 / 0.3272 px (4 fixes, 0.0910 / 0.3592 with 3), beside jigsaw's published 0.123064 /
+    0.381344 px.
+
+    The 2 Fixed points are adjusted as tie points (their control left out, their heights free): these older ISDs
+    lack ISIS's 1024-line preroll (1.0143 s) and its 0.45% line-time correction of the NAC, so the Fixed points'
+    ground coordinates (made with ISIS's timing) project 1042 to 1252 lines from their measures through the ISDs
+    (checked here); held as control, they pull both images by about 0.6 degrees in pitch and leave 1.9 px on
+    their own measures (0.209 px mean).
+    """
+    folder = tmp_path / "pair"
+    assert run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", folder, "--hold-heights", "0.01"]).code == 0
+    block = read_block(folder)
+    net = read_isis_network(NETWORK)
+    isds = [read_csm_isd(p) for p in IMAGES]
+    fixed = np.flatnonzero(net.point_types == "Fixed")
+    for k in fixed:
+        for j in np.flatnonzero(net.measures.point_index == k):
+            image = 0 if net.measures.serial_numbers[j].endswith("NACL") else 1
+            line, _ = isds[image].model("direct").ground_to_image(net.apriori_xyz_m[k])
+            assert 1040 < line - (net.measures.line[j] - 0.5) < 1255
+    data = json.loads((folder / "block.json").read_text())
+    data["stochastic"].update(gps_sigma_m=[0.01] * 3, imu_sigma_deg=[0.02] * 3)
+    (folder / "block.json").write_text(json.dumps(data))
+    rows = (folder / "control_points.csv").read_text().splitlines()
+    (folder / "control_points.csv").write_text("\n".join(r for r in rows if not r.endswith(",full")) + "\n")
+    assert len(block.control) == 46
+    out = tmp_path / "results"
+    run = run_cli(["adjust", folder, "-o", out, "--fix-spacing", spacing, "--no-blunder-detection",
+                   "--robust-loss", "none", "--json"])
+    assert run.code == 0, run.err
+    assert f"{2 * fixes} fixes" in run.err
+    table = np.genfromtxt(out / "residuals.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    size = np.hypot(table["vx_px"], table["vy_px"])
+    assert size.size == 92 and len(set(table["point_id"])) == 46
+    assert size.mean() == pytest.approx(mean_px, abs=5e-4) and size.max() == pytest.approx(max_px, abs=5e-4)
+    assert size.mean() <= 0.123064 and size.max() <= 0.381344  # jigsaw's, FunctionalTestJigsawCamSolveAll
