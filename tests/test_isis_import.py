@@ -213,7 +213,7 @@ def test_the_pair_adjusted_with_orientation_fixes(tmp_path, run_cli, spacing, fi
     run = run_cli(["adjust", folder, "-o", out, "--fix-spacing", spacing, "--no-blunder-detection",
                    "--robust-loss", "none", "--json"])
     assert run.code == 0, run.err
-    assert f"{2 * fixes} fixes" in run.err
+    assert f"{2 * fixes} fixes" in run.err and "divide by zero" not in run.err  # vertical control: sigmas 0, 0, s
     table = np.genfromtxt(out / "residuals.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     size = np.hypot(table["vx_px"], table["vy_px"])
     assert size.size == 92 and len(set(table["point_id"])) == 46

@@ -154,8 +154,8 @@ class Linearization:
 
 def control_weights(problem: Problem) -> np.ndarray:
     """Inverse sigmas (C, 3) of the control points, 0 for unobserved coordinates."""
-    ctrl = problem.block.control
-    return np.where(ctrl.mask(), 1.0 / ctrl.sigma_m, 0.0)
+    ctrl = problem.block.control  # an unobserved coordinate may have sigma 0 (control_points.csv): not divided
+    return np.divide(1.0, ctrl.sigma_m, out=np.zeros(ctrl.sigma_m.shape), where=ctrl.mask())
 
 
 def evaluate(problem: Problem, state: State, jacobians: bool = False,
