@@ -49,6 +49,36 @@ def load_block(block: Block | str | PathLike[str]) -> Block:
     return block if isinstance(block, Block) else read_block(block)
 
 
+def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
+          write_to: str | PathLike[str] | None = None) -> tuple[Block | None, list[InputError], list[str]]:
+    """Read and validate a whole block; every problem at once; without problems, write it to ``write_to`` (a new
+    folder), all or nothing.
+
+    Returns
+    -------
+    block : Block or None
+        The block (None if it could not be read: the reading error is then the one problem).
+    problems : list of InputError
+        Every problem found (:func:`ads40tri.model.checks.block_problems`), one each.
+    dropped : list of str
+        With ``drop_orphans``, the ids of the points removed before checking (fewer than two rays).
+    """
+    from ads40tri.model import checks
+
+    try:
+        found = load_block(block)
+    except InputError as exc:
+        return None, [exc], []
+    dropped: list[str] = []
+    if drop_orphans:
+        found, dropped = checks.drop_orphans(found)
+    problems = checks.block_problems(found)
+    if write_to is not None and not problems:
+        with atomic_folder(write_to, False, "block.json") as tmp:
+            write_block(found, tmp)
+    return found, problems, dropped
+
+
 def prepare(block: Block | str | PathLike[str]) -> Problem:
     """Check a block against its trajectories and build the arrays of the adjustment.
 
@@ -149,6 +179,8 @@ def adjust(
         known = None
     cov = None
     if settings.compute_covariances:
+        if stage is not None:
+            stage(f"covariances of {problem.block.n_points} points and {problem.n_fixes} fixes ...")
         cov = covariances(problem, solution, settings.scale_covariance_by_sigma0, extra_factors,
                           system=None if known is None or has_extra else known.system)
     return Results(problem, solution, cov, run, components, quality, known_quality=known)
@@ -174,6 +206,7 @@ def check_results_target(block_folder: str | PathLike[str], results_folder: str 
 __all__ = [
     "ModelSwitches",
     "adjust",
+    "check",
     "factor_graph",
     "load_block",
     "prepare",
