@@ -151,8 +151,9 @@ def _block_with_options(args: argparse.Namespace) -> Block:
                                  ("compute_covariances", False if args.no_covariances else None),
                                  ("scale_covariance_by_sigma0", False if args.unscaled_covariances else None)) if v is not None}
     adj = replace(adj, **changes)
+    errs = replace(st.gps_imu_errors, model=args.gps_imu_errors) if args.gps_imu_errors else st.gps_imu_errors
     return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj,
-                                           quality=_quality_options(args, st.quality)))
+                                           quality=_quality_options(args, st.quality), gps_imu_errors=errs))
 
 
 def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> QualitySettings:
@@ -346,7 +347,7 @@ def _positive_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ads40tri.model.selfcal import PARAMETER_NAMES
-    from ads40tri.settings import HEIGHT_CHOICES, ROBUST_CHOICES, STRIP_GPS_MODELS
+    from ads40tri.settings import GPS_IMU_ERROR_MODELS, HEIGHT_CHOICES, ROBUST_CHOICES, STRIP_GPS_MODELS
     from ads40tri.simulation.settings import PRESETS
 
     p = argparse.ArgumentParser(
@@ -420,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--strip-gps", metavar="|".join(STRIP_GPS_MODELS),
                    help="estimate per strip a GPS shift (shift), a shift and a drift (shift+drift), or neither "
                    "(none); only with GPS on (default: the block file's switches)")
+    a.add_argument("--gps-imu-errors", metavar="|".join(GPS_IMU_ERROR_MODELS), help="GPS/IMU errors at the fixes "
+                   "independent (white) or Gauss-Markov processes per strip and axis with the block file's correlation "
+                   "times (gauss-markov) (default: the block file's gps_imu_errors.model, white if it sets none)")
     a.add_argument("--fix-spacing", metavar="auto|<seconds>s|<metres>m",
                    help="spacing of the orientation fixes: auto (the short base), <seconds>s (e.g. 6s) or "
                    "<metres>m along the flight (e.g. 400m); auto and metres are capped by the gyro stability "
@@ -493,11 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--heights", choices=HEIGHT_CHOICES,
                     help="heights added to a 2D --crs (a projected CRS such as UTM): " + ", ".join(HEIGHT_CHOICES)
                     + " (heights above the ellipsoid of the CRS's datum)")
-    dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS",
-                    help="time between trajectory samples, 0.001 .. 0.25 s (default: 0.05)")
+    dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS", help="trajectory sample step, 0.001 .. 0.25 s")
     planetary = argparse.ArgumentParser(add_help=False, parents=[target])
-    planetary.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
-                           help="time between trajectory samples, 0.0005 .. 0.1 s (default: 0.01)")
+    planetary.add_argument("--step", type=float, default=0.01, help="trajectory sample step, 0.0005 .. 0.1 s (default: 0.01)")
     what = "each image a strip with its own camera and a body-fixed projection-centre trajectory"
     cs = formats.add_parser("csm", parents=[planetary], help="CSM line-scan ISDs", description=f"CSM ISDs: {what}.")
     cs.add_argument("isds", nargs="+", metavar="ISD", help="the images' ISDs (JSON)")
@@ -505,10 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
                             description=f"An ISIS control network and its images: {what}; measures as rows and "
                             "columns counted from 1, Fixed and Constrained points as control, Free as tie points.")
     ns.add_argument("network", type=Path, help="the control network (PVL or binary)")
-    ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL",
-                    help="the images: ISDs (a label beside each), labels (an ISD beside each) or SERIAL=ISD")
-    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M",
-                    help="hold free points' heights at their a priori ones with this sigma, m (jigsaw's radius=no)")
+    ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL", help="ISDs, labels or SERIAL=ISD")
+    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M", help="hold free points' heights (jigsaw's radius=no)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
 
