@@ -224,7 +224,9 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     results.write(out, force=args.force, orientation_step=args.orientation_step, large_tables=args.large_tables)
     summary = results.summary()
     summary["results"] = str(out)
-    _say(_summary_text(summary))
+    from ads40tri.report.console import summary_text
+
+    _say(summary_text(summary))
     for w in summary["warnings"]:
         _say(f"ads40tri: warning: {w['message']}")
     if args.strict and summary["warnings"]:
@@ -258,12 +260,6 @@ def cmd_check(args: argparse.Namespace) -> dict:
          + (f"; dropped {len(dropped)} points: {', '.join(dropped)}" if dropped else ""))
     return {"block": str(args.block), "problems": [problem_record(p) for p in problems], "dropped": dropped,
             "written": str(args.write) if args.write and not problems else None, "exit_code": 2 if problems else 0}
-
-
-def _summary_text(s: dict) -> str:
-    from ads40tri.report.console import summary_text
-
-    return summary_text(s)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> dict:
@@ -498,9 +494,11 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--heights", choices=HEIGHT_CHOICES,
                     help="heights added to a 2D --crs (a projected CRS such as UTM): " + ", ".join(HEIGHT_CHOICES)
                     + " (heights above the ellipsoid of the CRS's datum)")
-    dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS", help="trajectory sample step, 0.001 .. 0.25 s")
+    dm.add_argument("--step", type=float, default=0.05, metavar="SECONDS",
+                    help="trajectory sample step, 0.001 .. 0.25 s (default: 0.05)")
     planetary = argparse.ArgumentParser(add_help=False, parents=[target])
-    planetary.add_argument("--step", type=float, default=0.01, help="trajectory sample step, 0.0005 .. 0.1 s (default: 0.01)")
+    planetary.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
+                           help="trajectory sample step, 0.0005 .. 0.1 s (default: 0.01)")
     what = "each image a strip with its own camera and a body-fixed projection-centre trajectory"
     cs = formats.add_parser("csm", parents=[planetary], help="CSM line-scan ISDs", description=f"CSM ISDs: {what}.")
     cs.add_argument("isds", nargs="+", metavar="ISD", help="the images' ISDs (JSON)")

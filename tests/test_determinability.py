@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import ads40tri
-from ads40tri import cli
 from ads40tri.quality import determinability as det
+from ads40tri.report.console import summary_text
 from ads40tri.report.document import write_report
 
 ACCEPTANCE = dict(seed=3, flying_height_m=1500.0)  # demo preset overrides of the acceptance blocks
@@ -196,7 +196,7 @@ def test_summary_report_and_command_line_show_the_section(one_heading, tmp_path)
     assert [row[2] for row in table] == ["x", "y", "z"]  # the calibration table: verdict in the last column
     assert all(" ".join(row[-2:]) == "not determinable" for row in table)
     assert "determinability of the calibration" in (folder / "report.html").read_text()
-    line = next(x for x in cli._summary_text(summary).splitlines() if x.startswith("lever arm (m)"))
+    line = next(x for x in summary_text(summary).splitlines() if x.startswith("lever arm (m)"))
     assert line.count("(not determinable)") == 3
 
 
