@@ -18,19 +18,10 @@ from dataclasses import replace
 import numpy as np
 
 import ads40tri
-from ads40tri.model.checks import drop_orphans
+from ads40tri.simulation.truth import without_planted
 
 PLANT = dict(image_blunder_fraction=0.02, control_blunders=2, control_blunder_direction="horizontal")
 
-
-def without_blunders(block, truth):
-    """The block with the planted image blunders and the blundered control entries deleted."""
-    obs, ctrl = block.observations, block.control
-    keep, kc = truth.image_blunder_px == 0, truth.control_blunder_m == 0
-    o = type(obs)(obs.point[keep], obs.strip[keep], obs.line[keep], obs.row[keep], obs.col[keep], obs.sigma_px[keep],
-                  obs.source_row[keep])
-    c = type(ctrl)(ctrl.point[kc], ctrl.xyz_m[kc], ctrl.sigma_m[kc], ctrl.kind[kc])
-    return drop_orphans(replace(block, observations=o, control=c))[0]
 
 
 def main() -> None:
@@ -66,7 +57,7 @@ def main() -> None:
         t["hp"] += int(planted.sum())
         if not args.clean:
             e_det.append(res.check_point_errors())
-            ref = ads40tri.adjust(without_blunders(block, truth), quality=replace(q, blunder_detection=False))
+            ref = ads40tri.adjust(without_planted(block, truth), quality=replace(q, blunder_detection=False))
             e_ref.append(ref.check_point_errors())
         s = res.summary()["snooping"]
         print(f"seed {seed}: critical value {s['critical_value']:.2f}, expected false alarms "

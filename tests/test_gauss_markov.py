@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import JACOBIAN_STEP, assert_graph_matches_batch, assert_jacobian, gtsam_optimum
+from conftest import JACOBIAN_STEP, assert_graph_matches_batch, assert_jacobian, gtsam_optimum, moved_state
 
 import ads40tri
 from ads40tri.errors import SettingsError
@@ -32,16 +32,10 @@ def tiny_block():
 
 
 def moved(problem, seed=3):
+    """The shared moved state (fixes and calibration off the start), with the points moved too."""
     rng = np.random.default_rng(seed)
-    lay = Layout.of(problem)
-    dx = np.zeros(lay.size)
-    dx[lay.fix_offset :] = rng.normal(0.0, 1e-3, lay.size - lay.fix_offset)
-    if lay.n_extra:
-        dx[lay.extra_offset :] = rng.normal(0.0, 1.0, lay.n_extra) * lay.extra.prior_sigmas(
-            problem.block.settings.stochastic)
-    fix, pts, mis, lever = lay.split(dx)
-    return problem.initial.retract(fix, pts + rng.normal(0, 0.3, pts.shape), mis, lever, lay.extra_tangent(dx),
-                                   lay.extra)
+    state = moved_state(problem, rng)
+    return replace(state, points_m=state.points_m + rng.normal(0, 0.3, state.points_m.shape))
 
 
 def test_the_rows_whiten_the_exponential_covariance(tiny_block):

@@ -17,6 +17,7 @@ from ads40tri.model.checks import block_problems
 from ads40tri.quality.blunders import datum_minimum, protect_datum, snooping_limit
 from ads40tri.quality.model_test import truncation_factor
 from ads40tri.settings import QualitySettings
+from ads40tri.simulation.truth import without_planted
 from ads40tri.solve.problem import build_problem
 from ads40tri.solve.weights import ObservationWeights
 
@@ -280,17 +281,6 @@ def test_unit_mistakes_are_named_one_by_one(simulated_block, block_copy):
 
 PLANTED = dict(image_blunder_fraction=0.02, control_blunders=2, control_blunder_direction="horizontal")
 
-
-def without_planted(block, truth):
-    """The block with its planted image blunders and blundered control entries deleted."""
-    from ads40tri.model.checks import drop_orphans
-
-    obs, ctrl = block.observations, block.control
-    keep, kc = truth.image_blunder_px == 0, truth.control_blunder_m == 0
-    o = type(obs)(obs.point[keep], obs.strip[keep], obs.line[keep], obs.row[keep], obs.col[keep], obs.sigma_px[keep],
-                  obs.source_row[keep])
-    c = type(ctrl)(ctrl.point[kc], ctrl.xyz_m[kc], ctrl.sigma_m[kc], ctrl.kind[kc])
-    return drop_orphans(replace(block, observations=o, control=c))[0]
 
 
 @pytest.mark.slow  # 20 adjustments

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -278,4 +278,16 @@ def _orientation_errors(results_folder: Path, truth: Path) -> dict:
     return out
 
 
-__all__ = ["TRAJECTORY_TRUTH_RATE_HZ", "Truth", "evaluate_results", "write_truth"]
+def without_planted(block: Block, truth: Truth) -> Block:
+    """The block with its planted image blunders and blundered control entries deleted (points left with too few
+    rays dropped): the reference a blunder detection is held against."""
+    from ads40tri.model.checks import drop_orphans
+
+    obs, ctrl = block.observations, block.control
+    keep, kc = truth.image_blunder_px == 0, truth.control_blunder_m == 0
+    o = replace(obs, **{f.name: getattr(obs, f.name)[keep] for f in fields(obs)})
+    c = replace(ctrl, **{f.name: getattr(ctrl, f.name)[kc] for f in fields(ctrl)})
+    return drop_orphans(replace(block, observations=o, control=c))[0]
+
+
+__all__ = ["TRAJECTORY_TRUTH_RATE_HZ", "Truth", "evaluate_results", "without_planted", "write_truth"]
