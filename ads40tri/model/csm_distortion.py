@@ -35,6 +35,7 @@ Models (``x, y`` distorted, ``u, v`` undistorted, all in millimetres here)
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,25 @@ KAGUYA_TERMS = 4        # powers 0..3 of r in each axis of the Kaguya LISM model
 MODELS = ("none", "radial", "transverse", "lrolrocnac", "kaguyalism")
 COEFFICIENT_COUNTS = {"none": 0, "radial": 3, "transverse": 2 * MONOMIALS, "lrolrocnac": 1,
                       "kaguyalism": 2 * (KAGUYA_TERMS + 1)}
+
+
+def _newton_2d(value_and_jacobian: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]],
+               target_x: np.ndarray, target_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``f(x, y) = (target_x, target_y)`` by Newton steps from the target itself.
+
+    ``value_and_jacobian(x, y)`` returns ``(f_x, f_y, df_x/dx, df_x/dy, df_y/dx, df_y/dy)``; the steps stop when
+    every point moved by at most :data:`NEWTON_TOLERANCE_MM` (or after :data:`NEWTON_ITERATIONS`).
+    """
+    x, y = target_x.copy(), target_y.copy()
+    for _ in range(NEWTON_ITERATIONS):
+        fx, fy, j11, j12, j21, j22 = value_and_jacobian(x, y)
+        rx, ry = target_x - fx, target_y - fy
+        det = j11 * j22 - j12 * j21
+        dx, dy = (j22 * rx - j12 * ry) / det, (j11 * ry - j21 * rx) / det
+        x, y = x + dx, y + dy
+        if np.all(np.abs(dx) + np.abs(dy) <= NEWTON_TOLERANCE_MM):
+            break
+    return x, y
 
 
 def _monomials(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -137,18 +157,12 @@ class Distortion:
 
     def _undistort_transverse(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a, b = self.coefficients[:MONOMIALS], self.coefficients[MONOMIALS:]
-        u, v = x.copy(), y.copy()
-        for _ in range(NEWTON_ITERATIONS):
-            fx, fy = self._distort_transverse(u, v)
-            rx, ry = x - fx, y - fy
+
+        def value_and_jacobian(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
             d_du, d_dv = _monomial_derivatives(u, v)
-            j11, j12, j21, j22 = d_du @ a, d_dv @ a, d_du @ b, d_dv @ b
-            det = j11 * j22 - j12 * j21
-            du, dv = (j22 * rx - j12 * ry) / det, (j11 * ry - j21 * rx) / det
-            u, v = u + du, v + dv
-            if np.all(np.abs(du) + np.abs(dv) <= NEWTON_TOLERANCE_MM):
-                break
-        return u, v
+            return (*self._distort_transverse(u, v), d_du @ a, d_dv @ a, d_du @ b, d_dv @ b)
+
+        return _newton_2d(value_and_jacobian, x, y)
 
     # --- kaguyalism
     def _kaguya(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -164,19 +178,13 @@ class Distortion:
         return u, v
 
     def _distort_kaguyalism(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x, y = u.copy(), v.copy()
-        for _ in range(NEWTON_ITERATIONS):
+        def value_and_jacobian(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
             fu, fv, gx, gy, r = self._kaguya(x, y)
             rs = np.where(r > 0.0, r, 1.0)
             cx, cy = np.where(r > 0.0, x / rs, 0.0), np.where(r > 0.0, y / rs, 0.0)
-            j11, j12, j21, j22 = 1.0 + gx * cx, gx * cy, gy * cx, 1.0 + gy * cy
-            ru, rv = u - fu, v - fv
-            det = j11 * j22 - j12 * j21
-            dx, dy = (j22 * ru - j12 * rv) / det, (j11 * rv - j21 * ru) / det
-            x, y = x + dx, y + dy
-            if np.all(np.abs(dx) + np.abs(dy) <= NEWTON_TOLERANCE_MM):
-                break
-        return x, y
+            return fu, fv, 1.0 + gx * cx, gx * cy, gy * cx, 1.0 + gy * cy
+
+        return _newton_2d(value_and_jacobian, u, v)
 
     # --- lrolrocnac
     def _undistort_lrolrocnac(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
