@@ -213,9 +213,8 @@ def csm_block(isds: Sequence[CsmIsd], names: Sequence[str] | None = None, step_s
     mapping_crs(frame.settings.crs, frame.settings.heights, "crs")
     cameras = tuple(isd_camera(isd) for isd in isds)
     strips = tuple(isd_strip(isd, n, frame, k, step_s) for k, (isd, n) in enumerate(zip(isds, names)))
-    empty = np.zeros(0, dtype=np.int64)
-    obs = observations or ImageObservations(empty, empty, empty, np.zeros(0), np.zeros(0), np.zeros(0), empty)
-    ctrl = control or ControlPoints(empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
+    obs = observations if observations is not None else ImageObservations.empty()
+    ctrl = control if control is not None else ControlPoints.empty()
     ids = point_ids if point_ids is not None else np.zeros(0, dtype=object)
     settings = BlockSettings(stochastic=PLANETARY_STOCHASTIC,
                              switches=ModelSwitches(estimate_lever_arm=False, estimate_misalignment=False))

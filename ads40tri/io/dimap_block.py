@@ -168,9 +168,7 @@ def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = D
                       f"trajectory_{strip_name}.csv", None, how, ECEF)
     strip = Strip(strip_name, start, 0.0, p.line_dating.line_period_s, p.rows, traj, None, 1)
     camera = _camera(p)
-    empty = np.zeros(0, dtype=np.int64)
-    obs = ImageObservations(empty, empty, empty, np.zeros(0), np.zeros(0), np.zeros(0), empty)
-    control = ControlPoints(empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
+    obs, control = ImageObservations.empty(), ControlPoints.empty()
     settings = BlockSettings(stochastic=SATELLITE_STOCHASTIC, switches=ModelSwitches(estimate_lever_arm=False))
     return Block(strip_name, camera, (strip,), Calibration(np.zeros(3), np.zeros(3)), np.zeros(0, dtype=object),
                  obs, control, settings, where, frame)

@@ -139,6 +139,12 @@ class ImageObservations:
     sigma_px: np.ndarray
     source_row: np.ndarray
 
+    @classmethod
+    def empty(cls) -> ImageObservations:
+        """No observations (a block made from a product before any measurement)."""
+        n = np.zeros(0, dtype=np.int64)
+        return cls(n, n, n, np.zeros(0), np.zeros(0), np.zeros(0), n)
+
     def __len__(self) -> int:
         return int(self.point.size)
 
@@ -155,6 +161,11 @@ class ControlPoints:
     xyz_m: np.ndarray
     sigma_m: np.ndarray
     kind: np.ndarray
+
+    @classmethod
+    def empty(cls) -> ControlPoints:
+        """No control points."""
+        return cls(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
 
     def __len__(self) -> int:
         return int(self.point.size)
