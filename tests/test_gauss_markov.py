@@ -79,18 +79,14 @@ def test_a_correlated_model_changes_the_solution(tiny_block):
 
 @pytest.mark.parametrize("models", [{}, {"estimate_datum": True, "strip_gps": "shift+drift"}])
 def test_graph_equals_batch_with_correlated_errors(tiny_block, models):
-    block = with_errors(tiny_block, TAUS)
-    if models:
-        block = replace(block, settings=replace(block.settings, switches=replace(block.settings.switches, **models)))
+    block = ads40tri.with_switches(with_errors(tiny_block, TAUS), **models)
     problem = build_problem(block)
     assert_graph_matches_batch(problem, moved(problem))
 
 
 @pytest.mark.parametrize("models", [{}, {"estimate_datum": True, "strip_gps": "shift+drift"}])
 def test_jacobians_of_the_correlated_rows_are_numerical_derivatives(tiny_block, models):
-    block = with_errors(tiny_block, TAUS)
-    if models:
-        block = replace(block, settings=replace(block.settings, switches=replace(block.settings.switches, **models)))
+    block = ads40tri.with_switches(with_errors(tiny_block, TAUS), **models)
     problem = build_problem(block)
     lay = Layout.of(problem)
     state = moved(problem)
