@@ -351,3 +351,20 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def test_a_ray_meets_the_ellipsoid_on_its_surface():
+    """Rays from 700 km towards points of the ellipsoid meet it there; a line that passes it by is flagged."""
+    from ads40tri.geometry.geodesy import ray_meets_ellipsoid
+
+    ell = WGS84
+    rng = np.random.default_rng(1)
+    lat, lon = rng.uniform(-80, 80, 50), rng.uniform(-180, 180, 50)
+    target = geodetic_to_ecef(lat, lon, 0.0, ell)
+    origin = geodetic_to_ecef(lat + 2.0, lon + 1.0, 700e3, ell)
+    points, hits = ray_meets_ellipsoid(origin, (target - origin) * 3.0, ell.a_m, ell.b_m)
+    assert np.all(hits) and np.abs(points - target).max() < 1e-6
+    up = origin / np.linalg.norm(origin, axis=1, keepdims=True)
+    sideways = np.cross(up, [0.0, 0.0, 1.0])
+    _, grazing = ray_meets_ellipsoid(origin + 5e6 * up, sideways, ell.a_m, ell.b_m)
+    assert not np.any(grazing)

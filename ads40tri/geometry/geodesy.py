@@ -332,6 +332,35 @@ class TangentPlane:
         return ecef_to_geodetic(self.local_to_ecef(xyz), self.ellipsoid)
 
 
+def ray_meets_ellipsoid(origin: ArrayLike, direction: ArrayLike, a_m: ArrayLike,
+                        b_m: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Where rays first meet the ellipsoid of revolution with semi-axes ``a_m`` (equator) and ``b_m`` (pole).
+
+    Parameters
+    ----------
+    origin, direction : numpy.ndarray, shape (..., 3)
+        Ray origins (metres) and directions (any length) in the ellipsoid's Cartesian frame (ECEF).
+    a_m, b_m : float or numpy.ndarray, shape (...)
+        Semi-axes, metres.
+
+    Returns
+    -------
+    points, hits
+        The nearer intersection of each ray's line along ``direction`` (..., 3), metres (for a ray pointing away
+        from the ellipsoid it lies behind the origin), and whether the line meets the ellipsoid (...); a line that
+        misses gets its point nearest the ellipsoid in the scaled metric (the discriminant taken as 0).
+    """
+    o, d = np.asarray(origin, dtype=float), np.asarray(direction, dtype=float)
+    k = (np.asarray(a_m, dtype=float) / np.asarray(b_m, dtype=float)) ** 2
+    qa = d[..., 0] ** 2 + d[..., 1] ** 2 + k * d[..., 2] ** 2
+    qb = 2.0 * (d[..., 0] * o[..., 0] + d[..., 1] * o[..., 1] + k * d[..., 2] * o[..., 2])
+    qc = o[..., 0] ** 2 + o[..., 1] ** 2 + k * o[..., 2] ** 2 - np.asarray(a_m, dtype=float) ** 2
+    disc = qb * qb - 4.0 * qa * qc
+    hits = disc >= 0.0
+    scale = (-qb - np.sqrt(np.where(hits, disc, 0.0))) / (2.0 * qa)
+    return o + scale[..., None] * d, hits
+
+
 __all__ = [
     "GRS80",
     "NEWTON_STEPS",
@@ -342,4 +371,5 @@ __all__ = [
     "ecef_R_enu",
     "ecef_to_geodetic",
     "geodetic_to_ecef",
+    "ray_meets_ellipsoid",
 ]

@@ -43,7 +43,7 @@ import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.frames import FrameSettings, LocalFrame, frame_ellipsoid, local_frame, mapping_crs
-from ads40tri.geometry.geodesy import ecef_to_geodetic
+from ads40tri.geometry.geodesy import ecef_to_geodetic, ray_meets_ellipsoid
 from ads40tri.geometry.rotation import quaternion_to_matrix
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import write_block
@@ -177,14 +177,11 @@ def dimap_block(product: DimapProduct, crs: str = DEFAULT_CRS, step_s: float = D
 def _frame(p: DimapProduct, settings: FrameSettings, centre_ecef: np.ndarray, look_ecef: np.ndarray) -> LocalFrame:
     """The frame of ``settings`` with its origin where the middle pixel's line of sight meets the ellipsoid."""
     ell = frame_ellipsoid(settings)
-    scale = np.array([ell.a_m, ell.a_m, ell.b_m])
-    c, u = centre_ecef / scale, look_ecef / scale
-    qa, qb, qc = u @ u, 2.0 * (c @ u), c @ c - 1.0
-    disc = qb * qb - 4.0 * qa * qc
-    if not disc > 0.0:
+    ground, hits = ray_meets_ellipsoid(centre_ecef, look_ecef, ell.a_m, ell.b_m)
+    if not bool(hits):
         raise InputError(f"element {VIEWING_MODEL_ELEMENT}: the middle pixel's line of sight misses the earth; "
                          "expected a view of the ground", p.path)
-    lat, lon, _ = ecef_to_geodetic(centre_ecef + (-qb - np.sqrt(disc)) / (2.0 * qa) * look_ecef, ell)
+    lat, lon, _ = ecef_to_geodetic(ground, ell)
     return local_frame(replace(settings, origin=(float(lat), float(lon), 0.0)))
 
 

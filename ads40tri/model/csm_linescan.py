@@ -46,6 +46,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ads40tri.geometry.geodesy import ray_meets_ellipsoid
 from ads40tri.geometry.rotation import matrix_to_quaternion, quaternion_to_matrix, slerp
 from ads40tri.model.csm_distortion import MM_PER_M, Distortion
 
@@ -442,17 +443,8 @@ class LinescanModel:
         nearest the scaled ellipsoid, as in usgscsm.
         """
         origin, direction = self.ray(line, sample)
-        a = self.semi_major_m + np.asarray(height_m, dtype=float)
-        b = self.semi_minor_m + np.asarray(height_m, dtype=float)
-        k = (a / b) ** 2
-        qa = direction[..., 0] ** 2 + direction[..., 1] ** 2 + k * direction[..., 2] ** 2
-        qb = 2.0 * (direction[..., 0] * origin[..., 0] + direction[..., 1] * origin[..., 1]
-                    + k * direction[..., 2] * origin[..., 2])
-        qc = origin[..., 0] ** 2 + origin[..., 1] ** 2 + k * origin[..., 2] ** 2 - a * a
-        disc = qb * qb - 4.0 * qa * qc
-        hits = disc >= 0.0
-        scale = (-qb - np.sqrt(np.where(hits, disc, 0.0))) / (2.0 * qa)
-        return origin + scale[..., None] * direction, hits
+        h = np.asarray(height_m, dtype=float)
+        return ray_meets_ellipsoid(origin, direction, self.semi_major_m + h, self.semi_minor_m + h)
 
     def ground_to_image(self, points_m: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """CSM ``(line, sample)`` of body-fixed points (..., 3), m.
