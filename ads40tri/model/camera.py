@@ -63,8 +63,9 @@ class CcdLine:
     first_col: int = 0
     # the table's column step when its columns are equally spaced (a table at every pixel), else 0
     _table_step: float = field(init=False, repr=False, compare=False, default=0.0)
-    # the table's (y, x) in increasing y: x as a function of y, for the line condition
-    _by_y: tuple[np.ndarray, np.ndarray] | None = field(init=False, repr=False, compare=False, default=None)
+    # the table's (y, x, col) in increasing y: x and col as functions of y (line condition, focal_to_col)
+    _by_y: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(init=False, repr=False, compare=False,
+                                                                     default=None)
 
     def __post_init__(self) -> None:
         c, x, y = self.table_cols, self.table_x_m, self.table_y_m
@@ -74,7 +75,7 @@ class CcdLine:
                 object.__setattr__(self, "_table_step", step)
         if c is not None and x is not None and y is not None:
             order = np.argsort(y, kind="stable")
-            object.__setattr__(self, "_by_y", (y[order], x[order]))
+            object.__setattr__(self, "_by_y", (y[order], x[order], c[order]))
 
     def x_at(self, y: np.ndarray) -> np.ndarray:
         """Along-track ``x`` (metres) of the line at focal-plane ``y``: linear between the table's columns.
@@ -85,7 +86,17 @@ class CcdLine:
         """
         if self._by_y is None:
             return np.full(np.shape(y), self.x_m)
-        return np.interp(y, *self._by_y)
+        return np.interp(y, self._by_y[0], self._by_y[1])
+
+    def y_to_col(self, y: np.ndarray) -> np.ndarray:
+        """Columns of the table line at focal-plane ``y`` (linear between table columns, extrapolated beyond)."""
+        assert self._by_y is not None  # a line with a table
+        ty, _, tc = self._by_y
+        col = np.interp(y, ty, tc)
+        lo, hi = y < ty[0], y > ty[-1]
+        col[lo] = tc[0] + (y[lo] - ty[0]) * (tc[1] - tc[0]) / (ty[1] - ty[0])
+        col[hi] = tc[-1] + (y[hi] - ty[-1]) * (tc[-1] - tc[-2]) / (ty[-1] - ty[-2])
+        return col
 
     def table_at(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The table's ``(x, y)`` (metres) at columns ``col``, linear between its columns, constant beyond them."""
@@ -192,7 +203,7 @@ class Camera:
             if not np.any(sel):
                 continue
             if ln.has_table:
-                col[sel] = _inverse_interp(y[sel], ln.table_y_m, ln.table_cols)
+                col[sel] = ln.y_to_col(y[sel])
             else:
                 col[sel] = y[sel] / self.pixel_pitch_m + ln.principal_col
         return col
@@ -209,17 +220,6 @@ class Camera:
             if np.any(sel):
                 x[sel] = ln.x_at(y[sel])
         return x
-
-
-def _inverse_interp(y: np.ndarray, table_y: np.ndarray, table_cols: np.ndarray) -> np.ndarray:
-    """Invert a monotonic table ``col -> y`` by linear interpolation (with extrapolation)."""
-    order = np.argsort(table_y)
-    ty, tc = table_y[order], table_cols[order]
-    col = np.interp(y, ty, tc)
-    lo, hi = y < ty[0], y > ty[-1]
-    col[lo] = tc[0] + (y[lo] - ty[0]) * (tc[1] - tc[0]) / (ty[1] - ty[0])
-    col[hi] = tc[-1] + (y[hi] - ty[-1]) * (tc[-1] - tc[-2]) / (ty[-1] - ty[-2])
-    return col
 
 
 def nominal_camera(
