@@ -10,7 +10,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "ads40tri"
 MAX_MODULE_LINES = 600
 STAGES = ("geometry", "model", "io", "solve", "quality", "report", "simulation", "studies")
-TOP_LEVEL = {"__init__", "api", "cli", "errors", "settings"}  # modules that stay beside the subpackages
+FRONT = "cli"  # the command line: a subpackage above the stages (its commands, its parser)
+TOP_LEVEL = {"__init__", "api", "errors", "settings"}  # modules that stay beside the subpackages
 
 
 def module_name(path: Path) -> str:
@@ -56,7 +57,7 @@ def imported_modules(node: ast.ImportFrom | ast.Import) -> list[str]:
 
 def test_the_tree_shows_the_stages():
     present = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
-    assert set(STAGES) <= present
+    assert present == set(STAGES) | {FRONT}, f"subpackages: {sorted(present)}"
     flat = {p.stem for p in PACKAGE.glob("*.py")}
     assert flat == TOP_LEVEL, f"modules outside the stages: {sorted(flat - TOP_LEVEL)}"
 
