@@ -152,7 +152,8 @@ def test_small_chunks_and_general_hpf(problem):
     for chunk in (1, 5, 64):
         plan = ChunkPlan(pf.point, pf.col, pf.n_points, pf.n_blocks, chunk)
         m = plan.size  # the fix columns (the calibration columns of H_pf are empty)
-        _close(plan.products(plan.layout(pf.blocks), inv), ref[:m, :m])
+        for piece in (None, 1, 5000):  # all chunks at once, one chunk at a time, a few at a time
+            _close(plan.products(pf.blocks, inv, piece), ref[:m, :m])
     rng = np.random.default_rng(1)
     general = dense.copy()
     general[:, -3:] = rng.normal(size=(general.shape[0], 3)) * (rng.random((general.shape[0], 1)) < 0.05)

@@ -208,10 +208,14 @@ class _Solver:
             return ne
         return _reduced_engine.with_added_factors(self.problem, ne, self.added, state)
 
-    def step(self, system: NormalEquations, diag: np.ndarray, lam: float, lin: Linearization,
+    def step(self, system: NormalEquations, diag: np.ndarray, lam: float, lin: Linearization | None,
              state: State) -> np.ndarray | None:
-        """The damped step over :attr:`columns`, or None where the system is indeterminate."""
+        """The damped step over :attr:`columns`, or None where the system is indeterminate.
+
+        ``lin``, the linearization of ``system``, is needed by the ``gtsam`` engine only.
+        """
         if self.engine == "gtsam":
+            assert lin is not None, "the gtsam engine steps from the linearization"
             try:
                 return _reduced_engine.whole_graph_step(self.problem, lin, self.layout, self.anchored, self.added,
                                                         state, self.columns, diag, lam)
@@ -310,18 +314,22 @@ def solve(
         determinability = check_design(problem, plain, layout, state, solver.anchored, first_system)
         if robust is not None:
             first_system = None
+        del plain
     cost = initial_cost = solver.cost(lin, state)
     lam = settings.lambda_initial
     history: list[Iteration] = []
     converged, reason = False, "iteration limit"
     for it in range(settings.max_iterations):
         t0 = time.perf_counter()
-        system = solver.linear_system(lin, state, first_system if it == 0 else None)
+        system = solver.linear_system(lin, state, first_system)
+        first_system = None  # (the start's normal equations are not kept past the first step)
         diag = np.concatenate([np.einsum("nii->ni", system.hpp).ravel(), np.diag(system.hff)])
+        step_lin = lin if solver.engine == "gtsam" else None  # the Schur engine's steps need the system only
+        del lin  # (its Jacobians are in the system now; the accepted trial replaces it)
         tries = 0
         while True:
             tries += 1
-            dx = solver.step(system, diag, lam, lin, state)
+            dx = solver.step(system, diag, lam, step_lin, state)
             if dx is not None:
                 trial = solver.advance(state, dx)
                 # the first trial with Jacobians at once (most are accepted, and the next step needs them);
@@ -340,9 +348,15 @@ def solve(
                 raise ConvergenceError(
                     f"no step reduces the cost (cost {cost:.6g}, damping {lam:.3g}); check the input"
                 )
+        del system, step_lin  # (not kept while the next system is formed)
         decrease = cost - trial_cost
         step_size = float(np.max(np.abs(dx * np.sqrt(diag)))) if dx.size else 0.0
-        state, cost, lin = trial, trial_cost, trial_lin if tries == 1 else solver.linearize(trial)
+        if tries == 1:
+            lin = trial_lin
+        else:  # the accepted trial was evaluated without Jacobians
+            del trial_lin
+            lin = solver.linearize(trial)
+        state, cost = trial, trial_cost
         lam = max(lam / settings.lambda_factor, LAMBDA_MIN)
         history.append(Iteration(cost, lam, tries, time.perf_counter() - t0))
         if progress is not None:

@@ -25,6 +25,7 @@ from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import Linearization
 
 SCHUR_CHUNK = 12  # points per dense product when forming S (small products: BLAS stays single-threaded)
+PIECE_VALUES = 1 << 21  # values of the chunks' products formed at once when forming S (16 MiB)
 
 
 def _aggregator(index: np.ndarray, n: int) -> sp.csr_matrix:
@@ -120,46 +121,56 @@ class ChunkPlan:
         batch[corder] = np.repeat(np.arange(bstart.size), bcount)
         xsize = bcount * chunk * 18 * bwidth
         xoff = np.cumsum(xsize) - xsize
-        vsize = bcount * 36 * bwidth**2
-        voff = np.cumsum(vsize) - vsize
-        # x of a batch: (chunks, chunk, 3, 6u), rows (slot, point coordinate), columns (union position, 6)
+        # each pair's first element in its batch's x (chunks, chunk, 3, 6u): rows (slot, point coordinate),
+        # columns (union position, 6); the pairs sorted by it, so that a batch's chunks hold consecutive pairs
         u6 = 6 * width[q]
         base = xoff[batch[q]] + (local[q] * chunk + slot) * 3 * u6 + 6 * upos
-        dest = base[:, None, None] + np.arange(3)[:, None] * u6[:, None, None] + np.arange(6)
-        self.x_src = np.full(int(xsize.sum()), 18 * n, dtype=np.intp)
-        self.x_src[dest.ravel()] = np.arange(18 * n)  # x = blocks (flat, one zero appended)[x_src]
+        self.pair_order = np.argsort(base, kind="stable")
+        self.pair_base = base[self.pair_order]
         slot_points: np.ndarray = np.full(n_chunks * chunk, n_points)  # padding slots: an extra zero point
         slot_points[rank] = np.arange(n_points)
         slot_points = slot_points.reshape(n_chunks, chunk)
-        # where the (6u, 6u) products of the chunks of each batch go in the flattened (size, size) matrix
-        idt = np.int32 if self.size**2 < 2**31 else np.intp
-        self.buckets: list[tuple[int, int, int, int, np.ndarray]] = []
-        s_index = []
+        # per batch of chunks: the chunks' columns in the (size, size) matrix and where their pairs start
+        idt = np.int32 if self.size < 2**15 else np.intp
+        self.buckets: list[tuple[int, int, int, np.ndarray, np.ndarray, np.ndarray]] = []
         for b in np.flatnonzero(bwidth):
             u = int(bwidth[b])
             chunks = corder[bstart[b] : bstart[b] + bcount[b]]
             cols = (6 * ucol[ustart[chunks][:, None] + np.arange(u)])[:, :, None] + np.arange(6)
-            cols = cols.reshape(chunks.size, 6 * u).astype(idt)
-            s_index.append((cols[:, :, None] * idt(self.size) + cols[:, None, :]).ravel())
-            self.buckets.append((u, chunks.size, int(xoff[b]), int(voff[b]), slot_points[chunks]))
-        self.s_index = np.concatenate(s_index) if s_index else np.zeros(0, idt)
-        self.n_values = int(vsize.sum())
+            starts = np.searchsorted(self.pair_base, xoff[b] + np.arange(chunks.size + 1) * chunk * 18 * u)
+            self.buckets.append((u, chunks.size, int(xoff[b]), slot_points[chunks],
+                                 cols.reshape(chunks.size, 6 * u).astype(idt), starts))
 
-    def layout(self, blocks: np.ndarray) -> np.ndarray:
-        """The chunked dense layout of pair blocks (n, 3, 6)."""
-        return np.concatenate([blocks.ravel(), np.zeros(1)])[self.x_src]
+    def products(self, blocks: np.ndarray, hpp_inv: np.ndarray, piece: int | None = None) -> np.ndarray:
+        """``H_fp H_pp^-1 H_pf`` (6 n_blocks, 6 n_blocks) from the pair blocks (n, 3, 6) of ``H_pf``.
 
-    def products(self, x: np.ndarray, hpp_inv: np.ndarray) -> np.ndarray:
-        """``H_fp H_pp^-1 H_pf`` (6 n_blocks, 6 n_blocks) from the layout ``x`` of ``H_pf``."""
-        c = self.chunk
+        A batch's chunks are laid out and multiplied a piece at a time, at
+        most ``piece`` values of products each (at least one chunk; default
+        ``PIECE_VALUES``), so that no copy of all pairs is made.
+        """
+        c, size = self.chunk, self.size
+        piece = piece or PIECE_VALUES
         hinv = np.concatenate([hpp_inv, np.zeros((1, 3, 3))])
-        values = np.empty(self.n_values)
-        for u, n, xoff, voff, slot_points in self.buckets:
-            xb = x[xoff : xoff + n * c * 18 * u].reshape(n, c, 3, 6 * u)
-            yb = np.matmul(hinv[slot_points], xb)  # the chunk's rows of W
-            out = values[voff : voff + n * 36 * u * u].reshape(n, 6 * u, 6 * u)
-            np.matmul(xb.reshape(n, 3 * c, 6 * u).swapaxes(1, 2), yb.reshape(n, 3 * c, 6 * u), out=out)
-        return np.bincount(self.s_index, values, minlength=self.size**2).reshape(self.size, self.size)
+        flat = blocks.reshape(-1, 18)
+        within = (np.arange(3)[:, None] * 6 + np.arange(6)).ravel()  # (coordinate, column) of a block's elements
+        out = np.zeros(size * size)
+        for u, n, xoff, slot_points, cols, starts in self.buckets:
+            step = max(1, piece // (36 * u * u))
+            for c0 in range(0, n, step):
+                c1 = min(n, c0 + step)
+                lo, hi = starts[c0], starts[c1]
+                x = np.zeros((c1 - c0) * c * 18 * u)
+                first = self.pair_base[lo:hi] - (xoff + c0 * c * 18 * u)
+                dest = first[:, None] + (within // 6) * (6 * u - 6) + within
+                x[dest.ravel()] = flat[self.pair_order[lo:hi]].ravel()
+                xb = x.reshape(c1 - c0, c, 3, 6 * u)
+                yb = np.matmul(hinv[slot_points[c0:c1]], xb)  # the chunks' rows of W
+                v = np.matmul(xb.reshape(-1, 3 * c, 6 * u).swapaxes(1, 2), yb.reshape(-1, 3 * c, 6 * u))
+                del x, xb, yb
+                pc = cols[c0:c1]
+                index = (pc[:, :, None] * pc.dtype.type(size) + pc[:, None, :]).ravel()
+                np.add.at(out, index, v.ravel())
+        return out.reshape(size, size)
 
 
 class PointFixBlocks:
@@ -173,7 +184,6 @@ class PointFixBlocks:
         self.n_points, self.n_blocks = n_points, n_blocks
         self.point, self.col, self.blocks = point, col, blocks
         self._plan = plan
-        self._x: np.ndarray | None = None
         self.source: sp.csr_matrix | None = None  # the CSR matrix these blocks are
 
     @classmethod
@@ -207,9 +217,7 @@ class PointFixBlocks:
             return np.zeros((6 * self.n_blocks, 6 * self.n_blocks))
         if self._plan is None:
             self._plan = ChunkPlan(self.point, self.col, self.n_points, self.n_blocks)
-        if self._x is None:
-            self._x = self._plan.layout(self.blocks)
-        return self._plan.products(self._x, hpp_inv)
+        return self._plan.products(self.blocks, hpp_inv)
 
 
 class _ImageStructure:
@@ -494,6 +502,7 @@ def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
 
 
 __all__ = [
+    "PIECE_VALUES",
     "SCHUR_CHUNK",
     "ChunkPlan",
     "NormalEquations",
