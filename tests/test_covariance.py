@@ -35,3 +35,29 @@ def test_scaling_by_sigma0(solved):
     scaled = covariances(problem, sol, scale_by_sigma0=True)
     plain = covariances(problem, sol, scale_by_sigma0=False)
     np.testing.assert_allclose(scaled.points, plain.points * sol.sigma0**2, rtol=1e-12)
+
+
+def test_covariances_and_quality_reuse_the_solution_linearization_and_one_factorization(solved):
+    """At the solution nothing is linearized or factored twice, and the figures are those of doing it again."""
+    from dataclasses import replace
+
+    from ads40tri.quality.reliability import observation_quality
+    from ads40tri.solve.covariances import shared_system
+    from ads40tri.solve.robust import RobustLoss
+
+    problem, sol = solved
+    assert sol.solution_linearization() is not None  # least squares: the solver's last linearization is kept
+    fresh = replace(sol, linearization=None)  # the same solution without it: everything evaluated again
+    a, b = covariances(problem, sol), covariances(problem, fresh)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.fixes, b.fixes)
+    system = shared_system(a, sol)
+    assert system is a.source
+    q_shared, q_fresh = observation_quality(problem, sol, system), observation_quality(problem, fresh)
+    assert q_shared.system is a.source and q_fresh.system is not a.source
+    for kind in ("image", "gps", "imu", "control"):
+        x, y = getattr(q_shared, kind), getattr(q_fresh, kind)
+        if y is not None:
+            np.testing.assert_array_equal(x.redundancy, y.redundancy)
+    robust = replace(sol, robust=RobustLoss("cauchy", 1.0))
+    assert robust.solution_linearization() is None  # reweighted rows are not the least-squares ones

@@ -208,15 +208,26 @@ def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSyste
     return RowQuality(res, weights.control, aqa, shift, None if weights.control_axes is None else weights.control_rows())
 
 
-def observation_quality(problem: Problem, solution: Solution) -> Quality:
-    """Redundancy numbers and the pieces of reliability for every observation row."""
+def observation_quality(problem: Problem, solution: Solution, system: SchurSystem | None = None) -> Quality:
+    """Redundancy numbers and the pieces of reliability for every observation row.
+
+    ``system``, the factored system at ``solution`` with every point
+    eliminated by its own block (e.g. that of the covariances,
+    :func:`ads40tri.solve.covariances.shared_system`), is used instead of
+    factoring again. Without weights the solver's linearization at the
+    solution is used too (:meth:`ads40tri.solve.lm.Solution.solution_linearization`).
+    """
     layout = Layout.of(problem)
     weights = solution.weights or ObservationWeights.ones(problem)
-    lin = evaluate(problem, solution.state, True)
-    lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
-    apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
-    exclude_control_axes(lin_w, weights.control_axes)
-    system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
+    lin = solution.solution_linearization() if solution.weights is None else None  # unweighted: the same rows
+    if lin is None:
+        lin = evaluate(problem, solution.state, True)
+    if system is None:
+        lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
+        apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
+        exclude_control_axes(lin_w, weights.control_axes)
+        system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
+        del lin_w
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
     gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None

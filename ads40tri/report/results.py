@@ -114,8 +114,11 @@ class Results:
         """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.reliability.Quality`)."""
         if self.known_quality is None:
             from ads40tri.quality.reliability import observation_quality
+            from ads40tri.solve.covariances import shared_system
 
-            self.known_quality = observation_quality(self.problem, self.solution)
+            # the covariances' factored system, when it is the one the quality needs (no second factorization)
+            self.known_quality = observation_quality(self.problem, self.solution,
+                                                     shared_system(self.covariances, self.solution))
         return self.known_quality
 
     def flagged(self, kind: str) -> np.ndarray:

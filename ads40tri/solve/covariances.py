@@ -198,7 +198,9 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
     layout = Layout.of(problem)
     columns = added.columns if added is not None else ExtendedColumns(layout)
     state = solution.state
-    lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
+    lin = solution.solution_linearization()
+    if lin is None:
+        lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
     scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
     source: SchurSystem | gtsam.Marginals
     if method == "schur":
@@ -245,7 +247,10 @@ def solution_system(problem: Problem, solution: Solution, lin: Linearization | N
     some of them tie points together.
     """
     layout = Layout.of(problem)
-    lin = lin if lin is not None else evaluate(problem, solution.state, jacobians=True, weights=solution.weights)
+    if lin is None:
+        lin = solution.solution_linearization()
+    if lin is None:
+        lin = evaluate(problem, solution.state, jacobians=True, weights=solution.weights)
     added = added if added is not None else solution.added
     if added is None or (points_eliminated and added.columns.joined.size):
         return factor_schur(problem, lin, layout, solution.anchored)
@@ -263,4 +268,17 @@ def _marginals(problem: Problem, solution: Solution, lin: Linearization, added: 
     return gtsam.Marginals(gfg, values)
 
 
-__all__ = ["COVARIANCE_METHODS", "Covariances", "covariances", "joint_marginal", "schur_joint", "solution_system"]
+def shared_system(cov: Covariances | None, solution: Solution) -> SchurSystem | None:
+    """The factored system of ``cov`` if it is the one the observation quality needs at ``solution``, else None.
+
+    That is the Schur system of the same solution in which every point is
+    eliminated by its own block (no added factor ties points together).
+    """
+    if cov is None or cov.method != "schur" or not isinstance(cov.source, SchurSystem):
+        return None
+    added = solution.added
+    return cov.source if added is None or not added.columns.joined.size else None
+
+
+__all__ = ["COVARIANCE_METHODS", "Covariances", "covariances", "joint_marginal", "schur_joint", "shared_system",
+           "solution_system"]

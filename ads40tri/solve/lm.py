@@ -89,6 +89,14 @@ class Solution:
     robust: RobustLoss | None = None  # the robust loss used (None: least squares)
     anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # points without rays left
     added: AddedFactors | None = None  # the user's factors and variables the solution includes
+    # the weighted linearization at ``state`` (least squares only: under a robust loss it is reweighted), for the
+    # covariances and the observation quality at the solution, which would otherwise linearize again
+    linearization: Linearization | None = field(default=None, repr=False)
+
+    def solution_linearization(self) -> Linearization | None:
+        """The weighted least-squares linearization at ``state`` with Jacobians, if the solver left it (else None)."""
+        lin = self.linearization
+        return lin if self.robust is None and lin is not None and lin.image_jp is not None else None
 
     @property
     def redundancy(self) -> int:
@@ -374,6 +382,7 @@ def solve(
         determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
         weights=solver.weights, robust=robust, anchored=solver.anchored, added=solver.added,
+        linearization=lin if robust is None else None,
     )
 
 
