@@ -108,6 +108,10 @@ def test_normal_equations_equal_sparse_jacobian(problem, case):
     lin, anchored = _linearization(problem, case)
     hpp, hpf, hff, g_p, g_f, _ = _reference(problem, lin, layout, anchored)
     ne = normal_equations(problem, lin, layout, anchored)
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=hpf.shape[1]), rng.normal(size=hpf.shape[0])
+    _close(ne.hpf_times(x), hpf @ x)  # from the blocks (the CSR matrix is not made yet)
+    _close(ne.hpf_transposed_times(y), hpf.T @ y)
     diag, off = _point_block_diagonal(hpp, layout.n_points)
     assert off == 0.0
     _close(ne.hpp, diag)

@@ -174,7 +174,7 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
         cols, a_f = image_row_columns(problem, lin_plain, system.layout, sel)  # all in the point's pattern
         pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
         # Q_pf = -W S^-1 on the row's reduced columns; Q_ff on those columns
-        q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
+        q_pf = -products[pts[:, None, None], np.arange(3)[:, None], pos[:, None, :]]  # (no copy of whole rows)
         if q_fix_pairs is None:
             q_ff = system.s_inv[cols[:, :, None], cols[:, None, :]]
         else:

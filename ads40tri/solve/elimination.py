@@ -14,7 +14,7 @@ needs only the few fixes its rays touch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg as sla
@@ -29,16 +29,28 @@ from ads40tri.solve.residuals import Linearization
 
 @dataclass
 class SchurSystem:
-    """The factored normal equations: ``H_pp^-1`` blocks, ``W`` and ``S^-1``."""
+    """The factored normal equations: ``H_pp^-1`` blocks, ``W`` and ``S^-1``.
+
+    ``W`` is held as (point, fix) blocks (``pairs``) or as a CSR matrix;
+    :attr:`w` gives the CSR matrix (made from the blocks when first asked for).
+    """
 
     hpp_inv: np.ndarray  # (P, 3, 3)
-    w: sp.csr_matrix  # (3P, F)
+    csr_w: sp.csr_matrix | None  # (3P, F), None: from ``pairs`` when asked for
     s_inv: np.ndarray  # (F, F), F = 6 K + calibration
     layout: Layout
     pairs: PointFixBlocks | None = None  # W as 3x6 (point, fix) blocks, if known
-    _gathered: tuple[np.ndarray, np.ndarray] | None = None
+    _gathered: tuple[np.ndarray, np.ndarray] | None = None  # point patterns, pair positions
     _points: np.ndarray | None = None
     _products: np.ndarray | None = None
+
+    @property
+    def w(self) -> sp.csr_matrix:
+        """``W = H_pp^-1 H_pf`` (3P, F) as a CSR matrix."""
+        if self.csr_w is None:
+            assert self.pairs is not None, "a Schur system holds W as blocks or as a matrix"
+            self.csr_w = self.pairs.csr(self.pairs.blocks, self.s_inv.shape[0])
+        return self.csr_w
 
     def point_patterns(self) -> tuple[np.ndarray, int]:
         """Per point, the reduced columns its row block of ``W`` touches, padded with ``F``.
@@ -46,25 +58,33 @@ class SchurSystem:
         Returns ``(idx (P, m), F)``, each row ascending; padding points at an
         extra zero column.
         """
-        return self._gathered_all()[0], self.s_inv.shape[0]
+        return self._patterns()[0], self.s_inv.shape[0]
 
-    def _gathered_all(self) -> tuple[np.ndarray, np.ndarray]:
+    def _patterns(self) -> tuple[np.ndarray, np.ndarray]:
+        """``point_patterns`` and each pair's position in its point's row (computed once)."""
         if self._gathered is not None:
             return self._gathered
         n, f = self.layout.n_points, self.s_inv.shape[0]
         if self.pairs is None:
             self.pairs = PointFixBlocks.from_csr(self.w, n)
-        point, col, blocks = self.pairs.point, self.pairs.col, self.pairs.blocks
+        point, col = self.pairs.point, self.pairs.col
         counts = np.bincount(point, minlength=n)
         m = int(counts.max()) if counts.size else 0
         pos = np.arange(point.size) - (np.cumsum(counts) - counts)[point]  # pairs sorted by point, then column
-        idx = np.full((n, max(m, 1), 6), f)
+        idx = np.full((n, max(m, 1), 6), f, dtype=np.int32 if f < 2**31 - 1 else np.int64)
         idx[point, pos] = 6 * col[:, None] + np.arange(6)
         idx[idx >= f] = f  # columns of a last, partly used block (from_csr pads to whole blocks)
-        wc = np.zeros((n, max(m, 1), 3, 6))
-        wc[point, pos] = blocks
-        self._gathered = (idx.reshape(n, -1), np.ascontiguousarray(wc.transpose(0, 2, 1, 3)).reshape(n, 3, -1))
+        self._gathered = (idx.reshape(n, -1), pos)
         return self._gathered
+
+    def _padded_w(self) -> np.ndarray:
+        """Each point's row block of ``W`` on its own columns (P, 3, m), zero in the padding (made anew, not kept)."""
+        idx, pos = self._patterns()
+        assert self.pairs is not None, "the patterns come from the pairs"
+        n, m = idx.shape
+        wc = np.zeros((n, m // 6, 3, 6))
+        wc[self.pairs.point, pos] = self.pairs.blocks
+        return np.ascontiguousarray(wc.transpose(0, 2, 1, 3)).reshape(n, 3, m)
 
     def s_inv_padded(self) -> np.ndarray:
         """``S^-1`` with a zero row and column appended (the padding column)."""
@@ -88,30 +108,36 @@ class SchurSystem:
         matrix product.
         """
         if self._products is None:
-            idx, wc = self._gathered_all()
-            n, m = idx.shape
-            out = np.empty_like(wc)
-            if n:
-                s_pad = self.s_inv_padded()
-                rows = np.ascontiguousarray(idx).view(np.dtype((np.void, idx.dtype.itemsize * m))).ravel()
-                _, first, group = np.unique(rows, return_index=True, return_inverse=True)
-                order = np.argsort(group.ravel(), kind="stable")
-                bounds = np.r_[0, np.cumsum(np.bincount(group.ravel(), minlength=first.size))]
-                for g, i0 in enumerate(first):
-                    members = order[bounds[g] : bounds[g + 1]]
-                    cols = idx[i0]
-                    block = s_pad[cols[:, None], cols[None, :]]
-                    out[members] = (wc[members].reshape(-1, m) @ block).reshape(-1, 3, m)
-            self._products = out
+            self._products = self._point_products(self._padded_w())
         return self._products
+
+    def _point_products(self, wc: np.ndarray) -> np.ndarray:
+        """:meth:`point_products` from :meth:`_padded_w`."""
+        idx = self._patterns()[0]
+        n, m = idx.shape
+        out = np.empty_like(wc)
+        if n:
+            s_pad = self.s_inv_padded()
+            rows = np.ascontiguousarray(idx).view(np.dtype((np.void, idx.dtype.itemsize * m))).ravel()
+            _, first, group = np.unique(rows, return_index=True, return_inverse=True)
+            order = np.argsort(group.ravel(), kind="stable")
+            bounds = np.r_[0, np.cumsum(np.bincount(group.ravel(), minlength=first.size))]
+            for g, i0 in enumerate(first):
+                members = order[bounds[g] : bounds[g + 1]]
+                cols = idx[i0]
+                block = s_pad[cols[:, None], cols[None, :]]
+                out[members] = (wc[members].reshape(-1, m) @ block).reshape(-1, 3, m)
+        return out
 
     def _point_covariances(self) -> np.ndarray:
         n = self.layout.n_points
         out = self.hpp_inv.copy()
-        if n == 0 or self.w.shape[1] == 0:
+        if n == 0 or self.s_inv.shape[0] == 0:
             return out
-        _, wc = self._gathered_all()
-        return out + np.matmul(self.point_products(), wc.transpose(0, 2, 1))
+        wc = self._padded_w()
+        if self._products is None:
+            self._products = self._point_products(wc)
+        return out + np.matmul(self._products, wc.transpose(0, 2, 1))
 
     def joint_points(self, points: np.ndarray) -> np.ndarray:
         """Joint covariance (3n, 3n) of the given points."""
@@ -138,12 +164,17 @@ def reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
 
 def _reduce(ne: NormalEquations) -> tuple[np.ndarray, sp.csr_matrix, PointFixBlocks | None, np.ndarray]:
     """:func:`reduce`, and ``W`` also as (point, fix) blocks (None without points)."""
+    hpp_inv, wb, s = _reduce_blocks(ne)
+    return hpp_inv, ne.hpf if wb is None else wb.csr(wb.blocks, ne.hff.shape[0]), wb, s
+
+
+def _reduce_blocks(ne: NormalEquations) -> tuple[np.ndarray, PointFixBlocks | None, np.ndarray]:
+    """``H_pp^-1``, ``W`` as (point, fix) blocks (None without points) and ``S``."""
     if not ne.hpp.size:
-        return ne.hpp, ne.hpf, None, reduced_matrix(ne, ne.hpp)
+        return ne.hpp, None, reduced_matrix(ne, ne.hpp)
     hpp_inv = np.linalg.inv(ne.hpp)
     s = reduced_matrix(ne, hpp_inv)
-    wb = _w_blocks(ne, hpp_inv)
-    return hpp_inv, wb.csr(wb.blocks, ne.hpf.shape[1]), wb, s
+    return hpp_inv, _w_blocks(ne, hpp_inv), s
 
 
 def _w_blocks(ne: NormalEquations, hpp_inv: np.ndarray) -> PointFixBlocks:
@@ -171,17 +202,18 @@ def damped_reduction(ne: NormalEquations, diag: np.ndarray, lam: float,
         d_p = d_p.copy()
         d_p[undamped_points] = 0.0
     hpp = ne.hpp + d_p[:, :, None] * np.eye(3)
-    damped = NormalEquations(hpp, ne.hpf, ne.hff + np.diag(d[fo:]), ne.g_p, ne.g_f,
-                             ne.point_fix_blocks() if hpp.size else None)
+    if hpp.size:
+        ne.point_fix_blocks()  # (the damped system shares the blocks and the CSR matrix, whichever are made)
+    damped = replace(ne, hpp=hpp, hff=ne.hff + np.diag(d[fo:]))
     hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
     s = reduced_matrix(damped, hpp_inv)
-    wt_g = ne.hpf.T @ np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel()  # W^T g_p
+    wt_g = ne.hpf_transposed_times(np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel())  # W^T g_p
     return d, hpp_inv, s, wt_g
 
 
 def back_substitute(ne: NormalEquations, hpp_inv: np.ndarray, dx_f: np.ndarray) -> np.ndarray:
     """The points' step (P, 3) from the reduced one: ``dx_p = -H_pp^-1 (g_p + H_pf dx_f)``."""
-    rhs_p = (ne.g_p + ne.hpf @ dx_f).reshape(-1, 3)
+    rhs_p = (ne.g_p + ne.hpf_times(dx_f)).reshape(-1, 3)
     return -np.einsum("nij,nj->ni", hpp_inv, rhs_p)
 
 
@@ -216,7 +248,7 @@ def factor_system(ne: NormalEquations, layout: Layout) -> SchurSystem:
         If a point block or the reduced system is not positive definite.
     """
     try:
-        hpp_inv, w, wb, s = _reduce(ne)
+        hpp_inv, wb, s = _reduce_blocks(ne)
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: a point's normal matrix is singular") from None
     try:
@@ -224,7 +256,7 @@ def factor_system(ne: NormalEquations, layout: Layout) -> SchurSystem:
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: the reduced normal matrix is not positive definite") from None
     s_inv = sla.cho_solve(factor, np.eye(s.shape[0]))
-    return SchurSystem(hpp_inv, w, 0.5 * (s_inv + s_inv.T), layout, wb)
+    return SchurSystem(hpp_inv, ne.hpf if wb is None else None, 0.5 * (s_inv + s_inv.T), layout, wb)
 
 
 __all__ = ["SchurSystem", "back_substitute", "damped_reduction", "damped_step", "factor_schur", "factor_system",

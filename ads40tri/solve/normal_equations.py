@@ -211,6 +211,23 @@ class PointFixBlocks:
             out = out[:, :n_cols]
         return sp.csr_matrix((out.data, out.indices, out.indptr), shape=(shape[0], n_cols))
 
+    def times(self, x: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
+        """``H_pf x`` (3P,) for ``x`` over the reduced columns (F,) (``blocks``: other values on these pairs)."""
+        blocks = self.blocks if blocks is None else blocks
+        padded = np.zeros(6 * self.n_blocks)
+        m = min(x.size, padded.size)
+        padded[:m] = x[:m]
+        rows = np.einsum("nij,nj->ni", blocks, padded.reshape(-1, 6)[self.col])  # (pairs, 3)
+        index = (3 * self.point[:, None] + np.arange(3)).ravel()
+        return np.bincount(index, rows.ravel(), minlength=3 * self.n_points)
+
+    def transposed_times(self, y: np.ndarray, n_cols: int, blocks: np.ndarray | None = None) -> np.ndarray:
+        """``H_pf^T y`` (n_cols,) for ``y`` over the points' coordinates (3P,)."""
+        blocks = self.blocks if blocks is None else blocks
+        cols = np.einsum("nij,ni->nj", blocks, y.reshape(-1, 3)[self.point])  # (pairs, 6)
+        index = (6 * self.col[:, None] + np.arange(6)).ravel()
+        return np.bincount(index, cols.ravel(), minlength=max(6 * self.n_blocks, n_cols))[:n_cols]
+
     def schur_products(self, hpp_inv: np.ndarray) -> np.ndarray:
         """``H_fp H_pp^-1 H_pf`` over the column blocks, (6 n_blocks, 6 n_blocks)."""
         if self.point.size == 0:
@@ -350,20 +367,47 @@ def _image_structure(problem: Problem, layout: Layout) -> _ImageStructure:
 
 @dataclass
 class NormalEquations:
-    """``H = J^T J`` split at the points, and the gradient ``g = J^T r``."""
+    """``H = J^T J`` split at the points, and the gradient ``g = J^T r``.
+
+    ``H_pf`` is held as (point, fix) blocks, or as a CSR matrix, or both:
+    :attr:`hpf` gives the CSR matrix (made from the blocks when first asked
+    for; the solver's steps need the blocks only).
+    """
 
     hpp: np.ndarray  # (P, 3, 3)
-    hpf: sp.csr_matrix  # (3P, F)
+    csr_hpf: sp.csr_matrix | None  # (3P, F), None: from the blocks when asked for
     hff: np.ndarray  # (F, F)
     g_p: np.ndarray  # (3P,)
     g_f: np.ndarray  # (F,)
     _blocks: PointFixBlocks | None = field(default=None, repr=False)  # hpf by (point, fix) blocks, if known
 
+    @property
+    def hpf(self) -> sp.csr_matrix:
+        """``H_pf`` (3P, F) as a CSR matrix (exact zeros dropped)."""
+        if self.csr_hpf is None:
+            pf = self._blocks
+            assert pf is not None, "normal equations hold H_pf as blocks or as a matrix"
+            self.csr_hpf = pf.csr(pf.blocks, self.hff.shape[0])
+            pf.source = self.csr_hpf
+        return self.csr_hpf
+
     def point_fix_blocks(self) -> PointFixBlocks:
         """``hpf`` as (point, fix) blocks (from ``normal_equations``, else derived from ``hpf`` once)."""
-        if self._blocks is None or self._blocks.source is not self.hpf:
+        if self._blocks is None or (self.csr_hpf is not None and self._blocks.source is not self.csr_hpf):
             self._blocks = PointFixBlocks.from_csr(self.hpf, self.hpp.shape[0])
         return self._blocks
+
+    def hpf_times(self, x: np.ndarray) -> np.ndarray:
+        """``H_pf x`` (3P,) for ``x`` (F,)."""
+        if self.csr_hpf is None and self._blocks is not None:
+            return self._blocks.times(x)
+        return np.asarray(self.hpf @ x)
+
+    def hpf_transposed_times(self, y: np.ndarray) -> np.ndarray:
+        """``H_pf^T y`` (F,) for ``y`` (3P,)."""
+        if self.csr_hpf is None and self._blocks is not None:
+            return self._blocks.transposed_times(y, self.hff.shape[0])
+        return np.asarray(self.hpf.T @ y)
 
 
 def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
@@ -423,8 +467,7 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
         hff[off : off + m, off : off + m] += j.T @ j
         g_f[off : off + m] += j.T @ res
     # anchored points: unit rows with zero residual, in H_pp only
-    pf.source = pf.csr(blocks, f)
-    return NormalEquations(hpp, pf.source, hff, g_p, g_f, pf)
+    return NormalEquations(hpp, None, hff, g_p, g_f, pf)  # H_pf as a CSR matrix only when asked for
 
 
 def fix_rows(lin: Linearization, layout: Layout) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
