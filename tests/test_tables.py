@@ -114,6 +114,32 @@ def test_text_equals_the_csv_writer(tmp_path, columns, formats):
     assert path.read_bytes() == record_by_record_text(tmp_path / "old.csv", columns, formats)
 
 
+def _awkward_numbers(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Numbers from 1e-9 to 1e7 of both signs, with the ties and the values near them that rounding must decide."""
+    spread = rng.normal(size=n) * 10.0 ** rng.integers(-9, 8, n)
+    ties = np.array([0.5, 1.5, 2.5, -0.5, 0.125, 0.00005, 0.00015, 2.675, 1.0000500000000001, 123456.78905,
+                     0.123449999999, 9.99995, -9.99995, 0.0, -0.0, -1e-12, 4.35, 1e15, -1e20, 2.0**53])
+    return np.concatenate([spread, ties, np.nextafter(ties, np.inf), np.nextafter(ties, -np.inf),
+                           [np.nan, np.inf, -np.inf]])
+
+
+@pytest.mark.parametrize("decimals", [0, 3, 4, 5, 6, 8, 9])
+def test_whole_columns_give_the_bytes_of_the_percent_operator(tmp_path, monkeypatch, decimals):
+    """Fixed-point numbers, integers and text made as byte matrices are what ``%`` and ``str`` give."""
+    monkeypatch.setattr(tables, "_write_blocks", lambda *args: pytest.fail("not written as whole columns"))
+    rng = np.random.default_rng(decimals)
+    v = _awkward_numbers(rng, 200_000)
+    n = v.size
+    ints = rng.integers(-10**15, 10**15, n)
+    ints[:4] = [0, -1, np.iinfo(np.int64).max, np.iinfo(np.int64).min]
+    ids = np.array([f"P{i}" if i % 7 else "" for i in range(n)], dtype=object)
+    columns = {"id": ids, "v": v, "i": ints, "u": np.where(v > 0, "true", "false"), "b": v < 0,
+               "t": np.abs(v) + 1.0}
+    formats = {"v": f"%.{decimals}f", "t": FLOAT64}
+    path = write_table(tmp_path / "new.csv", columns, formats)
+    assert path.read_bytes() == record_by_record_text(tmp_path / "old.csv", columns, formats)
+
+
 def test_binary_tables_hold_the_values_unrounded(tmp_path):
     columns = {"strip": np.array(["S1", "S1"], dtype=object), "row": np.array([0, 1]),
                "x": np.array([0.123456789012345, -1e300]), "extrapolated": np.where([True, False], "true", "false")}

@@ -24,6 +24,7 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from ads40tri.errors import InputError
+from ads40tri.io.csv_text import column_bytes, rows_text, text_bytes
 
 MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not available
 # column format: the shortest text that reads back as the same float64 (Python's repr); for times
@@ -34,6 +35,7 @@ BINARY_SUFFIX = ".npz"  # the binary columnar form of a table (:func:`write_tabl
 _NOT_PLAIN = ('"', " ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "\x00", "\x01", "\x02", "\n\n", "\n,")
 _CHUNK = 1 << 22  # characters of a plain file split at a time (bounds the memory of the split fields)
 _ROWS_PER_BLOCK = 20_000  # rows formatted by one template when writing
+_ROWS_PER_MATRIX = 100_000  # rows made into byte matrices at once when writing (about 10 MB of text)
 _ONE_FORMAT = re.compile(r"%[-+ #0]*\d*(?:\.\d+)?[diouxXeEfFgG]")  # a format that is one conversion only
 
 
@@ -327,9 +329,51 @@ def write_table(path: str | os.PathLike[str], columns: Mapping[str, Collection[o
     formats = formats or {}
     names = list(columns)
     n = len(next(iter(columns.values()))) if names else 0
-    if len(names) < 2 or not _write_blocks(path, names, [_cells(columns[c], formats.get(c)) for c in names], n):
+    if len(names) < 2 or not (_write_vectorised(path, names, columns, formats, n) or _write_blocks(
+            path, names, [_cells(columns[c], formats.get(c)) for c in names], n)):
         _write_csv(path, columns, formats)
     return path
+
+
+def _write_vectorised(path: Path, names: list[str], columns: Mapping[str, Collection[object]],
+                      formats: Mapping[str, str], n: int) -> bool:
+    """Write the table as byte matrices of whole columns (:mod:`ads40tri.io.csv_text`); False (nothing written)
+    if a field or a name needs quotes, or is not ASCII."""
+    if n == 0 or any(c in name for name in names for c in ',"\r\n'):
+        return False
+    arrays = [_as_array(columns[c]) for c in names]
+    blocks = []
+    for start in range(0, n, _ROWS_PER_MATRIX):
+        fields = []
+        for name, arr in zip(names, arrays):
+            part = arr[start : start + _ROWS_PER_MATRIX]
+            fmt = formats.get(name)
+            field = column_bytes(part, fmt)
+            if field is None:  # formatted by Python, then checked like any text
+                field = text_bytes(_python_text(part, fmt))
+                if field is None:
+                    return False
+            fields.append(field)
+        blocks.append(rows_text(fields))
+    with open(path, "wb") as fh:
+        fh.write((",".join(names) + "\n").encode("ascii"))
+        fh.writelines(blocks)
+    return True
+
+
+def _as_array(values: Collection[object]) -> np.ndarray:
+    """A column as a numpy array (other collections as an array of objects)."""
+    return values if isinstance(values, np.ndarray) else np.asarray(list(values), dtype=object)
+
+
+def _python_text(values: np.ndarray, fmt: str | None) -> list[str]:
+    """The fields of a column as :func:`_cells` makes them, one Python string each."""
+    field, cells = _cells(values, fmt)
+    if field == "%r":
+        return [repr(v) for v in cells]
+    if field == "%s":
+        return [str(v) for v in cells]
+    return [field % v for v in cells]
 
 
 def _cells(values: Collection[object], fmt: str | None) -> tuple[str, list]:
