@@ -101,7 +101,8 @@ def cmd_import(args: argparse.Namespace) -> dict:
         from ads40tri.io.csm_block import import_csm
         from ads40tri.io.isis_block import import_isis
         made = import_csm(args.isds, out, args.step, args.force) if args.format == "csm" else \
-            import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights)
+            import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, args.lidar,
+                        args.lidar_as)
         say("\n".join(made.lines()))
         return made.summary()
     info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()

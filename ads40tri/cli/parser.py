@@ -194,6 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
     ns.add_argument("network", type=Path, help="the control network (PVL or binary)")
     ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL", help="ISDs, labels or SERIAL=ISD")
     ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M", help="hold free points' heights (jigsaw's radius=no)")
+    ns.add_argument("--lidar", type=Path, metavar="LIDAR_JSON",
+                    help="ISIS lidar data (lidarData.json): add its points, measured in the images")
+    ns.add_argument("--lidar-as", choices=("check", "control"), default="check",
+                    help="the lidar points as check points (coordinates compared, not used) or as control (their "
+                    "coordinates with their aprioriMatrix sigmas) (default: check)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
 

@@ -32,6 +32,7 @@ from ads40tri.geometry.frames import LocalFrame
 from ads40tri.io.csm_block import SCHEME, CsmImport, body_frame, csm_block, image_name, write_import
 from ads40tri.io.csm_isd import read_csm_isd
 from ads40tri.io.isis_labels import LABEL_SUFFIXES, serial_numbers_of_images
+from ads40tri.io.isis_lidar import with_lidar
 from ads40tri.io.isis_network import ControlNetwork, read_isis_network
 from ads40tri.model.block import ControlPoints, ImageObservations
 from ads40tri.model.csm_linescan import LinescanModel
@@ -139,7 +140,8 @@ def network_measurements(net: ControlNetwork, image: np.ndarray, models: Sequenc
 
 
 def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: str | os.PathLike[str],
-                step_s: float = 0.01, force: bool = False, height_sigma_m: float | None = None) -> CsmImport:
+                step_s: float = 0.01, force: bool = False, height_sigma_m: float | None = None,
+                lidar: str | os.PathLike[str] | None = None, lidar_as: str = "check") -> CsmImport:
     """Read an ISIS control network and its images' ISDs and write the block folder, completely or not at all.
 
     Parameters
@@ -157,6 +159,9 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
         Replace a block folder written by an earlier import.
     height_sigma_m : float, optional
         Hold the free points' heights at their a priori ones with this sigma, m (jigsaw's ``radius=no``).
+    lidar : path, optional
+        ISIS lidar data (``lidarData.json``) whose points are added in the role ``lidar_as``, ``check`` or
+        ``control`` (:mod:`ads40tri.io.isis_lidar`).
 
     Raises
     ------
@@ -175,6 +180,11 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
     sigma_px = StochasticModel().image_sigma_px
     models = [isd.model(SCHEME) for isd in isds]
     point_ids, obs, control, counts = network_measurements(net, image, models, height_sigma_m, frame, sigma_px)
+    lidar_lines: list[str] = []
+    if lidar is not None:
+        point_ids, obs, control, lidar_counts, lidar_lines = with_lidar(lidar, lidar_as, serials, frame, sigma_px,
+                                                                        point_ids, obs, control)
+        counts = {**counts, **lidar_counts}
     block = csm_block(isds, [image_name(p) for p in isd_paths], step_s, point_ids, obs, control,
                       image_name(network))
     block.check_consistency()
@@ -189,10 +199,12 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
         lines.append(f"heights held: {counts['heights_held']} free points at their a priori heights with a sigma of "
                      f"{height_sigma_m:g} m (jigsaw's radius=no); {counts['heights_triangulated']} of them without a "
                      "priori coordinates in the network, held where their rays meet")
+    lines += lidar_lines
     serial_of = {name: serial for serial, name in serials.items()}
     record = {"reader": "ISIS control network and CSM line-scan ISDs", "network": str(Path(network).resolve()),
               "serial_numbers": {image_name(p): serial_of[img] for p, img in zip(isd_paths, serials.values())},
-              "step_s": step_s, "height_sigma_m": height_sigma_m, "counts": counts}
+              "step_s": step_s, "height_sigma_m": height_sigma_m, "counts": counts,
+              **({"lidar": str(Path(lidar).resolve()), "lidar_as": lidar_as} if lidar is not None else {})}
     extra = {"network": str(network), "target": net.target_name, "counts": counts,
              "height_sigma_m": height_sigma_m, "serial_numbers": record["serial_numbers"], "report": lines}
     return write_import(block, isds, folder, force, record, extra)
