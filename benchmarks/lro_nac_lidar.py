@@ -17,6 +17,8 @@ Rows of the table:
   points, whose measures tie the images like any point's and whose coordinates are only compared.
 * ``LOLA as control``: imported with ``--lidar-as control``: full control at the LOLA coordinates with the sigmas
   of their ``aprioriMatrix`` (10 m in latitude, longitude and radius, as ``lrolola2isis`` was run for this file).
+* ``positions 10 m`` and ``100 m``: the same with the positions held more loosely, to show why they are held
+  (with 100 m and no control the design is singular: the pair cannot fix its own datum).
 
 Columns: the network's image residuals (the mean and largest of the measures' residual magnitudes, as ISIS
 reports them, and the mean absolute line and sample residuals) and how far its rays miss each other; the LOLA
@@ -60,11 +62,15 @@ def imported(folder: Path, lidar_as: str | None = None) -> ads40tri.Block:
     return read_block(folder)
 
 
-def with_spacing(block: ads40tri.Block, seconds: float) -> ads40tri.Block:
-    """The block with orientation fixes every ``seconds`` and no covariances (not reported)."""
+def with_spacing(block: ads40tri.Block, seconds: float, position_sigma_m: float | None = None) -> ads40tri.Block:
+    """The block with orientation fixes every ``seconds``, no covariances (not reported) and, if given, another
+    a priori sigma of the positions at the fixes (metres)."""
     st = block.settings
+    stochastic = st.stochastic if position_sigma_m is None else \
+        replace(st.stochastic, gps_sigma_m=(position_sigma_m,) * 3)
     return replace(block, settings=replace(st, fix_spacing=replace(st.fix_spacing, mode="seconds", value=seconds),
-                                           adjustment=replace(st.adjustment, compute_covariances=False)))
+                                           adjustment=replace(st.adjustment, compute_covariances=False),
+                                           stochastic=stochastic))
 
 
 def lola_observations(block: ads40tri.Block) -> dict:
@@ -117,8 +123,8 @@ def a_priori(block: ads40tri.Block) -> dict:
     return evaluate(block, [SensorModel.from_block(block, s.name) for s in block.strips], None)
 
 
-def adjusted(block: ads40tri.Block, seconds: float) -> dict:
-    results = ads40tri.adjust(with_spacing(block, seconds), quality=PLAIN)
+def adjusted(block: ads40tri.Block, seconds: float, position_sigma_m: float | None = None) -> dict:
+    results = ads40tri.adjust(with_spacing(block, seconds, position_sigma_m), quality=PLAIN)
     models = [SensorModel.from_results(results, s.name) for s in block.strips]
     out = evaluate(block, models, results.solution.state.points_m)
     out["fixes"] = int(results.problem.n_fixes)
@@ -134,9 +140,11 @@ def run(spacings: tuple[float, ...] = (19.0, 5.0, 2.0), chosen: float = 5.0) -> 
         rows.append({"row": "a priori", **a_priori(plain), "fixes": 0})
         for s in spacings:
             rows.append({"row": f"network, {s:g} s", **adjusted(plain, s)})
+        rows.append({"row": f"network, {chosen:g} s, positions 10 m", **adjusted(plain, chosen, 10.0)})
         for role in ("check", "control"):
             block = imported(Path(tmp) / role, role)
             rows.append({"row": f"LOLA as {role}, {chosen:g} s", **adjusted(block, chosen)})
+        rows.append({"row": f"LOLA as control, {chosen:g} s, positions 100 m", **adjusted(block, chosen, 100.0)})
     return rows
 
 

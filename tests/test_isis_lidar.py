@@ -207,11 +207,12 @@ def test_lidar_network_a_priori_as_published(lidar_rows):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("row", ["network, 19 s", "network, 5 s", "network, 2 s", "LOLA as check, 5 s",
-                                 "LOLA as control, 5 s"])
+@pytest.mark.parametrize("row", ["network, 19 s", "network, 5 s", "network, 2 s", "network, 5 s, positions 10 m",
+                                 "LOLA as check, 5 s", "LOLA as control, 5 s", "LOLA as control, 5 s, positions 100 m"])
 def test_lidar_network_adjusted_to_at_most_half_the_a_priori(lidar_rows, row):
-    """Measured 0.104, 0.098, 0.093 px (network alone, fixes every 19, 5, 2 s) and 0.118 px with the LOLA points'
-    measures in, against 0.544 px a priori; the rays then miss each other by 0.11-0.14 m."""
+    """Measured 0.104, 0.098, 0.093 px (network alone, fixes every 19, 5, 2 s; 0.096 with positions held by 10 m)
+    and 0.118 px with the LOLA points' measures in (0.114 with positions 100 m), against 0.544 px a priori; the rays
+    then miss each other by 0.11-0.14 m."""
     a_priori = lidar_rows["a priori"]["network"]["image_mean_px"]
     net = lidar_rows[row]["network"]
     assert net["image_mean_px"] <= 0.5 * a_priori and net["miss_mean_m"] < 0.2
@@ -244,3 +245,36 @@ def test_lola_points_as_check_points_and_as_control(lidar_rows):
     assert check["lola"]["radial_mean_m"] == pytest.approx(-1.70, abs=0.05)
     assert control["lola"]["radial_mean_m"] == pytest.approx(-0.22, abs=0.05)
     assert abs(control["lola"]["radial_mean_m"]) < abs(lidar_rows["network, 5 s"]["lola"]["radial_mean_m"])
+
+
+@pytest.mark.slow
+def test_why_the_positions_are_held(lidar_rows):
+    """Held by 10 m instead of 1 m, the network alone fits as well (0.096 px) but takes the pair 13.4 m down at the
+    shots (position against attitude, which two images cannot tell apart); with LOLA control and positions held by
+    100 m the heights stay (0.19 m) but the projection centres end up 131 m farther from the shots than LOLA's ranges
+    say (jigsaw's range constraint, not applied here, would hold them)."""
+    loose = lidar_rows["network, 5 s, positions 10 m"]
+    assert loose["network"]["image_mean_px"] < lidar_rows["network, 5 s"]["network"]["image_mean_px"]
+    assert loose["lola"]["radial_mean_m"] == pytest.approx(-13.4, abs=0.5)
+    free = lidar_rows["LOLA as control, 5 s, positions 100 m"]
+    assert abs(free["lola"]["radial_mean_m"]) < 0.3 and free["range_mean_m"] == pytest.approx(131.0, abs=3.0)
+    assert abs(lidar_rows["LOLA as control, 5 s"]["range_mean_m"]) < 0.5
+
+
+def test_check_points_coordinates_stay_out_of_the_adjustment(tmp_path, run_cli):
+    """Moving the LOLA check points by 50 m changes no adjusted value; their errors move by exactly that."""
+    from dataclasses import replace
+
+    import ads40tri
+
+    assert run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", tmp_path / "b", "--lidar", LIDAR]).code == 0
+    block = read_block(tmp_path / "b")
+    st = block.settings
+    block = replace(block, settings=replace(st, fix_spacing=replace(st.fix_spacing, mode="seconds", value=19.0),
+                                            adjustment=replace(st.adjustment, compute_covariances=False)))
+    moved = replace(block, control=replace(block.control, xyz_m=block.control.xyz_m + [50.0, -20.0, 30.0]))
+    plain = ads40tri.QualitySettings(blunder_detection=False, robust_loss="none")
+    a, b = ads40tri.adjust(block, quality=plain), ads40tri.adjust(moved, quality=plain)
+    assert np.abs(a.solution.state.points_m - b.solution.state.points_m).max() < 1e-9
+    assert np.allclose(a.check_point_errors() - b.check_point_errors(), [50.0, -20.0, 30.0], atol=1e-9)
+    assert a.summary()["check_points"]["count"] == 53
