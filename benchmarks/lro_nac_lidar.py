@@ -46,7 +46,7 @@ from ads40tri.io.isis_block import import_isis
 from ads40tri.io.isis_labels import serial_numbers_of_images
 from ads40tri.io.isis_lidar import read_isis_lidar
 from ads40tri.model.sensor_model import SensorModel
-from ads40tri.quality.ray_check import check_known_points
+from ads40tri.quality.ray_check import check_known_points, intersect, measured_rays
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "isis_lidar_pair"
 NETWORK = DATA / "network.pvl"
@@ -106,8 +106,6 @@ def evaluate(block: ads40tri.Block, models: list[SensorModel], points_m: np.ndar
     renumber = np.cumsum(network) - 1
     args = (renumber[obs.point[sel]], obs.strip[sel], obs.line[sel], obs.row[sel], obs.col[sel])
     if points_m is None:
-        from ads40tri.quality.ray_check import intersect, measured_rays
-
         origin, direction = measured_rays(models, *args[1:])
         points_m, _ = intersect(origin, direction, args[0], int(network.sum()))
     else:

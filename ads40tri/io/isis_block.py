@@ -17,6 +17,8 @@ frame); the network (:func:`~ads40tri.io.isis_network.read_isis_network`) gives 
   else where the point's rays meet best (ISIS takes it from the image's shape model, a DEM that is not part of
   the network or the ISDs). The vertical is the local frame's ``z`` (at 50 km from the origin it leans by
   1.6 degrees on the Moon against the point's radius; with rays this steep that moves a held point by millimetres).
+* **Lidar points** (``lidar``, ``lidar_as``): ISIS lidar data's points after the network's, as check points or
+  control (:mod:`ads40tri.io.isis_lidar`).
 """
 
 from __future__ import annotations
