@@ -50,6 +50,7 @@ _EXPORTS = {
     "import_dimap": "ads40tri.io.dimap_block",
     "read_csm_isd": "ads40tri.io.csm_isd",
     "read_isis_network": "ads40tri.io.isis_network",
+    "read_isis_lidar": "ads40tri.io.isis_lidar",
     "TrajectoryInterpolation": "ads40tri.settings",
     # the block and its settings
     "Block": "ads40tri.model.block",
@@ -113,6 +114,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.io.csm_isd import read_csm_isd
     from ads40tri.io.dimap import read_dimap
     from ads40tri.io.dimap_block import dimap_block, import_dimap
+    from ads40tri.io.isis_lidar import read_isis_lidar
     from ads40tri.io.isis_network import read_isis_network
     from ads40tri.model.block import Block
     from ads40tri.model.sensor_model import Dem, SensorModel
