@@ -198,13 +198,11 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
     layout = Layout.of(problem)
     columns = added.columns if added is not None else ExtendedColumns(layout)
     state = solution.state
-    lin = solution.solution_linearization()
-    if lin is None:
-        lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
     scale = solution.sigma0**2 if scale_by_sigma0 and np.isfinite(solution.sigma0) else 1.0
     source: SchurSystem | gtsam.Marginals
     if method == "schur":
-        source = system if system is not None and added is None else solution_system(problem, solution, lin, added)
+        # the system at hand, or factored from the solver's linearization (linearized again only without it)
+        source = system if system is not None and added is None else solution_system(problem, solution, None, added)
         pts = source.point_covariances().copy()
         red = source.s_inv
         for i in columns.joined:
@@ -218,6 +216,9 @@ def covariances(problem: Problem, solution: Solution, scale_by_sigma0: bool = Tr
         xo, f = layout.extra_offset - layout.fix_offset, columns.n_model
         extra = red[xo:f, xo:f] if layout.n_extra else None
     else:
+        lin = solution.solution_linearization()
+        if lin is None:
+            lin = evaluate(problem, state, jacobians=True, weights=solution.weights)
         source = _marginals(problem, solution, lin, added)
         pts = np.array([source.marginalCovariance(k) for k in K.point_keys(np.arange(problem.block.n_points))])
         fx = np.array([source.marginalCovariance(k) for k in K.fix_keys(np.arange(problem.n_fixes))])
