@@ -12,6 +12,7 @@ import pytest
 from ads40tri.io.block_files import read_block
 from ads40tri.io.csm_block import csm_block
 from ads40tri.io.csm_isd import read_csm_isd
+from ads40tri.io.csm_observations import prepare_images
 from ads40tri.io.isis_network import read_isis_network
 from ads40tri.model.sensor_model import SensorModel
 
@@ -25,12 +26,12 @@ OTHER_ISDS = [DATA / "usgscsm_isds" / "ctxLineScan.json", DATA / "usgscsm_isds" 
 
 @pytest.fixture(scope="module")
 def pair_folder(tmp_path_factory):
-    """The observationPair network imported by the command line, heights held."""
+    """The observationPair network imported by the command line, heights held, a strip per image."""
     from ads40tri import cli
 
     folder = tmp_path_factory.mktemp("import") / "pair"
     assert cli.main(["import", "isis", str(NETWORK), "--images", *map(str, IMAGES), "-o", str(folder),
-                     "--hold-heights", "0.01"]) == 0
+                     "--hold-heights", "0.01", "--separate-images"]) == 0
     return folder
 
 
@@ -56,10 +57,11 @@ def block_misfit(block, isds, heights=(-2000.0, 0.0, 2000.0)):
 
 
 def test_the_imported_pair_reproduces_the_readers_model(pair_folder):
-    """Measured 4e-4 px over the images at -2, 0 and 2 km (trajectory samples every 0.01 s); rows 1 to 1029,
-    before the ISDs' tables, included (the reader's extrapolation, followed)."""
+    """Measured 4e-4 px over the images at -2, 0 and 2 km (trajectory samples every 0.01 s), against the ISDs
+    with ISIS's NAC model applied as the import applies it."""
     block = read_block(pair_folder)
-    assert block_misfit(block, [read_csm_isd(p) for p in IMAGES]) < 1e-3
+    isds = prepare_images([str(p) for p in IMAGES], [p.stem for p in IMAGES]).isds
+    assert block_misfit(block, isds) < 1e-3
 
 
 @pytest.mark.parametrize("path", OTHER_ISDS, ids=lambda p: p.stem)
@@ -104,7 +106,8 @@ def test_the_command_reports_what_it_read(tmp_path, run_cli):
     assert (counts["points"], counts["fixed"], counts["free"], counts["measures_used"]) == (46, 2, 44, 92)
     assert counts["points_ignored"] == counts["measures_ignored"] == counts["heights_held"] == 0
     assert info["crs"] == "IAU_2015:30100" and info["body"]["naif_id"] == 301
-    assert [im["rows_outside_tables"] for im in info["images"]] == [[1029, 0], [1029, 0]]
+    # ISIS's NAC timing applied: the image starts where the ISDs' tables do (as written, 1029 rows before them)
+    assert [im["rows_outside_tables"] for im in info["images"]] == [[0, 0], [0, 0]]
     assert "body: radii 1737.4000, 1737.4000 km, CRS IAU_2015:30100" in run.err
     assert "note: optical_distortion.lrolrocnac.coefficients is a scalar" in run.err
     record = json.loads((out / "import.json").read_text())
@@ -180,7 +183,8 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, run_cli, c
 @pytest.mark.slow
 @pytest.mark.parametrize("spacing, fixes, mean_px, max_px", [("60s", 2, 0.0917, 0.3720), ("17s", 4, 0.0843, 0.3272)])
 def test_the_pair_adjusted_with_orientation_fixes(tmp_path, run_cli, spacing, fixes, mean_px, max_px):
-    """observationPair's 46 points and 92 measures adjusted with 2 and 4 orientation fixes per image, positions held (1 cm),
+    """observationPair's 46 points and 92 measures, the ISDs as written, a strip per image, heights held where the
+    a priori rays meet, adjusted with 2 and 4 orientation fixes per image, positions held (1 cm),
     attitudes 0.02 degrees a priori, heights held (1 cm) where the a priori rays meet, no robust loss: the residuals
     computed as ISIS does (the mean and the largest of the measures' residual magnitudes) measured 0.0917 / 0.3720 px
     (2 fixes) and 0.0843 / 0.3272 px (4 fixes, 0.0910 / 0.3592 with 3), beside jigsaw's published 0.123064 /
@@ -190,10 +194,12 @@ def test_the_pair_adjusted_with_orientation_fixes(tmp_path, run_cli, spacing, fi
     lack ISIS's 1024-line preroll (1.0143 s) and its 0.45% line-time correction of the NAC, so the Fixed points'
     ground coordinates (made with ISIS's timing) project 1042 to 1252 lines from their measures through the ISDs
     (checked here); held as control, they pull both images by about 0.6 degrees in pitch and leave 1.9 px on
-    their own measures (0.209 px mean).
+    their own measures (0.209 px mean). The import applies ISIS's NAC model unless told not to (``--as-written``):
+    tests/test_lro_nac.py and the acceptance in tests/test_lro_nac_pair.py.
     """
     folder = tmp_path / "pair"
-    assert run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", folder, "--hold-heights", "0.01"]).code == 0
+    assert run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", folder, "--hold-heights", "0.01",
+                    "--as-written", "--separate-images", "--heights-where-rays-meet"]).code == 0
     block = read_block(folder)
     net = read_isis_network(NETWORK)
     isds = [read_csm_isd(p) for p in IMAGES]

@@ -98,10 +98,12 @@ def cmd_import(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     _check_output(out, args.force, IMPORT_FILE)  # refused before any work (every import writes import.json)
     if args.format != "dimap":
-        from ads40tri.io.csm_block import import_csm
+        from ads40tri.io.csm_observations import import_csm_images
         from ads40tri.io.isis_block import import_isis
-        made = import_csm(args.isds, out, args.step, args.force) if args.format == "csm" else \
-            import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights)
+        models, separate = not args.as_written, args.separate_images
+        made = import_csm_images(args.isds, out, args.step, args.force, models, separate) if args.format == "csm" \
+            else import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, models, separate,
+                        not args.heights_where_rays_meet)
         say("\n".join(made.lines()))
         return made.summary()
     info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()

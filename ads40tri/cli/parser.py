@@ -185,7 +185,14 @@ def build_parser() -> argparse.ArgumentParser:
     planetary = argparse.ArgumentParser(add_help=False, parents=[target])
     planetary.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
                            help="trajectory sample step, 0.0005 .. 0.1 s (default: 0.01)")
-    what = "each image a strip with its own camera and a body-fixed projection-centre trajectory"
+    planetary.add_argument("--as-written", action="store_true",
+                           help="use the ISDs as written: no camera-model corrections of ISDs of an older form (LRO "
+                           "NAC: the 1024-line preroll, the 0.45%% line-time correction, the detector centre)")
+    planetary.add_argument("--separate-images", action="store_true",
+                           help="a strip per image, also for images taken together (LRO NAC-L and NAC-R of one "
+                           "observation), which are otherwise one strip with a camera of a line per image")
+    what = ("each image a strip with its own camera and a body-fixed projection-centre trajectory, images taken "
+            "together (LRO NAC-L and NAC-R) one strip with a line per image")
     cs = formats.add_parser("csm", parents=[planetary], help="CSM line-scan ISDs", description=f"CSM ISDs: {what}.")
     cs.add_argument("isds", nargs="+", metavar="ISD", help="the images' ISDs (JSON)")
     ns = formats.add_parser("isis", parents=[planetary], help="an ISIS control network and its images' ISDs",
@@ -193,7 +200,11 @@ def build_parser() -> argparse.ArgumentParser:
                             "columns counted from 1, Fixed and Constrained points as control, Free as tie points.")
     ns.add_argument("network", type=Path, help="the control network (PVL or binary)")
     ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL", help="ISDs, labels or SERIAL=ISD")
-    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M", help="hold free points' heights (jigsaw's radius=no)")
+    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M",
+                    help="hold free points' heights (jigsaw's radius=no) at their a priori heights with this sigma, m: "
+                    "the network's, else where their rays meet less the height bias the control points' rays show")
+    ns.add_argument("--heights-where-rays-meet", action="store_true",
+                    help="with --hold-heights: hold them where the rays meet, without the control points' bias")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
 

@@ -236,21 +236,27 @@ class CsmImport:
         The block folder.
     extra : dict
         What the network import adds to :meth:`summary` (counts, held heights).
+    image_strips : tuple of int
+        The strip of each image (default: one strip per image, in order).
     """
 
     block: Block
     isds: tuple
     folder: str
     extra: dict
+    image_strips: tuple = ()
 
     def summary(self) -> dict:
         """Images, body, frame and notes, for messages and ``--json``."""
         frame = self.block.frame
         assert frame is not None  # csm_block always names the body's CRS
         images = []
-        for st, isd in zip(self.block.strips, self.isds):
+        strips = self.image_strips or tuple(range(len(self.isds)))
+        for k, isd in zip(strips, self.isds):
+            st = self.block.strips[k]
             before, after = outside_tables(isd)
-            images.append({"strip": st.name, "isd": isd.path, "sensor": isd.sensor, "platform": isd.platform,
+            images.append({"image": image_name(isd.path), "strip": st.name, "isd": isd.path, "sensor": isd.sensor,
+                           "platform": isd.platform,
                            "lines": isd.lines, "samples": isd.samples, "line_period_s": st.line_period_s,
                            "trajectory_samples": int(st.trajectory.time_s.size),
                            "rows_outside_tables": [before, after], "notes": list(isd.notes)})
@@ -270,7 +276,8 @@ class CsmImport:
             before, after = im["rows_outside_tables"]
             outside = f"; rows outside the ISD's tables: {before} before, {after} after (as the reader extrapolates)" \
                 if before or after else ""
-            out.append(f"image {im['strip']} ({im['sensor'] or 'a line scanner'}): {im['lines']} lines x "
+            strip = f" in strip {im['strip']}" if im["strip"] != im["image"] else ""
+            out.append(f"image {im['image']}{strip} ({im['sensor'] or 'a line scanner'}): {im['lines']} lines x "
                        f"{im['samples']} samples, line period {im['line_period_s'] * 1e3:.6f} ms, "
                        f"{im['trajectory_samples']} trajectory samples{outside}")
             out.extend(f"  note: {n}" for n in im["notes"])
@@ -286,16 +293,22 @@ class CsmImport:
 
 
 def write_import(block: Block, isds: Sequence[CsmIsd], folder: str | os.PathLike[str], force: bool,
-                 record: dict, extra: dict) -> CsmImport:
-    """Write ``block`` and ``import.json`` (``record`` plus the images), completely or not at all."""
+                 record: dict, extra: dict, image_names: Sequence[str] | None = None,
+                 image_strips: Sequence[int] = ()) -> CsmImport:
+    """Write ``block`` and ``import.json`` (``record`` plus the images), completely or not at all.
+
+    ``image_names`` name the images' notes (default: the cameras' names, one camera per image) and
+    ``image_strips`` give each image's strip (default: one strip per image).
+    """
+    names = list(image_names) if image_names is not None else list(block.camera_names)
     with atomic_folder(folder, force, IMPORT_FILE) as tmp:
         write_block(block, tmp)
         record = {**record, "images": [str(Path(i.path).resolve()) for i in isds], "interpolation": SCHEME,
                   "trajectory": "projection centre (lever arm 0, misalignment 0), body-fixed",
                   "image_coordinates": "ISIS sample and line, the centre of the first pixel at 1",
-                  "notes": {name: list(i.notes) for name, i in zip(block.camera_names, isds)}}
+                  "notes": {name: list(i.notes) for name, i in zip(names, isds)}}
         (tmp / IMPORT_FILE).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
-    return CsmImport(replace(block, source=str(folder)), tuple(isds), str(folder), extra)
+    return CsmImport(replace(block, source=str(folder)), tuple(isds), str(folder), extra, tuple(image_strips))
 
 
 def import_csm(paths: Sequence[str | os.PathLike[str]], folder: str | os.PathLike[str],

@@ -15,22 +15,26 @@ frame); the network (:func:`~ads40tri.io.isis_network.read_isis_network`) gives 
 * **Heights held** (``height_sigma_m``, jigsaw's ``radius=no``): each free point gets a vertical control point
   at its a priori height with that sigma; the report says so. The a priori is the network's where it has one;
   else where the point's rays meet best (ISIS takes it from the image's shape model, a DEM that is not part of
-  the network or the ISDs). The vertical is the local frame's ``z`` (at 50 km from the origin it leans by
-  1.6 degrees on the Moon against the point's radius; with rays this steep that moves a held point by millimetres).
+  the network or the ISDs), less the height bias that the control points' rays show there
+  (:func:`control_height_bias`): rays that meet at a small angle (0.09 degrees for LRO NAC-L and NAC-R) meet
+  a kilometre off for every line of relative offset between the images, and Fixed points measure it. The
+  vertical is the local frame's ``z`` (at 50 km from the origin it leans by 1.6 degrees on the Moon against the
+  point's radius; with rays this steep that moves a held point by millimetres).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.frames import LocalFrame
-from ads40tri.io.csm_block import SCHEME, CsmImport, body_frame, csm_block, image_name, write_import
-from ads40tri.io.csm_isd import read_csm_isd
+from ads40tri.io.csm_block import SCHEME, CsmImport, body_frame, image_name, write_import
+from ads40tri.io.csm_observations import grouped_block, prepare_images, strips_of_images
 from ads40tri.io.isis_labels import LABEL_SUFFIXES, serial_numbers_of_images
 from ads40tri.io.isis_network import ControlNetwork, read_isis_network
 from ads40tri.model.block import ControlPoints, ImageObservations
@@ -72,13 +76,48 @@ def triangulate(net: ControlNetwork, image: np.ndarray, use: np.ndarray, models:
     return out
 
 
+def control_height_bias(net: ControlNetwork, image: np.ndarray, use: np.ndarray, meet: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """How far above their a priori coordinates the rays of the control points meet, and that bias at every point.
+
+    ``meet`` are the points where each point's rays meet (:func:`triangulate`). The bias of a Fixed or Constrained
+    point with a priori coordinates and two rays is the radius where they meet less its a priori radius, m; at
+    the other points it is interpolated linearly in the line of the point's measure in the first image that sees
+    it, among the control points of that image (their mean if it has none; constant beyond the first and last).
+    Returns the biases of the control points used (c,) and the bias at every point (p,), NaN without control.
+    """
+    m = net.measures
+    control = np.isin(net.point_types, ("Fixed", "Constrained")) & np.all(np.isfinite(net.apriori_xyz_m), axis=1) \
+        & np.all(np.isfinite(meet), axis=1) & ~net.point_ignored
+    bias_of = np.linalg.norm(meet, axis=1) - np.linalg.norm(net.apriori_xyz_m, axis=1)
+    out = np.full(net.point_ids.size, np.nan)
+    if not np.any(control):
+        return np.zeros(0), out
+    first = np.full(net.point_ids.size, np.iinfo(np.int64).max)
+    np.minimum.at(first, m.point_index[use], image[use])
+    line = np.full(net.point_ids.size, np.nan)
+    sel = use & (image == first[m.point_index])
+    line[m.point_index[sel]] = m.line[sel]
+    for k in np.unique(first[first < np.iinfo(np.int64).max]):
+        here, known = first == k, control & (first == k)
+        if np.any(known):
+            order = np.argsort(line[known])
+            out[here] = np.interp(line[here], line[known][order], bias_of[known][order])
+        else:
+            out[here] = float(np.mean(bias_of[control]))
+    return bias_of[control], out
+
+
 def network_measurements(net: ControlNetwork, image: np.ndarray, models: Sequence[LinescanModel],
-                         height_sigma_m: float | None, frame: LocalFrame, image_sigma_px: float
-                         ) -> tuple[np.ndarray, ImageObservations, ControlPoints, dict]:
+                         height_sigma_m: float | None, frame: LocalFrame, image_sigma_px: float,
+                         bias_from_control: bool = True) -> tuple[np.ndarray, ImageObservations, ControlPoints, dict]:
     """Point ids, image observations and control of a network whose measures' images are ``image``.
 
     ``models`` are the images' sensor models (to triangulate free points without a priori coordinates when their
-    heights are held), ``frame`` the block's; the returned dict holds the counts.
+    heights are held), ``frame`` the block's; the returned dict holds the counts. With ``bias_from_control``,
+    heights held where a point's rays meet are moved down by the bias the control points show there
+    (:func:`control_height_bias`): the rays of images taken at nearly the same angle meet a kilometre higher or
+    lower for every line of relative offset between the images, and the control points measure it.
     """
     m = net.measures
     keep_point = ~net.point_ignored
@@ -101,8 +140,15 @@ def network_measurements(net: ControlNetwork, image: np.ndarray, models: Sequenc
     sigmas = net.apriori_sigmas_m()                          # north, east, radial
     a_priori_of = net.apriori_xyz_m.copy()
     missing = ~np.all(np.isfinite(a_priori_of), axis=1)
+    biases = np.zeros(0)
     if height_sigma_m is not None and np.any(missing):
-        a_priori_of[missing] = triangulate(net, image, use, models)[missing]
+        meet = triangulate(net, image, use, models)
+        if bias_from_control:
+            biases, bias = control_height_bias(net, image, use, meet)
+            if biases.size:
+                up = meet / np.linalg.norm(meet, axis=1, keepdims=True)
+                meet = meet - np.nan_to_num(bias)[:, None] * up
+        a_priori_of[missing] = meet[missing]
     for i in kept:
         where = f"point {net.point_ids[i]!r}"
         a_priori = net.apriori_xyz_m[i]
@@ -134,12 +180,15 @@ def network_measurements(net: ControlNetwork, image: np.ndarray, models: Sequenc
               "heights_held": kind.count("vertical"),
               "heights_triangulated": int(np.sum(missing & keep_point & (net.point_types == "Free")))
               if height_sigma_m is not None else 0,
-              "images_without_measures": int(n_images - used_images.size)}
+              "images_without_measures": int(n_images - used_images.size),
+              "control_height_bias_m": [float(b) for b in biases]}
     return net.point_ids[kept].astype(object), obs, control, counts
 
 
 def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: str | os.PathLike[str],
-                step_s: float = 0.01, force: bool = False, height_sigma_m: float | None = None) -> CsmImport:
+                step_s: float = 0.01, force: bool = False, height_sigma_m: float | None = None,
+                camera_models: bool = True, separate_images: bool = False,
+                height_bias_from_control: bool = True) -> CsmImport:
     """Read an ISIS control network and its images' ISDs and write the block folder, completely or not at all.
 
     Parameters
@@ -157,6 +206,15 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
         Replace a block folder written by an earlier import.
     height_sigma_m : float, optional
         Hold the free points' heights at their a priori ones with this sigma, m (jigsaw's ``radius=no``).
+    camera_models : bool
+        Apply ISIS's camera model to ISDs of an older form that lack part of it (:mod:`ads40tri.io.lro_nac`);
+        reported either way.
+    separate_images : bool
+        Keep images taken together (LRO NAC-L and NAC-R of one observation) as strips of their own instead of
+        one strip with a multi-line camera (:mod:`ads40tri.io.csm_observations`).
+    height_bias_from_control : bool
+        With ``height_sigma_m``: hold the heights where the rays meet less the bias the control points show
+        (:func:`control_height_bias`); false: where the rays meet.
 
     Raises
     ------
@@ -169,16 +227,22 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
     net = read_isis_network(network)
     serials = serial_numbers_of_images(images)
     isd_paths = [_isd_of(p.rpartition("=")[2] if "=" in p and not Path(p).exists() else p) for p in serials.values()]
-    isds = [read_csm_isd(p) for p in isd_paths]
+    names = [image_name(p) for p in isd_paths]
+    prepared = prepare_images(isd_paths, names, camera_models, separate_images)
+    isds = prepared.isds
     image = net.image_index(serials)
     frame = body_frame(isds)
     sigma_px = StochasticModel().image_sigma_px
     models = [isd.model(SCHEME) for isd in isds]
-    point_ids, obs, control, counts = network_measurements(net, image, models, height_sigma_m, frame, sigma_px)
-    block = csm_block(isds, [image_name(p) for p in isd_paths], step_s, point_ids, obs, control,
-                      image_name(network))
+    point_ids, obs, control, counts = network_measurements(net, image, models, height_sigma_m, frame, sigma_px,
+                                                           height_bias_from_control)
+    bias = counts["control_height_bias_m"]
+    strip_of, line_of = strips_of_images(prepared.groups, len(isds))
+    obs = replace(obs, strip=strip_of[obs.strip], line=line_of[obs.strip])
+    block = grouped_block(isds, prepared.groups, names, step_s, point_ids, obs, control, image_name(network))
     block.check_consistency()
-    lines = [f"network {net.network_id or Path(network).name} (version {net.version}, target "
+    lines = [*prepared.report,
+             f"network {net.network_id or Path(network).name} (version {net.version}, target "
              f"{net.target_name or 'not named'}): {counts['points']} points, {counts['measures']} measures",
              f"read: {counts['points_used']} points ({counts['fixed']} fixed and {counts['constrained']} constrained "
              f"as control, {counts['free']} free as tie points), {counts['measures_used']} measures",
@@ -188,14 +252,19 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
     if height_sigma_m is not None:
         lines.append(f"heights held: {counts['heights_held']} free points at their a priori heights with a sigma of "
                      f"{height_sigma_m:g} m (jigsaw's radius=no); {counts['heights_triangulated']} of them without a "
-                     "priori coordinates in the network, held where their rays meet")
+                     "priori coordinates in the network, held where their rays meet"
+                     + (f", less the bias of the control points' rays there ({', '.join(f'{b:.0f}' for b in bias)} m "
+                        "above their a priori coordinates, interpolated along the image)" if bias else ""))
+    else:
+        lines.append("heights not held: the free points' heights are adjusted (--hold-heights holds them)")
     serial_of = {name: serial for serial, name in serials.items()}
     record = {"reader": "ISIS control network and CSM line-scan ISDs", "network": str(Path(network).resolve()),
               "serial_numbers": {image_name(p): serial_of[img] for p, img in zip(isd_paths, serials.values())},
-              "step_s": step_s, "height_sigma_m": height_sigma_m, "counts": counts}
+              "step_s": step_s, "height_sigma_m": height_sigma_m, "heights_held": height_sigma_m is not None,
+              "counts": counts, **prepared.record(names)}
     extra = {"network": str(network), "target": net.target_name, "counts": counts,
              "height_sigma_m": height_sigma_m, "serial_numbers": record["serial_numbers"], "report": lines}
-    return write_import(block, isds, folder, force, record, extra)
+    return write_import(block, isds, folder, force, record, extra, names, tuple(int(k) for k in strip_of))
 
 
 __all__ = ["FIXED_SIGMA_M", "import_isis", "network_measurements"]

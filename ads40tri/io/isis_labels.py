@@ -63,7 +63,8 @@ def serial_number(label: PvlBlock, path: str = "<label>") -> str:
                      "LRO NACL/NACR, MRO CTX, CsmInfo labels (or give SERIAL=PATH)", path)
 
 
-def _label_beside(path: Path) -> Path | None:
+def label_beside(path: Path) -> Path | None:
+    """The label of an image: ``path`` itself if it is one, else the label of the same name beside it, or None."""
     if path.suffix.lower() in LABEL_SUFFIXES:
         return path
     for suffix in LABEL_SUFFIXES:
@@ -88,7 +89,7 @@ def serial_numbers_of_images(images: Iterable[str | PathLike[str]]) -> dict[str,
             serial, _, name = text.rpartition("=")
         else:
             path = Path(text)
-            label = _label_beside(path)
+            label = label_beside(path)
             if label is None:
                 raise InputError(f"no label beside it ({', '.join(path.with_suffix(s).name for s in LABEL_SUFFIXES)})"
                                  " to give its serial number; name it as SERIAL=PATH", text)
@@ -99,4 +100,4 @@ def serial_numbers_of_images(images: Iterable[str | PathLike[str]]) -> dict[str,
     return out
 
 
-__all__ = ["read_label", "serial_number", "serial_numbers_of_images"]
+__all__ = ["label_beside", "read_label", "serial_number", "serial_numbers_of_images"]

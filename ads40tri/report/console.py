@@ -18,6 +18,10 @@ def summary_text(s: dict) -> str:
         f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
         f"GSD {s['gsd_m']:.3f} m",
     ]
+    held = s.get("heights_held")
+    if held:
+        lines.append(f"heights held: {held['points']} points held in height alone (vertical control, median sigma "
+                     f"{held['sigma_m']:g} m), e.g. at their a priori heights as jigsaw's radius=no")
     if cp["count"]:
         r = cp["rmse_m"]
         g = cp["rmse_gsd"]

@@ -147,6 +147,8 @@ def sigma0_section(data: ResultsData) -> Section:
              f"{s.get('n_image_observations', NA)} / {s.get('n_points', NA)} / {s.get('n_fixes', NA)}"],
             ["fix interval (s)", ", ".join(f"{k} {_f(v, '.2f')}" for k, v in (s.get("fix_interval_s") or {}).items())],
             ["GSD (m)", _f(s["gsd_m"], ".4f")],
+            ["heights held (vertical control only)", "none" if not s.get("heights_held") else
+             f"{s['heights_held']['points']} points, median sigma {s['heights_held']['sigma_m']:g} m"],
             ["GPS / IMU used", f"{s.get('use_gps', NA)} / {s.get('use_imu', NA)}"],
             ["covariances scaled by sigma0^2", str(s.get("covariances_scaled_by_sigma0", NA))],
             ["flagged observations", str(s.get("blunders_flagged", NA))]]

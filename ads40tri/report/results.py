@@ -198,6 +198,8 @@ class Results:
             # why the lever arm and misalignment asked for are not estimated (every trajectory a projection centre)
             "calibration_note": calibration_note(prob.block),
             "gsd_m": gsd,
+            # points whose heights alone are held (vertical control, e.g. jigsaw's radius=no at import)
+            "heights_held": heights_held(prob.block),
             "image_rms_px": [float(v) for v in np.sqrt(np.mean(res**2, axis=0))] if res.size else [None, None],
             "misalignment_deg": calib(
                 matrix_to_opk(sol.state.sensor_R_imu), cov.misalignment if cov is not None else None, np.degrees(1.0),
@@ -468,6 +470,14 @@ def adjusted_camera_file(name: str) -> str:
     return f"adjusted_camera_{name}.json"
 
 
+def heights_held(block: Block) -> dict | None:
+    """The points held in height alone (vertical control): their number and the median sigma, m; None if none."""
+    vertical = block.control.kind == "vertical"
+    if not np.any(vertical):
+        return None
+    return {"points": int(vertical.sum()), "sigma_m": float(np.median(block.control.sigma_m[vertical, 2]))}
+
+
 def _interval_note(block: Block) -> str | None:
     """The fix interval notes of the block's cameras (:func:`ads40tri.model.fixes.fix_interval_note`), or None."""
     notes = [fix_interval_note(block.settings.fix_spacing, cam) for cam in block.cameras]
@@ -503,5 +513,5 @@ def strict_json(value: object) -> object:
     return value
 
 
-__all__ = ["ADDED_RESIDUALS", "LARGE_TABLE_FORMATS", "RESULTS_MARKER", "Results", "adjusted_camera_file",
+__all__ = ["ADDED_RESIDUALS", "LARGE_TABLE_FORMATS", "RESULTS_MARKER", "Results", "adjusted_camera_file", "heights_held",
            "strict_json"]
