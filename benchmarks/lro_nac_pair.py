@@ -10,7 +10,7 @@ and adjusts with 2, 3 and 4 fixes, without and with per-line offsets (self-calib
 of each CCD line), plain least squares. It prints the residuals as ISIS computes them (the mean and the
 largest of the measures' residual magnitudes, px), the valid points and the mean, standard deviation, minimum
 and maximum of the adjusted body-fixed X, Y, Z (km) beside jigsaw's published figures; then the variants that
-show what each step of the import does (4 fixes, per-line offsets).
+show what each step of the import does.
 
 Usage: ``python benchmarks/lro_nac_pair.py [--markdown]``
 """
@@ -38,7 +38,9 @@ ATTITUDE_SIGMA_DEG = 0.02    # a priori attitude sigma at the fixes
 SPACINGS = {2: "60s", 3: "25s", 4: "17s"}   # fix spacing giving 2, 3 and 4 fixes over the 51.7 s image
 OFFSETS = "offset_x,offset_y"
 # FunctionalTestJigsawCamSolveAll: residuals (px) and adjusted X, Y, Z (km): mean, std, min, max
-JIGSAW = {"mean_px": 0.123064, "max_px": 0.381344, "points": 46, "unknowns": 8,
+# unknowns: a cubic in 2 angles per image; ISIS's LRO NAC serial-number rule (LroNacSerialNumber.trn,
+# ObservationKeys = 3 of its 3 keywords) makes each image its own observation, so observations=yes joins nothing
+JIGSAW = {"mean_px": 0.123064, "max_px": 0.381344, "points": 46, "unknowns": 16,
           "X": (1556.7584771783206, 10.631498543565199, 1540.4317622465978, 1574.5901321194606),
           "Y": (98.208738223507225, 1.3673015631587004, 96.619628964863949, 100.0030959760862),
           "Z": (762.82251432110763, 19.729497110253373, 728.96119308965888, 793.97047228191013)}
@@ -104,7 +106,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         pair = import_pair(root / "pair")
-        rows = [("jigsaw (cubic pointing, observations=yes)", JIGSAW)]
+        rows = [("jigsaw (a cubic pointing in 2 angles per image)", JIGSAW)]
         for fixes in (2, 3, 4):
             for offsets in (False, True):
                 r = adjust(pair, fixes, offsets)
@@ -114,16 +116,19 @@ def main() -> int:
               "44 heights held (1 cm), positions held (1 cm)\n")
         print("\n".join(table(rows)))
         variants = [
-            ("ISDs as written, a strip per image, Fixed points as ties", ("--as-written", "--separate-images"), True),
-            ("NAC model applied, a strip per image, Fixed points as ties", ("--separate-images",), True),
-            ("NAC model applied, one strip, Fixed points as ties", (), True),
+            ("ISDs as written, a strip per image, Fixed points as ties", ("--as-written", "--separate-images"), True, 4,
+             True),
+            ("NAC model applied, a strip per image, Fixed points as ties", ("--separate-images",), True, 4, True),
+            ("NAC model applied, one strip, Fixed points as ties", (), True, 4, True),
             ("NAC model applied, one strip, Fixed as control, heights where the rays meet",
-             ("--heights-where-rays-meet",), False),
+             ("--heights-where-rays-meet",), False, 4, True),
+            ("NAC model applied, a strip per image (as jigsaw), Fixed as control, 2 fixes each, no offsets",
+             ("--separate-images",), False, 2, False),
         ]
         out = []
-        for k, (name, extra, ties) in enumerate(variants):
-            out.append((name, adjust(import_pair(root / f"variant{k}", extra, ties), 4, True)))
-        print("\nvariants, 4 fixes and per-line offsets:\n")
+        for k, (name, extra, ties, fixes, offsets) in enumerate(variants):
+            out.append((name, adjust(import_pair(root / f"variant{k}", extra, ties), fixes, offsets)))
+        print("\nvariants (4 fixes and per-line offsets unless said):\n")
         print("\n".join(table(out)))
     return 0
 
