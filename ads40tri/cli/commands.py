@@ -102,8 +102,9 @@ def cmd_import(args: argparse.Namespace) -> dict:
         from ads40tri.io.isis_block import import_isis
         models, separate = not args.as_written, args.separate_images
         made = import_csm_images(args.isds, out, args.step, args.force, models, separate) if args.format == "csm" \
-            else import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, models, separate,
-                        not args.heights_where_rays_meet)
+            else import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, args.lidar,
+                             args.lidar_as, camera_models=models, separate_images=separate,
+                             height_bias_from_control=not args.heights_where_rays_meet)
         say("\n".join(made.lines()))
         return made.summary()
     info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()

@@ -205,6 +205,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "the network's, else where their rays meet less the height bias the control points' rays show")
     ns.add_argument("--heights-where-rays-meet", action="store_true",
                     help="with --hold-heights: hold them where the rays meet, without the control points' bias")
+    ns.add_argument("--lidar", type=Path, metavar="LIDAR_JSON",
+                    help="ISIS lidar data (lidarData.json): add its points, measured in the images")
+    ns.add_argument("--lidar-as", choices=("check", "control"), default="check",
+                    help="the lidar points as check points (coordinates compared, not used) or as control (their "
+                    "coordinates with their aprioriMatrix sigmas) (default: check)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
 

@@ -20,6 +20,8 @@ frame); the network (:func:`~ads40tri.io.isis_network.read_isis_network`) gives 
   a kilometre off for every line of relative offset between the images, and Fixed points measure it. The
   vertical is the local frame's ``z`` (at 50 km from the origin it leans by 1.6 degrees on the Moon against the
   point's radius; with rays this steep that moves a held point by millimetres).
+* **Lidar points** (``lidar``, ``lidar_as``): ISIS lidar data's points after the network's, as check points or
+  control (:mod:`ads40tri.io.isis_lidar`).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from ads40tri.geometry.frames import LocalFrame
 from ads40tri.io.csm_block import SCHEME, CsmImport, body_frame, image_name, write_import
 from ads40tri.io.csm_observations import grouped_block, prepare_images, strips_of_images
 from ads40tri.io.isis_labels import LABEL_SUFFIXES, serial_numbers_of_images
+from ads40tri.io.isis_lidar import with_lidar
 from ads40tri.io.isis_network import ControlNetwork, read_isis_network
 from ads40tri.model.block import ControlPoints, ImageObservations
 from ads40tri.model.csm_linescan import LinescanModel
@@ -187,8 +190,8 @@ def network_measurements(net: ControlNetwork, image: np.ndarray, models: Sequenc
 
 def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: str | os.PathLike[str],
                 step_s: float = 0.01, force: bool = False, height_sigma_m: float | None = None,
-                camera_models: bool = True, separate_images: bool = False,
-                height_bias_from_control: bool = True) -> CsmImport:
+                lidar: str | os.PathLike[str] | None = None, lidar_as: str = "check", camera_models: bool = True,
+                separate_images: bool = False, height_bias_from_control: bool = True) -> CsmImport:
     """Read an ISIS control network and its images' ISDs and write the block folder, completely or not at all.
 
     Parameters
@@ -206,6 +209,9 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
         Replace a block folder written by an earlier import.
     height_sigma_m : float, optional
         Hold the free points' heights at their a priori ones with this sigma, m (jigsaw's ``radius=no``).
+    lidar : path, optional
+        ISIS lidar data (``lidarData.json``) whose points are added in the role ``lidar_as``, ``check`` or
+        ``control`` (:mod:`ads40tri.io.isis_lidar`).
     camera_models : bool
         Apply ISIS's camera model to ISDs of an older form that lack part of it (:mod:`ads40tri.io.lro_nac`);
         reported either way.
@@ -237,6 +243,11 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
     point_ids, obs, control, counts = network_measurements(net, image, models, height_sigma_m, frame, sigma_px,
                                                            height_bias_from_control)
     bias = counts["control_height_bias_m"]
+    lidar_lines: list[str] = []
+    if lidar is not None:
+        point_ids, obs, control, lidar_counts, lidar_lines = with_lidar(lidar, lidar_as, serials, frame, sigma_px,
+                                                                        point_ids, obs, control)
+        counts = {**counts, **lidar_counts}
     strip_of, line_of = strips_of_images(prepared.groups, len(isds))
     obs = replace(obs, strip=strip_of[obs.strip], line=line_of[obs.strip])
     block = grouped_block(isds, prepared.groups, names, step_s, point_ids, obs, control, image_name(network))
@@ -257,11 +268,13 @@ def import_isis(network: str | os.PathLike[str], images: Sequence[str], folder: 
                         "above their a priori coordinates, interpolated along the image)" if bias else ""))
     else:
         lines.append("heights not held: the free points' heights are adjusted (--hold-heights holds them)")
+    lines += lidar_lines
     serial_of = {name: serial for serial, name in serials.items()}
     record = {"reader": "ISIS control network and CSM line-scan ISDs", "network": str(Path(network).resolve()),
               "serial_numbers": {image_name(p): serial_of[img] for p, img in zip(isd_paths, serials.values())},
               "step_s": step_s, "height_sigma_m": height_sigma_m, "heights_held": height_sigma_m is not None,
-              "counts": counts, **prepared.record(names)}
+              "counts": counts, **prepared.record(names),
+              **({"lidar": str(Path(lidar).resolve()), "lidar_as": lidar_as} if lidar is not None else {})}
     extra = {"network": str(network), "target": net.target_name, "counts": counts,
              "height_sigma_m": height_sigma_m, "serial_numbers": record["serial_numbers"], "report": lines}
     return write_import(block, isds, folder, force, record, extra, names, tuple(int(k) for k in strip_of))
