@@ -4,8 +4,8 @@ The two LRO NACs expose their lines at the same times through the same spacecraf
 the same line times and the same spacecraft positions, and their pointings differ by the fixed mounting of
 the cameras on the spacecraft (about 2.8 degrees across the track and a half turn about the boresight). That
 is a multi-line camera with one trajectory, the package's model of a three-line camera (jigsaw's
-``observations=yes`` shares the pointing corrections of such images in the same way). So images taken
-together make one strip here:
+``observations=yes`` would share the pointing of the images of one observation, but ISIS's serial-number rule
+for the NAC makes each image an observation of its own). So images taken together make one strip here:
 
 * **Grouping** (:func:`observation_groups`): images of one platform whose line times agree within
   :data:`SAME_TIME_LINES` over the whole image (the same start, line period and number of lines) and whose
