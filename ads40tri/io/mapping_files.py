@@ -45,6 +45,7 @@ from ads40tri.geometry.frames import (
 )
 from ads40tri.geometry.geodesy import Ellipsoid, ecef_to_geodetic
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
+from ads40tri.io.trajectory_sigmas import quality_columns
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import TrajectoryInterpolation
 
@@ -231,10 +232,11 @@ def write_geographic_trajectory(path: Path, trajectory: Trajectory, frame: Local
     lat, lon, h = frame.local_to_geographic(trajectory.antenna_m)
     level = frame.local_to_level_attitude(trajectory.antenna_m, trajectory.world_R_imu)
     rph = body_angles(level, frame.settings.local_level)
+    extra, extra_formats = quality_columns(trajectory)  # sigmas per sample, GPS outages
     write_table(path, {"time_s": trajectory.time_s, "lat_deg": lat, "lon_deg": lon, "h_m": h,
-                       "roll_deg": rph[:, 0], "pitch_deg": rph[:, 1], "heading_deg": rph[:, 2]},
+                       "roll_deg": rph[:, 0], "pitch_deg": rph[:, 1], "heading_deg": rph[:, 2], **extra},
                 {"time_s": FLOAT64, "lat_deg": LATLON_FORMAT, "lon_deg": LATLON_FORMAT, "h_m": METRE_FORMAT,
-                 "roll_deg": ANGLE_FORMAT, "pitch_deg": ANGLE_FORMAT, "heading_deg": ANGLE_FORMAT})
+                 "roll_deg": ANGLE_FORMAT, "pitch_deg": ANGLE_FORMAT, "heading_deg": ANGLE_FORMAT, **extra_formats})
 
 
 # ---------------------------------------------------------------- control points

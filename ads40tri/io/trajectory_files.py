@@ -16,10 +16,14 @@ Three forms, told apart by their columns:
 ECEF and geographic files are read into the local frame of the block's
 mapping CRS, ECEF by a rigid transform (no geodetic conversion at all), and
 written back in their own form. Times are written exactly (float64).
+
+Every form may also carry sigmas per sample and GPS outage flags
+(:mod:`ads40tri.io.trajectory_sigmas`).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -29,6 +33,7 @@ from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, matrix_to_quaternion, opk_to_matrix, quaternion_to_matrix
 from ads40tri.io import mapping_files
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
+from ads40tri.io.trajectory_sigmas import quality_columns, read_quality
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import TrajectoryInterpolation
 
@@ -49,7 +54,9 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
                     interpolation: TrajectoryInterpolation | None = None) -> Trajectory:
     """Read ``trajectory_<strip>.csv``: time, antenna x, y, z, attitude (opk or quaternion), optional velocity.
 
-    An ECEF file (``ecef_x_m, ecef_y_m, ecef_z_m``) and a geographic file
+    The optional quality columns (sigmas per sample, GPS outages;
+    :mod:`ads40tri.io.trajectory_sigmas`) are read with the samples. An
+    ECEF file (``ecef_x_m, ecef_y_m, ecef_z_m``) and a geographic file
     (latitude, longitude, roll, pitch, heading) are read into the local
     frame of ``frame``.
 
@@ -63,6 +70,14 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
         How the trajectory is interpolated (the strip's ``interpolation``);
         None: linear positions and slerp attitudes.
     """
+    tr = _read_samples(path, frame, interpolation)
+    quality = read_quality(path, tr.time_s.size)
+    return tr if quality is None else replace(tr, quality=quality)
+
+
+def _read_samples(path: Path, frame: LocalFrame | None,
+                  interpolation: TrajectoryInterpolation | None) -> Trajectory:
+    """The samples of a trajectory file in any of its forms (see :func:`read_trajectory`)."""
     how = interpolation or TrajectoryInterpolation()
     header = read_header(path)
     if mapping_files.is_geographic(header):
@@ -141,7 +156,8 @@ def write_ecef_trajectory(path: Path, tr: Trajectory, frame: LocalFrame) -> None
         vel = frame.local_to_ecef_vector(tr.velocity_m_s)
         columns.update({c: vel[:, j] for j, c in enumerate(VELOCITY_COLUMNS)})
         formats.update(dict.fromkeys(VELOCITY_COLUMNS, "%.9f"))
-    write_table(path, columns, formats)
+    extra, extra_formats = quality_columns(tr)
+    write_table(path, {**columns, **extra}, {**formats, **extra_formats})
 
 
 def write_trajectory(path: Path, tr: Trajectory) -> None:
@@ -156,7 +172,8 @@ def write_trajectory(path: Path, tr: Trajectory) -> None:
         for j, c in enumerate(VELOCITY_COLUMNS):
             columns[c] = tr.velocity_m_s[:, j]
             formats[c] = "%.9f"
-    write_table(path, columns, formats)
+    extra, extra_formats = quality_columns(tr)
+    write_table(path, {**columns, **extra}, {**formats, **extra_formats})
 
 
 __all__ = ["ECEF", "ECEF_COLUMNS", "MATRIX_COLUMNS", "OPK_COLUMNS", "ORTHONORMAL_TOLERANCE", "QUATERNION_COLUMNS",

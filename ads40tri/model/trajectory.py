@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike
 from ads40tri.errors import InputError, TimeSpanError
 from ads40tri.geometry.rotation import exp_so3, log_so3
 from ads40tri.model import interpolation
+from ads40tri.model.epoch_quality import EpochQuality
 from ads40tri.settings import TrajectoryInterpolation
 
 TIME_TOLERANCE_S = 1e-9  # a time this close outside the span is clamped
@@ -71,6 +72,10 @@ class Trajectory:
         What the samples are: ``"gps_imu"`` (the GPS antenna and the IMU
         attitude ``world_R_imu``) or ``"projection_centre"`` (the projection
         centre and ``world_R_sensor``; see the module docstring).
+    quality : EpochQuality or None
+        Per-sample GPS/IMU sigmas and GPS outage flags
+        (:mod:`ads40tri.model.epoch_quality`); None: the block-wide sigmas
+        apply everywhere and the GPS has no outage.
     """
 
     time_s: np.ndarray
@@ -81,6 +86,7 @@ class Trajectory:
     interpolation: TrajectoryInterpolation = field(default_factory=TrajectoryInterpolation)
     file_frame: str = field(default="", compare=False)
     kind: str = GPS_IMU
+    quality: EpochQuality | None = field(default=None, compare=False)
     _rel_rotvec: np.ndarray = field(init=False, repr=False, compare=False)  # (S-1, 3) Log of neighbours' relative rotation
     # (S-1, 3) each: end tangents of the cubic attitude curves (attitude "cubic" only, else empty)
     _tangents: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
@@ -102,6 +108,8 @@ class Trajectory:
             raise InputError(f"trajectory kind {self.kind!r} is unknown; valid: {', '.join(TRAJECTORY_KINDS)}",
                              self.source)
         self._check_interpolation()
+        if self.quality is not None:
+            self.quality.check(t.size, self.source)
         # relative rotation between neighbouring samples, computed once
         rel = log_so3(np.swapaxes(self.world_R_imu[:-1], -1, -2) @ self.world_R_imu[1:])
         object.__setattr__(self, "_rel_rotvec", rel)

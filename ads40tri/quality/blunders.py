@@ -101,7 +101,8 @@ def tested_rows(problem: Problem) -> int:
     coordinates of the control points."""
     sw = problem.switches
     ctrl = problem.block.control
-    return int(2 * len(problem.block.observations) + 3 * problem.n_fixes * (int(sw.use_gps) + int(sw.use_imu))
+    gps_fixes = problem.n_fixes - int(np.count_nonzero(problem.gps_outage()))  # none in a GPS outage
+    return int(2 * len(problem.block.observations) + 3 * (gps_fixes * int(sw.use_gps) + problem.n_fixes * int(sw.use_imu))
                + ctrl.mask().sum())
 
 

@@ -219,7 +219,8 @@ def observation_quality(problem: Problem, solution: Solution) -> Quality:
     system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
-    gps = _fix_rows(*next(rows), system, weights.gps) if lin.gps_r is not None else None
+    no_gps = problem.gps_outage()  # fixes in a GPS outage have no GPS row: as if excluded
+    gps = _fix_rows(*next(rows), system, np.where(no_gps, 0.0, weights.gps)) if lin.gps_r is not None else None
     imu = _fix_rows(*next(rows), system, weights.imu) if lin.imu_r is not None else None
     control = _control_rows(problem, lin, system, weights) if lin.ctrl_r is not None else None
     priors = [1.0 - np.einsum("ri,ij,rj->r", j, system.s_inv[off : off + j.shape[1], off : off + j.shape[1]], j)

@@ -102,9 +102,8 @@ def blunder_table(results: Results) -> dict[str, np.ndarray]:
         rows.append(("image", int(j), block.point_ids[obs.point[j]], block.strip_names[obs.strip[j]],
                      line, obs.row[j], obs.col[j], "", prob.obs_time_s[j],
                      float(np.nanmax(w[j])), float(np.hypot(*size[j])), "px", STAGES.get(int(stage[j]), "")))
-    sto = block.settings.stochastic
     offset = 0  # rows of fix_residuals.csv: GPS first, then IMU
-    for kind, unit, sig in (("gps", "m", np.asarray(sto.gps_sigma_m)), ("imu", "deg", np.asarray(sto.imu_sigma_deg))):
+    for kind, unit, sigmas in (("gps", "m", prob.gps_sigma_m()), ("imu", "deg", prob.imu_sigma_deg())):
         rq = getattr(q, kind)
         if rq is None:
             continue
@@ -113,7 +112,7 @@ def blunder_table(results: Results) -> dict[str, np.ndarray]:
         for k in np.nonzero(results.flagged(kind))[0]:
             rows.append((kind, base + int(k), "", block.strip_names[prob.fix_strip[k]], "", NAN, NAN, int(prob.fix_local[k]),
                          prob.fix_time_s[k], float(np.nanmax(np.abs(rq.standardised[k]))),
-                         float(np.linalg.norm(rq.blunder_estimate[k] * sig)), unit, STAGES.get(int(st[k]), "")))
+                         float(np.linalg.norm(rq.blunder_estimate[k] * sigmas[k])), unit, STAGES.get(int(st[k]), "")))
     if q.control is not None:
         ctrl = block.control
         st = _stage_of(results, "control")
@@ -131,18 +130,21 @@ def fix_table(results: Results) -> dict[str, np.ndarray]:
     """Columns of ``fix_residuals.csv`` (GPS rows, then IMU rows)."""
     prob = results.problem
     q = results.observation_quality()
-    sto = prob.block.settings.stochastic
     parts = []
-    for kind, sigma in (("gps", np.asarray(sto.gps_sigma_m)), ("imu", np.asarray(sto.imu_sigma_deg))):
+    for kind, sigma in (("gps", prob.gps_sigma_m()), ("imu", prob.imu_sigma_deg())):
         rq = getattr(q, kind)
         if rq is None:
             continue
         v = rq.residual * sigma
+        w = rq.standardised
+        if kind == "gps":  # no GPS observation in an outage
+            v = np.where(prob.gps_outage()[:, None], np.nan, v)
+            w = np.where(prob.gps_outage()[:, None], np.nan, w)
         parts.append({"sensor": np.full(prob.n_fixes, kind, dtype=object),
                       "strip": np.array(prob.block.strip_names, dtype=object)[prob.fix_strip],
                       "fix": prob.fix_local, "time_s": prob.fix_time_s,
                       **{f"v{a}": v[:, i] for i, a in enumerate("xyz")},
-                      **{f"w_{a}": rq.standardised[:, i] for i, a in enumerate("xyz")},
+                      **{f"w_{a}": w[:, i] for i, a in enumerate("xyz")},
                       **{f"r_{a}": rq.redundancy[:, i] for i, a in enumerate("xyz")},
                       "flagged": np.where(results.flagged(kind), "true", "false")})
     if not parts:

@@ -202,13 +202,12 @@ class Inspector:
     def _sigmas(self, kind: str) -> np.ndarray:
         """A priori sigmas (n, d) of the factors of a kind, in the unit of :data:`UNITS`."""
         block = self.results.problem.block
-        sto = block.settings.stochastic
-        n = self.results.flagged(kind).size
         if kind == "image":
             return np.repeat(block.observations.sigma_px[:, None], 2, axis=1)
         if kind == "control":
             return np.where(block.control.mask(), block.control.sigma_m, np.nan)
-        return np.broadcast_to(np.asarray(sto.gps_sigma_m if kind == "gps" else sto.imu_sigma_deg, float), (n, 3))
+        prob = self.results.problem  # the fixes' own sigmas (per epoch when the trajectories give them)
+        return prob.gps_sigma_m() if kind == "gps" else prob.imu_sigma_deg()
 
     def _label(self, kind: str, i: int) -> str:
         prob = self.results.problem

@@ -11,7 +11,7 @@ Python for every CustomFactor call.)
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import gtsam
 import numpy as np
@@ -196,7 +196,7 @@ def gps_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
                     jacobians[i] = block
         return r[0]
 
-    noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(problem.block.settings.stochastic.gps_sigma_m, float))
+    noise = gtsam.noiseModel.Diagonal.Sigmas(problem.gps_sigma_m()[k])  # the fix's own (per-epoch) sigma
     return gtsam.CustomFactor(noise, keys, error)
 
 
@@ -230,7 +230,7 @@ def imu_factor(problem: Problem, k: int) -> gtsam.CustomFactor:
                     jacobians[i] = block
         return r[0]
 
-    sig = np.radians(np.asarray(problem.block.settings.stochastic.imu_sigma_deg, float))
+    sig = np.radians(problem.imu_sigma_deg()[k])  # the fix's own (per-epoch) sigma
     return gtsam.CustomFactor(gtsam.noiseModel.Diagonal.Sigmas(sig), keys, error)
 
 
@@ -269,14 +269,18 @@ def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
     sw = problem.switches
     sto = problem.block.settings.stochastic
     errs = problem.block.settings.gps_imu_errors
-    groups = []  # per group, its factor of each fix; GPS/IMU errors correlated in time: ads40tri.solve.gauss_markov
+    # per group, its factor of each fix (None: none); GPS/IMU errors correlated in time: ads40tri.solve.gauss_markov
+    groups: list[Sequence[gtsam.NonlinearFactor | None]] = []
     for use, make, tau in ((sw.use_gps, gps_factor, errs.gps_tau_s), (sw.use_imu, imu_factor, errs.imu_tau_s)):
         if use:
             white = [make(problem, k) for k in range(problem.n_fixes)]
-            groups.append(gauss_markov.correlated_factors(problem, white, tau) if errs.correlated else white)
+            factors = gauss_markov.correlated_factors(problem, white, tau) if errs.correlated else white
+            groups.append(without_outages(problem, factors, white) if make is gps_factor else factors)
     for k in range(problem.n_fixes):
-        for factors in groups:
-            graph.add(factors[k])
+        for group in groups:
+            factor = group[k]
+            if factor is not None:
+                graph.add(factor)
     for j in range(len(problem.block.control)):
         factor = control_factor(problem, j)
         if factor is not None:
@@ -291,6 +295,21 @@ def build_graph(problem: Problem) -> gtsam.NonlinearFactorGraph:
         for factor in extra_prior_factors(problem):
             graph.add(factor)
     return graph
+
+
+def without_outages(problem: Problem, factors: Sequence[gtsam.NonlinearFactor],
+                    white: Sequence[gtsam.NonlinearFactor]) -> list[gtsam.NonlinearFactor | None]:
+    """The GPS factors of the fixes with a GPS solution: None in an outage, the white factor on the first fix after one.
+
+    The first fix after an outage starts the Gauss-Markov process afresh, as
+    :func:`ads40tri.solve.residuals.restart_after_outages` does in the batch
+    linearization (``factors`` is ``white`` for the white model).
+    """
+    outage = problem.gps_outage()
+    if not np.any(outage):
+        return list(factors)
+    prev = gauss_markov.previous_fix(problem)
+    return [None if outage[k] else (white[k] if outage[prev[k]] else f) for k, f in enumerate(factors)]
 
 
 def extra_prior_factors(problem: Problem) -> list[gtsam.NonlinearFactor]:
@@ -329,4 +348,4 @@ def extra_prior_factors(problem: Problem) -> list[gtsam.NonlinearFactor]:
 
 
 __all__ = ["build_graph", "control_factor", "extra_prior_factors", "gps_factor", "imu_factor", "pushbroom_factor",
-           "state_to_values", "values_to_state"]
+           "state_to_values", "values_to_state", "without_outages"]

@@ -19,6 +19,7 @@ from ads40tri.geometry.rotation import exp_so3, se3_translation_jacobian, slerp
 from ads40tri.model import fixes
 from ads40tri.model.addparams import AdditionalParameters, Values
 from ads40tri.model.block import Block
+from ads40tri.model.epoch_quality import FixQuality, fix_quality
 from ads40tri.model.keys import KeyMap
 from ads40tri.model.sensor import intersect_rays, ray_directions
 from ads40tri.settings import ModelSwitches
@@ -130,6 +131,9 @@ class Problem:
     # (K,) True where the fix's strip has a projection-centre trajectory (no lever arm, no misalignment);
     # None when no strip has one
     fix_projection_centre: np.ndarray | None = None
+    # GPS/IMU sigmas and GPS outages at the fixes from the trajectories' per-sample quality columns
+    # (ads40tri.model.epoch_quality); None when no trajectory has any (the block-wide sigmas apply)
+    quality: FixQuality | None = None
     # structures derived from the image rows' pattern (ads40tri.solve.normal_equations), kept for the next
     # linearization of the same observations; not part of the problem's value
     structures: list[CachedStructure] = field(default_factory=list, repr=False, compare=False)
@@ -164,6 +168,30 @@ class Problem:
         scale = np.array([self.block.strip_camera(i).pixel_pitch_m / self.block.strip_camera(i).focal_length_m
                           for i in range(len(self.block.strips))])
         return float(np.mean(self.flying_height_m * scale))
+
+    def gps_sigma_m(self) -> np.ndarray:
+        """GPS antenna sigma at every fix (K, 3), world x, y, z, metres: the trajectory's, else the block-wide."""
+        if self.quality is not None:
+            return self.quality.gps_sigma_m
+        return np.tile(np.asarray(self.block.settings.stochastic.gps_sigma_m, float), (self.n_fixes, 1))
+
+    def imu_sigma_deg(self) -> np.ndarray:
+        """IMU attitude sigma at every fix (K, 3), about the IMU x, y, z axes, degrees."""
+        if self.quality is not None:
+            return self.quality.imu_sigma_deg
+        return np.tile(np.asarray(self.block.settings.stochastic.imu_sigma_deg, float), (self.n_fixes, 1))
+
+    def gps_outage(self) -> np.ndarray:
+        """True (K,) at the fixes in a GPS outage: they take no GPS observation."""
+        return self.quality.gps_outage if self.quality is not None else np.zeros(self.n_fixes, bool)
+
+    def gps_weights(self) -> np.ndarray:
+        """Inverse GPS sigmas (K, 3), 1/m; 0 at the fixes in a GPS outage."""
+        return np.where(self.gps_outage()[:, None], 0.0, 1.0 / self.gps_sigma_m())
+
+    def imu_weights(self) -> np.ndarray:
+        """Inverse IMU sigmas (K, 3), 1/rad."""
+        return 1.0 / np.radians(self.imu_sigma_deg())
 
     def fixes_of_strip(self, strip: int) -> np.ndarray:
         """Global fix indices of one strip."""
@@ -346,6 +374,11 @@ def build_problem(block: Block) -> Problem:
         tuple(block.strip_names), tuple(block.camera_names) if several else (),
     )
     centre_kind = np.array([s.trajectory.is_projection_centre for s in block.strips])
+    trajectories = [s.trajectory for s in block.strips]
+    sto = block.settings.stochastic
+    quality = None
+    if any(tr.quality is not None for tr in trajectories):
+        quality = fix_quality(trajectories, fix_strip, fix_time, sto.gps_sigma_m, sto.imu_sigma_deg)
     pitch = block.pixel_pitches_m() if several else block.camera.pixel_pitch_m
     return Problem(
         block=block, fix_strip=fix_strip, fix_local=fix_local, fix_time_s=fix_time,
@@ -355,7 +388,7 @@ def build_problem(block: Block) -> Problem:
         obs_sigma_m=obs.sigma_px * pitch, prior_R_imu=cal.sensor_R_imu,
         prior_lever_arm_m=np.asarray(cal.lever_arm_m, float), initial=initial, keymap=keymap, params=params,
         obs_line=block.observation_lines() if several else None, obs_focal_m=focal,
-        fix_projection_centre=centre_kind[fix_strip] if np.any(centre_kind) else None,
+        fix_projection_centre=centre_kind[fix_strip] if np.any(centre_kind) else None, quality=quality,
     )
 
 

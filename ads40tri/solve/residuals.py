@@ -203,7 +203,7 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
             lin.image_jx, lin.image_xcols = addparams.image_jacobian(cam, r, measured, row_scale), cam.cols
     sto = problem.block.settings.stochastic
     if sw.use_gps:
-        wg = 1.0 / np.asarray(sto.gps_sigma_m)
+        wg = problem.gps_weights()  # (K, 3): per fix, 0 in a GPS outage
         antenna = problem.gps_antenna_m if ap is None else np.zeros_like(problem.gps_antenna_m)
         r, jf, jl = gps_residuals(state.world_R_fix, state.fix_centre_m, state.lever_arm_m, antenna, jacobians,
                                   problem.fix_projection_centre)
@@ -212,13 +212,13 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
             r, jf, jl, jx, cx = addparams.gps_terms(ap, state.extra, r, jf, jl, problem.gps_antenna_m,
                                                      problem.fix_strip, problem.fix_time_s, jacobians)
             if jx is not None and jx.shape[2]:
-                lin.gps_jx, lin.gps_xcols = jx * wg[:, None], cx
+                lin.gps_jx, lin.gps_xcols = jx * wg[:, :, None], cx
         lin.gps_r = r * wg
         if jacobians:
             assert jf is not None and jl is not None
-            lin.gps_jfix, lin.gps_jlever = jf * wg[:, None], jl * wg[:, None]
+            lin.gps_jfix, lin.gps_jlever = jf * wg[:, :, None], jl * wg[:, :, None]
     if sw.use_imu:
-        wi = 1.0 / np.radians(np.asarray(sto.imu_sigma_deg))
+        wi = problem.imu_weights()  # (K, 3), per fix
         if ap is None:
             imu = problem.imu_R
         else:
@@ -229,13 +229,13 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
         if ap is not None and jm is not None:  # jm: with Jacobians
             jx, cx = addparams.imu_datum_jacobian(ap, jm, state.world_R_fix, mis)
             if jx.shape[2]:
-                lin.imu_jx, lin.imu_xcols = jx * wi[:, None], cx
+                lin.imu_jx, lin.imu_xcols = jx * wi[:, :, None], cx
         if jm is not None and problem.fix_projection_centre is not None:  # no misalignment at those fixes
             jm = np.where(problem.fix_projection_centre[:, None, None], 0.0, jm)
         lin.imu_r = r * wi
         if jacobians:
             assert jf is not None and jm is not None
-            lin.imu_jfix, lin.imu_jmis = jf * wi[:, None], jm * wi[:, None]
+            lin.imu_jfix, lin.imu_jmis = jf * wi[:, :, None], jm * wi[:, :, None]
     ctrl = problem.block.control
     if len(ctrl):
         lin.ctrl_w = control_weights(problem)
@@ -253,11 +253,44 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
         assert state.extra is not None, "a state of a problem with additional parameters holds their values"
         lin.x_prior_r, lin.x_prior_j = addparams.prior_terms(ap, state.extra, sto, jacobians)
     if problem.block.settings.gps_imu_errors.correlated and (sw.use_gps or sw.use_imu):
+        outage = problem.gps_outage()
+        white = {n: getattr(lin, n) for n in GPS_ROWS} if sw.use_gps and np.any(outage) else None
         gauss_markov.correlate(problem, lin)
+        if white is not None:
+            restart_after_outages(lin, white, outage, gauss_markov.previous_fix(problem))
     if weights is not None:
         apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
         exclude_control_axes(lin, weights.control_axes)
     return lin
+
+
+GPS_ROWS = ("gps_r", "gps_jfix", "gps_jlever", "gps_jx")  # the GPS rows' fields of a linearization, white or correlated
+
+
+def restart_after_outages(lin: Linearization, white: dict[str, np.ndarray | None], outage: np.ndarray,
+                          prev: np.ndarray) -> None:
+    """The Gauss-Markov GPS rows around GPS outages, in place: none in an outage, a fresh start after one.
+
+    A fix in an outage (``outage`` (K,)) has no GPS row; the first fix after
+    one starts the process afresh (the receiver re-acquires and fixes its
+    ambiguities anew): its row is its white row ``white`` (the fields of
+    :data:`GPS_ROWS` before :func:`ads40tri.solve.gauss_markov.correlate`),
+    with nothing on the previous fix. ``prev`` (K,) is the previous fix of
+    each fix's strip.
+    """
+    restart = ~outage & outage[prev]
+    for name in GPS_ROWS + ("gps_jprev",):
+        arr = getattr(lin, name)
+        if arr is None:
+            continue
+        arr = arr.copy()
+        shape = (-1,) + (1,) * (arr.ndim - 1)
+        w = white.get(name)
+        if w is not None:
+            arr = np.where(restart.reshape(shape), w, arr)
+        elif name == "gps_jprev":
+            arr = np.where(restart.reshape(shape), 0.0, arr)
+        setattr(lin, name, np.where(outage.reshape(shape), 0.0, arr))
 
 
 def problem_cameras(problem: Problem) -> Camera | tuple[Camera, ...]:
@@ -286,5 +319,6 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                 setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))
 
 
-__all__ = ["Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
-           "fix_misalignments", "gps_residuals", "imu_residuals", "problem_cameras", "rotation_prior_residual"]
+__all__ = ["GPS_ROWS", "Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
+           "fix_misalignments", "gps_residuals", "imu_residuals", "problem_cameras", "restart_after_outages",
+           "rotation_prior_residual"]

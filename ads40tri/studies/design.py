@@ -110,7 +110,7 @@ def counting_table(problem: Problem) -> CountingTable:
     block, sw = problem.block, problem.switches
     obs = {"image": 2 * len(block.observations)}
     if sw.use_gps:
-        obs["gps"] = 3 * problem.n_fixes
+        obs["gps"] = 3 * (problem.n_fixes - int(np.count_nonzero(problem.gps_outage())))  # none in an outage
     if sw.use_imu:
         obs["imu"] = 3 * problem.n_fixes
     control = block.control
