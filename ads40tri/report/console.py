@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ads40tri.report.epochs import epoch_lines
+
 
 def with_verdict(value: float, sigma: float | None, verdict: str) -> str:
     """``value±sigma``, with the verdict when the component is not determined."""
@@ -18,6 +20,7 @@ def summary_text(s: dict) -> str:
         f"{s['n_image_observations']} image observations, {s['n_points']} points, {s['n_fixes']} fixes, "
         f"GSD {s['gsd_m']:.3f} m",
     ]
+    lines += epoch_lines(s)  # sigmas per fix and GPS outages
     if cp["count"]:
         r = cp["rmse_m"]
         g = cp["rmse_gsd"]

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
+from ads40tri.report.epochs import epoch_lines
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
@@ -194,7 +195,7 @@ def group_section(data: ResultsData) -> Section:
     notes = ["RMS and max |w| over the observations not flagged; image residuals v = projected - measured, "
              "control v = adjusted - given, GPS and IMU v = adjusted - observed (fix_residuals.csv; GPS in the "
              "world frame, IMU about the IMU axes)."]
-    return Section(SECTIONS[2], [Table(header, rows), *notes])
+    return Section(SECTIONS[2], [Table(header, rows), *notes, *epoch_lines(data.summary)])
 
 
 def _strip_line_row(res: dict[str, np.ndarray], sel: np.ndarray, strip: str, line: str) -> list[str]:

@@ -56,6 +56,7 @@ from ads40tri.model.selfcal import adjusted_camera
 from ads40tri.model.sensor import FixCorrections, fix_corrections
 from ads40tri.quality.determinability import summary_section as determinability_section
 from ads40tri.quality.summary import quality_summary, write_quality_tables
+from ads40tri.report.epochs import epochs_section
 from ads40tri.report.orientation import line_poses
 from ads40tri.settings import QualitySettings
 from ads40tri.solve.covariances import Covariances
@@ -229,6 +230,7 @@ class Results:
             **determinability_section(self),
             **self._additional_parameters(),
             **self._added_factors_section(),
+            **epochs_section(self),  # sigmas per fix and GPS outages, when the trajectories give them
         }
 
     def _added_factors_section(self) -> dict[str, object]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from ads40tri.errors import SettingsError
+from ads40tri.simulation.epochs import check_epoch_settings
 from ads40tri.simulation.markov import TRAJECTORY_ERROR_MODELS
 from ads40tri.simulation.planted import check_settings
 
@@ -86,6 +87,11 @@ class SimulationSettings:
     # "projection_centre": the trajectory files hold the (erroneous) projection centre and world_R_sensor
     # themselves, with no lever arm and no misalignment (both zero, a priori and true)
     trajectory_kind: str = "gps_imu"
+    # GPS/IMU quality per epoch (ads40tri.simulation.epochs): pairs (fraction of the scan, factor of the GPS and IMU
+    # sigmas), linear in between; (): the nominal sigmas throughout and no sigma columns in the trajectory files
+    sigma_profile: tuple = ()
+    gps_outage: tuple = ()  # (strip number, start_s, end_s from the strip's first line) without GPS; (): none
+    gps_outage_error_m: float = 1.0  # sigma per axis of the inertial drift's amplitude in the outage, metres
 
     def __post_init__(self) -> None:
         if self.n_strips < 1 or self.tie_across < 2:
@@ -124,6 +130,9 @@ class SimulationSettings:
                                 "must be positive")
         object.__setattr__(self, "second_camera_angles_deg", tuple(float(a) for a in self.second_camera_angles_deg))
         check_settings(self)  # the planted errors' fields (ads40tri.simulation.planted)
+        profile, outage = check_epoch_settings(self)  # ads40tri.simulation.epochs
+        object.__setattr__(self, "sigma_profile", profile)
+        object.__setattr__(self, "gps_outage", outage)
 
 
 def preset(name: str, **overrides) -> SimulationSettings:

@@ -39,6 +39,7 @@ from ads40tri.model.fixes import fix_times, has_short_base, short_base_m
 from ads40tri.model.projection import ground_to_image, image_to_ground
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import BlockSettings, FixSpacing, StochasticModel
+from ads40tri.simulation.epochs import epoch_quality, outage_drift, profile_factor
 from ads40tri.simulation.flight import StripFlight, Wobble
 from ads40tri.simulation.markov import gauss_markov
 from ads40tri.simulation.planted import (
@@ -251,14 +252,22 @@ def _add_image_noise(nxy: tuple[np.ndarray, ...], s: SimulationSettings, cameras
 def _trajectory_errors_ideal(rng: np.random.Generator, s: SimulationSettings, sto: StochasticModel, times: np.ndarray,
                              fix_t: np.ndarray, true_R: tuple[np.ndarray, np.ndarray],
                              true_c: tuple[np.ndarray, np.ndarray], cal_true: Calibration,
-                             cal_prior: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Observed sensor poses whose errors are white at the fixes and linear in between."""
+                             cal_prior: Calibration, epochs: tuple[np.ndarray, np.ndarray] | None = None
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """Observed sensor poses whose errors are white at the fixes and linear in between.
+
+    ``epochs``: the sigma factor (K,) and the inertial drift (K, 3) at the
+    fixes (:mod:`ads40tri.simulation.epochs`); None: 1 and none.
+    """
     fr, fc = true_R[1], true_c[1]  # at the fix times
     m_true, m0 = cal_true.sensor_R_imu, cal_prior.sensor_R_imu
     a_true, a0 = cal_true.lever_arm_m, cal_prior.lever_arm_m
     k = fix_t.size
     e_gps = rng.normal(0.0, 1.0, (k, 3)) * np.asarray(sto.gps_sigma_m) * s.true_sigma_factors[1]
     e_imu = rng.normal(0.0, 1.0, (k, 3)) * np.radians(np.asarray(sto.imu_sigma_deg)) * s.true_sigma_factors[2]
+    if epochs is not None:
+        e_gps = e_gps * epochs[0][:, None] + epochs[1]
+        e_imu = e_imu * epochs[0][:, None]
     antenna = fc + fr @ a_true + e_gps
     imu = fr @ m_true @ exp_so3(e_imu)
     obs_R = imu @ m0.T
@@ -276,9 +285,13 @@ def _trajectory_errors_ideal(rng: np.random.Generator, s: SimulationSettings, st
 
 
 def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, times: np.ndarray, true_R: np.ndarray,
-                            true_c: np.ndarray, cal_true: Calibration
+                            true_c: np.ndarray, cal_true: Calibration, epochs: tuple[np.ndarray, np.ndarray] | None = None
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """GPS/IMU with slowly varying errors plus white noise; the errors too (world metres, IMU-axis radians)."""
+    """GPS/IMU with slowly varying errors plus white noise; the errors too (world metres, IMU-axis radians).
+
+    ``epochs``: the sigma factor (n,) and the inertial drift (n, 3) at the
+    samples (:mod:`ads40tri.simulation.epochs`); None: 1 and none.
+    """
     n = times.size
     antenna = true_c + true_R @ cal_true.lever_arm_m
     imu = true_R @ cal_true.sensor_R_imu
@@ -298,6 +311,9 @@ def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, tim
     imu_err += rng.normal(0.0, np.radians(s.imu_white_deg), (n, 3))
     gps_err *= s.true_sigma_factors[1]
     imu_err *= s.true_sigma_factors[2]
+    if epochs is not None:
+        gps_err = gps_err * epochs[0][:, None] + epochs[1]
+        imu_err = imu_err * epochs[0][:, None]
     return antenna + gps_err, imu @ exp_so3(imu_err), gps_err, imu_err
 
 
@@ -378,18 +394,22 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     for i, (flight, scan_s, per, n_rows, _) in enumerate(infos):
         t = np.arange(-s.trajectory_margin_s, scan_s + s.trajectory_margin_s, 1.0 / s.trajectory_rate_hz)
         rot, centre = flight.poses(t)
+        quality = epoch_quality(s, i, t, scan_s)  # sigmas per sample and the GPS outage (None: neither)
+        factor, drift = profile_factor(s, t, scan_s), outage_drift(s, i, t)
         if s.ideal:
             ft = fix_times(0.0, (n_rows - 1) * per, interval, (t[0], t[-1]))
             f_rot, f_centre = flight.poses(ft)
+            fix_epochs = (np.interp(ft, t, factor), outage_drift(s, i, ft)) if quality is not None else None
             antenna, imu = _trajectory_errors_ideal(
-                noise, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior
+                noise, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior, fix_epochs
             )
         else:
-            antenna, imu, gps_err, imu_err = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
+            antenna, imu, gps_err, imu_err = _trajectory_errors_real(noise, s, t, rot, centre, cal_true,
+                                                                     None if quality is None else (factor, drift))
             if s.trajectory_errors == "gauss-markov":
                 markov_errors[f"S{i + 1}"] = (t, gps_err, imu_err)
         name = f"S{i + 1}"
-        traj = Trajectory(t, antenna, imu, f"trajectory_{name}.csv", kind=s.trajectory_kind)
+        traj = Trajectory(t, antenna, imu, f"trajectory_{name}.csv", kind=s.trajectory_kind, quality=quality)
         recorded.append(Strip(name, 0.0, 0.0, per, n_rows, traj, camera_index=which[i]))
     strips, datum, strip_gps = plant_trajectory_errors(s, recorded)
     ctrl_sel = np.array([pid[0] in "CK" for pid in ids])

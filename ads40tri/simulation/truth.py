@@ -25,6 +25,7 @@ from ads40tri.io.tables import BINARY_SUFFIX, FLOAT64, MAYBE_FLOAT, read_binary_
 from ads40tri.model.block import Block, Calibration
 from ads40tri.model.camera import Camera
 from ads40tri.model.trajectory import Trajectory
+from ads40tri.simulation.epochs import epochs_truth
 from ads40tri.simulation.planted import Datum, StripGpsError, camera_parameters
 from ads40tri.simulation.settings import SimulationSettings
 from ads40tri.simulation.terrain import Terrain
@@ -68,6 +69,7 @@ def write_truth(block: Block, truth: Truth, folder: Path) -> None:
            "misalignment_deg": [float(v) for v in truth.calibration.misalignment_deg],
            "gsd_m": truth.gsd_m, "seed": truth.settings.seed, "ideal": truth.settings.ideal}
     cal.update(_planted_truth(block, truth))
+    cal.update(epochs_truth(truth.settings, block.strip_names))  # the sigma profile and the GPS outage, if any
     if truth.trajectory_errors:
         cal["gps_imu_errors"] = _markov_truth(block, truth, folder)
     (folder / "calibration.json").write_text(json.dumps(cal, indent=2) + "\n", encoding="utf-8")

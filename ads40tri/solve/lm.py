@@ -142,7 +142,7 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
             free = [names.name(K.fix_key(i)) for i in lost]
             raise SingularDesignError(
                 f"singular design: {', '.join(free)} {'is' if len(free) == 1 else 'are'} reached by no "
-                "image observation and GPS/IMU is off; observe the strip there or use GPS/IMU",
+                "image observation and GPS/IMU is off; observe the strip there or use GPS/IMU" + outage_note(problem, free),
                 free,
             )
     if layout.size - layout.fix_offset > MAX_DENSE_UNKNOWNS:
@@ -153,8 +153,23 @@ def check_design(problem: Problem, lin: Linearization, layout: Layout, state: St
     else:
         result = analyse(sparse_jacobian(problem, lin, layout, anchored)[0], layout, names, state, prior)
     if result.singular:
-        raise SingularDesignError(result.message(), result.datum_directions + result.free_variables, result)
+        raise SingularDesignError(result.message() + outage_note(problem, result.free_variables),
+                                  result.datum_directions + result.free_variables, result)
     return result
+
+
+def outage_note(problem: Problem, free: list[str]) -> str:
+    """What a GPS outage has to do with undetermined variables ``free`` (their names): "" when nothing."""
+    outage = problem.gps_outage()
+    if not np.any(outage):
+        return ""
+    names = {problem.keymap.name(K.fix_key(int(i))) for i in np.nonzero(outage)[0]}
+    hit = [n for n in free if n in names]
+    if not hit:
+        return ""
+    return (f"; {len(hit)} of these fixes lie in a GPS outage (no GPS observation there), so only image rays "
+            "hold their positions: measure tie points in the outage's span, or bridge the outage in the GPS/IMU "
+            "processing")
 
 
 class _Solver:
@@ -373,5 +388,6 @@ __all__ = [
     "check_design",
     "count_observations",
     "indeterminate_variable",
+    "outage_note",
     "solve",
 ]
