@@ -80,7 +80,7 @@ def _sigmas(cols: dict[str, np.ndarray], names: tuple[str, ...], rows: np.ndarra
     bad = ~(np.isfinite(v) & (v > 0))
     if np.any(bad):
         i, j = np.argwhere(bad)[0]
-        raise InputError(f"{names[j]} is {v[i, j]!r}; expected a positive finite sigma", path, int(rows[i]))
+        raise InputError(f"{names[j]} is {float(v[i, j])!r}; expected a positive finite sigma", path, int(rows[i]))
     return v
 
 

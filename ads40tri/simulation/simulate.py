@@ -394,8 +394,9 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
     for i, (flight, scan_s, per, n_rows, _) in enumerate(infos):
         t = np.arange(-s.trajectory_margin_s, scan_s + s.trajectory_margin_s, 1.0 / s.trajectory_rate_hz)
         rot, centre = flight.poses(t)
-        quality = epoch_quality(s, i, t, scan_s)  # sigmas per sample and the GPS outage (None: neither)
-        factor, drift = profile_factor(s, t, scan_s), outage_drift(s, i, t)
+        first_to_last = (n_rows - 1) * per  # the profile's fractions are of the time from the first line to the last
+        quality = epoch_quality(s, i, t, first_to_last)  # sigmas per sample and the GPS outage (None: neither)
+        factor, drift = profile_factor(s, t, first_to_last), outage_drift(s, i, t)
         if s.ideal:
             ft = fix_times(0.0, (n_rows - 1) * per, interval, (t[0], t[-1]))
             f_rot, f_centre = flight.poses(ft)
