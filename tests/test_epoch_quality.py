@@ -240,7 +240,7 @@ def test_per_epoch_sigmas_give_check_points_at_their_predicted_accuracy(profile_
     assert lo < z2.sum() < hi, z2.sum()
     epoch = np.sqrt(np.mean(np.concatenate([run[0][2] for run in profile_runs]) ** 2))
     wide = np.sqrt(np.mean(np.concatenate([run[1][2] for run in profile_runs]) ** 2))
-    assert epoch < 0.8 * wide, (epoch, wide)  # measured: 0.08 m against 0.17 m
+    assert epoch < 0.8 * wide, (epoch, wide)  # measured: 0.087 m against 0.176 m
 
 
 @pytest.fixture(scope="module")
