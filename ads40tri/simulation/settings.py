@@ -91,7 +91,7 @@ class SimulationSettings:
     # sigmas), linear in between; (): the nominal sigmas throughout and no sigma columns in the trajectory files
     sigma_profile: tuple = ()
     gps_outage: tuple = ()  # (strip number, start_s, end_s from the strip's first line) without GPS; (): none
-    gps_outage_error_m: float = 1.0  # sigma per axis of the inertial drift's amplitude in the outage, metres
+    gps_outage_error_m: float = 0.3  # sigma per axis of the inertial drift's amplitude in the outage, metres
 
     def __post_init__(self) -> None:
         if self.n_strips < 1 or self.tie_across < 2:
