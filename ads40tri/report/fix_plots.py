@@ -30,12 +30,20 @@ def _strip_labels(a: Axes, times: dict[str, np.ndarray], shifts: dict[str, float
                    ha="center", fontsize="small")
 
 
+def _outage_bands(a: Axes, outages: list[dict], shifts: dict[str, float]) -> None:
+    """Light bands over the GPS outages (``summary.json`` ``gps_imu_epochs``): fixes there have no GPS residual."""
+    for o in outages:
+        if o["strip"] in shifts:
+            a.axvspan(o["start_s"] + shifts[o["strip"]], o["end_s"] + shifts[o["strip"]], color="0.9", lw=0, zorder=0)
+
+
 def plot_fix_residuals(source: PlotSource, ax: Panels | None = None) -> Figure | SubFigure:
     """GPS (world frame, metres) and IMU (about the IMU axes, degrees) residuals of every fix, strip after strip.
 
     Three rows (x, y, z) and a column per sensor; the strips follow each
     other along the time axis (:func:`strip_offsets`), one colour each;
-    flagged fixes as red crosses. ``v`` is adjusted minus observed.
+    flagged fixes as red crosses, GPS outages as light bands (no GPS
+    residual there). ``v`` is adjusted minus observed.
 
     Parameters
     ----------
@@ -52,6 +60,7 @@ def plot_fix_residuals(source: PlotSource, ax: Panels | None = None) -> Figure |
         axes = np.asarray(ax, dtype=object).reshape(3, 2)
         fig = axes[0, 0].figure
     fr = data.fix_residuals
+    outages = (data.summary.get("gps_imu_epochs") or {}).get("gps_outages", [])
     for c, (kind, name, unit) in enumerate(SENSORS):
         sel = np.zeros(0, bool) if fr is None else fr["sensor"] == kind
         for r, axis in enumerate("xyz"):
@@ -68,12 +77,15 @@ def plot_fix_residuals(source: PlotSource, ax: Panels | None = None) -> Figure |
                 bad = s & fr["flagged"]
                 a.plot(fr["time_s"][bad] + shifts[strip], fr[f"v{axis}"][bad], "x", color="red", ms=6)
             a.axhline(0.0, color="0.5", lw=0.6)
+            if kind == "gps":
+                _outage_bands(a, outages, shifts)
             a.set_ylabel(f"v{axis} ({unit})")
             if r == 0:
                 _strip_labels(a, times, shifts)
         axes[0, c].set_title(f"{name} residuals at the fixes", fontsize="medium", pad=14)
         axes[-1, c].set_xlabel("time along the block (s; strip after strip)")
-    fig.suptitle("GPS and IMU residuals along the strips (adjusted - observed; red x: flagged)")
+    fig.suptitle("GPS and IMU residuals along the strips (adjusted - observed; red x: flagged"
+                 + ("; grey bands: GPS outages)" if outages else ")"))
     return fig
 
 
