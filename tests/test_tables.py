@@ -1,7 +1,8 @@
 """The vectorised CSV reader and writer give what the record-by-record ones give, byte for byte.
 
 ``ads40tri.io.tables`` reads a plain file a column at a time and writes
-blocks of rows with one ``%`` template; the :mod:`csv` paths it keeps
+whole columns as byte matrices, or blocks of rows with one ``%`` template;
+the :mod:`csv` paths it keeps
 (for files that are not plain, for errors, for fields that need quotes)
 are the reference here: the reader and the writer the package had before.
 """
@@ -158,14 +159,16 @@ def test_binary_tables_hold_the_values_unrounded(tmp_path):
 def test_results_and_block_files_equal_those_of_the_record_by_record_code(small_block_dir, tmp_path, monkeypatch):
     """The results of ``small`` (and the block read back) are the same through both readers and writers."""
     results = ads40tri.adjust(small_block_dir)
-    fast = results.write(tmp_path / "fast")
+    fast = results.write(tmp_path / "fast")  # whole columns
     with monkeypatch.context() as m:
+        m.setattr(tables, "_write_vectorised", lambda *args: False)
+        rows = results.write(tmp_path / "rows")  # blocks of rows by the % operator
         m.setattr(tables, "_write_blocks", lambda *args: False)
-        slow = results.write(tmp_path / "slow")
+        slow = results.write(tmp_path / "slow")  # the csv module, record by record
     names = sorted(p.name for p in fast.iterdir() if p.suffix == ".csv")
     assert "orientation_S1.csv" in names and "residuals.csv" in names
     for name in names:
-        assert (fast / name).read_bytes() == (slow / name).read_bytes(), name
+        assert (fast / name).read_bytes() == (slow / name).read_bytes() == (rows / name).read_bytes(), name
     block = ads40tri.read_block(small_block_dir)
     with monkeypatch.context() as m:
         m.setattr(tables, "_plain_table", lambda *args: None)

@@ -6,8 +6,10 @@ equal length) is split into columns by ``str.split`` and converted by numpy
 a column at a time; any other file, and any file with an error in it, goes
 through :mod:`csv` record by record, which gives the messages that name the
 row. Both give the same columns for the same file (``tests/test_tables.py``).
-Writing formats a block of rows with one ``%`` template (C speed) and gives
-the same text as :mod:`csv` does (fields that need quotes go through it).
+Writing makes whole columns into byte matrices (:mod:`ads40tri.io.csv_text`:
+fixed-point numbers, integers, ASCII text), else formats a block of rows
+with one ``%`` template (C speed); both give the same text as :mod:`csv`
+does (fields that need quotes go through it).
 """
 
 from __future__ import annotations
