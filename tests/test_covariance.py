@@ -61,3 +61,23 @@ def test_covariances_and_quality_reuse_the_solution_linearization_and_one_factor
             np.testing.assert_array_equal(x.redundancy, y.redundancy)
     robust = replace(sol, robust=RobustLoss("cauchy", 1.0))
     assert robust.solution_linearization() is None  # reweighted rows are not the least-squares ones
+
+
+def test_quality_with_excluded_observations_reuses_the_weighted_linearization(solved):
+    """With weights of 0 and 1 (blunders excluded) the solver's weighted rows are the quality's own."""
+    from dataclasses import replace
+
+    from ads40tri.quality.reliability import observation_quality
+    from ads40tri.solve.weights import ObservationWeights
+
+    problem, _ = solved
+    image = np.ones(len(problem.block.observations))
+    image[::50] = 0.0
+    base = ObservationWeights.ones(problem)
+    sol = solve(problem, weights=replace(base, image=image))
+    assert sol.solution_linearization() is not None
+    kept, fresh = observation_quality(problem, sol), observation_quality(problem, replace(sol, linearization=None))
+    for kind in ("image", "gps", "imu", "control"):
+        x, y = getattr(kept, kind), getattr(fresh, kind)
+        if y is not None:
+            np.testing.assert_allclose(x.redundancy, y.redundancy, rtol=1e-10, atol=1e-12)

@@ -208,6 +208,22 @@ def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSyste
     return RowQuality(res, weights.control, aqa, shift, None if weights.control_axes is None else weights.control_rows())
 
 
+def _weighted(solution: Solution, lin: Linearization, weights: ObservationWeights) -> Linearization:
+    """``lin`` with the weights applied: the solver's own linearization at the solution where it is the same.
+
+    The solver weights the image rows in the whitening (``row_scale``);
+    with weights of 0 and 1 only that gives the same numbers as scaling the
+    whitened rows here.
+    """
+    kept = solution.solution_linearization()
+    if kept is not None and bool(np.all((weights.image == 0) | (weights.image == 1))):
+        return kept
+    lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
+    apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
+    exclude_control_axes(lin_w, weights.control_axes)
+    return lin_w
+
+
 def observation_quality(problem: Problem, solution: Solution, system: SchurSystem | None = None) -> Quality:
     """Redundancy numbers and the pieces of reliability for every observation row.
 
@@ -223,9 +239,7 @@ def observation_quality(problem: Problem, solution: Solution, system: SchurSyste
     if lin is None:
         lin = evaluate(problem, solution.state, True)
     if system is None:
-        lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
-        apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
-        exclude_control_axes(lin_w, weights.control_axes)
+        lin_w = _weighted(solution, lin, weights)
         system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
         del lin_w
     image = _image_rows(problem, lin, system, weights)
