@@ -113,6 +113,26 @@ def cmd_import(args: argparse.Namespace) -> dict:
     return info
 
 
+def cmd_export(args: argparse.Namespace) -> dict:
+    from ads40tri.report.exports import EXPORT_MARKER, export_isd, export_isis_csv
+
+    out = Path(args.out)
+    _check_output(out, args.force, EXPORT_MARKER)  # refused before any work
+    if args.format == "isd":
+        made = export_isd(args.results, out, args.step, args.force)
+        for im in made["images"]:
+            moved = " (detector centre moved)" if any(im["detector_centre_moved_px"]) else ""
+            timing = " (line times the block's)" if im["line_times_written"] else ""
+            say(f"image {im['strip']}: {im['file']}, {im['samples']} samples every {im['step_s']:.6g} s{moved}{timing}; "
+                f"read back, within {im['agreement_px']['direct']:.2g} px (direct) and "
+                f"{im['agreement_px']['usgscsm']:.2g} px (usgscsm) of the adjusted orientation")
+    else:
+        made = export_isis_csv(args.results, out, args.force)
+        say(f"{made['points']} points, {made['measures']} measures ({made['rejected_measures']} rejected)")
+    say(f"wrote {out}")
+    return made
+
+
 def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
     if text == "auto":
         return replace(current, mode="auto", value=None)
@@ -319,5 +339,5 @@ def cmd_sweep(args: argparse.Namespace) -> dict:
 
 
 
-__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_import",
+__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_export", "cmd_import",
            "cmd_report", "cmd_simulate", "cmd_sweep", "say"]

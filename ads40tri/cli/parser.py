@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ads40tri.cli.commands import cmd_adjust, cmd_check, cmd_demo, cmd_evaluate, cmd_import, cmd_report, cmd_simulate, cmd_sweep
+from ads40tri.cli.commands import (
+    cmd_adjust,
+    cmd_check,
+    cmd_demo,
+    cmd_evaluate,
+    cmd_export,
+    cmd_import,
+    cmd_report,
+    cmd_simulate,
+    cmd_sweep,
+)
 
 
 def _version() -> str:
@@ -196,6 +206,26 @@ def build_parser() -> argparse.ArgumentParser:
     ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M", help="hold free points' heights (jigsaw's radius=no)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
+
+    ex = sub.add_parser("export", help="write a results folder in other tools' formats",
+                        description="Write the results of an imported block in other tools' formats, into a new "
+                        "folder, completely or not at all.")
+    exports = ex.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    out = argparse.ArgumentParser(add_help=False, parents=[common])
+    out.add_argument("results", type=Path, help="the results folder (written by 'ads40tri adjust')")
+    out.add_argument("-o", "--out", type=Path, required=True, help="the folder to write (must not exist)")
+    out.add_argument("--force", action="store_true", help="replace a folder that an export wrote (export.json)")
+    xi = exports.add_parser("isd", parents=[out], help="CSM ISDs of the adjusted images",
+                            description="Per image, the CSM line-scan ISD it was imported from with the adjusted "
+                            "orientation: positions and quaternions resampled every --step seconds, in J2000 with the "
+                            "ISD's own body rotation; camera and everything else kept. Each ISD is read back and held "
+                            "against the adjusted orientation (refused beyond 0.01 px).")
+    xi.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
+                    help="time between the written samples, 0.0001 .. 1 s (default: 0.01)")
+    exports.add_parser("isis-csv", parents=[out], help="jigsaw's bundleout_points.csv and residuals.csv",
+                       description="The adjusted points (latitude, longitude, radius, sigmas, corrections, X, Y, Z) "
+                       "and the measures' residuals in the columns and units of ISIS jigsaw's CSV files.")
+    ex.set_defaults(func=cmd_export)
 
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "

@@ -1,0 +1,398 @@
+"""A results folder exported for other tools: CSM ISDs of the adjusted images (``ads40tri export isd``).
+
+:func:`export_isd` reads a results folder of a block made by ``ads40tri import csm`` or ``import isis``
+(``summary.json`` names the block folder, whose ``import.json`` names the ISD of each strip) and writes, per
+strip, the ISD it came from with the adjusted orientation (:func:`ads40tri.io.csm_export.adjusted_isd`):
+
+* **The adjusted orientation** is the results' per-line orientation (``orientation_<strip>.csv`` or ``.npz``:
+  the fix model's pose of every line, or every n-th with ``adjust --orientation-step``), taken to the body-fixed
+  frame and into the ISD's sensor frame (the inverse of the import's :func:`~ads40tri.io.csm_block.sensor_R_csm`),
+  and resampled onto equally spaced times every ``step_s`` over the image's lines (positions by a cubic spline
+  through the lines' positions, attitudes by slerp between neighbouring lines).
+* **The camera** is the ISD's. The block's camera (or the adjusted one, after self-calibration) must see what
+  the ISD's sees, or what the ISD's sees with the detector centre moved (an import that corrected it): the
+  moved centre is written; anything else (e.g. a self-calibrated focal length) cannot be said in the ISD's terms
+  and is refused.
+* **The check.** Each written ISD is read back by :func:`ads40tri.io.csm_isd.parse_csm_isd` and held against
+  the per-line orientation on a grid of image positions and heights (9 x 9 positions, the ISD's
+  ``reference_height`` range and 0): a ray of the adjusted model at each position meets the surface, the written
+  ISD's model (both of the reader's schemes, ``direct`` and ``usgscsm``) takes the point back to the image. The
+  largest difference is reported, and an export above :data:`ISD_TOLERANCE_PX` is refused (a smaller step helps).
+
+The folder (``-o``) holds one ``<ISD file name>`` per strip and ``export.json`` (what was exported, from
+where, the sample step and the agreement per image); it is written completely or not at all.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ads40tri.errors import InputError, SettingsError
+from ads40tri.geometry.geodesy import ray_meets_ellipsoid
+from ads40tri.geometry.rotation import opk_to_matrix, slerp
+from ads40tri.io.atomic import atomic_folder
+from ads40tri.io.block_files import ADJUSTED_CAMERA, read_block, read_camera
+from ads40tri.io.csm_block import IMPORT_FILE, sensor_R_csm
+from ads40tri.io.csm_export import (
+    CAMERA_TOLERANCE_PX,
+    TIMING_TOLERANCE_S,
+    adjusted_isd,
+    camera_offsets,
+    ephemeris_times,
+    timing_differs,
+)
+from ads40tri.io.csm_isd import CsmIsd, parse_csm_isd
+from ads40tri.io.isis_csv import points_csv, residuals_csv, spherical
+from ads40tri.model.block import Block
+from ads40tri.model.camera import Camera
+from ads40tri.model.csm_linescan import SCHEMES
+from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, read_results_table
+from ads40tri.report.results import RESULTS_MARKER, adjusted_camera_file
+
+EXPORT_MARKER = "export.json"    # a folder with this file was written by an export
+DEFAULT_ISD_STEP_S = 0.01        # time between the written samples (0.05 s costs 0.008 px on the LRO NAC pair)
+ISD_STEP_RANGE_S = (1e-4, 1.0)
+ISD_TOLERANCE_PX = 0.01          # the written ISD must reproduce the adjusted orientation to this
+CHECK_GRID = 9                   # image positions per axis of the check
+ORIENTATION_COLUMNS = dict.fromkeys(("row", "time_s", "x", "y", "z", "omega_deg", "phi_deg", "kappa_deg"), NUMBER)
+
+
+@dataclass(frozen=True)
+class ImportedResults:
+    """A results folder of an imported block: its summary, the block and the block's ``import.json``."""
+
+    folder: Path
+    summary: dict
+    block: Block
+    record: dict
+
+
+def imported_results(folder: str | os.PathLike[str], need_import: bool = True) -> ImportedResults:
+    """Read a results folder and the block (with its ``import.json``) that ``summary.json`` names.
+
+    Without ``need_import``, a block without ``import.json`` is read with an empty record.
+
+    Raises
+    ------
+    InputError
+        For a folder without ``summary.json``, a block folder that is gone, or a block not made by an import.
+    """
+    folder = Path(folder)
+    path = folder / RESULTS_MARKER
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"no {RESULTS_MARKER}; expected a results folder written by 'ads40tri adjust'", folder) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot read it: {e}", path) from None
+    block_folder = Path(str(summary.get("block", "")))
+    if not (block_folder / "block.json").is_file():
+        raise InputError(f"element 'block': the block folder {str(block_folder)!r} holds no block.json; expected the "
+                         "block the results were adjusted from", path)
+    block = read_block(block_folder)
+    if (summary.get("n_points"), summary.get("n_image_observations")) != (block.n_points, len(block.observations)):
+        raise InputError(f"the block folder {str(block_folder)!r} has {block.n_points} points and "
+                         f"{len(block.observations)} image observations, the results {summary.get('n_points')} and "
+                         f"{summary.get('n_image_observations')}; expected the block as it was adjusted", path)
+    record_path = block_folder / IMPORT_FILE
+    try:
+        record = json.loads(record_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        if not need_import:
+            return ImportedResults(folder, summary, block, {})
+        raise InputError(f"no {IMPORT_FILE}; expected a block made by 'ads40tri import csm' or 'import isis'",
+                         block_folder) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot read it: {e}", record_path) from None
+    return ImportedResults(folder, summary, block, record)
+
+
+def _isds(res: ImportedResults) -> list[tuple[dict, CsmIsd]]:
+    """The ISD of each strip (its JSON object and as read), from ``import.json``'s ``images``."""
+    images = res.record.get("images")
+    where = res.block.source + "/" + IMPORT_FILE
+    if not isinstance(images, list) or len(images) != len(res.block.strips):
+        raise InputError(f"element 'images': expected one ISD per strip ({len(res.block.strips)}); this block was not "
+                         "made from CSM ISDs", where)
+    out = []
+    for path in images:
+        try:
+            raw = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(f"cannot read the ISD that {IMPORT_FILE} names: {e}", path) from None
+        out.append((raw, parse_csm_isd(raw, path)))
+    return out
+
+
+def _camera(res: ImportedResults, strip: int) -> Camera:
+    """The camera the strip's adjusted orientation belongs to: the adjusted one after self-calibration."""
+    block = res.block
+    name = block.camera_names[block.strips[strip].camera_index]
+    for file in (adjusted_camera_file(name), ADJUSTED_CAMERA if block.n_cameras == 1 else None):
+        if file is not None and (res.folder / file).is_file():
+            return read_camera({"camera": file}, res.folder, res.folder / file)
+    return block.cameras[block.strips[strip].camera_index]
+
+
+def line_orientation(res: ImportedResults, strip: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(rows, time_s, body-fixed positions (n, 3), body_R_sensor (n, 3, 3))`` of the results' per-line orientation,
+    the package's sensor frame."""
+    st, frame = res.block.strips[strip], res.block.frame
+    assert frame is not None  # an imported block has its body's CRS
+    table = read_results_table(res.folder, f"orientation_{st.name}", ORIENTATION_COLUMNS)
+    if table["time_s"].size < 2 or np.any(np.diff(table["time_s"]) <= 0):
+        raise InputError("expected at least two lines with increasing times", res.folder / f"orientation_{st.name}.csv")
+    world_R = opk_to_matrix(np.column_stack([table["omega_deg"], table["phi_deg"], table["kappa_deg"]]))
+    centre = np.column_stack([table["x"], table["y"], table["z"]])
+    return table["row"], table["time_s"], frame.local_to_ecef(centre), frame.local_to_ecef_rotation(world_R)
+
+
+def resample(time_s: np.ndarray, positions: np.ndarray, rotations: np.ndarray, step_s: float, epoch_et_s: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses on equally spaced times at most ``step_s`` apart from the first to the last of ``time_s``: positions
+    by a cubic spline through ``positions``, rotations by slerp between the neighbouring ``rotations``. Returns
+    the ephemeris times (``epoch_et_s`` + the times, as an ISD stores them), positions and rotations."""
+    n = int(np.ceil((time_s[-1] - time_s[0]) / step_s - 1e-9)) + 1
+    et, t = ephemeris_times(epoch_et_s, np.linspace(time_s[0], time_s[-1], max(n, 2)))
+    i = np.clip(np.searchsorted(time_s, t, side="right") - 1, 0, time_s.size - 2)
+    s = np.clip((t - time_s[i]) / (time_s[i + 1] - time_s[i]), 0.0, 1.0)
+    return et, CubicSpline(time_s, positions, axis=0)(t), slerp(rotations[i], rotations[i + 1], s)
+
+
+def _rays(camera: Camera, cols: np.ndarray) -> np.ndarray:
+    """Unit rays (n, 3) of the camera's first line at ``cols``, the package's sensor frame."""
+    x, y = camera.col_to_focal(0, cols)
+    d = np.stack(np.broadcast_arrays(x, y, -camera.focal_length_m), axis=-1)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def agreement_px(isd: CsmIsd, camera: Camera, rows: np.ndarray, positions: np.ndarray, body_R_sensor: np.ndarray,
+                 first_row: int) -> dict[str, float]:
+    """Largest image distance (px) per reader scheme between the per-line orientation and the ISD ``isd``.
+
+    Rays of ``CHECK_GRID`` rows of the table (``rows``, ``positions``, ``body_R_sensor``, the package's sensor
+    frame) at as many columns, meeting the body at the ISD's height range and 0, projected by ``isd``'s model.
+    """
+    pick = np.unique(np.linspace(0, rows.size - 1, CHECK_GRID).round().astype(int))
+    first_col = camera.lines[0].first_col
+    cols = np.unique(np.linspace(first_col, first_col + camera.lines[0].pixels - 1, CHECK_GRID).round())
+    k, c = (g.ravel() for g in np.meshgrid(pick, cols, indexing="ij"))
+    direction = np.einsum("nij,nj->ni", body_R_sensor[k], _rays(camera, c))
+    low, high = isd.height_range_m
+    out = {}
+    for scheme in SCHEMES:
+        model, worst = isd.model(scheme), 0.0
+        for h in sorted({low, 0.0, high}):
+            ground, hits = ray_meets_ellipsoid(positions[k], direction, isd.semi_major_m + h, isd.semi_minor_m + h)
+            line, sample = model.ground_to_image(ground[hits])
+            miss = np.hypot(line - (rows[k][hits] - first_row + 0.5), sample - (c[hits] - first_col + 0.5))
+            worst = max(worst, float(np.max(miss, initial=0.0)))
+        out[scheme] = worst
+    return out
+
+
+def _one_isd(res: ImportedResults, strip: int, raw: dict, isd: CsmIsd, step_s: float) -> tuple[dict, dict]:
+    """The adjusted ISD of one strip and what ``export.json`` says of it."""
+    st = res.block.strips[strip]
+    camera = _camera(res, strip)
+    axes = sensor_R_csm(isd)                                 # rows: the package's sensor axes in the ISD's
+    cols = np.arange(camera.lines[0].first_col, camera.lines[0].last_col + 1, dtype=float)
+    d_line, d_sample, misfit = camera_offsets(isd, cols - camera.lines[0].first_col + 0.5, _rays(camera, cols) @ axes)
+    if misfit > CAMERA_TOLERANCE_PX:
+        raise InputError(f"strip {st.name}: its camera differs from the ISD's by {misfit:.3g} px beyond a moved "
+                         "detector centre (self-calibration?); expected the ISD's camera, as imported", isd.path)
+    shift = (d_line, d_sample) if max(abs(d_line), abs(d_sample)) > CAMERA_TOLERANCE_PX else (0.0, 0.0)
+    rows, time_s, positions, body_R = line_orientation(res, strip)
+    et, p, r = resample(time_s, positions, body_R, step_s, st.epoch_s)
+    written = adjusted_isd(raw, isd, et, p, r @ axes, st, shift)
+    back = parse_csm_isd(written, isd.path)
+    agreement = agreement_px(back, camera, rows, positions, body_R, st.first_row)
+    info = {"strip": st.name, "source": isd.path, "samples": int(et.size), "step_s": float(et[1] - et[0]),
+            "agreement_px": agreement, "detector_centre_moved_px": list(shift),
+            "line_times_written": timing_differs(isd, st) > TIMING_TOLERANCE_S,
+            "frames": "instrument_position and instrument_pointing in J2000 with the input's body_rotation"}
+    return written, info
+
+
+def export_isd(results: str | os.PathLike[str], out: str | os.PathLike[str], step_s: float = DEFAULT_ISD_STEP_S,
+               force: bool = False) -> dict[str, Any]:
+    """Write each strip's ISD with the adjusted orientation into the folder ``out``, completely or not at all.
+
+    Parameters
+    ----------
+    results : path
+        A results folder of a block made by ``ads40tri import csm`` or ``import isis``.
+    out : path
+        The folder to write (must not exist, unless ``force`` and it holds ``export.json``).
+    step_s : float
+        Time between the written position and attitude samples, seconds.
+    force : bool
+        Replace a folder an earlier export wrote.
+
+    Returns
+    -------
+    dict
+        What ``export.json`` holds: per image the file written, its samples and its agreement with the
+        adjusted orientation (px, per reader scheme).
+
+    Raises
+    ------
+    InputError
+        For a results folder not of an imported block, an ISD that cannot be read, a camera the ISD cannot
+        describe, or an agreement above :data:`ISD_TOLERANCE_PX`; nothing is written.
+    """
+    if not ISD_STEP_RANGE_S[0] <= step_s <= ISD_STEP_RANGE_S[1]:
+        raise SettingsError(f"the sample step (--step) {step_s!r} s is out of range; expected "
+                            f"{ISD_STEP_RANGE_S[0]:g} .. {ISD_STEP_RANGE_S[1]:g} s")
+    res = imported_results(results)
+    files, images = {}, []
+    for k, (raw, isd) in enumerate(_isds(res)):
+        written, info = _one_isd(res, k, raw, isd, step_s)
+        worst = max(info["agreement_px"].values())
+        if worst > ISD_TOLERANCE_PX:
+            raise InputError(f"strip {info['strip']}: the written ISD is {worst:.3g} px from the adjusted orientation "
+                             f"(more than {ISD_TOLERANCE_PX} px); expected a smaller --step than {step_s:g} s",
+                             res.folder)
+        name = Path(isd.path).name
+        if name in files:
+            name = f"{info['strip']}_{name}"
+        files[name] = written
+        images.append({**info, "file": name})
+    record = {"export": "CSM ISD", "results": str(Path(results).resolve()), "block": res.block.source,
+              "step_s": step_s, "tolerance_px": ISD_TOLERANCE_PX, "images": images}
+    with atomic_folder(out, force, EXPORT_MARKER) as tmp:
+        for name, isd_json in files.items():
+            (tmp / name).write_text(json.dumps(isd_json) + "\n", encoding="utf-8")
+        (tmp / EXPORT_MARKER).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    return {**record, "folder": str(out)}
+
+
+POINT_COLUMNS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "n_rays": INT, "n_active_rays": INT}
+RESIDUAL_COLUMNS = {"point_id": TEXT, "strip": TEXT, "row": NUMBER, "col": NUMBER, "vx_px": NUMBER, "vy_px": NUMBER,
+                    "flagged": BOOL}
+FIXED_SIGMA_M = 0.001            # full control held this tightly or tighter is reported FIXED (as the import holds Fixed)
+
+
+def _statuses(block: Block, ids: np.ndarray) -> list[str]:
+    """jigsaw's status of each point: FIXED, CONSTRAINED (full control) or FREE (tie points, held heights)."""
+    ctrl = block.control
+    status = dict.fromkeys(ids.tolist(), "FREE")
+    for k in np.flatnonzero(ctrl.kind == "full"):
+        held = bool(np.all(ctrl.sigma_m[k] <= FIXED_SIGMA_M))
+        status[block.point_ids[ctrl.point[k]]] = "FIXED" if held else "CONSTRAINED"
+    return [status[i] for i in ids.tolist()]
+
+
+def _point_rows(res: ImportedResults, table: dict, residuals: dict) -> dict[str, Any]:
+    """What ``bundleout_points.csv`` needs: body-fixed points, residual RMS and corrections against the a priori
+    (the adjustment's initial values)."""
+    from ads40tri.solve.problem import build_problem  # the a priori points: the adjustment's initial values
+
+    block, frame = res.block, res.block.frame
+    assert frame is not None
+    ids = table["point_id"]
+    local = np.column_stack([table["x"], table["y"], table["z"]])
+    xyz = frame.local_to_ecef(local)
+    with warnings.catch_warnings():       # the fix placement's notes were said when the block was adjusted
+        warnings.simplefilter("ignore")
+        initial = dict(zip(block.point_ids.tolist(), build_problem(block).initial.points_m))
+    a_priori = frame.local_to_ecef(np.array([initial.get(i, np.full(3, np.nan)) for i in ids.tolist()]))
+    lat, lon, radius = spherical(xyz)
+    lat0, lon0, radius0 = spherical(a_priori)
+    d_lon = np.angle(np.exp(1j * (lon - lon0)))
+    corrections = np.column_stack([(lat - lat0) * radius, d_lon * radius * np.cos(lat), radius - radius0])
+    use = ~residuals["flagged"]
+    v = np.column_stack([residuals["vx_px"], residuals["vy_px"]])
+    index = {p: k for k, p in enumerate(ids.tolist())}
+    which = np.array([index.get(p, -1) for p in residuals["point_id"].tolist()], dtype=np.int64)
+    keep = use & (which >= 0)
+    sums = np.bincount(which[keep], weights=np.sum(v[keep] ** 2, axis=1), minlength=ids.size)
+    counts = np.bincount(which[keep], minlength=ids.size)
+    rms = np.sqrt(sums / np.maximum(2 * counts, 1))
+    return {"xyz": xyz, "corrections": corrections, "rms": rms, "statuses": _statuses(block, ids)}
+
+
+def _focal_mm(res: ImportedResults, isds: list[CsmIsd] | None, strip: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """Each measure's undistorted focal-plane position, mm: the ISD's (ISIS's) axes, else the block camera's."""
+    out = np.full((col.size, 2), np.nan)
+    for k, st in enumerate(res.block.strips):
+        sel = strip == k
+        if isds is not None:
+            cam = isds[k].camera
+            first_col = res.block.cameras[st.camera_index].lines[0].first_col
+            u, v = cam.distortion.undistort(*cam.focal_plane(col[sel] - first_col + 0.5))
+        else:
+            u, v = res.block.cameras[st.camera_index].col_to_focal(0, col[sel])
+        out[sel] = np.column_stack([u, v]) * 1e3
+    return out
+
+
+def export_isis_csv(results: str | os.PathLike[str], out: str | os.PathLike[str], force: bool = False
+                    ) -> dict[str, Any]:
+    """Write the adjusted points and the image residuals as jigsaw's ``bundleout_points.csv`` and ``residuals.csv``
+    (:mod:`ads40tri.io.isis_csv`) into the folder ``out``, completely or not at all.
+
+    The images are named by the ISDs and serial numbers of ``import.json`` (else by their strip names); the a
+    priori points of the corrections are the adjustment's initial values (the block's points as its a priori
+    orientation places them). The points' sigmas are left out (jigsaw's layout without error propagation): the
+    folder holds them along the local frame's axes only (``points.csv``), without the correlations that taking them
+    to each point's latitude, longitude and radius needs (with heights held by 1 cm and 10 m horizontal sigmas, the
+    0.02 rad between the frames would make a 1 cm radius sigma about 0.13 m).
+
+    Raises
+    ------
+    InputError
+        For a results folder whose block names no body or mapping CRS (no latitudes), or unreadable tables;
+        nothing is written.
+    """
+    res = imported_results(results, need_import=False)
+    block = res.block
+    if block.frame is None:
+        raise InputError("the block names no body or mapping CRS, so its points have no latitude and longitude; "
+                         "expected a block made by an import or with a mapping section", block.source)
+    table = read_results_table(res.folder, "points", POINT_COLUMNS)
+    residuals = read_results_table(res.folder, "residuals", RESIDUAL_COLUMNS)
+    rows = _point_rows(res, table, residuals)
+    names = list(block.strip_names)
+    strip_of = {n: k for k, n in enumerate(names)}
+    strip = np.array([strip_of.get(n, -1) for n in residuals["strip"].tolist()], dtype=np.int64)
+    if np.any(strip < 0):
+        raise InputError(f"strip {residuals['strip'][np.argmax(strip < 0)]!r} is not the block's; expected one of "
+                         f"{', '.join(names)}", res.folder / "residuals.csv")
+    images = res.record.get("images")
+    isds = [isd for _, isd in _isds(res)] if isinstance(images, list) else None
+    files = [Path(p).name for p in images] if isinstance(images, list) else names
+    serial_of = res.record.get("serial_numbers", {})
+    serials = [str(serial_of.get(n, n)) for n in names]
+    index = {p: k for k, p in enumerate(table["point_id"].tolist())}
+    order = np.argsort([index.get(p, len(index)) for p in residuals["point_id"].tolist()], kind="stable")
+    v = -np.column_stack([residuals["vy_px"], residuals["vx_px"]])     # ISIS: measured minus computed, (sample, line)
+    focal = _focal_mm(res, isds, strip, residuals["col"])
+    texts = {
+        "bundleout_points.csv": points_csv(table["point_id"].tolist(), rows["statuses"], table["n_active_rays"],
+                                           table["n_rays"] - table["n_active_rays"], rows["rms"], rows["xyz"],
+                                           rows["corrections"], None),
+        "residuals.csv": residuals_csv(residuals["point_id"][order].tolist(), [files[k] for k in strip[order]],
+                                       [serials[k] for k in strip[order]], focal[order], residuals["col"][order],
+                                       residuals["row"][order], v[order], residuals["flagged"][order])}
+    record = {"export": "ISIS jigsaw CSV", "results": str(Path(results).resolve()), "block": block.source,
+              "points": int(table["point_id"].size), "measures": int(order.size),
+              "rejected_measures": int(residuals["flagged"].sum()), "files": list(texts),
+              "a_priori": "the adjustment's initial values", "sigmas": "points.csv of the results"}
+    with atomic_folder(out, force, EXPORT_MARKER) as tmp:
+        for name, text in texts.items():
+            (tmp / name).write_text(text, encoding="utf-8")
+        (tmp / EXPORT_MARKER).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    return {**record, "folder": str(out)}
+
+
+__all__ = ["DEFAULT_ISD_STEP_S", "EXPORT_MARKER", "ISD_TOLERANCE_PX", "ImportedResults", "agreement_px",
+           "export_isd", "export_isis_csv", "imported_results", "line_orientation", "resample"]

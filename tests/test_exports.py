@@ -1,0 +1,240 @@
+"""`ads40tri export isd` and `ads40tri export isis-csv`: the adjusted observationPair written back as CSM ISDs (read
+back by the package's own reader, held against the results' sensor model) and as jigsaw's CSV files."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ads40tri
+from ads40tri.geometry.rotation import quaternion_to_matrix
+from ads40tri.io.csm_export import (
+    adjusted_isd,
+    angular_velocities,
+    camera_offsets,
+    ephemeris_times,
+    line_scan_rate_rows,
+)
+from ads40tri.io.csm_isd import parse_csm_isd, read_csm_isd
+from ads40tri.io.isis_csv import spherical
+from ads40tri.model.block import Strip
+from ads40tri.model.csm_linescan import SCHEMES
+
+DATA = Path(__file__).parent / "data"
+PAIR = DATA / "isis_observation_pair"
+NETWORK = PAIR / "observationPair.net"
+IMAGES = [PAIR / "observationImageL.isd", PAIR / "observationImageR.isd"]
+ISD_TOLERANCE_PX = 0.01      # the acceptance: the written ISD reproduces the adjusted model to this
+GRID = 21                    # image positions per axis of the acceptance grid
+
+
+def held_pair(folder):
+    """Edit an imported observationPair block as ``test_isis_import`` adjusts it: positions held by 1 cm, attitudes
+    0.02 degrees a priori, the Fixed points as tie points, 4 fixes per image, no robust loss."""
+    data = json.loads((folder / "block.json").read_text())
+    data["stochastic"].update(gps_sigma_m=[0.01] * 3, imu_sigma_deg=[0.02] * 3)
+    data["fix_spacing"].update(mode="seconds", value=17.0)
+    data["quality"].update(blunder_detection=False, robust_loss="none")
+    (folder / "block.json").write_text(json.dumps(data))
+    rows = (folder / "control_points.csv").read_text().splitlines()
+    (folder / "control_points.csv").write_text("\n".join(r for r in rows if not r.endswith(",full")) + "\n")
+
+
+@pytest.fixture(scope="module")
+def adjusted(tmp_path_factory):
+    """observationPair imported with heights held and adjusted (:func:`held_pair`); the Results in memory, its
+    folder and the ISD export of it written by the command line."""
+    from ads40tri import cli
+
+    root = tmp_path_factory.mktemp("export")
+    folder = root / "pair"
+    assert cli.main(["import", "isis", str(NETWORK), "--images", *map(str, IMAGES), "-o", str(folder),
+                     "--hold-heights", "0.01"]) == 0
+    held_pair(folder)
+    results = ads40tri.adjust(folder)
+    results.write(root / "results")
+    assert cli.main(["export", "isd", str(root / "results"), "-o", str(root / "isd")]) == 0
+    return results, root
+
+
+def test_the_written_isd_reproduces_the_adjusted_model(adjusted):
+    """The acceptance: over 21 x 21 image positions x 3 heights, the results' SensorModel sees the ground where the
+    written ISD, read by the package's reader, puts the point back on the image. Measured (every 0.01 s): 6.3e-4 px
+    by the direct scheme, 7.4e-5 px by usgscsm's."""
+    results, root = adjusted
+    block = results.problem.block
+    record = json.loads((root / "isd" / "export.json").read_text())
+    for k, st in enumerate(block.strips):
+        model = ads40tri.SensorModel.from_results(results, st.name)
+        isd = read_csm_isd(root / "isd" / record["images"][k]["file"])
+        r0, r1 = st.time_to_row(np.array(model.time_span_s))
+        rows, cols = (g.ravel() for g in np.meshgrid(np.linspace(max(r0, 1.0), min(r1, st.last_row), GRID),
+                                                    np.linspace(1.0, isd.samples, GRID)))
+        for h in (-1000.0, 0.0, 1000.0):
+            ground = block.frame.local_to_ecef(model.image_to_ground(rows, cols, height=h))
+            for scheme in SCHEMES:
+                line, sample = isd.model(scheme).ground_to_image(ground)
+                assert np.hypot(line + 0.5 - rows, sample + 0.5 - cols).max() < ISD_TOLERANCE_PX / 5
+        assert max(record["images"][k]["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
+
+
+def test_the_written_isd_keeps_the_rest_of_the_input(adjusted):
+    _, root = adjusted
+    record = json.loads((root / "isd" / "export.json").read_text())
+    for image, source in zip(record["images"], IMAGES):
+        raw, written = json.loads(source.read_text()), json.loads((root / "isd" / image["file"]).read_text())
+        assert set(written) == set(raw)
+        changed = {k for k in raw if written[k] != raw[k]}
+        assert changed == {"instrument_position", "instrument_pointing", "body_rotation"}
+        for element in ("instrument_position", "instrument_pointing", "body_rotation"):
+            assert set(written[element]) == set(raw[element])
+        assert written["instrument_pointing"]["constant_rotation"] == raw["instrument_pointing"]["constant_rotation"]
+        assert written["body_rotation"]["constant_rotation"] == raw["body_rotation"]["constant_rotation"]
+        times = written["instrument_pointing"]["ephemeris_times"]
+        assert written["instrument_position"]["ephemeris_times"] == times and len(times) == image["samples"] == 5151
+        assert written["body_rotation"]["ephemeris_times"] == [times[0], times[-1]]
+        read, original = parse_csm_isd(written), parse_csm_isd(raw)
+        # the same body rotation: the two rows lie on the input's
+        t = np.linspace(read.body_rotation.times_s[0], read.body_rotation.times_s[-1], 7)
+        assert np.abs(read.body_rotation.matrix(t) - original.body_rotation.matrix(t)).max() < 1e-12
+        # the image's lines inside the new tables: no extrapolation beyond half a line
+        rate = read.line_scan_rate
+        assert read.instrument_pointing.times_s[0] <= rate.time(0.5) and read.instrument_pointing.times_s[-1] >= \
+            rate.time(read.lines - 0.5)
+
+
+def test_angular_velocities_are_as_ale_writes_them():
+    """Against ALE's own ``angular_velocities`` of the observationPair ISD's pointing (rows 0.1 s apart, the
+    spacecraft's measured rates): the central differences of the quaternions agree to 0.2% (median; 5.8% at
+    worst, where the rate changes between the rows); the same vector in the sensor's axes would be 190% off."""
+    raw = json.loads(IMAGES[0].read_text())
+    p = raw["instrument_pointing"]
+    t, rotations = np.array(p["ephemeris_times"]), quaternion_to_matrix(np.array(p["quaternions"]))
+    got, want = angular_velocities(t, rotations), np.array(p["angular_velocities"])
+    relative = np.linalg.norm(got - want, axis=1) / np.linalg.norm(want, axis=1)
+    assert np.median(relative) < 0.005 and relative.max() < 0.1
+    in_sensor_axes = np.einsum("nij,nj->ni", rotations, got)
+    assert np.median(np.linalg.norm(in_sensor_axes - want, axis=1) / np.linalg.norm(want, axis=1)) > 1.0
+
+
+@pytest.mark.parametrize("name", ["orbitalLineScan.json", "ctxLineScan.json"])
+def test_an_isd_written_with_its_own_poses_is_its_own_model(name):
+    """usgscsm's orbital test ISD (16 body-rotation rows, km, usgscsm's own t0/dt state keys) and the CTX ISD: the
+    reader's direct poses, written back through :func:`adjusted_isd`, make the same model to 1e-6 px."""
+    raw = json.loads((DATA / "usgscsm_isds" / name).read_text())
+    isd = parse_csm_isd(raw, name)
+    direct = isd.model("direct")
+    et, t = ephemeris_times(isd.center_ephemeris_time_s, np.linspace(isd.line_scan_rate.time(0.0),
+                                                                     isd.line_scan_rate.time(float(isd.lines)),
+                                                                     4 * isd.lines + 1))
+    written = adjusted_isd(raw, isd, et, direct.trajectory.position(t),
+                           direct.trajectory.body_R_sensor(t))
+    assert not {"t0_ephemeris", "dt_quaternion"} & set(written)
+    back = parse_csm_isd(written, name).model("direct")
+    lines, samples = (g.ravel() for g in np.meshgrid(np.linspace(0.5, isd.lines - 0.5, 5),
+                                                    np.linspace(0.5, isd.samples - 0.5, 5)))
+    ground, _ = direct.image_to_ground(lines, samples)
+    line, sample = back.ground_to_image(ground)
+    assert np.hypot(line - lines, sample - samples).max() < 1e-6
+
+
+def test_line_times_and_detector_centre_of_a_corrected_import():
+    """An import that moved the line times (a preroll and a longer line) and the detector centre: the written ISD
+    carries the strip's line times and the moved centre."""
+    raw = json.loads(IMAGES[0].read_text())
+    isd = parse_csm_isd(raw, "L")
+    period = float(isd.line_scan_rate.line_durations_s[0]) * 1.0045
+    strip = Strip("L", isd.center_ephemeris_time_s, -26.5, period, isd.lines, None, None, 1)  # type: ignore[arg-type]
+    rows = line_scan_rate_rows(strip, isd.center_ephemeris_time_s, isd.lines)
+    assert len(rows) == 1 and rows[0][0] == 0.5 and rows[0][2] == pytest.approx(period, rel=1e-12)
+    moved = copy.deepcopy(raw)
+    moved["detector_center"]["sample"] -= 0.5
+    camera = parse_csm_isd(moved).camera
+    samples = np.linspace(0.5, isd.samples - 0.5, 50)
+    d_line, d_sample, misfit = camera_offsets(isd, samples, camera.look_direction(samples))
+    assert d_sample == pytest.approx(-0.5, abs=1e-9) and abs(d_line) < 1e-9 and misfit < 1e-9
+    model = isd.model("direct")
+    et, t = ephemeris_times(isd.center_ephemeris_time_s, np.linspace(-27.0, 27.0, 301))
+    written = adjusted_isd(raw, isd, et, model.trajectory.position(t),
+                           model.trajectory.body_R_sensor(t), strip, (d_line, d_sample))
+    back = parse_csm_isd(written)
+    assert back.camera.detector_center_sample == pytest.approx(camera.detector_center_sample, abs=1e-9)
+    lines = np.arange(0, isd.lines, 997) + 0.5
+    np.testing.assert_allclose(back.center_ephemeris_time_s + back.line_scan_rate.time(lines),
+                               strip.epoch_s + strip.row_to_time(lines + 0.5), atol=1e-9)
+    assert written["starting_ephemeris_time"] == pytest.approx(isd.center_ephemeris_time_s - 26.5 - 0.5 * period)
+
+
+def _csv(path):
+    lines = path.read_text().splitlines()
+    return lines[:3], [ln.split(",") for ln in lines[3:]]
+
+
+def test_isis_csv_files_have_jigsaws_columns(adjusted, run_cli):
+    results, root = adjusted
+    run = run_cli(["export", "isis-csv", root / "results", "-o", root / "csv", "--json"])
+    assert run.code == 0, run.err
+    header, points = _csv(root / "csv" / "bundleout_points.csv")
+    assert [len(h.split(",")) for h in header] == [14, 14, 14] and all(len(p) == 14 for p in points)
+    assert header[1] == "Point,Point,Accepted,Rejected,Residual,Latitude,Longitude,Radius,Latitude,Longitude,Radius,X,Y,Z"
+    assert len(points) == 46 and {p[1] for p in points} == {"FREE"} and {p[2] for p in points} == {"2"}
+    block = results.problem.block
+    xyz = block.frame.local_to_ecef(results.solution.state.points_m)
+    got = np.array([[float(v) for v in p[11:14]] for p in points]) * 1e3
+    order = [list(block.point_ids).index(p[0]) for p in points]
+    assert np.abs(got - xyz[order]).max() < 1e-4                    # X, Y, Z in km to 1e-8 km
+    lat, lon, radius = spherical(xyz[order])
+    np.testing.assert_allclose([[float(v) for v in p[5:8]] for p in points],
+                               np.column_stack([np.degrees(lat), np.degrees(lon), radius / 1e3]), atol=1e-8)
+    corrections = np.array([[float(v) for v in p[8:11]] for p in points])
+    initial = block.frame.local_to_ecef(results.problem.initial.points_m[order])
+    np.testing.assert_allclose(corrections[:, 2], (radius - np.linalg.norm(initial, axis=1)), atol=1e-4)  # points.csv: 0.1 mm
+    assert np.all(np.abs(corrections) < 5.0)                         # metres from the a priori rays' meeting
+    header, measures = _csv(root / "csv" / "residuals.csv")
+    assert [len(h.split(",")) for h in header] == [10, 10, 11] and all(len(m) == 10 for m in measures)
+    assert len(measures) == 92 and {m[2] for m in measures} == {"LRO/1/269182000:51104/NACL",
+                                                                   "LRO/1/269182000:51104/NACR"}
+    v = results.image_residuals_px()
+    magnitude = np.array([float(m[9]) for m in measures])
+    assert magnitude.mean() == pytest.approx(np.hypot(*v.T).mean(), abs=1e-5)  # the ISIS mean residual
+    obs = block.observations
+    first = np.flatnonzero((block.point_ids[obs.point] == measures[0][0]) & (np.abs(obs.col - float(measures[0][5]))
+                                                                             < 1e-3))[0]
+    assert float(measures[0][7]) == pytest.approx(-v[first, 1], abs=1e-5)     # measured minus computed, sample
+    assert float(measures[0][8]) == pytest.approx(-v[first, 0], abs=1e-5)     # and line
+    rms = np.array([float(p[4]) for p in points])
+    assert rms.max() == pytest.approx(np.sqrt((v ** 2).reshape(-1, 4).mean(axis=1)).max(), abs=0.06)
+
+
+def _not_imported(root, tmp_path):
+    return ["isd", tmp_path / "missing"], "no summary.json"
+
+
+def _no_block(root, tmp_path):
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "summary.json").write_text(json.dumps({"block": str(tmp_path / "gone")}))
+    return ["isis-csv", results], "element 'block'"
+
+
+def _too_coarse(root, tmp_path):
+    return ["isd", root / "results", "--step", "0.5"], "expected a smaller --step"
+
+
+def _step_out_of_range(root, tmp_path):
+    return ["isd", root / "results", "--step", "5"], "--step"
+
+
+@pytest.mark.parametrize("case", [_not_imported, _no_block, _too_coarse, _step_out_of_range],
+                         ids=lambda f: f.__name__.strip("_"))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(adjusted, tmp_path, run_cli, case):
+    argv, expected = case(adjusted[1], tmp_path)
+    out = tmp_path / "out" / "export"
+    run = run_cli(["export", *argv, "-o", out])
+    assert run.code == 2 and run.out == ""
+    assert expected in run.error_line()
+    assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
