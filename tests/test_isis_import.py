@@ -143,7 +143,15 @@ def _missing_key(tmp_path):
     path.write_text(json.dumps(isd))
     (tmp_path / "observationImageL.pvl").write_text((PAIR / "observationImageL.pvl").read_text(encoding="latin-1"),
                                                    encoding="latin-1")
-    return ["isis", NETWORK, "--images", path, IMAGES[1]], "focal_length_model"
+    return ["isis", NETWORK, "--images", path, IMAGES[1]], [str(path), "'focal_length_model.focal_length'"]
+
+
+def _missing_quaternions(tmp_path):
+    isd = json.loads(IMAGES[1].read_text())
+    del isd["instrument_pointing"]["quaternions"]
+    path = tmp_path / "noquaternions.json"
+    path.write_text(json.dumps(isd))
+    return ["csm", IMAGES[0], path], [str(path), "'instrument_pointing.quaternions'"]
 
 
 def _frame_camera(tmp_path):
@@ -151,29 +159,67 @@ def _frame_camera(tmp_path):
     isd["name_model"] = "USGS_ASTRO_FRAME_SENSOR_MODEL"
     path = tmp_path / "frame.json"
     path.write_text(json.dumps(isd))
-    return ["csm", path], "name_model"
+    return ["csm", path], [str(path), "'name_model'", "a line scanner"]
+
+
+def _frame_camera_in_a_network(tmp_path):
+    isd = json.loads(IMAGES[1].read_text())
+    isd["name_model"] = "USGS_ASTRO_FRAME_SENSOR_MODEL"
+    path = tmp_path / "frame.json"
+    path.write_text(json.dumps(isd))
+    return ["isis", NETWORK, "--images", IMAGES[0], f"LRO/1/269182000:51104/NACR={path}"], [str(path), "'name_model'"]
 
 
 def _unknown_serial(tmp_path):
-    return ["isis", NETWORK, "--images", IMAGES[0]], "matches no image"
+    return ["isis", NETWORK, "--images", IMAGES[0]], [str(NETWORK), "measure 1", "matches no image"]
+
+
+def _wrong_serial(tmp_path):
+    return ["isis", NETWORK, "--images", IMAGES[0], f"LRO/1/2:5/NACR={IMAGES[1]}"], \
+        [str(NETWORK), "point 'M102128467LE_bndry_11', measure 1: serial number 'LRO/1/269182000:51104/NACR' "
+                       "matches no image"]
 
 
 def _truncated_binary(tmp_path):
     path = tmp_path / "control.net"
     path.write_bytes((DATA / "asp_ctx_network" / "control.net").read_bytes()[:-100])
-    return ["isis", path, "--images", *IMAGES], str(path)
+    return ["isis", path, "--images", *IMAGES], [str(path), "run past the end of the file"]
 
 
-@pytest.mark.parametrize("case", [_missing_key, _frame_camera, _unknown_serial, _truncated_binary],
-                         ids=lambda f: f.__name__.strip("_"))
+def _binary_edited(tmp_path, at, value):
+    data = bytearray((DATA / "asp_ctx_network" / "control.net").read_bytes())
+    data[at] = value
+    path = tmp_path / "control.net"
+    path.write_bytes(bytes(data))
+    return path
+
+
+def _corrupt_point(tmp_path):
+    path = _binary_edited(tmp_path, 65738, 0x0F)        # the first point's first key: wire type 7, which is none
+    return ["isis", path, "--images", *IMAGES], [str(path), "point 1: corrupt or truncated protobuf message"]
+
+
+def _corrupt_header(tmp_path):
+    path = _binary_edited(tmp_path, 65536 + 200, 0x3A)  # a point's size in the header: the sizes no longer add up
+    return ["isis", path, "--images", *IMAGES], [str(path), "header: the point message sizes add up to"]
+
+
+def _corrupt_label(tmp_path):
+    path = _binary_edited(tmp_path, 100, 0xFF)          # a byte of the PVL label that is not ASCII
+    return ["isis", path, "--images", *IMAGES], [str(path), "expected an ASCII PVL label"]
+
+
+@pytest.mark.parametrize("case", [_missing_key, _missing_quaternions, _frame_camera, _frame_camera_in_a_network,
+                                  _unknown_serial, _wrong_serial, _truncated_binary, _corrupt_point, _corrupt_header,
+                                  _corrupt_label], ids=lambda f: f.__name__.strip("_"))
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, run_cli, case):
+    """Exit code 2, one line naming the file and the element, nothing written (not even the folder's parent)."""
     argv, expected = case(tmp_path)
     out = tmp_path / "out" / "block"
     run = run_cli(["import", *argv, "-o", out])
     assert run.code == 2 and run.out == ""
-    lines = run.err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("ads40tri: error: "), run.err
-    assert expected in lines[0]
+    line = run.error_line()
+    assert all(e in line for e in expected), line
     assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
 
 
