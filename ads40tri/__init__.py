@@ -50,6 +50,10 @@ _EXPORTS = {
     "import_dimap": "ads40tri.io.dimap_block",
     "read_csm_isd": "ads40tri.io.csm_isd",
     "read_isis_network": "ads40tri.io.isis_network",
+    "import_csm": "ads40tri.io.csm_block",
+    "import_isis": "ads40tri.io.isis_block",
+    "export_isd": "ads40tri.report.exports",
+    "export_isis_csv": "ads40tri.report.exports",
     "TrajectoryInterpolation": "ads40tri.settings",
     # the block and its settings
     "Block": "ads40tri.model.block",
@@ -110,9 +114,11 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.api import adjust, factor_graph, load_block, prepare, simulate_to_folder, with_fix_spacing, with_switches
     from ads40tri.errors import Ads40Error, ConvergenceError, InputError, ResultsExistError, SettingsError, SingularDesignError
     from ads40tri.io.block_files import read_block, write_block
+    from ads40tri.io.csm_block import import_csm
     from ads40tri.io.csm_isd import read_csm_isd
     from ads40tri.io.dimap import read_dimap
     from ads40tri.io.dimap_block import dimap_block, import_dimap
+    from ads40tri.io.isis_block import import_isis
     from ads40tri.io.isis_network import read_isis_network
     from ads40tri.model.block import Block
     from ads40tri.model.sensor_model import Dem, SensorModel
@@ -121,6 +127,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.quality.reliability import Quality
     from ads40tri.quality.variance_components import VarianceComponents
     from ads40tri.report.document import write_report
+    from ads40tri.report.exports import export_isd, export_isis_csv
     from ads40tri.report.inspector import Inspector
     from ads40tri.report.results import Results
     from ads40tri.settings import (

@@ -210,6 +210,28 @@ def test_isis_csv_files_have_jigsaws_columns(adjusted, run_cli):
     assert rms.max() == pytest.approx(np.sqrt((v ** 2).reshape(-1, 4).mean(axis=1)).max(), abs=0.06)
 
 
+def test_results_in_memory_export_as_their_folder(adjusted, tmp_path):
+    """``ads40tri.export_isd`` and ``export_isis_csv`` of the Results themselves (every line's pose unrounded): the
+    same files as from the folder, to its rounding."""
+    results, root = adjusted
+    made = ads40tri.export_isd(results, tmp_path / "isd")
+    folder = json.loads((root / "isd" / "export.json").read_text())
+    for mine, theirs in zip(made["images"], folder["images"]):
+        assert mine["samples"] == theirs["samples"] and max(mine["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
+        a = parse_csm_isd(json.loads((tmp_path / "isd" / mine["file"]).read_text())).instrument_pointing.quaternions
+        b = parse_csm_isd(json.loads((root / "isd" / theirs["file"]).read_text())).instrument_pointing.quaternions
+        assert np.abs(a - b).max() < 1e-9                        # opk in the folder: 1e-8 degrees
+    ads40tri.export_isis_csv(results, tmp_path / "csv")
+    if not (root / "csv").exists():
+        ads40tri.export_isis_csv(root / "results", root / "csv")
+    for name in ("bundleout_points.csv", "residuals.csv"):
+        _, mine = _csv(tmp_path / "csv" / name)
+        _, theirs = _csv(root / "csv" / name)
+        assert [m[:3] for m in mine] == [t[:3] for t in theirs]
+        numbers = [[float(v) for v in m[5:]] for m in mine], [[float(v) for v in t[5:]] for t in theirs]
+        assert np.abs(np.subtract(*numbers)).max() < 1e-4        # points.csv: 0.1 mm, residuals.csv: 1e-5 px
+
+
 def _not_imported(root, tmp_path):
     return ["isd", tmp_path / "missing"], "no summary.json"
 

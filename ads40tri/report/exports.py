@@ -54,8 +54,8 @@ from ads40tri.io.isis_csv import points_csv, residuals_csv, spherical
 from ads40tri.model.block import Block
 from ads40tri.model.camera import Camera
 from ads40tri.model.csm_linescan import SCHEMES
-from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, read_results_table
-from ads40tri.report.results import RESULTS_MARKER, adjusted_camera_file
+from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, as_kinds, read_results_table
+from ads40tri.report.results import RESULTS_MARKER, Results, adjusted_camera_file
 
 EXPORT_MARKER = "export.json"    # a folder with this file was written by an export
 DEFAULT_ISD_STEP_S = 0.01        # time between the written samples (0.05 s costs 0.008 px on the LRO NAC pair)
@@ -67,25 +67,45 @@ ORIENTATION_COLUMNS = dict.fromkeys(("row", "time_s", "x", "y", "z", "omega_deg"
 
 @dataclass(frozen=True)
 class ImportedResults:
-    """A results folder of an imported block: its summary, the block and the block's ``import.json``."""
+    """The results of an imported block: the results folder (or the results in memory), the block and the
+    block's ``import.json``."""
 
     folder: Path
-    summary: dict
     block: Block
     record: dict
+    results: Results | None = None
 
 
-def imported_results(folder: str | os.PathLike[str], need_import: bool = True) -> ImportedResults:
-    """Read a results folder and the block (with its ``import.json``) that ``summary.json`` names.
+def _import_record(block_folder: Path, need_import: bool) -> dict:
+    """The block folder's ``import.json`` (``{}`` if it has none and ``need_import`` is false)."""
+    record_path = block_folder / IMPORT_FILE
+    try:
+        return dict(json.loads(record_path.read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        if not need_import:
+            return {}
+        raise InputError(f"no {IMPORT_FILE}; expected a block made by 'ads40tri import csm' or 'import isis'",
+                         block_folder) from None
+    except (OSError, UnicodeDecodeError, TypeError, ValueError) as e:
+        raise InputError(f"cannot read it: {e}", record_path) from None
+
+
+def imported_results(source: Results | str | os.PathLike[str], need_import: bool = True) -> ImportedResults:
+    """Read a results folder and the block (with its ``import.json``) that ``summary.json`` names; or take
+    results in memory, whose block's folder (``Block.source``) holds the ``import.json``.
 
     Without ``need_import``, a block without ``import.json`` is read with an empty record.
 
     Raises
     ------
     InputError
-        For a folder without ``summary.json``, a block folder that is gone, or a block not made by an import.
+        For a folder without ``summary.json``, a block folder that is gone or no longer the block adjusted, or a
+        block not made by an import.
     """
-    folder = Path(folder)
+    if isinstance(source, Results):
+        block = source.problem.block
+        return ImportedResults(Path(block.source), block, _import_record(Path(block.source), need_import), source)
+    folder = Path(source)
     path = folder / RESULTS_MARKER
     try:
         summary = json.loads(path.read_text(encoding="utf-8"))
@@ -102,17 +122,7 @@ def imported_results(folder: str | os.PathLike[str], need_import: bool = True) -
         raise InputError(f"the block folder {str(block_folder)!r} has {block.n_points} points and "
                          f"{len(block.observations)} image observations, the results {summary.get('n_points')} and "
                          f"{summary.get('n_image_observations')}; expected the block as it was adjusted", path)
-    record_path = block_folder / IMPORT_FILE
-    try:
-        record = json.loads(record_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        if not need_import:
-            return ImportedResults(folder, summary, block, {})
-        raise InputError(f"no {IMPORT_FILE}; expected a block made by 'ads40tri import csm' or 'import isis'",
-                         block_folder) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"cannot read it: {e}", record_path) from None
-    return ImportedResults(folder, summary, block, record)
+    return ImportedResults(folder, block, _import_record(block_folder, need_import))
 
 
 def _isds(res: ImportedResults) -> list[tuple[dict, CsmIsd]]:
@@ -136,6 +146,9 @@ def _camera(res: ImportedResults, strip: int) -> Camera:
     """The camera the strip's adjusted orientation belongs to: the adjusted one after self-calibration."""
     block = res.block
     name = block.camera_names[block.strips[strip].camera_index]
+    if res.results is not None:
+        adjusted = res.results.adjusted_cameras()
+        return adjusted[name] if adjusted else block.cameras[block.strips[strip].camera_index]
     for file in (adjusted_camera_file(name), ADJUSTED_CAMERA if block.n_cameras == 1 else None):
         if file is not None and (res.folder / file).is_file():
             return read_camera({"camera": file}, res.folder, res.folder / file)
@@ -147,6 +160,9 @@ def line_orientation(res: ImportedResults, strip: int) -> tuple[np.ndarray, np.n
     the package's sensor frame."""
     st, frame = res.block.strips[strip], res.block.frame
     assert frame is not None  # an imported block has its body's CRS
+    if res.results is not None:
+        rows, time_s, world_R, centre, _ = res.results.line_orientation(strip)
+        return rows.astype(float), time_s, frame.local_to_ecef(centre), frame.local_to_ecef_rotation(world_R)
     table = read_results_table(res.folder, f"orientation_{st.name}", ORIENTATION_COLUMNS)
     if table["time_s"].size < 2 or np.any(np.diff(table["time_s"]) <= 0):
         raise InputError("expected at least two lines with increasing times", res.folder / f"orientation_{st.name}.csv")
@@ -222,14 +238,14 @@ def _one_isd(res: ImportedResults, strip: int, raw: dict, isd: CsmIsd, step_s: f
     return written, info
 
 
-def export_isd(results: str | os.PathLike[str], out: str | os.PathLike[str], step_s: float = DEFAULT_ISD_STEP_S,
+def export_isd(results: Results | str | os.PathLike[str], out: str | os.PathLike[str], step_s: float = DEFAULT_ISD_STEP_S,
                force: bool = False) -> dict[str, Any]:
     """Write each strip's ISD with the adjusted orientation into the folder ``out``, completely or not at all.
 
     Parameters
     ----------
-    results : path
-        A results folder of a block made by ``ads40tri import csm`` or ``import isis``.
+    results : Results or path
+        The results (or their folder) of a block made by ``ads40tri import csm`` or ``import isis``.
     out : path
         The folder to write (must not exist, unless ``force`` and it holds ``export.json``).
     step_s : float
@@ -266,7 +282,7 @@ def export_isd(results: str | os.PathLike[str], out: str | os.PathLike[str], ste
             name = f"{info['strip']}_{name}"
         files[name] = written
         images.append({**info, "file": name})
-    record = {"export": "CSM ISD", "results": str(Path(results).resolve()), "block": res.block.source,
+    record = {"export": "CSM ISD", "results": _where(results), "block": res.block.source,
               "step_s": step_s, "tolerance_px": ISD_TOLERANCE_PX, "images": images}
     with atomic_folder(out, force, EXPORT_MARKER) as tmp:
         for name, isd_json in files.items():
@@ -281,6 +297,35 @@ RESIDUAL_COLUMNS = {"point_id": TEXT, "strip": TEXT, "row": NUMBER, "col": NUMBE
 FIXED_SIGMA_M = 0.001            # full control held this tightly or tighter is reported FIXED (as the import holds Fixed)
 
 
+def _where(results: Results | str | os.PathLike[str]) -> str:
+    """The results' folder, or what the results in memory were adjusted from."""
+    if isinstance(results, Results):
+        return f"results in memory of {results.problem.block.source}"
+    return str(Path(results).resolve())
+
+
+def _tables(res: ImportedResults) -> tuple[dict, dict, dict]:
+    """The points (``points.csv``'s columns), the image residuals (``residuals.csv``'s) and the a priori points
+    (point id -> local frame, m: the adjustment's initial values)."""
+    from ads40tri.solve.problem import build_problem  # the a priori points: the adjustment's initial values
+
+    block, results = res.block, res.results
+    if results is None:
+        points = read_results_table(res.folder, "points", POINT_COLUMNS)
+        residuals = read_results_table(res.folder, "residuals", RESIDUAL_COLUMNS)
+        with warnings.catch_warnings():  # the fix placement's notes were said when the block was adjusted
+            warnings.simplefilter("ignore")
+            initial = build_problem(block).initial.points_m
+        return points, residuals, dict(zip(block.point_ids.tolist(), initial))
+    p, obs, v = results.solution.state.points_m, block.observations, results.image_residuals_px()
+    points = {"point_id": block.point_ids, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "n_rays": block.rays_per_point(),
+              "n_active_rays": results.active_rays()}
+    residuals = {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
+                 "row": obs.row, "col": obs.col, "vx_px": v[:, 0], "vy_px": v[:, 1], "flagged": results.flagged("image")}
+    a_priori = dict(zip(block.point_ids.tolist(), results.problem.initial.points_m))
+    return as_kinds(points, POINT_COLUMNS), as_kinds(residuals, RESIDUAL_COLUMNS), a_priori
+
+
 def _statuses(block: Block, ids: np.ndarray) -> list[str]:
     """jigsaw's status of each point: FIXED, CONSTRAINED (full control) or FREE (tie points, held heights)."""
     ctrl = block.control
@@ -291,19 +336,14 @@ def _statuses(block: Block, ids: np.ndarray) -> list[str]:
     return [status[i] for i in ids.tolist()]
 
 
-def _point_rows(res: ImportedResults, table: dict, residuals: dict) -> dict[str, Any]:
+def _point_rows(res: ImportedResults, table: dict, residuals: dict, initial: dict) -> dict[str, Any]:
     """What ``bundleout_points.csv`` needs: body-fixed points, residual RMS and corrections against the a priori
     (the adjustment's initial values)."""
-    from ads40tri.solve.problem import build_problem  # the a priori points: the adjustment's initial values
-
     block, frame = res.block, res.block.frame
     assert frame is not None
     ids = table["point_id"]
     local = np.column_stack([table["x"], table["y"], table["z"]])
     xyz = frame.local_to_ecef(local)
-    with warnings.catch_warnings():       # the fix placement's notes were said when the block was adjusted
-        warnings.simplefilter("ignore")
-        initial = dict(zip(block.point_ids.tolist(), build_problem(block).initial.points_m))
     a_priori = frame.local_to_ecef(np.array([initial.get(i, np.full(3, np.nan)) for i in ids.tolist()]))
     lat, lon, radius = spherical(xyz)
     lat0, lon0, radius0 = spherical(a_priori)
@@ -335,7 +375,7 @@ def _focal_mm(res: ImportedResults, isds: list[CsmIsd] | None, strip: np.ndarray
     return out
 
 
-def export_isis_csv(results: str | os.PathLike[str], out: str | os.PathLike[str], force: bool = False
+def export_isis_csv(results: Results | str | os.PathLike[str], out: str | os.PathLike[str], force: bool = False
                     ) -> dict[str, Any]:
     """Write the adjusted points and the image residuals as jigsaw's ``bundleout_points.csv`` and ``residuals.csv``
     (:mod:`ads40tri.io.isis_csv`) into the folder ``out``, completely or not at all.
@@ -358,9 +398,8 @@ def export_isis_csv(results: str | os.PathLike[str], out: str | os.PathLike[str]
     if block.frame is None:
         raise InputError("the block names no body or mapping CRS, so its points have no latitude and longitude; "
                          "expected a block made by an import or with a mapping section", block.source)
-    table = read_results_table(res.folder, "points", POINT_COLUMNS)
-    residuals = read_results_table(res.folder, "residuals", RESIDUAL_COLUMNS)
-    rows = _point_rows(res, table, residuals)
+    table, residuals, initial = _tables(res)
+    rows = _point_rows(res, table, residuals, initial)
     names = list(block.strip_names)
     strip_of = {n: k for k, n in enumerate(names)}
     strip = np.array([strip_of.get(n, -1) for n in residuals["strip"].tolist()], dtype=np.int64)
@@ -383,7 +422,7 @@ def export_isis_csv(results: str | os.PathLike[str], out: str | os.PathLike[str]
         "residuals.csv": residuals_csv(residuals["point_id"][order].tolist(), [files[k] for k in strip[order]],
                                        [serials[k] for k in strip[order]], focal[order], residuals["col"][order],
                                        residuals["row"][order], v[order], residuals["flagged"][order])}
-    record = {"export": "ISIS jigsaw CSV", "results": str(Path(results).resolve()), "block": block.source,
+    record = {"export": "ISIS jigsaw CSV", "results": _where(results), "block": block.source,
               "points": int(table["point_id"].size), "measures": int(order.size),
               "rejected_measures": int(residuals["flagged"].sum()), "files": list(texts),
               "a_priori": "the adjustment's initial values", "sigmas": "points.csv of the results"}
