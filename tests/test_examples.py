@@ -72,7 +72,14 @@ def _check_two_cameras(out):
     assert out["pc_lever_arm_estimated"] is False and "projection centre" in out["pc_note"]
 
 
-RESULTS = {"calibration_models.py": _check_calibration_models, "pleiades_scene.py": _check_pleiades_scene,
+def _check_lro_nac_pair(out):
+    assert out["points"] == 46 and out["fixes"] == 4  # all of jigsaw's 46 points; 2 fixes per image
+    assert out["mean_px"] <= 0.123064 and out["max_px"] <= 0.381344  # jigsaw's (measured: 0.0917 and 0.3720 px)
+    assert out["isd_agreement_px"] < 0.01  # the exported ISDs read back (measured: 5e-4 px)
+    assert abs(out["csv_mean_px"] - out["mean_px"]) < 1e-4  # jigsaw's residuals.csv says the same
+
+
+RESULTS = {"calibration_models.py": _check_calibration_models, "lro_nac_pair.py": _check_lro_nac_pair, "pleiades_scene.py": _check_pleiades_scene,
            "two_cameras.py": _check_two_cameras,
            "mapping_crs.py": _check_mapping_crs,
            "extend_the_graph.py": _check_extend_the_graph, "simulate_and_adjust.py": _check_simulate_and_adjust,

@@ -1,0 +1,128 @@
+"""LRO NAC left and right of one orbit (ISIS's observationPair), adjusted with orientation fixes beside ISIS jigsaw.
+
+1. import the ISIS control network ``observationPair.net`` (46 points, 92 measures) and the two images' CSM ISDs
+   (``ads40tri import isis ... --hold-heights 0.01``): a strip and a camera per image in the Moon's body-fixed
+   frame, each free point's height held at its a priori one (jigsaw's ``radius=no``: the two cameras' rays
+   meet at about 0.085 degrees, so the pair cannot tell a point's height);
+2. adjust with a few orientation fixes per image (``FIX_SPACING_S``: 60 s gives 2 on these 51 s images, 12
+   attitude unknowns for the pair; 17 s gives 4), positions held by 1 cm (jigsaw holds them too), attitudes
+   0.02 degrees a priori, plain least squares. The
+   network's two Fixed points are adjusted as tie points: these ISDs lack ISIS's 1024-line preroll and its line
+   time correction of the NAC, so the Fixed points' ground coordinates (made with ISIS's timing) project about
+   a thousand lines from their measures;
+3. compare with jigsaw's ``FunctionalTestJigsawCamSolveAll`` (a cubic pointing polynomial, 8 unknowns for the
+   pair): its mean residual 0.123064 px and its largest 0.381344 px, computed as ISIS does (the mean and the
+   largest of the measures' residual magnitudes);
+4. plot the residuals and the fixes' attitude corrections along the image (``figures()``, used by the notebook);
+5. export the adjusted images as CSM ISDs (read back and held against the adjusted model) and the points and
+   residuals as jigsaw's ``bundleout_points.csv`` and ``residuals.csv``.
+
+Run it with ``python examples/lro_nac_pair.py``; the files go to a temporary folder that is removed at the end.
+The data are ISIS's test data (public domain, ``tests/data/isis_observation_pair``).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+import ads40tri
+
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "isis_observation_pair"
+NETWORK = DATA / "observationPair.net"
+IMAGES = [DATA / "observationImageL.isd", DATA / "observationImageR.isd"]
+HEIGHT_SIGMA_M = 0.01           # the free points' heights held at their a priori ones (jigsaw's radius=no)
+POSITION_SIGMA_M = 0.01         # the positions held
+ATTITUDE_SIGMA_DEG = 0.02       # the attitudes free to move by a few hundred NAC pixels
+FIX_SPACING_S = 60.0            # 2 fixes per image (17 s: 4)
+JIGSAW_MEAN_PX, JIGSAW_MAX_PX = 0.123064, 0.381344   # FunctionalTestJigsawCamSolveAll, 46 points
+
+
+def held_block(folder: Path) -> ads40tri.Block:
+    """The imported block with the settings of step 2 (the Fixed points' control left out)."""
+    block = ads40tri.read_block(folder)
+    keep = block.control.kind != "full"
+    ctrl = block.control
+    control = replace(ctrl, point=ctrl.point[keep], xyz_m=ctrl.xyz_m[keep], sigma_m=ctrl.sigma_m[keep],
+                      kind=ctrl.kind[keep])
+    st = block.settings
+    settings = replace(st, stochastic=replace(st.stochastic, gps_sigma_m=(POSITION_SIGMA_M,) * 3,
+                                              imu_sigma_deg=(ATTITUDE_SIGMA_DEG,) * 3),
+                       fix_spacing=replace(st.fix_spacing, mode="seconds", value=FIX_SPACING_S),
+                       quality=replace(st.quality, blunder_detection=False, robust_loss="none"))
+    return replace(block, control=control, settings=settings)
+
+
+def residual_figures(results: ads40tri.Results) -> dict:
+    """What the plots show: per image its measures' rows and residuals (sample, line; px, measured minus
+    computed as ISIS counts them) and its fixes' rows and attitude corrections (microradians, sensor axes)."""
+    block = results.problem.block
+    obs = block.observations
+    v = -results.image_residuals_px()[:, ::-1]                   # (sample, line), measured minus computed
+    corrections = results.fix_corrections().phi * 1e6
+    out = {}
+    for k, st in enumerate(block.strips):
+        fixes = results.problem.fixes_of_strip(k)
+        out[st.name] = {"rows": obs.row[obs.strip == k], "residual_px": v[obs.strip == k],
+                        "fix_rows": st.time_to_row(results.problem.fix_time_s[fixes]),
+                        "fix_correction_urad": corrections[fixes]}
+    return out
+
+
+def figures(along: dict):
+    """Two matplotlib figures: the residuals along each image, and the fixes' attitude corrections."""
+    from matplotlib.figure import Figure
+
+    residuals = Figure(figsize=(9, 3.5), layout="constrained")
+    axes = residuals.subplots(1, len(along), sharey=True)
+    for ax, (name, d) in zip(np.atleast_1d(axes), along.items()):
+        ax.plot(d["rows"], d["residual_px"][:, 0], "o", ms=3, label="sample")
+        ax.plot(d["rows"], d["residual_px"][:, 1], "s", ms=3, label="line")
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set(title=name, xlabel="image line", ylabel="residual (px)")
+        ax.legend()
+    fixes = Figure(figsize=(9, 3.5), layout="constrained")
+    axes = fixes.subplots(1, len(along), sharey=True)
+    for ax, (name, d) in zip(np.atleast_1d(axes), along.items()):
+        for j, axis in enumerate("xyz"):
+            ax.plot(d["fix_rows"], d["fix_correction_urad"][:, j], "o-", label=f"about {axis}")
+        ax.set(title=name, xlabel="image line", ylabel="attitude correction (µrad)")
+        ax.legend()
+    return residuals, fixes
+
+
+def main() -> dict:
+    """Import, adjust, compare with jigsaw, export; return the figures."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "pair"
+        imported = ads40tri.import_isis(NETWORK, [str(p) for p in IMAGES], folder, height_sigma_m=HEIGHT_SIGMA_M)
+        print("\n".join(imported.lines()))
+        results = ads40tri.adjust(held_block(folder))
+        size = np.hypot(*results.image_residuals_px().T)
+        n_points = results.problem.block.n_points
+        summary = results.summary()
+        out.update(mean_px=float(size.mean()), max_px=float(size.max()), points=n_points,
+                   fixes=summary["n_fixes"], sigma0=summary["sigma0"])
+        print(f"{summary['n_fixes']} fixes, {n_points} points, {size.size} measures: residuals {size.mean():.4f} px "
+              f"mean, {size.max():.4f} px largest; jigsaw's {JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px")
+        out["along"] = residual_figures(results)
+        exported = ads40tri.export_isd(results, Path(tmp) / "isd")
+        out["isd_agreement_px"] = max(max(im["agreement_px"].values()) for im in exported["images"])
+        for im in exported["images"]:
+            print(f"exported {im['file']}: {im['samples']} samples, read back within "
+                  f"{max(im['agreement_px'].values()):.2g} px of the adjusted model")
+        csv = ads40tri.export_isis_csv(results, Path(tmp) / "csv")
+        lines = (Path(tmp) / "csv" / "residuals.csv").read_text().splitlines()[3:]
+        out["csv_mean_px"] = float(np.mean([float(ln.split(",")[9]) for ln in lines]))
+        print(f"jigsaw's CSV files: {csv['points']} points, {csv['measures']} measures, mean residual "
+              f"{out['csv_mean_px']:.4f} px; export.json: {json.dumps(csv['files'])}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
