@@ -79,7 +79,8 @@ def _check_lro_nac_pair(out):
     assert abs(out["csv_mean_px"] - out["mean_px"]) < 1e-4  # jigsaw's residuals.csv says the same
 
 
-RESULTS = {"calibration_models.py": _check_calibration_models, "lro_nac_pair.py": _check_lro_nac_pair, "pleiades_scene.py": _check_pleiades_scene,
+RESULTS = {"calibration_models.py": _check_calibration_models, "lro_nac_pair.py": _check_lro_nac_pair,
+           "pleiades_scene.py": _check_pleiades_scene,
            "two_cameras.py": _check_two_cameras,
            "mapping_crs.py": _check_mapping_crs,
            "extend_the_graph.py": _check_extend_the_graph, "simulate_and_adjust.py": _check_simulate_and_adjust,
