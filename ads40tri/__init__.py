@@ -54,6 +54,7 @@ _EXPORTS = {
     "import_isis": "ads40tri.io.isis_block",
     "export_isd": "ads40tri.report.exports",
     "export_isis_csv": "ads40tri.report.exports",
+    "read_isis_lidar": "ads40tri.io.isis_lidar",
     "TrajectoryInterpolation": "ads40tri.settings",
     # the block and its settings
     "Block": "ads40tri.model.block",
@@ -119,6 +120,7 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from ads40tri.io.dimap import read_dimap
     from ads40tri.io.dimap_block import dimap_block, import_dimap
     from ads40tri.io.isis_block import import_isis
+    from ads40tri.io.isis_lidar import read_isis_lidar
     from ads40tri.io.isis_network import read_isis_network
     from ads40tri.model.block import Block
     from ads40tri.model.sensor_model import Dem, SensorModel
