@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -260,3 +261,64 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(adjusted, tmp_path, 
     assert run.code == 2 and run.out == ""
     assert expected in run.error_line()
     assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
+
+
+def _two_line_block(folder):
+    """The imported pair remade as images taken together: one strip (L's line times and trajectory) with a camera
+    of two lines, R's rays turned into L's sensor frame by their relative orientation at the middle line, and an
+    ``import.json`` that says so (``strips_of_images``)."""
+    from ads40tri.io.csm_block import sensor_R_csm
+    from ads40tri.model.camera import Camera, CcdLine
+
+    block = ads40tri.read_block(folder)
+    left, right = (read_csm_isd(p) for p in IMAGES)
+    t = left.line_scan_rate.time(0.5 * left.lines)
+    left_R_right = left.model("direct").trajectory.body_R_sensor(t).T @ right.model("direct").trajectory.body_R_sensor(
+        t + left.center_ephemeris_time_s - right.center_ephemeris_time_s)
+    f = left.camera.focal_length_m
+    cols = np.arange(1, right.samples + 1, dtype=float)
+    d = right.camera.look_direction(cols - 0.5) @ (sensor_R_csm(left) @ left_R_right).T
+    x, y = -f * d[:, 0] / d[:, 2], -f * d[:, 1] / d[:, 2]
+    principal = float(cols[np.argmin(np.abs(y))])
+    first = replace(block.cameras[0].lines[0], name="observationImageL")
+    second = CcdLine("observationImageR", float(np.interp(principal, cols, x)), right.samples, principal, 0.0, cols, x,
+                     y, 1)
+    camera = Camera(f, block.cameras[0].pixel_pitch_m, (first, second))
+    obs = block.observations
+    observations = replace(obs, strip=np.zeros_like(obs.strip), line=obs.strip.copy())
+    strip = replace(block.strips[0], name="observationImageL-observationImageR")
+    two = replace(block, cameras=(camera,), strips=(strip,), observations=observations,
+                  camera_names=(strip.name,))
+    record = json.loads((folder / "import.json").read_text())
+    record["strips_of_images"] = [{"strip": strip.name, "images": ["observationImageL", "observationImageR"],
+                                   "line_names": ["observationImageL", "observationImageR"]}]
+    return two, record
+
+
+def test_images_taken_together_export_an_isd_each(adjusted, tmp_path):
+    """NAC-L and NAC-R as one strip with a two-line camera (how images taken together are imported): each image's
+    ISD is written, R's turned by its relative orientation, and each reproduces its line of the adjusted model
+    (measured: 5.1e-4 px by the direct scheme, 5e-5 px by usgscsm's)."""
+    _, root = adjusted
+    two, record = _two_line_block(root / "pair")
+    folder = tmp_path / "together"
+    folder.mkdir()
+    ads40tri.write_block(two, folder)
+    (folder / "import.json").write_text(json.dumps(record))
+    results = ads40tri.adjust(folder)
+    made = ads40tri.export_isd(results, tmp_path / "isd")
+    assert [im["image"] for im in made["images"]] == ["observationImageL", "observationImageR"]
+    assert [im["line"] for im in made["images"]] == ["observationImageL", "observationImageR"]
+    model = ads40tri.SensorModel.from_results(results, two.strips[0].name)
+    st = two.strips[0]
+    for im, line in zip(made["images"], ("observationImageL", "observationImageR")):
+        assert max(im["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
+        isd = read_csm_isd(tmp_path / "isd" / im["file"])
+        rows, cols = (g.ravel() for g in np.meshgrid(np.linspace(2.0, st.last_row - 1, 9), np.linspace(1, 5064, 9)))
+        ground = two.frame.local_to_ecef(model.image_to_ground(rows, cols, line=line, height=0.0))
+        got_line, got_sample = isd.model("direct").ground_to_image(ground)
+        assert np.hypot(got_line + 0.5 - rows, got_sample + 0.5 - cols).max() < ISD_TOLERANCE_PX / 5
+    ads40tri.export_isis_csv(results, tmp_path / "csv")
+    _, measures = _csv(tmp_path / "csv" / "residuals.csv")
+    assert {(m[1], m[2]) for m in measures} == {("observationImageL.isd", "LRO/1/269182000:51104/NACL"),
+                                                ("observationImageR.isd", "LRO/1/269182000:51104/NACR")}

@@ -9,6 +9,9 @@ strip, the ISD it came from with the adjusted orientation (:func:`ads40tri.io.cs
   frame and into the ISD's sensor frame (the inverse of the import's :func:`~ads40tri.io.csm_block.sensor_R_csm`),
   and resampled onto equally spaced times every ``step_s`` over the image's lines (positions by a cubic spline
   through the lines' positions, attitudes by slerp between neighbouring lines).
+* **Images taken together** in one strip (``import.json``'s ``strips_of_images``: a camera of a CCD line per
+  image) get an ISD each, with the strip's trajectory and each image's sensor frame turned from the first's by
+  their relative orientation at the strip's middle line (as the import holds it).
 * **The camera** is the ISD's. The block's camera (or the adjusted one, after self-calibration) must see what
   the ISD's sees, or what the ISD's sees with the detector centre moved (an import that corrected it): the
   moved centre is written; anything else (e.g. a self-calibrated focal length) cannot be said in the ISD's terms
@@ -40,7 +43,7 @@ from ads40tri.geometry.geodesy import ray_meets_ellipsoid
 from ads40tri.geometry.rotation import opk_to_matrix, slerp
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import ADJUSTED_CAMERA, read_block, read_camera
-from ads40tri.io.csm_block import IMPORT_FILE, sensor_R_csm
+from ads40tri.io.csm_block import IMPORT_FILE, SCHEME, image_name, sensor_R_csm
 from ads40tri.io.csm_export import (
     CAMERA_TOLERANCE_PX,
     TIMING_TOLERANCE_S,
@@ -125,20 +128,92 @@ def imported_results(source: Results | str | os.PathLike[str], need_import: bool
     return ImportedResults(folder, block, _import_record(block_folder, need_import))
 
 
-def _isds(res: ImportedResults) -> list[tuple[dict, CsmIsd]]:
-    """The ISD of each strip (its JSON object and as read), from ``import.json``'s ``images``."""
-    images = res.record.get("images")
-    where = res.block.source + "/" + IMPORT_FILE
-    if not isinstance(images, list) or len(images) != len(res.block.strips):
-        raise InputError(f"element 'images': expected one ISD per strip ({len(res.block.strips)}); this block was not "
-                         "made from CSM ISDs", where)
+@dataclass(frozen=True)
+class Image:
+    """An image of an imported block: its ISD, its strip and CCD line, and its sensor frame in the strip's.
+
+    Attributes
+    ----------
+    name : str
+        The image's name (its file's stem, as the import names it).
+    raw : dict
+        The ISD's JSON object.
+    isd : CsmIsd
+        The ISD as read.
+    strip, line : int
+        Its strip and the CCD line of the strip's camera.
+    package_R_csm : numpy.ndarray (3, 3)
+        From the ISD's sensor frame to the strip's (the package's) sensor frame.
+    """
+
+    name: str
+    raw: dict
+    isd: CsmIsd
+    strip: int
+    line: int
+    package_R_csm: np.ndarray
+
+
+def _read_isd(path: str) -> tuple[dict, CsmIsd]:
+    try:
+        raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot read the ISD that {IMPORT_FILE} names: {e}", path) from None
+    return raw, parse_csm_isd(raw, path)
+
+
+def _layout(res: ImportedResults, names: list[str]) -> list[tuple[int, int]]:
+    """Per image its strip and CCD line: ``import.json``'s ``strips_of_images`` (images taken together in one strip
+    with a line each), else one strip per image."""
+    where = Path(res.block.source) / IMPORT_FILE
+    groups = res.record.get("strips_of_images")
+    if groups is None:
+        if len(names) != len(res.block.strips):
+            raise InputError(f"element 'images': expected one ISD per strip ({len(res.block.strips)}); this block "
+                             "was not made from CSM ISDs", where)
+        return [(k, 0) for k in range(len(names))]
+    out = {}
+    try:
+        for g in groups:
+            strip = list(res.block.strip_names).index(g["strip"])
+            for line, image in enumerate(g["images"]):
+                out[image] = (strip, line)
+        return [out[n] for n in names]
+    except (KeyError, TypeError, ValueError):
+        raise InputError("element 'strips_of_images': expected the block's strips and every image of 'images'",
+                         where) from None
+
+
+def _images(res: ImportedResults) -> list[Image]:
+    """The images of ``import.json``, each with its ISD, strip, line and sensor frame in the strip's.
+
+    The first image of a strip gives the strip's sensor frame (:func:`~ads40tri.io.csm_block.sensor_R_csm`); an
+    image taken together with it is turned from it by their relative orientation at the strip's middle line, as
+    the import holds it.
+    """
+    paths = res.record.get("images")
+    if not isinstance(paths, list) or not paths:
+        raise InputError("element 'images': expected the ISDs of the block's images; this block was not made from "
+                         "CSM ISDs", Path(res.block.source) / IMPORT_FILE)
+    names = [image_name(p) for p in paths]
+    layout = _layout(res, names)
+    read = [_read_isd(p) for p in paths]
+    first: dict[int, int] = {}
     out = []
-    for path in images:
-        try:
-            raw = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise InputError(f"cannot read the ISD that {IMPORT_FILE} names: {e}", path) from None
-        out.append((raw, parse_csm_isd(raw, path)))
+    for k, ((raw, isd), (strip, line)) in enumerate(zip(read, layout)):
+        if strip not in first:
+            first[strip] = k
+        ref = read[first[strip]][1]
+        package_R_ref = sensor_R_csm(ref)
+        if ref is isd:
+            out.append(Image(names[k], raw, isd, strip, line, package_R_ref))
+            continue
+        st = res.block.strips[strip]
+        t_ref = (st.epoch_s - ref.center_ephemeris_time_s) + st.row_to_time(st.first_row + 0.5 * ref.lines)
+        t_other = t_ref + ref.center_ephemeris_time_s - isd.center_ephemeris_time_s
+        ref_R_other = ref.model(SCHEME).trajectory.body_R_sensor(t_ref).T @ \
+            isd.model(SCHEME).trajectory.body_R_sensor(t_other)
+        out.append(Image(names[k], raw, isd, strip, line, package_R_ref @ ref_R_other))
     return out
 
 
@@ -183,25 +258,26 @@ def resample(time_s: np.ndarray, positions: np.ndarray, rotations: np.ndarray, s
     return et, CubicSpline(time_s, positions, axis=0)(t), slerp(rotations[i], rotations[i + 1], s)
 
 
-def _rays(camera: Camera, cols: np.ndarray) -> np.ndarray:
-    """Unit rays (n, 3) of the camera's first line at ``cols``, the package's sensor frame."""
-    x, y = camera.col_to_focal(0, cols)
+def _rays(camera: Camera, cols: np.ndarray, line_index: int = 0) -> np.ndarray:
+    """Unit rays (n, 3) of the camera's line ``line_index`` at ``cols``, the package's sensor frame."""
+    x, y = camera.col_to_focal(line_index, cols)
     d = np.stack(np.broadcast_arrays(x, y, -camera.focal_length_m), axis=-1)
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def agreement_px(isd: CsmIsd, camera: Camera, rows: np.ndarray, positions: np.ndarray, body_R_sensor: np.ndarray,
-                 first_row: int) -> dict[str, float]:
+def agreement_px(isd: CsmIsd, camera: Camera, line_index: int, rows: np.ndarray, positions: np.ndarray,
+                 body_R_sensor: np.ndarray, first_row: int) -> dict[str, float]:
     """Largest image distance (px) per reader scheme between the per-line orientation and the ISD ``isd``.
 
-    Rays of ``CHECK_GRID`` rows of the table (``rows``, ``positions``, ``body_R_sensor``, the package's sensor
-    frame) at as many columns, meeting the body at the ISD's height range and 0, projected by ``isd``'s model.
+    Rays of the camera's line ``line_index`` on ``CHECK_GRID`` rows of the table (``rows``, ``positions``,
+    ``body_R_sensor``, the package's sensor frame) at as many columns, meeting the body at the ISD's height range
+    and 0, projected by ``isd``'s model.
     """
     pick = np.unique(np.linspace(0, rows.size - 1, CHECK_GRID).round().astype(int))
-    first_col = camera.lines[0].first_col
-    cols = np.unique(np.linspace(first_col, first_col + camera.lines[0].pixels - 1, CHECK_GRID).round())
+    first_col = camera.lines[line_index].first_col
+    cols = np.unique(np.linspace(first_col, first_col + camera.lines[line_index].pixels - 1, CHECK_GRID).round())
     k, c = (g.ravel() for g in np.meshgrid(pick, cols, indexing="ij"))
-    direction = np.einsum("nij,nj->ni", body_R_sensor[k], _rays(camera, c))
+    direction = np.einsum("nij,nj->ni", body_R_sensor[k], _rays(camera, c, line_index))
     low, high = isd.height_range_m
     out = {}
     for scheme in SCHEMES:
@@ -215,24 +291,26 @@ def agreement_px(isd: CsmIsd, camera: Camera, rows: np.ndarray, positions: np.nd
     return out
 
 
-def _one_isd(res: ImportedResults, strip: int, raw: dict, isd: CsmIsd, step_s: float) -> tuple[dict, dict]:
-    """The adjusted ISD of one strip and what ``export.json`` says of it."""
-    st = res.block.strips[strip]
-    camera = _camera(res, strip)
-    axes = sensor_R_csm(isd)                                 # rows: the package's sensor axes in the ISD's
-    cols = np.arange(camera.lines[0].first_col, camera.lines[0].last_col + 1, dtype=float)
-    d_line, d_sample, misfit = camera_offsets(isd, cols - camera.lines[0].first_col + 0.5, _rays(camera, cols) @ axes)
+def _one_isd(res: ImportedResults, image: Image, step_s: float) -> tuple[dict, dict]:
+    """The adjusted ISD of one image and what ``export.json`` says of it."""
+    st, isd, line = res.block.strips[image.strip], image.isd, image.line
+    camera = _camera(res, image.strip)
+    ccd = camera.lines[line]
+    cols = np.arange(ccd.first_col, ccd.last_col + 1, dtype=float)
+    rays = _rays(camera, cols, line) @ image.package_R_csm          # the block camera's rays in the ISD's frame
+    d_line, d_sample, misfit = camera_offsets(isd, cols - ccd.first_col + 0.5, rays)
     if misfit > CAMERA_TOLERANCE_PX:
-        raise InputError(f"strip {st.name}: its camera differs from the ISD's by {misfit:.3g} px beyond a moved "
-                         "detector centre (self-calibration?); expected the ISD's camera, as imported", isd.path)
+        raise InputError(f"image {image.name}: the camera of strip {st.name} differs from the ISD's by {misfit:.3g} px "
+                         "beyond a moved detector centre (self-calibration?); expected the ISD's camera, as imported",
+                         isd.path)
     shift = (d_line, d_sample) if max(abs(d_line), abs(d_sample)) > CAMERA_TOLERANCE_PX else (0.0, 0.0)
-    rows, time_s, positions, body_R = line_orientation(res, strip)
+    rows, time_s, positions, body_R = line_orientation(res, image.strip)
     et, p, r = resample(time_s, positions, body_R, step_s, st.epoch_s)
-    written = adjusted_isd(raw, isd, et, p, r @ axes, st, shift)
+    written = adjusted_isd(image.raw, isd, et, p, r @ image.package_R_csm, st, shift)
     back = parse_csm_isd(written, isd.path)
-    agreement = agreement_px(back, camera, rows, positions, body_R, st.first_row)
-    info = {"strip": st.name, "source": isd.path, "samples": int(et.size), "step_s": float(et[1] - et[0]),
-            "agreement_px": agreement, "detector_centre_moved_px": list(shift),
+    agreement = agreement_px(back, camera, line, rows, positions, body_R, st.first_row)
+    info = {"image": image.name, "strip": st.name, "line": ccd.name, "source": isd.path, "samples": int(et.size),
+            "step_s": float(et[1] - et[0]), "agreement_px": agreement, "detector_centre_moved_px": list(shift),
             "line_times_written": timing_differs(isd, st) > TIMING_TOLERANCE_S,
             "frames": "instrument_position and instrument_pointing in J2000 with the input's body_rotation"}
     return written, info
@@ -269,17 +347,18 @@ def export_isd(results: Results | str | os.PathLike[str], out: str | os.PathLike
         raise SettingsError(f"the sample step (--step) {step_s!r} s is out of range; expected "
                             f"{ISD_STEP_RANGE_S[0]:g} .. {ISD_STEP_RANGE_S[1]:g} s")
     res = imported_results(results)
-    files, images = {}, []
-    for k, (raw, isd) in enumerate(_isds(res)):
-        written, info = _one_isd(res, k, raw, isd, step_s)
+    files: dict[str, dict] = {}
+    images: list[dict] = []
+    for image in _images(res):
+        written, info = _one_isd(res, image, step_s)
         worst = max(info["agreement_px"].values())
         if worst > ISD_TOLERANCE_PX:
-            raise InputError(f"strip {info['strip']}: the written ISD is {worst:.3g} px from the adjusted orientation "
+            raise InputError(f"image {info['image']}: the written ISD is {worst:.3g} px from the adjusted orientation "
                              f"(more than {ISD_TOLERANCE_PX} px); expected a smaller --step than {step_s:g} s",
                              res.folder)
-        name = Path(isd.path).name
+        name = Path(info["source"]).name
         if name in files:
-            name = f"{info['strip']}_{name}"
+            name = f"{info['image']}_{len(files)}_{name}"
         files[name] = written
         images.append({**info, "file": name})
     record = {"export": "CSM ISD", "results": _where(results), "block": res.block.source,
@@ -292,7 +371,7 @@ def export_isd(results: Results | str | os.PathLike[str], out: str | os.PathLike
 
 
 POINT_COLUMNS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "n_rays": INT, "n_active_rays": INT}
-RESIDUAL_COLUMNS = {"point_id": TEXT, "strip": TEXT, "row": NUMBER, "col": NUMBER, "vx_px": NUMBER, "vy_px": NUMBER,
+RESIDUAL_COLUMNS = {"point_id": TEXT, "strip": TEXT, "line": TEXT, "row": NUMBER, "col": NUMBER, "vx_px": NUMBER, "vy_px": NUMBER,
                     "flagged": BOOL}
 FIXED_SIGMA_M = 0.001            # full control held this tightly or tighter is reported FIXED (as the import holds Fixed)
 
@@ -321,7 +400,8 @@ def _tables(res: ImportedResults) -> tuple[dict, dict, dict]:
     points = {"point_id": block.point_ids, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2], "n_rays": block.rays_per_point(),
               "n_active_rays": results.active_rays()}
     residuals = {"point_id": block.point_ids[obs.point], "strip": np.array(block.strip_names, dtype=object)[obs.strip],
-                 "row": obs.row, "col": obs.col, "vx_px": v[:, 0], "vy_px": v[:, 1], "flagged": results.flagged("image")}
+                 "line": block.observation_line_names(), "row": obs.row, "col": obs.col, "vx_px": v[:, 0],
+                 "vy_px": v[:, 1], "flagged": results.flagged("image")}
     a_priori = dict(zip(block.point_ids.tolist(), results.problem.initial.points_m))
     return as_kinds(points, POINT_COLUMNS), as_kinds(residuals, RESIDUAL_COLUMNS), a_priori
 
@@ -360,19 +440,35 @@ def _point_rows(res: ImportedResults, table: dict, residuals: dict, initial: dic
     return {"xyz": xyz, "corrections": corrections, "rms": rms, "statuses": _statuses(block, ids)}
 
 
-def _focal_mm(res: ImportedResults, isds: list[CsmIsd] | None, strip: np.ndarray, col: np.ndarray) -> np.ndarray:
-    """Each measure's undistorted focal-plane position, mm: the ISD's (ISIS's) axes, else the block camera's."""
-    out = np.full((col.size, 2), np.nan)
-    for k, st in enumerate(res.block.strips):
-        sel = strip == k
-        if isds is not None:
-            cam = isds[k].camera
-            first_col = res.block.cameras[st.camera_index].lines[0].first_col
-            u, v = cam.distortion.undistort(*cam.focal_plane(col[sel] - first_col + 0.5))
-        else:
-            u, v = res.block.cameras[st.camera_index].col_to_focal(0, col[sel])
-        out[sel] = np.column_stack([u, v]) * 1e3
-    return out
+def _measure_images(res: ImportedResults, residuals: dict) -> tuple[np.ndarray, np.ndarray, list[str], list[str]]:
+    """Per measure its image's file and serial number, and its undistorted focal-plane position (mm, ISIS's axes
+    of the image's ISD; the block camera's without ISDs), from the measure's strip and CCD line."""
+    block = res.block
+    strip_of = {n: k for k, n in enumerate(block.strip_names)}
+    strip = np.array([strip_of.get(n, -1) for n in residuals["strip"].tolist()], dtype=np.int64)
+    if np.any(strip < 0):
+        raise InputError(f"strip {residuals['strip'][np.argmax(strip < 0)]!r} is not the block's; expected one of "
+                         f"{', '.join(block.strip_names)}", res.folder / "residuals.csv")
+    col, focal = residuals["col"], np.full((strip.size, 2), np.nan)
+    lines = np.array([block.cameras[block.strips[k].camera_index].line_names.index(n)
+                      for k, n in zip(strip, residuals["line"].tolist())], dtype=np.int64)
+    serial_of = res.record.get("serial_numbers", {})
+    if not isinstance(res.record.get("images"), list):     # a block of another import: strips name the images
+        for k, st in enumerate(block.strips):
+            camera = block.cameras[st.camera_index]
+            for j in range(len(camera.lines)):
+                sel = (strip == k) & (lines == j)
+                focal[sel] = np.column_stack(camera.col_to_focal(j, col[sel])) * 1e3
+        names = np.array(block.strip_names, dtype=object)[strip]
+        return focal, names, names.tolist(), [str(serial_of.get(n, n)) for n in names.tolist()]
+    files, serials = np.empty(strip.size, dtype=object), np.empty(strip.size, dtype=object)
+    for image in _images(res):
+        sel = (strip == image.strip) & (lines == image.line)
+        first_col = block.cameras[block.strips[image.strip].camera_index].lines[image.line].first_col
+        cam = image.isd.camera
+        focal[sel] = np.column_stack(cam.distortion.undistort(*cam.focal_plane(col[sel] - first_col + 0.5))) * 1e3
+        files[sel], serials[sel] = Path(image.isd.path).name, str(serial_of.get(image.name, image.name))
+    return focal, files, files.tolist(), serials.tolist()
 
 
 def export_isis_csv(results: Results | str | os.PathLike[str], out: str | os.PathLike[str], force: bool = False
@@ -400,27 +496,16 @@ def export_isis_csv(results: Results | str | os.PathLike[str], out: str | os.Pat
                          "expected a block made by an import or with a mapping section", block.source)
     table, residuals, initial = _tables(res)
     rows = _point_rows(res, table, residuals, initial)
-    names = list(block.strip_names)
-    strip_of = {n: k for k, n in enumerate(names)}
-    strip = np.array([strip_of.get(n, -1) for n in residuals["strip"].tolist()], dtype=np.int64)
-    if np.any(strip < 0):
-        raise InputError(f"strip {residuals['strip'][np.argmax(strip < 0)]!r} is not the block's; expected one of "
-                         f"{', '.join(names)}", res.folder / "residuals.csv")
-    images = res.record.get("images")
-    isds = [isd for _, isd in _isds(res)] if isinstance(images, list) else None
-    files = [Path(p).name for p in images] if isinstance(images, list) else names
-    serial_of = res.record.get("serial_numbers", {})
-    serials = [str(serial_of.get(n, n)) for n in names]
+    focal, _, files, serials = _measure_images(res, residuals)
     index = {p: k for k, p in enumerate(table["point_id"].tolist())}
     order = np.argsort([index.get(p, len(index)) for p in residuals["point_id"].tolist()], kind="stable")
     v = -np.column_stack([residuals["vy_px"], residuals["vx_px"]])     # ISIS: measured minus computed, (sample, line)
-    focal = _focal_mm(res, isds, strip, residuals["col"])
     texts = {
         "bundleout_points.csv": points_csv(table["point_id"].tolist(), rows["statuses"], table["n_active_rays"],
                                            table["n_rays"] - table["n_active_rays"], rows["rms"], rows["xyz"],
                                            rows["corrections"], None),
-        "residuals.csv": residuals_csv(residuals["point_id"][order].tolist(), [files[k] for k in strip[order]],
-                                       [serials[k] for k in strip[order]], focal[order], residuals["col"][order],
+        "residuals.csv": residuals_csv(residuals["point_id"][order].tolist(), [files[k] for k in order],
+                                       [serials[k] for k in order], focal[order], residuals["col"][order],
                                        residuals["row"][order], v[order], residuals["flagged"][order])}
     record = {"export": "ISIS jigsaw CSV", "results": _where(results), "block": block.source,
               "points": int(table["point_id"].size), "measures": int(order.size),
