@@ -4,9 +4,10 @@
    (``ads40tri import isis ... --hold-heights 0.01``): a strip and a camera per image in the Moon's body-fixed
    frame, each free point's height held at its a priori one (jigsaw's ``radius=no``: the two cameras' rays
    meet at about 0.085 degrees, so the pair cannot tell a point's height);
-2. adjust with a few orientation fixes per image (``FIX_SPACING_S``: 60 s gives 2 on these 51 s images, 12
-   attitude unknowns for the pair; 17 s gives 4), positions held by 1 cm (jigsaw holds them too), attitudes
-   0.02 degrees a priori, plain least squares. The
+2. adjust with a few orientation fixes per image (``FIX_SPACING_S``: 60 s gives 2 on these 51 s images; 17 s
+   gives 4) and an offset of each image's CCD line in the focal plane (self-calibration ``offset_x,offset_y``),
+   positions held by 1 cm (jigsaw holds them too), attitudes 0.02 degrees a priori, plain least squares: at
+   most 3 attitude unknowns per fix and 2 per line, 16 for the pair, jigsaw's 8 twice. The
    network's two Fixed points are adjusted as tie points: these ISDs lack ISIS's 1024-line preroll and its line
    time correction of the NAC, so the Fixed points' ground coordinates (made with ISIS's timing) project about
    a thousand lines from their measures;
@@ -39,6 +40,7 @@ HEIGHT_SIGMA_M = 0.01           # the free points' heights held at their a prior
 POSITION_SIGMA_M = 0.01         # the positions held
 ATTITUDE_SIGMA_DEG = 0.02       # the attitudes free to move by a few hundred NAC pixels
 FIX_SPACING_S = 60.0            # 2 fixes per image (17 s: 4)
+SELF_CALIBRATION = "offset_x,offset_y"   # an offset of each CCD line in the focal plane
 JIGSAW_MEAN_PX, JIGSAW_MAX_PX = 0.123064, 0.381344   # FunctionalTestJigsawCamSolveAll, 46 points
 
 
@@ -54,7 +56,8 @@ def held_block(folder: Path) -> ads40tri.Block:
                                               imu_sigma_deg=(ATTITUDE_SIGMA_DEG,) * 3),
                        fix_spacing=replace(st.fix_spacing, mode="seconds", value=FIX_SPACING_S),
                        quality=replace(st.quality, blunder_detection=False, robust_loss="none"))
-    return replace(block, control=control, settings=settings)
+    return ads40tri.with_switches(replace(block, control=control, settings=settings),
+                                  self_calibration=SELF_CALIBRATION)
 
 
 def residual_figures(results: ads40tri.Results) -> dict:
@@ -106,10 +109,13 @@ def main() -> dict:
         size = np.hypot(*results.image_residuals_px().T)
         n_points = results.problem.block.n_points
         summary = results.summary()
+        lines = sum(len(c.lines) for c in results.problem.block.cameras)
+        unknowns = 3 * summary["n_fixes"] + 2 * lines      # attitudes at the fixes (positions held), line offsets
         out.update(mean_px=float(size.mean()), max_px=float(size.max()), points=n_points,
-                   fixes=summary["n_fixes"], sigma0=summary["sigma0"])
-        print(f"{summary['n_fixes']} fixes, {n_points} points, {size.size} measures: residuals {size.mean():.4f} px "
-              f"mean, {size.max():.4f} px largest; jigsaw's {JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px")
+                   fixes=summary["n_fixes"], unknowns=unknowns, sigma0=summary["sigma0"])
+        print(f"{summary['n_fixes']} fixes and {lines} line offsets ({unknowns} unknowns), {n_points} points, "
+              f"{size.size} measures: residuals {size.mean():.4f} px mean, {size.max():.4f} px largest; jigsaw's "
+              f"{JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px (8 unknowns)")
         out["along"] = residual_figures(results)
         exported = ads40tri.export_isd(results, Path(tmp) / "isd")
         out["isd_agreement_px"] = max(max(im["agreement_px"].values()) for im in exported["images"])

@@ -16,7 +16,8 @@ from ads40tri.geometry.rotation import quaternion_to_matrix
 from ads40tri.io.csm_export import (
     adjusted_isd,
     angular_velocities,
-    camera_offsets,
+    camera_fit,
+    camera_misfit,
     ephemeris_times,
     line_scan_rate_rows,
 )
@@ -156,8 +157,10 @@ def test_line_times_and_detector_centre_of_a_corrected_import():
     moved["detector_center"]["sample"] -= 0.5
     camera = parse_csm_isd(moved).camera
     samples = np.linspace(0.5, isd.samples - 0.5, 50)
-    d_line, d_sample, misfit = camera_offsets(isd, samples, camera.look_direction(samples))
-    assert d_sample == pytest.approx(-0.5, abs=1e-9) and abs(d_line) < 1e-9 and misfit < 1e-9
+    assert camera_misfit(isd, samples, camera.look_direction(samples)) > 0.49
+    d_sample, rotation, misfit = camera_fit(isd, samples, camera.look_direction(samples))
+    assert d_sample == pytest.approx(-0.5, abs=1e-6) and np.abs(rotation).max() < 1e-11 and misfit < 1e-6
+    d_line = 0.0
     model = isd.model("direct")
     et, t = ephemeris_times(isd.center_ephemeris_time_s, np.linspace(-27.0, 27.0, 301))
     written = adjusted_isd(raw, isd, et, model.trajectory.position(t),
@@ -168,6 +171,24 @@ def test_line_times_and_detector_centre_of_a_corrected_import():
     np.testing.assert_allclose(back.center_ephemeris_time_s + back.line_scan_rate.time(lines),
                                strip.epoch_s + strip.row_to_time(lines + 0.5), atol=1e-9)
     assert written["starting_ephemeris_time"] == pytest.approx(isd.center_ephemeris_time_s - 26.5 - 0.5 * period)
+
+
+def test_a_focal_plane_offset_is_a_turned_sensor_frame():
+    """Per-line offsets of the undistorted focal plane (self-calibration's offset_x, offset_y; here 3 and 2 NAC
+    pixels) are written as a turned sensor frame: the ISD's rays turned by the fit (and a moved detector centre)
+    see the offset camera's to 3e-6 px (measured), the rotations the offsets over the focal length."""
+    isd = read_csm_isd(IMAGES[0])
+    cam = isd.camera
+    samples = np.linspace(0.5, isd.samples - 0.5, 60)
+    u, v = cam.distortion.undistort(*cam.focal_plane(samples))
+    pixel = 7e-6
+    d = np.stack([u + 3 * pixel, v + 2 * pixel, np.full_like(u, cam.focal_length_m)], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    assert camera_misfit(isd, samples, d) > 1.9
+    d_sample, rotation, misfit = camera_fit(isd, samples, d)
+    assert misfit < 1e-5 and abs(d_sample) < 0.2      # a sample shift and the turn across are almost the same
+    assert rotation[0] == pytest.approx(-2 * pixel / cam.focal_length_m, rel=0.1)
+    assert rotation[1] == pytest.approx(3 * pixel / cam.focal_length_m, rel=0.01)
 
 
 def _csv(path):

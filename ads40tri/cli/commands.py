@@ -123,8 +123,10 @@ def cmd_export(args: argparse.Namespace) -> dict:
         made = export_isd(args.results, out, args.step, args.force)
         for im in made["images"]:
             moved = " (detector centre moved)" if any(im["detector_centre_moved_px"]) else ""
+            turned = " (sensor frame turned by the camera's offsets)" if any(im["sensor_frame_turned_urad"]) else ""
             timing = " (line times the block's)" if im["line_times_written"] else ""
-            say(f"image {im['strip']}: {im['file']}, {im['samples']} samples every {im['step_s']:.6g} s{moved}{timing}; "
+            say(f"image {im['image']}: {im['file']}, {im['samples']} samples every {im['step_s']:.6g} s{moved}{turned}"
+                f"{timing}; "
                 f"read back, within {im['agreement_px']['direct']:.2g} px (direct) and "
                 f"{im['agreement_px']['usgscsm']:.2g} px (usgscsm) of the adjusted orientation")
     else:

@@ -23,7 +23,8 @@ What is replaced, what is kept
   ``naif_keywords``, ``sun_position``, ``radii``, ``reference_height`` and every other element. The line
   times (``line_scan_rate``, ``starting_ephemeris_time``) and the detector centre are kept unless the block's
   own differ from the ISD's (an import that corrected them): then the block's are written (see
-  :func:`line_scan_rate_rows` and :func:`camera_offsets`), and the export says so.
+  :func:`line_scan_rate_rows` and :func:`camera_fit`), and the export says so. A camera the block calibrated
+  (per-line offsets of the focal plane) is written as a turned sensor frame and a moved detector centre.
 """
 
 from __future__ import annotations
@@ -35,13 +36,14 @@ from typing import Any
 import numpy as np
 
 from ads40tri.errors import InputError
-from ads40tri.geometry.rotation import log_so3, matrix_to_quaternion, quaternion_to_matrix
+from ads40tri.geometry.rotation import exp_so3, log_so3, matrix_to_quaternion, quaternion_to_matrix
 from ads40tri.io.csm_isd import DEFAULT_POSITION_UNIT, UNITS_M, CsmIsd
 from ads40tri.model.block import Strip
 from ads40tri.model.csm_linescan import RotationTable, sign_continuous
 
 TIMING_TOLERANCE_S = 1e-9    # the block's line times are the ISD's when they agree to this
-CAMERA_TOLERANCE_PX = 1e-4   # the block's camera is the ISD's (with a moved detector centre) to this
+CAMERA_UNCHANGED_PX = 1e-5   # the block's camera is the ISD's when it sees the same to this
+CAMERA_TOLERANCE_PX = 2e-3   # the ISD's camera, turned and with a moved detector centre, must see the block's to this
 SAMPLE_METADATA = {"instrument_position": "spk", "instrument_pointing": "ck", "body_rotation": "ck"}
 STALE_STATE_KEYS = ("t0_ephemeris", "dt_ephemeris", "t0_quaternion", "dt_quaternion")
 
@@ -111,17 +113,42 @@ def timing_differs(isd: CsmIsd, strip: Strip) -> float:
     return float(np.abs(mine - theirs).max())
 
 
-def camera_offsets(isd: CsmIsd, samples: np.ndarray, directions: np.ndarray) -> tuple[float, float, float]:
-    """How far the ISD's camera is from rays seen at CSM ``samples``: ``(line, sample, misfit)`` in image pixels.
+def camera_misfit(isd: CsmIsd, samples: np.ndarray, directions: np.ndarray) -> float:
+    """Largest image distance (px) between CSM ``(0, samples)`` and where the ISD's camera sees ``directions``
+    (n, 3), rays of the block's camera at those samples in the ISD's sensor frame."""
+    return float(np.abs(_camera_misfit(isd, samples, directions, np.zeros(4))).max())
 
-    ``directions`` (n, 3) are the rays of the block's camera at those samples, in the ISD's sensor frame. The
-    line and sample offsets are the mean shifts that take the ISD's image positions of the rays onto
-    ``(0, samples)`` (what moving the detector centre by them does); the misfit is the largest difference left.
+
+def _camera_misfit(isd: CsmIsd, samples: np.ndarray, directions: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Image residuals (2n,) of rays turned by ``exp(p[1:])^T`` and shifted by ``p[0]`` samples against
+    ``(0, samples)``."""
+    line, sample = isd.camera.image_position(directions @ exp_so3(p[1:]))
+    return np.concatenate([line, sample + p[0] - samples])
+
+
+def camera_fit(isd: CsmIsd, samples: np.ndarray, directions: np.ndarray, iterations: int = 5
+               ) -> tuple[float, np.ndarray, float]:
+    """A moved detector centre and a turned sensor frame that make the ISD's camera see ``directions`` at
+    ``samples``: ``(sample shift, rotation, misfit)``.
+
+    The detector centre moves by the sample shift, image pixels (an offset of the distorted focal plane across
+    the line, e.g. an import's corrected centre); the rotation (a rotation vector, rad) turns the ISD's rays as
+    ``R @ ray`` (an offset of the undistorted focal plane, e.g. a self-calibrated per-line offset, is almost
+    exactly such a rotation for a narrow camera; along the line it stands for a moved detector line as well).
+    Gauss-Newton from no change; the misfit is the largest image difference left, px.
     """
-    line, sample = isd.camera.image_position(directions)
-    d_line, d_sample = -float(np.mean(line)), float(np.mean(samples - sample))
-    misfit = float(max(np.abs(line + d_line).max(), np.abs(samples - sample - d_sample).max()))
-    return d_line, d_sample, misfit
+    p = np.zeros(4)
+    for _ in range(iterations):
+        r = _camera_misfit(isd, samples, directions, p)
+        jac = np.zeros((r.size, 4))
+        for k in range(4):
+            step = np.zeros(4)
+            step[k] = 1e-6 if k == 0 else 1e-9
+            jac[:, k] = (_camera_misfit(isd, samples, directions, p + step)
+                         - _camera_misfit(isd, samples, directions, p - step)) / (2 * step[k])
+        p = p - np.linalg.lstsq(jac, r, rcond=None)[0]
+    misfit = float(np.abs(_camera_misfit(isd, samples, directions, p)).max())
+    return float(p[0]), p[1:].copy(), misfit
 
 
 def _positions(raw: Mapping, isd: CsmIsd, times_et: np.ndarray, body_p: np.ndarray) -> dict:
@@ -169,7 +196,7 @@ def adjusted_isd(raw: Mapping[str, Any], isd: CsmIsd, times_et: np.ndarray, posi
     strip : Strip, optional
         The image's strip: its line times are written when they differ from the ISD's.
     detector_shift_px : (float, float)
-        Image lines and samples to move the detector centre by (see :func:`camera_offsets`).
+        Image lines and samples to move the detector centre by (see :func:`camera_fit`).
 
     Raises
     ------
@@ -205,6 +232,7 @@ def adjusted_isd(raw: Mapping[str, Any], isd: CsmIsd, times_et: np.ndarray, posi
     return out
 
 
-__all__ = ["CAMERA_TOLERANCE_PX", "TIMING_TOLERANCE_S", "adjusted_isd", "angular_velocities", "camera_offsets",
+__all__ = ["CAMERA_TOLERANCE_PX", "CAMERA_UNCHANGED_PX", "TIMING_TOLERANCE_S", "adjusted_isd", "angular_velocities",
+           "camera_fit", "camera_misfit",
            "ephemeris_times",
            "line_scan_rate_rows", "timing_differs"]

@@ -13,9 +13,10 @@ strip, the ISD it came from with the adjusted orientation (:func:`ads40tri.io.cs
   image) get an ISD each, with the strip's trajectory and each image's sensor frame turned from the first's by
   their relative orientation at the strip's middle line (as the import holds it).
 * **The camera** is the ISD's. The block's camera (or the adjusted one, after self-calibration) must see what
-  the ISD's sees, or what the ISD's sees with the detector centre moved (an import that corrected it): the
-  moved centre is written; anything else (e.g. a self-calibrated focal length) cannot be said in the ISD's terms
-  and is refused.
+  the ISD's sees, or what the ISD's sees with the detector centre moved across the line (an import that
+  corrected it) and its sensor frame turned (per-line offsets of the focal plane, self-calibrated; to
+  :data:`~ads40tri.io.csm_export.CAMERA_TOLERANCE_PX`): the moved centre and the turned pointing are written;
+  anything else (e.g. a self-calibrated focal length) cannot be said in the ISD's terms and is refused.
 * **The check.** Each written ISD is read back by :func:`ads40tri.io.csm_isd.parse_csm_isd` and held against
   the per-line orientation on a grid of image positions and heights (9 x 9 positions, the ISD's
   ``reference_height`` range and 0): a ray of the adjusted model at each position meets the surface, the written
@@ -40,15 +41,17 @@ from scipy.interpolate import CubicSpline
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.geodesy import ray_meets_ellipsoid
-from ads40tri.geometry.rotation import opk_to_matrix, slerp
+from ads40tri.geometry.rotation import exp_so3, opk_to_matrix, slerp
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import ADJUSTED_CAMERA, read_block, read_camera
 from ads40tri.io.csm_block import IMPORT_FILE, SCHEME, image_name, sensor_R_csm
 from ads40tri.io.csm_export import (
     CAMERA_TOLERANCE_PX,
+    CAMERA_UNCHANGED_PX,
     TIMING_TOLERANCE_S,
     adjusted_isd,
-    camera_offsets,
+    camera_fit,
+    camera_misfit,
     ephemeris_times,
     timing_differs,
 )
@@ -298,19 +301,23 @@ def _one_isd(res: ImportedResults, image: Image, step_s: float) -> tuple[dict, d
     ccd = camera.lines[line]
     cols = np.arange(ccd.first_col, ccd.last_col + 1, dtype=float)
     rays = _rays(camera, cols, line) @ image.package_R_csm          # the block camera's rays in the ISD's frame
-    d_line, d_sample, misfit = camera_offsets(isd, cols - ccd.first_col + 0.5, rays)
-    if misfit > CAMERA_TOLERANCE_PX:
-        raise InputError(f"image {image.name}: the camera of strip {st.name} differs from the ISD's by {misfit:.3g} px "
-                         "beyond a moved detector centre (self-calibration?); expected the ISD's camera, as imported",
-                         isd.path)
-    shift = (d_line, d_sample) if max(abs(d_line), abs(d_sample)) > CAMERA_TOLERANCE_PX else (0.0, 0.0)
+    samples = cols - ccd.first_col + 0.5
+    shift, rotation = 0.0, np.zeros(3)
+    if camera_misfit(isd, samples, rays) > CAMERA_UNCHANGED_PX:
+        shift, rotation, misfit = camera_fit(isd, samples, rays)
+        if misfit > CAMERA_TOLERANCE_PX:
+            raise InputError(f"image {image.name}: the camera of strip {st.name} differs from the ISD's by {misfit:.3g} "
+                             "px beyond a moved detector centre and a turned sensor frame (a self-calibrated focal "
+                             "length?); expected the ISD's camera, as imported or with per-line offsets", isd.path)
+    package_R_csm = image.package_R_csm @ exp_so3(rotation)
     rows, time_s, positions, body_R = line_orientation(res, image.strip)
     et, p, r = resample(time_s, positions, body_R, step_s, st.epoch_s)
-    written = adjusted_isd(image.raw, isd, et, p, r @ image.package_R_csm, st, shift)
+    written = adjusted_isd(image.raw, isd, et, p, r @ package_R_csm, st, (0.0, shift))
     back = parse_csm_isd(written, isd.path)
     agreement = agreement_px(back, camera, line, rows, positions, body_R, st.first_row)
     info = {"image": image.name, "strip": st.name, "line": ccd.name, "source": isd.path, "samples": int(et.size),
-            "step_s": float(et[1] - et[0]), "agreement_px": agreement, "detector_centre_moved_px": list(shift),
+            "step_s": float(et[1] - et[0]), "agreement_px": agreement, "detector_centre_moved_px": [0.0, shift],
+            "sensor_frame_turned_urad": (rotation * 1e6).tolist(),
             "line_times_written": timing_differs(isd, st) > TIMING_TOLERANCE_S,
             "frames": "instrument_position and instrument_pointing in J2000 with the input's body_rotation"}
     return written, info
