@@ -273,7 +273,37 @@ def _step_out_of_range(root, tmp_path):
     return ["isd", root / "results", "--step", "5"], "--step"
 
 
-@pytest.mark.parametrize("case", [_not_imported, _no_block, _too_coarse, _step_out_of_range],
+def _copied(root, tmp_path, change):
+    """A copy of the results and their block whose import.json names an ISD edited by ``change``."""
+    import shutil
+
+    block, results = tmp_path / "pair", tmp_path / "results"
+    shutil.copytree(root / "pair", block)
+    shutil.copytree(root / "results", results)
+    summary = json.loads((results / "summary.json").read_text())
+    (results / "summary.json").write_text(json.dumps({**summary, "block": str(block)}))
+    isd = json.loads(IMAGES[1].read_text())
+    change(isd)
+    path = tmp_path / "edited.isd"
+    path.write_text(json.dumps(isd))
+    record = json.loads((block / "import.json").read_text())
+    record["images"][1] = str(path)
+    (block / "import.json").write_text(json.dumps(record))
+    return results, path
+
+
+def _frame_camera(root, tmp_path):
+    results, path = _copied(root, tmp_path, lambda d: d.update(name_model="USGS_ASTRO_FRAME_SENSOR_MODEL"))
+    return ["isd", results], f"{path}: element 'name_model'"
+
+
+def _missing_key(root, tmp_path):
+    results, path = _copied(root, tmp_path, lambda d: d["instrument_pointing"].pop("quaternions"))
+    return ["isis-csv", results], f"{path}: element 'instrument_pointing.quaternions'"
+
+
+@pytest.mark.parametrize("case", [_not_imported, _no_block, _too_coarse, _step_out_of_range, _frame_camera,
+                                  _missing_key],
                          ids=lambda f: f.__name__.strip("_"))
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(adjusted, tmp_path, run_cli, case):
     argv, expected = case(adjusted[1], tmp_path)
