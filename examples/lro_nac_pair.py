@@ -4,8 +4,9 @@
    (``ads40tri import isis ... --hold-heights 0.01``): a strip and a camera per image in the Moon's body-fixed
    frame, each free point's height held at its a priori one (jigsaw's ``radius=no``: the two cameras' rays
    meet at about 0.085 degrees, so the pair cannot tell a point's height);
-2. adjust with a few orientation fixes per image (``FIX_SPACING_S``: 60 s gives 2 on these 51 s images; 17 s
-   gives 4) and an offset of each image's CCD line in the focal plane (self-calibration ``offset_x,offset_y``),
+2. adjust with a few orientation fixes (``FIX_SPACING_S``: 60 s gives 2 over these 51.7 s images, 17 s gives 4;
+   NAC-L and NAC-R, exposed together through the same pointing, are one strip with a line each, so they share
+   them) and an offset of each image's CCD line in the focal plane (self-calibration ``offset_x,offset_y``),
    positions held by 1 cm (jigsaw holds them too), attitudes 0.02 degrees a priori, plain least squares: at
    most 3 attitude unknowns per fix and 2 per line, 16 for the pair, jigsaw's 8 twice. The
    network's two Fixed points are adjusted as tie points: these ISDs lack ISIS's 1024-line preroll and its line
@@ -14,7 +15,7 @@
 3. compare with jigsaw's ``FunctionalTestJigsawCamSolveAll`` (a cubic pointing polynomial, 8 unknowns for the
    pair): its mean residual 0.123064 px and its largest 0.381344 px, computed as ISIS does (the mean and the
    largest of the measures' residual magnitudes);
-4. plot the residuals and the fixes' attitude corrections along the image (``figures()``, used by the notebook);
+4. plot the residuals and the fixes' attitude corrections along the image (``figures()``, written as PNG files);
 5. export the adjusted images as CSM ISDs (read back and held against the adjusted model) and the points and
    residuals as jigsaw's ``bundleout_points.csv`` and ``residuals.csv``.
 
@@ -39,7 +40,7 @@ IMAGES = [DATA / "observationImageL.isd", DATA / "observationImageR.isd"]
 HEIGHT_SIGMA_M = 0.01           # the free points' heights held at their a priori ones (jigsaw's radius=no)
 POSITION_SIGMA_M = 0.01         # the positions held
 ATTITUDE_SIGMA_DEG = 0.02       # the attitudes free to move by a few hundred NAC pixels
-FIX_SPACING_S = 60.0            # 2 fixes per image (17 s: 4)
+FIX_SPACING_S = 60.0            # 2 fixes (17 s: 4)
 SELF_CALIBRATION = "offset_x,offset_y"   # an offset of each CCD line in the focal plane
 JIGSAW_MEAN_PX, JIGSAW_MAX_PX = 0.123064, 0.381344   # FunctionalTestJigsawCamSolveAll, 46 points
 
@@ -62,7 +63,8 @@ def held_block(folder: Path) -> ads40tri.Block:
 
 def residual_figures(results: ads40tri.Results) -> dict:
     """What the plots show: per image its measures' rows and residuals (sample, line; px, measured minus
-    computed as ISIS counts them) and its fixes' rows and attitude corrections (microradians, sensor axes)."""
+    computed as ISIS counts them) and its strip's fixes' rows and attitude corrections (microradians, sensor
+    axes). Images taken together share a strip (a CCD line each) and its fixes."""
     block = results.problem.block
     obs = block.observations
     v = -results.image_residuals_px()[:, ::-1]                   # (sample, line), measured minus computed
@@ -70,9 +72,12 @@ def residual_figures(results: ads40tri.Results) -> dict:
     out = {}
     for k, st in enumerate(block.strips):
         fixes = results.problem.fixes_of_strip(k)
-        out[st.name] = {"rows": obs.row[obs.strip == k], "residual_px": v[obs.strip == k],
-                        "fix_rows": st.time_to_row(results.problem.fix_time_s[fixes]),
-                        "fix_correction_urad": corrections[fixes]}
+        lines = block.cameras[st.camera_index].lines
+        for j, line in enumerate(lines):
+            sel = (obs.strip == k) & (obs.line == j)
+            out[line.name if len(lines) > 1 else st.name] = {
+                "rows": obs.row[sel], "residual_px": v[sel], "fix_rows": st.time_to_row(results.problem.fix_time_s[fixes]),
+                "fix_correction_urad": corrections[fixes]}
     return out
 
 
@@ -117,6 +122,9 @@ def main() -> dict:
               f"{size.size} measures: residuals {size.mean():.4f} px mean, {size.max():.4f} px largest; jigsaw's "
               f"{JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px (8 unknowns)")
         out["along"] = residual_figures(results)
+        for name, figure in zip(("residuals", "fix_corrections"), figures(out["along"])):
+            figure.savefig(Path(tmp) / f"{name}.png", dpi=80)
+            print(f"plotted {name}.png: {', '.join(out['along'])}")
         exported = ads40tri.export_isd(results, Path(tmp) / "isd")
         out["isd_agreement_px"] = max(max(im["agreement_px"].values()) for im in exported["images"])
         for im in exported["images"]:

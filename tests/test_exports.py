@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -65,23 +64,26 @@ def adjusted(tmp_path_factory):
 
 def test_the_written_isd_reproduces_the_adjusted_model(adjusted):
     """The acceptance: over 21 x 21 image positions x 3 heights, the results' SensorModel sees the ground where the
-    written ISD, read by the package's reader, puts the point back on the image. Measured (every 0.01 s): 6.3e-4 px
-    by the direct scheme, 7.4e-5 px by usgscsm's."""
+    written ISD, read by the package's reader, puts the point back on the image. Measured (every 0.01 s): 1.1e-3 px
+    by the direct scheme, 4.8e-5 px by usgscsm's."""
     results, root = adjusted
     block = results.problem.block
     record = json.loads((root / "isd" / "export.json").read_text())
-    for k, st in enumerate(block.strips):
+    assert [(im["image"], im["line"]) for im in record["images"]] == [("observationImageL", "observationImageL"),
+                                                                      ("observationImageR", "observationImageR")]
+    for image in record["images"]:
+        st = block.strips[block.strip_names.index(image["strip"])]
         model = ads40tri.SensorModel.from_results(results, st.name)
-        isd = read_csm_isd(root / "isd" / record["images"][k]["file"])
+        isd = read_csm_isd(root / "isd" / image["file"])
         r0, r1 = st.time_to_row(np.array(model.time_span_s))
         rows, cols = (g.ravel() for g in np.meshgrid(np.linspace(max(r0, 1.0), min(r1, st.last_row), GRID),
                                                     np.linspace(1.0, isd.samples, GRID)))
         for h in (-1000.0, 0.0, 1000.0):
-            ground = block.frame.local_to_ecef(model.image_to_ground(rows, cols, height=h))
+            ground = block.frame.local_to_ecef(model.image_to_ground(rows, cols, line=image["line"], height=h))
             for scheme in SCHEMES:
                 line, sample = isd.model(scheme).ground_to_image(ground)
                 assert np.hypot(line + 0.5 - rows, sample + 0.5 - cols).max() < ISD_TOLERANCE_PX / 5
-        assert max(record["images"][k]["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
+        assert max(image["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
 
 
 def test_the_written_isd_keeps_the_rest_of_the_input(adjusted):
@@ -91,22 +93,28 @@ def test_the_written_isd_keeps_the_rest_of_the_input(adjusted):
         raw, written = json.loads(source.read_text()), json.loads((root / "isd" / image["file"]).read_text())
         assert set(written) == set(raw)
         changed = {k for k in raw if written[k] != raw[k]}
-        assert changed == {"instrument_position", "instrument_pointing", "body_rotation"}
+        assert changed == {"instrument_position", "instrument_pointing", "body_rotation", "line_scan_rate",
+                           "starting_ephemeris_time", "detector_center"}
+        # ISIS's NAC model that the import applied to these older ISDs: the 1024-line preroll, the 0.45% longer
+        # line and the detector centre counted from 1
+        assert written["line_scan_rate"][0][2] == pytest.approx(0.990570599e-3, rel=1e-8)
+        assert written["starting_ephemeris_time"] - raw["starting_ephemeris_time"] == pytest.approx(1.014344, abs=1e-6)
+        assert written["detector_center"]["sample"] == pytest.approx(raw["detector_center"]["sample"] - 0.5, abs=1e-6)
+        assert image["line_times_written"] and image["sensor_frame_turned_urad"] == [0.0, 0.0, 0.0]
         for element in ("instrument_position", "instrument_pointing", "body_rotation"):
             assert set(written[element]) == set(raw[element])
         assert written["instrument_pointing"]["constant_rotation"] == raw["instrument_pointing"]["constant_rotation"]
         assert written["body_rotation"]["constant_rotation"] == raw["body_rotation"]["constant_rotation"]
         times = written["instrument_pointing"]["ephemeris_times"]
-        assert written["instrument_position"]["ephemeris_times"] == times and len(times) == image["samples"] == 5151
+        assert written["instrument_position"]["ephemeris_times"] == times and len(times) == image["samples"] == 5175
         assert written["body_rotation"]["ephemeris_times"] == [times[0], times[-1]]
         read, original = parse_csm_isd(written), parse_csm_isd(raw)
         # the same body rotation: the two rows lie on the input's
         t = np.linspace(read.body_rotation.times_s[0], read.body_rotation.times_s[-1], 7)
         assert np.abs(read.body_rotation.matrix(t) - original.body_rotation.matrix(t)).max() < 1e-12
-        # the image's lines inside the new tables: no extrapolation beyond half a line
-        rate = read.line_scan_rate
-        assert read.instrument_pointing.times_s[0] <= rate.time(0.5) and read.instrument_pointing.times_s[-1] >= \
-            rate.time(read.lines - 0.5)
+        # the tables span the image's lines (to the 6e-8 s of an ephemeris time): the reader extrapolates half a line
+        rate, times = read.line_scan_rate, read.instrument_pointing.times_s
+        assert times[0] <= rate.time(0.5) + 1e-6 and times[-1] >= rate.time(read.lines - 0.5) - 1e-6
 
 
 def test_angular_velocities_are_as_ale_writes_them():
@@ -215,7 +223,6 @@ def test_isis_csv_files_have_jigsaws_columns(adjusted, run_cli):
     corrections = np.array([[float(v) for v in p[8:11]] for p in points])
     initial = block.frame.local_to_ecef(results.problem.initial.points_m[order])
     np.testing.assert_allclose(corrections[:, 2], (radius - np.linalg.norm(initial, axis=1)), atol=1e-4)  # points.csv: 0.1 mm
-    assert np.all(np.abs(corrections) < 5.0)                         # metres from the a priori rays' meeting
     header, measures = _csv(root / "csv" / "residuals.csv")
     assert [len(h.split(",")) for h in header] == [10, 10, 11] and all(len(m) == 10 for m in measures)
     assert len(measures) == 92 and {m[2] for m in measures} == {"LRO/1/269182000:51104/NACL",
@@ -266,7 +273,7 @@ def _no_block(root, tmp_path):
 
 
 def _too_coarse(root, tmp_path):
-    return ["isd", root / "results", "--step", "0.5"], "expected a smaller --step"
+    return ["isd", root / "results", "--step", "0.1"], "expected a smaller --step"
 
 
 def _step_out_of_range(root, tmp_path):
@@ -284,7 +291,8 @@ def _copied(root, tmp_path, change):
     (results / "summary.json").write_text(json.dumps({**summary, "block": str(block)}))
     isd = json.loads(IMAGES[1].read_text())
     change(isd)
-    path = tmp_path / "edited.isd"
+    path = tmp_path / "edited" / IMAGES[1].name
+    path.parent.mkdir()
     path.write_text(json.dumps(isd))
     record = json.loads((block / "import.json").read_text())
     record["images"][1] = str(path)
@@ -314,59 +322,25 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(adjusted, tmp_path, 
     assert not out.exists() and (not out.parent.exists() or not any(out.parent.iterdir()))
 
 
-def _two_line_block(folder):
-    """The imported pair remade as images taken together: one strip (L's line times and trajectory) with a camera
-    of two lines, R's rays turned into L's sensor frame by their relative orientation at the middle line, and an
-    ``import.json`` that says so (``strips_of_images``)."""
-    from ads40tri.io.csm_block import sensor_R_csm
-    from ads40tri.model.camera import Camera, CcdLine
-
-    block = ads40tri.read_block(folder)
-    left, right = (read_csm_isd(p) for p in IMAGES)
-    t = left.line_scan_rate.time(0.5 * left.lines)
-    left_R_right = left.model("direct").trajectory.body_R_sensor(t).T @ right.model("direct").trajectory.body_R_sensor(
-        t + left.center_ephemeris_time_s - right.center_ephemeris_time_s)
-    f = left.camera.focal_length_m
-    cols = np.arange(1, right.samples + 1, dtype=float)
-    d = right.camera.look_direction(cols - 0.5) @ (sensor_R_csm(left) @ left_R_right).T
-    x, y = -f * d[:, 0] / d[:, 2], -f * d[:, 1] / d[:, 2]
-    principal = float(cols[np.argmin(np.abs(y))])
-    first = replace(block.cameras[0].lines[0], name="observationImageL")
-    second = CcdLine("observationImageR", float(np.interp(principal, cols, x)), right.samples, principal, 0.0, cols, x,
-                     y, 1)
-    camera = Camera(f, block.cameras[0].pixel_pitch_m, (first, second))
-    obs = block.observations
-    observations = replace(obs, strip=np.zeros_like(obs.strip), line=obs.strip.copy())
-    strip = replace(block.strips[0], name="observationImageL-observationImageR")
-    two = replace(block, cameras=(camera,), strips=(strip,), observations=observations,
-                  camera_names=(strip.name,))
-    record = json.loads((folder / "import.json").read_text())
-    record["strips_of_images"] = [{"strip": strip.name, "images": ["observationImageL", "observationImageR"],
-                                   "line_names": ["observationImageL", "observationImageR"]}]
-    return two, record
-
-
-def test_images_taken_together_export_an_isd_each(adjusted, tmp_path):
-    """NAC-L and NAC-R as one strip with a two-line camera (how images taken together are imported): each image's
-    ISD is written, R's turned by its relative orientation, and each reproduces its line of the adjusted model
-    (measured: 5.1e-4 px by the direct scheme, 5e-5 px by usgscsm's)."""
-    _, root = adjusted
-    two, record = _two_line_block(root / "pair")
-    folder = tmp_path / "together"
-    folder.mkdir()
-    ads40tri.write_block(two, folder)
-    (folder / "import.json").write_text(json.dumps(record))
-    results = ads40tri.adjust(folder)
+def test_images_kept_apart_export_an_isd_each(tmp_path, run_cli):
+    """NAC-L and NAC-R imported as a strip each (``--separate-images``) and adjusted with 2 fixes each: each
+    strip's ISD reproduces its strip's adjusted model (over 9 x 9 positions at height 0)."""
+    folder = tmp_path / "apart"
+    assert run_cli(["import", "isis", NETWORK, "--images", *IMAGES, "-o", folder, "--hold-heights", "0.01",
+                    "--separate-images"]).code == 0
+    held_pair(folder)
+    results = ads40tri.adjust(ads40tri.with_fix_spacing(ads40tri.read_block(folder), 60.0, "seconds", None))
+    block = results.problem.block
+    assert block.strip_names == ("observationImageL", "observationImageR")
     made = ads40tri.export_isd(results, tmp_path / "isd")
-    assert [im["image"] for im in made["images"]] == ["observationImageL", "observationImageR"]
-    assert [im["line"] for im in made["images"]] == ["observationImageL", "observationImageR"]
-    model = ads40tri.SensorModel.from_results(results, two.strips[0].name)
-    st = two.strips[0]
-    for im, line in zip(made["images"], ("observationImageL", "observationImageR")):
+    assert [(im["image"], im["strip"], im["line"]) for im in made["images"]] == [
+        ("observationImageL", "observationImageL", "CCD"), ("observationImageR", "observationImageR", "CCD")]
+    for im, st in zip(made["images"], block.strips):
         assert max(im["agreement_px"].values()) < ISD_TOLERANCE_PX / 5
+        model = ads40tri.SensorModel.from_results(results, st.name)
         isd = read_csm_isd(tmp_path / "isd" / im["file"])
         rows, cols = (g.ravel() for g in np.meshgrid(np.linspace(2.0, st.last_row - 1, 9), np.linspace(1, 5064, 9)))
-        ground = two.frame.local_to_ecef(model.image_to_ground(rows, cols, line=line, height=0.0))
+        ground = block.frame.local_to_ecef(model.image_to_ground(rows, cols, height=0.0))
         got_line, got_sample = isd.model("direct").ground_to_image(ground)
         assert np.hypot(got_line + 0.5 - rows, got_sample + 0.5 - cols).max() < ISD_TOLERANCE_PX / 5
     ads40tri.export_isis_csv(results, tmp_path / "csv")

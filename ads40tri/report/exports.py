@@ -18,12 +18,13 @@ strip, the ISD it came from with the adjusted orientation (:func:`ads40tri.io.cs
   :data:`~ads40tri.io.csm_export.CAMERA_TOLERANCE_PX`): the moved centre and the turned pointing are written;
   anything else (e.g. a self-calibrated focal length) cannot be said in the ISD's terms and is refused.
 * **The check.** Each written ISD is read back by :func:`ads40tri.io.csm_isd.parse_csm_isd` and held against
-  the per-line orientation on a grid of image positions and heights (9 x 9 positions, the ISD's
-  ``reference_height`` range and 0): a ray of the adjusted model at each position meets the surface, the written
-  ISD's model (both of the reader's schemes, ``direct`` and ``usgscsm``) takes the point back to the image. The
-  largest difference is reported, and an export above :data:`ISD_TOLERANCE_PX` is refused (a smaller step helps).
+  the per-line orientation on a grid of image positions and heights (9 columns on the first and last line and
+  on the lines in the middle of 9 intervals between the samples, the ISD's ``reference_height`` range and 0): a
+  ray of the adjusted model at each position meets the surface, the written ISD's model (both of the reader's
+  schemes, ``direct`` and ``usgscsm``) takes the point back to the image. The largest difference is reported,
+  and an export above :data:`ISD_TOLERANCE_PX` is refused (a smaller step helps).
 
-The folder (``-o``) holds one ``<ISD file name>`` per strip and ``export.json`` (what was exported, from
+The folder (``-o``) holds one ``<ISD file name>`` per image and ``export.json`` (what was exported, from
 where, the sample step and the agreement per image); it is written completely or not at all.
 """
 
@@ -64,10 +65,11 @@ from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, as_kinds, rea
 from ads40tri.report.results import RESULTS_MARKER, Results, adjusted_camera_file
 
 EXPORT_MARKER = "export.json"    # a folder with this file was written by an export
-DEFAULT_ISD_STEP_S = 0.01        # time between the written samples (0.05 s costs 0.008 px on the LRO NAC pair)
+DEFAULT_ISD_STEP_S = 0.01        # time between the written samples (LRO NAC pair: 0.02 s 2e-3 px, 0.05 s 0.011)
 ISD_STEP_RANGE_S = (1e-4, 1.0)
 ISD_TOLERANCE_PX = 0.01          # the written ISD must reproduce the adjusted orientation to this
 CHECK_GRID = 9                   # image positions per axis of the check
+TURN_NOISE_RAD = 1e-10           # a fitted turn of the sensor frame below this is none (1e-5 LRO NAC pixels)
 ORIENTATION_COLUMNS = dict.fromkeys(("row", "time_s", "x", "y", "z", "omega_deg", "phi_deg", "kappa_deg"), NUMBER)
 
 
@@ -268,15 +270,25 @@ def _rays(camera: Camera, cols: np.ndarray, line_index: int = 0) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
+def check_rows(time_s: np.ndarray, sample_times_s: np.ndarray) -> np.ndarray:
+    """Indices of the per-line table (times ``time_s``) to check a written ISD at: the first and the last line,
+    and the lines nearest the middle of ``CHECK_GRID`` intervals between its samples (``sample_times_s``, the
+    same time scale), where interpolating between the samples is worst."""
+    gaps = np.unique(np.linspace(0, sample_times_s.size - 2, CHECK_GRID).round().astype(int))
+    middle = 0.5 * (sample_times_s[gaps] + sample_times_s[gaps + 1])
+    near = np.clip(np.searchsorted(time_s, middle), 1, time_s.size - 1)
+    near -= (middle - time_s[near - 1]) < (time_s[near] - middle)
+    return np.unique(np.r_[0, near, time_s.size - 1])
+
+
 def agreement_px(isd: CsmIsd, camera: Camera, line_index: int, rows: np.ndarray, positions: np.ndarray,
-                 body_R_sensor: np.ndarray, first_row: int) -> dict[str, float]:
+                 body_R_sensor: np.ndarray, first_row: int, pick: np.ndarray) -> dict[str, float]:
     """Largest image distance (px) per reader scheme between the per-line orientation and the ISD ``isd``.
 
-    Rays of the camera's line ``line_index`` on ``CHECK_GRID`` rows of the table (``rows``, ``positions``,
-    ``body_R_sensor``, the package's sensor frame) at as many columns, meeting the body at the ISD's height range
-    and 0, projected by ``isd``'s model.
+    Rays of the camera's line ``line_index`` on the rows ``pick`` of the table (``rows``, ``positions``,
+    ``body_R_sensor``, the package's sensor frame; :func:`check_rows`) at ``CHECK_GRID`` columns, meeting the body
+    at the ISD's height range and 0, projected by ``isd``'s model.
     """
-    pick = np.unique(np.linspace(0, rows.size - 1, CHECK_GRID).round().astype(int))
     first_col = camera.lines[line_index].first_col
     cols = np.unique(np.linspace(first_col, first_col + camera.lines[line_index].pixels - 1, CHECK_GRID).round())
     k, c = (g.ravel() for g in np.meshgrid(pick, cols, indexing="ij"))
@@ -305,6 +317,7 @@ def _one_isd(res: ImportedResults, image: Image, step_s: float) -> tuple[dict, d
     shift, rotation = 0.0, np.zeros(3)
     if camera_misfit(isd, samples, rays) > CAMERA_UNCHANGED_PX:
         shift, rotation, misfit = camera_fit(isd, samples, rays)
+        rotation = rotation if np.linalg.norm(rotation) > TURN_NOISE_RAD else np.zeros(3)
         if misfit > CAMERA_TOLERANCE_PX:
             raise InputError(f"image {image.name}: the camera of strip {st.name} differs from the ISD's by {misfit:.3g} "
                              "px beyond a moved detector centre and a turned sensor frame (a self-calibrated focal "
@@ -314,7 +327,8 @@ def _one_isd(res: ImportedResults, image: Image, step_s: float) -> tuple[dict, d
     et, p, r = resample(time_s, positions, body_R, step_s, st.epoch_s)
     written = adjusted_isd(image.raw, isd, et, p, r @ package_R_csm, st, (0.0, shift))
     back = parse_csm_isd(written, isd.path)
-    agreement = agreement_px(back, camera, line, rows, positions, body_R, st.first_row)
+    pick = check_rows(time_s, et - st.epoch_s)
+    agreement = agreement_px(back, camera, line, rows, positions, body_R, st.first_row, pick)
     info = {"image": image.name, "strip": st.name, "line": ccd.name, "source": isd.path, "samples": int(et.size),
             "step_s": float(et[1] - et[0]), "agreement_px": agreement, "detector_centre_moved_px": [0.0, shift],
             "sensor_frame_turned_urad": (rotation * 1e6).tolist(),
@@ -526,4 +540,4 @@ def export_isis_csv(results: Results | str | os.PathLike[str], out: str | os.Pat
 
 
 __all__ = ["DEFAULT_ISD_STEP_S", "EXPORT_MARKER", "ISD_TOLERANCE_PX", "ImportedResults", "agreement_px",
-           "export_isd", "export_isis_csv", "imported_results", "line_orientation", "resample"]
+           "check_rows", "export_isd", "export_isis_csv", "imported_results", "line_orientation", "resample"]
