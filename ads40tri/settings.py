@@ -160,12 +160,16 @@ class QualitySettings:
     robust_threshold: float | None = None  # threshold in sigmas; None: the loss's usual value
     prefilter_sigma: float = 6.0  # after the robust pass, exclude factors whose whitened norm exceeds this
     robust_max_iterations: int = 5  # IRLS steps of the robust pass (it only has to separate the blunders)
-    alpha: float = 0.001  # size of the two-sided w-test of each observation row
+    alpha: float = 0.001  # size of the two-sided w-test of each observation row, where alpha_family is None
     # family-wise size: the critical value of alpha_family / n (n rows tested, Bonferroni); None: per row (alpha)
-    alpha_family: float | None = None
+    alpha_family: float | None = 0.05
     model_test_alpha: float = 0.01  # size of the two-sided chi-square test of each observation group
+    # a significant model test fails (warns) only with a sigma factor beyond 1 + this or below 1 / (1 + this); 0: always
+    model_test_margin: float = 0.05
     power: float = 0.8  # power for the minimal detectable blunder
     max_snooping_rounds: int = 25  # data snooping rounds at most
+    # re-test the excluded observations against the final solution, re-admit those that pass, snoop on; 0: never
+    readmission_passes: int = 3
     snooping_tolerance: float = 1e-6  # relative cost decrease that ends each least-squares adjustment of snooping
     use_posterior_sigma0: bool = False  # divide w by the estimated sigma0 (tau test) instead of the a priori 1
     variance_components: bool = False  # estimate variance factors of the observation groups
@@ -180,13 +184,14 @@ class QualitySettings:
             raise SettingsError(f"robust_loss {self.robust_loss!r} is unknown; valid: {', '.join(ROBUST_CHOICES)}")
         if self.robust_threshold is not None:
             _positive("robust_threshold", self.robust_threshold)
-        for name in ("max_snooping_rounds", "robust_max_iterations", "vce_max_iterations"):
+        for name in ("max_snooping_rounds", "readmission_passes", "robust_max_iterations", "vce_max_iterations"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise SettingsError(f"{name} must be a non-negative whole number, got {value!r}")
         _positive("vce_tolerance", self.vce_tolerance)
         _positive("snooping_tolerance", self.snooping_tolerance)
         _positive("prefilter_sigma", self.prefilter_sigma)
+        _positive("model_test_margin", self.model_test_margin, allow_zero=True)
         for name in ("alpha", "power", "model_test_alpha") + (("alpha_family",) if self.alpha_family is not None else ()):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value < 1):

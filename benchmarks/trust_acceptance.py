@@ -6,8 +6,9 @@ alarms on points without a blunder; good rays of a point with a blunder, by stag
 a plan blunder whose height stayed in, and the check-point RMSE against plain least squares on the same block
 with the planted blunders deleted. ``--clean``: the good observations excluded on blunder-free blocks.
 
-    python benchmarks/trust_acceptance.py --preset small --seeds 10 --alpha-family 0.05
-    python benchmarks/trust_acceptance.py --preset huge --clean --alpha-family 0.05
+    python benchmarks/trust_acceptance.py --preset small --seeds 10
+    python benchmarks/trust_acceptance.py --preset huge --clean
+    python benchmarks/trust_acceptance.py --preset large --alpha 0.001 --readmission-passes 0   (the former defaults)
 """
 
 from __future__ import annotations
@@ -28,12 +29,19 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="small")
     p.add_argument("--seeds", type=int, default=1)
-    p.add_argument("--alpha", type=float, default=0.001)
-    p.add_argument("--alpha-family", type=float, default=None)
+    p.add_argument("--alpha", type=float, default=None, help="a per-row size instead of the family-wise default")
+    p.add_argument("--alpha-family", type=float, default=None, help="the family-wise size (default: the library's)")
+    p.add_argument("--readmission-passes", type=int, default=None, help="default: the library's")
     p.add_argument("--clean", action="store_true")
     args = p.parse_args()
-    q = ads40tri.QualitySettings(alpha=args.alpha, alpha_family=args.alpha_family)
-    t = dict.fromkeys(("found", "big", "good", "free", "robust", "snooping", "rays", "hk", "hp"), 0)
+    q = ads40tri.QualitySettings()
+    if args.alpha is not None:
+        q = replace(q, alpha=args.alpha, alpha_family=None)
+    if args.alpha_family is not None:
+        q = replace(q, alpha_family=args.alpha_family)
+    if args.readmission_passes is not None:
+        q = replace(q, readmission_passes=args.readmission_passes)
+    t = dict.fromkeys(("found", "big", "good", "free", "robust", "snooping", "rays", "hk", "hp", "alone", "alone_lost"), 0)
     e_det, e_ref = [], []
     for seed in range(1, args.seeds + 1):
         block, truth = ads40tri.simulate(ads40tri.preset(args.preset, seed=seed, **({} if args.clean else PLANT)))
@@ -49,8 +57,14 @@ def main() -> None:
         t["big"] += int(big.sum())
         t["good"] += int(ok.sum())
         t["free"] += int((ok & ~near & (stage > 0)).sum())
+        # a good ray whose point keeps fewer than two good rays cannot be tested: its point is not determined
+        # without the blunders, and it is lost with them
+        good_rays = np.bincount(obs.point[ok], minlength=block.n_points)
+        alone = ok & (good_rays[obs.point] < 2)
+        t["alone"] += int(alone.sum())
+        t["alone_lost"] += int((alone & (stage > 0)).sum())
         for name, k in (("robust", 1), ("snooping", 2), ("rays", 3)):
-            t[name] += int((ok & near & (stage == k)).sum())
+            t[name] += int((ok & near & ~alone & (stage == k)).sum())
         planted = truth.control_blunder_m > 0
         rows = res.solution.weights.control_rows()
         t["hk"] += int((rows[planted, 2] > 0).sum())
@@ -64,13 +78,17 @@ def main() -> None:
               f"{s['expected_false_alarms']:.3g}, excluded {int(res.flagged('image').sum())} image observations",
               flush=True)
     good = max(t["good"], 1)
-    print(f"{args.preset}, {args.seeds} seeds, alpha {args.alpha:g}, alpha_family {args.alpha_family}: "
+    print(f"{args.preset}, {args.seeds} seeds, alpha {q.alpha:g}, alpha_family {q.alpha_family}, readmission passes "
+          f"{q.readmission_passes}: "
           f"false alarms on points without a blunder {t['free']} ({100 * t['free'] / good:.4f}% of {t['good']} good)")
     if args.clean:
         return
+    lost = t["free"] + t["robust"] + t["snooping"] + t["rays"]
     print(f"recall of blunders >= 8 sigma {t['found']}/{t['big']} ({100 * t['found'] / max(t['big'], 1):.2f}%); "
           f"good rays of points with a blunder excluded: robust {t['robust']}, snooping {t['snooping']}, too few rays "
-          f"{t['rays']} ({100 * (t['robust'] + t['snooping'] + t['rays']) / good:.3f}% of the good); heights of the "
+          f"{t['rays']}; false exclusions in all {lost} ({100 * lost / good:.4f}% of the good); good rays that are "
+          f"their point's only one {t['alone']} (lost with its blunders {t['alone_lost']}, "
+          f"{100 * (lost + t['alone_lost']) / good:.4f}% of the good with them); heights of the "
           f"control points with a plan blunder kept {t['hk']}/{t['hp']}")
     rd = np.sqrt(np.mean(np.concatenate(e_det) ** 2, axis=0))
     rr = np.sqrt(np.mean(np.concatenate(e_ref) ** 2, axis=0))

@@ -7,6 +7,13 @@ subpackages (commit 1f644d1). The cases and the figures below are the
 definitions of the script that recorded them; this test recomputes them with
 the current code and compares.
 
+Re-recorded once since, on purpose: when data snooping became family-wise by
+default (``alpha_family`` 0.05 instead of the per-row ``alpha`` 0.001) and
+learnt to re-admit excluded observations that pass against the final
+solution, the cases flag fewer good observations (``n_flagged_image``) and
+their figures move accordingly; recorded with one BLAS thread, as
+``conftest.py`` runs the tests.
+
 Counts must be equal; every other figure agrees to ``RTOL`` relative.
 Measured on the reorganised code: with the default BLAS threads (as
 recorded) every figure is bit-identical to the record; with one BLAS thread

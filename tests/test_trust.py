@@ -15,7 +15,8 @@ import ads40tri
 from ads40tri import with_switches
 from ads40tri.model.checks import block_problems
 from ads40tri.quality.blunders import datum_minimum, protect_datum, snooping_limit
-from ads40tri.quality.model_test import truncation_factor
+from ads40tri.quality.model_test import chi_square_test, truncation_factor
+from ads40tri.quality.readmission import local_snooping
 from ads40tri.settings import QualitySettings
 from ads40tri.simulation.truth import without_planted
 from ads40tri.solve.problem import build_problem
@@ -136,6 +137,19 @@ def test_the_model_test_fails_for_a_camera_error():
     assert any(w["code"] == "model_test_failed" and w["concerns"].startswith("image") for w in res.summary()["warnings"])
 
 
+def test_a_significant_model_test_fails_only_beyond_the_margin():
+    """A redundancy of 1e6 makes a sigma factor of 1.02 significant: within a 5% margin it passes, without a margin
+    it fails; 1.10 and 1/1.10 fail with the margin too."""
+    dof = 1e6
+    t = chi_square_test(dof * 1.02**2, dof, 0.01, margin=0.05)
+    assert t["significant"] and t["passed"] and t["p_value"] < 1e-10
+    assert chi_square_test(dof * 1.02**2, dof, 0.01, margin=0.0)["passed"] is False
+    for factor in (1.10, 1 / 1.10):
+        t = chi_square_test(dof * factor**2, dof, 0.01, margin=0.05)
+        assert t["significant"] and t["passed"] is False
+    assert chi_square_test(dof * 1.0001, dof, 0.01, margin=0.0)["passed"]  # 1e-4 is within the noise of 1e6
+
+
 def test_truncation_factor_matches_a_truncated_normal():
     rng = np.random.default_rng(1)
     w = rng.standard_normal(2_000_000)
@@ -147,12 +161,27 @@ def test_truncation_factor_matches_a_truncated_normal():
 def test_family_wise_threshold_scales_with_the_block():
     block, _ = ads40tri.simulate(ads40tri.preset("small", seed=1))
     problem = build_problem(block)
-    c_row, a_row, n = snooping_limit(problem, QualitySettings())
-    c_fam, a_fam, _ = snooping_limit(problem, QualitySettings(alpha_family=0.05))
+    c_row, a_row, n = snooping_limit(problem, QualitySettings(alpha_family=None))
+    c_fam, a_fam, _ = snooping_limit(problem, QualitySettings())  # the default: family-wise 0.05
     assert a_row == 0.001 and a_fam == pytest.approx(0.05 / n)
     assert c_fam > c_row and c_fam == pytest.approx(stats.norm.isf(0.025 / n))
-    s = ads40tri.adjust(block, quality=QualitySettings(alpha_family=0.05)).summary()
+    s = ads40tri.adjust(block).summary()
     assert s["snooping"]["expected_false_alarms"] == pytest.approx(0.05)
+    # the minimal detectable blunders refer to the test that was run
+    assert s["reliability"]["alpha"] == pytest.approx(a_fam)
+    assert s["reliability"]["delta0"] == pytest.approx(c_fam + stats.norm.ppf(0.8))
+
+
+def test_the_command_line_alpha_asks_for_a_per_row_test(small_block_dir, tmp_path, run_cli):
+    """The family-wise size is the default; --alpha alone asks for a per-row test, --alpha-family wins over it."""
+    import json
+
+    for args, family in (([], 0.05), (["--alpha", "0.001"], None), (["--alpha", "0.001", "--alpha-family", "0.01"], 0.01)):
+        out = tmp_path / f"res{len(args)}"
+        assert run_cli(["adjust", small_block_dir, "-o", out] + args).code == 0
+        snooping = json.loads((out / "summary.json").read_text())["snooping"]
+        assert snooping["alpha_family"] == family
+        assert snooping["row_alpha"] == (0.001 if family is None else pytest.approx(family / snooping["tested_rows"]))
 
 
 def broken_block(simulated_block, block_copy):
@@ -283,13 +312,52 @@ PLANTED = dict(image_blunder_fraction=0.02, control_blunders=2, control_blunder_
 
 
 
+def good_rays_lost(block, truth, flagged):
+    """Good image observations flagged whose point keeps two or more good rays (those that could be tested)."""
+    obs = block.observations
+    ok = truth.image_blunder_px == 0
+    good_rays = np.bincount(obs.point[ok], minlength=block.n_points)
+    return int((flagged & ok & (good_rays[obs.point] >= 2)).sum()), int(ok.sum())
+
+
+def test_local_snooping_finds_the_blunder_and_intersects_the_point():
+    """Four rays of a point 0.3 m from its start, one with a blunder of 40 sigma across: the blunder goes, the
+    point comes to within the noise; two rays with a blunder on one cannot tell it: both go."""
+    rng = np.random.default_rng(3)
+    j = rng.normal(0.0, 4.0, (1, 4, 2, 3))  # whitened rows per metre
+    move = np.array([0.3, -0.2, 0.1])
+    r = -np.einsum("pmki,i->pmk", j, move) + 0.01 * rng.standard_normal((1, 4, 2))
+    r[0, 2, 1] += 40.0
+    active, step = local_snooping(r, j, np.ones((1, 4), bool), limit=4.0)
+    assert active.tolist() == [[True, True, False, True]]
+    assert step[0] == pytest.approx(move, abs=0.01)
+    r2 = r[:, :2].copy()
+    r2[0, 1] += 40.0
+    active, step = local_snooping(r2, j[:, :2], np.ones((1, 2), bool), limit=4.0)
+    assert not active.any() and not step.any()
+
+
+def test_readmission_brings_back_the_good_rays_of_a_point_with_a_blunder():
+    """Small, seed 1, planted blunders: without re-admission the robust pass costs good rays of points with a
+    blunder (and then the whole point); with it none of the good rays that could be tested is lost."""
+    block, truth = ads40tri.simulate(ads40tri.preset("small", seed=1, **PLANTED))
+    without = ads40tri.adjust(block, quality=QualitySettings(readmission_passes=0))
+    res = ads40tri.adjust(block)
+    assert good_rays_lost(block, truth, without.flagged("image"))[0] >= 1
+    assert good_rays_lost(block, truth, res.flagged("image"))[0] == 0
+    assert res.blunders.readmitted >= 1
+    big = truth.image_blunder_px / block.observations.sigma_px >= 8
+    assert res.flagged("image")[big].all()
+
+
 @pytest.mark.slow  # 20 adjustments
 def test_family_wise_snooping_on_planted_blunders():
-    """alpha_family 0.05 on 10 seeds of small: recall of blunders of 8 sigma or more >= 95%, false alarms on points
-    without a blunder within Poisson(10 x 0.05) (<= 4 at 0.999), the heights of plan-blundered control kept, and
-    the check-point RMSE within 10% of plain least squares on the blocks with the planted blunders deleted."""
-    q = QualitySettings(alpha_family=0.05)
-    found = big_total = free = kept = planted = 0
+    """The defaults (alpha_family 0.05, re-admission) on 10 seeds of small: recall of blunders of 8 sigma or more
+    >= 95%, false alarms on points without a blunder within Poisson(10 x 0.05) (<= 4 at 0.999), good rays lost
+    (of points with two or more good rays) at most 0.05%, the heights of plan-blundered control kept, and the
+    check-point RMSE within 10% of plain least squares on the blocks with the planted blunders deleted."""
+    q = QualitySettings()
+    found = big_total = free = kept = planted = lost = good = 0
     e_det, e_ref = [], []
     for seed in range(1, 11):
         block, truth = ads40tri.simulate(ads40tri.preset("small", seed=seed, **PLANTED))
@@ -302,6 +370,8 @@ def test_family_wise_snooping_on_planted_blunders():
         found += int((res.flagged("image") & big).sum())
         big_total += int(big.sum())
         free += int((res.flagged("image") & ok & ~hit[obs.point]).sum())
+        n_lost, n_good = good_rays_lost(block, truth, res.flagged("image"))
+        lost, good = lost + n_lost, good + n_good
         pl = truth.control_blunder_m > 0
         kept += int((res.solution.weights.control_rows()[pl, 2] > 0).sum())
         planted += int(pl.sum())
@@ -310,6 +380,7 @@ def test_family_wise_snooping_on_planted_blunders():
         e_ref.append(ref.check_point_errors())
     assert found >= 0.95 * big_total, (found, big_total)
     assert free <= stats.poisson.ppf(0.999, 10 * 0.05), free
+    assert lost <= 0.0005 * good, (lost, good)
     assert kept == planted
     after, plain = (np.sqrt(np.mean(np.concatenate(e) ** 2)) for e in (e_det, e_ref))
     assert after <= 1.10 * plain, (after, plain)
@@ -317,8 +388,8 @@ def test_family_wise_snooping_on_planted_blunders():
 
 @pytest.mark.slow  # the large preset: 1e5 image observations, about 25 s
 def test_family_wise_snooping_keeps_a_clean_large_block():
-    """On a clean large block alpha_family 0.05 expects 0.05 false alarms: at most 0.05% are excluded."""
+    """On a clean large block the default alpha_family 0.05 expects 0.05 false alarms: at most 0.05% are excluded."""
     block, _ = ads40tri.simulate(ads40tri.preset("large", seed=1))
-    res = ads40tri.adjust(block, quality=QualitySettings(alpha_family=0.05))
+    res = ads40tri.adjust(block)
     assert res.summary()["snooping"]["expected_false_alarms"] == pytest.approx(0.05)
     assert res.flagged("image").sum() <= 0.0005 * len(block.observations)

@@ -157,6 +157,8 @@ def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> Qual
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
+    if args.alpha is not None and args.alpha_family is None:  # a per-row size asked for: no family-wise one
+        changes["alpha_family"] = None
     if args.reliability_area:
         try:
             changes["reliability_area"] = tuple(float(v) for v in args.reliability_area.split(","))

@@ -131,12 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="threshold of the robust loss, in a priori sigmas, > 0 (default: 2.5 for huber and "
                    "cauchy, 4.685 for tukey, 2.985 for welsch)")
     a.add_argument("--alpha", type=float, metavar="A",
-                   help="size of the two-sided w-test of data snooping, between 0 and 1 (default: 0.001, "
-                   "critical value 3.29)")
+                   help="a per-row size of the two-sided w-test of data snooping instead of the family-wise one, "
+                   "between 0 and 1 (0.001: critical value 3.29)")
     a.add_argument("--alpha-family", type=float, metavar="A",
                    help="family-wise size of data snooping, between 0 and 1: the critical value of A / n for the "
                    "n observation rows tested (Bonferroni), so that a blunder-free block of any size has A false "
-                   "alarms expected; replaces --alpha (default: the block file's quality.alpha_family, none)")
+                   "alarms expected (default: the block file's quality.alpha_family, 0.05)")
     a.add_argument("--drop-orphans", action="store_true",
                    help="remove points left with fewer than two rays before adjusting, and say which")
     a.add_argument("--strict", action="store_true",

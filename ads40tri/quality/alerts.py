@@ -6,8 +6,10 @@ command line prints them and ``adjust --strict`` exits with code 3 if there
 is any. Codes:
 
 - ``systematic_error_likely``: two or more control points, or more than a
-  quarter of them, were flagged; an unmodelled systematic error (camera
-  calibration, datum, coordinate order or CRS) is more likely than blunders;
+  quarter of them, were flagged, or the control as a whole failed its
+  global model test with residuals too large; an unmodelled systematic
+  error (camera calibration, datum, coordinate order or CRS) is more likely
+  than blunders;
 - ``datum_control_kept``: control coordinates beyond the critical value were
   kept because they hold a datum component GPS does not hold;
 - ``model_test_failed``: the global model test of an observation group
@@ -43,8 +45,22 @@ def warning(code: str, message: str, concerns: str | list[str]) -> dict[str, Any
     return {"code": code, "message": message, "concerns": concerns}
 
 
-def control_warnings(results: Results) -> list[dict[str, Any]]:
-    """Warnings about the control: a likely systematic error, control kept to hold the datum."""
+def control_misfit(tests: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The control group's global model test if it failed with residuals larger than its sigmas, else None."""
+    t = (tests or {}).get("groups", {}).get("control")
+    return t if t is not None and t.get("passed") is False and t.get("direction") == "high" else None
+
+
+def control_warnings(results: Results, tests: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Warnings about the control: a likely systematic error, control kept to hold the datum.
+
+    A systematic error is likely when two or more control points, or more
+    than a quarter of them, were flagged, or when the control as a whole
+    fails its global model test (``tests``, :func:`ads40tri.quality.model_test.model_tests`)
+    with residuals larger than its sigmas: a family-wise threshold may leave
+    every single point in while together they disagree with the images and
+    the GPS.
+    """
     block = results.problem.block
     ctrl = block.control
     used = ctrl.kind != "check"
@@ -56,11 +72,19 @@ def control_warnings(results: Results) -> list[dict[str, Any]]:
     kept = run.kept_control if run is not None and run.kept_control is not None else np.zeros((len(ctrl), 3), bool)
     flagged = (results.flagged("control") | np.any(kept, axis=1)) & used
     ids = [str(v) for v in block.point_ids[ctrl.point[flagged]]]
+    misfit = control_misfit(tests)
     if len(ids) >= SYSTEMATIC_COUNT or len(ids) > SYSTEMATIC_SHARE * n:
         out.append(warning(
             "systematic_error_likely",
             f"{len(ids)} of {n} control points were flagged ({', '.join(ids)}): a systematic error is more likely "
             f"than blunders; usual causes: {SYSTEMATIC_CAUSES}", ids))
+    elif misfit is not None:
+        out.append(warning(
+            "systematic_error_likely",
+            f"the control points disagree with the block as a whole (global model test of the control: sigma "
+            f"factor {misfit['sigma_factor']:.3f}, p = {misfit['p_value']:.2g}) although "
+            f"{'none' if not ids else 'only ' + ', '.join(ids)} of {n} was flagged on its own: a systematic error is "
+            f"more likely than blunders; usual causes: {SYSTEMATIC_CAUSES}", "control"))
     if kept.any():
         held = [str(v) for v in block.point_ids[ctrl.point[np.any(kept, axis=1)]]]
         parts = [f"{pid} ({'plan' if k[0] else ''}{' and ' if k[0] and k[2] else ''}{'height' if k[2] else ''})"
@@ -93,9 +117,9 @@ def collect(results: Results, summary: dict[str, Any]) -> list[dict[str, Any]]:
     if not summary.get("converged", True):
         out.append(warning("not_converged", f"the adjustment did not converge ({summary.get('stop_reason')})",
                            "adjustment"))
-    out += control_warnings(results)
-    out += [warning("suspect_input", p.detail, p.path or "input") for p in control_problems(results.problem.block)]
     tests = summary.get("model_test")
+    out += control_warnings(results, tests)
+    out += [warning("suspect_input", p.detail, p.path or "input") for p in control_problems(results.problem.block)]
     if tests:
         out += model_test_warnings(tests)
     for w in summary.get("calibration_correlations", {}).get("warnings", []):
@@ -105,4 +129,5 @@ def collect(results: Results, summary: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-__all__ = ["SYSTEMATIC_COUNT", "SYSTEMATIC_SHARE", "collect", "control_warnings", "model_test_warnings", "warning"]
+__all__ = ["SYSTEMATIC_COUNT", "SYSTEMATIC_SHARE", "collect", "control_misfit", "control_warnings", "model_test_warnings",
+           "warning"]

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ads40tri.quality.readmission import readmit
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
 from ads40tri.solve.lm import Solution, solve
@@ -80,6 +81,7 @@ class BlunderRun:
     limit: float = float("nan")  # the critical value of |w| data snooping used
     row_alpha: float = float("nan")  # the size of the test of each row that it corresponds to
     tested_rows: int = 0  # observation rows tested
+    readmitted: int = 0  # excluded observations re-admitted after the snooping rounds (ads40tri.quality.readmission)
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of the flagged factors of one kind."""
@@ -116,6 +118,14 @@ def snooping_limit(problem: Problem, quality: QualitySettings) -> tuple[float, f
     n = tested_rows(problem)
     row_alpha = quality.alpha if quality.alpha_family is None else quality.alpha_family / max(n, 1)
     return critical_value(row_alpha), row_alpha, n
+
+
+def test_size(problem: Problem, quality: QualitySettings | None, run: BlunderRun | None = None) -> float:
+    """The size of each row's w-test: the one data snooping used (``run``), else the one ``quality`` gives
+    (the per-row ``alpha``, or ``alpha_family / n``); the minimal detectable blunders refer to it."""
+    if run is not None and np.isfinite(run.row_alpha):
+        return run.row_alpha
+    return snooping_limit(problem, quality or QualitySettings())[1]
 
 
 def datum_minimum(problem: Problem) -> tuple[int, int]:
@@ -216,8 +226,10 @@ def _axes_of(components: np.ndarray) -> np.ndarray:
 
 def snooping_candidates(problem: Problem, q: Quality, limit: float,
                         kept: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The factors to exclude in one round: the largest |w| beyond ``limit`` first, then
-    every further one that shares no point with one already taken (a blunder inflates
+    """The factors to exclude in one round: of those with a row's |w| beyond ``limit``, the largest norm of
+    the factor's |w| first (with one redundancy along the strip the rows in x of a point's three rays share
+    the same |w|; the rows across tell the blunder), then every further one that shares no point with one
+    already taken (a blunder inflates
     the residuals of its point's other rays; the fixes are held by hundreds of
     observations and GPS/IMU, so its effect through them is small); a GPS or IMU fix
     only if no other factor of that fix was taken. Control points are tested per
@@ -233,17 +245,19 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float,
             comp = control_components(rq.standardised, rq.active_rows & ~problem.block.control.fixed())
             if kept is not None:
                 comp = np.where(kept[:, [0, 2]], 0.0, comp)
+            w2 = np.where(rq.active_rows & ~problem.block.control.fixed(), np.nan_to_num(rq.standardised) ** 2, 0.0)
+            norm = np.sqrt(np.column_stack([w2[:, 0] + w2[:, 1], w2[:, 2]]))
             for c, name in enumerate(("control_h", "control_v")):
                 cand = np.nonzero(comp[:, c] > limit)[0]
                 kinds += [name] * cand.size
-                scores.append(comp[cand, c])
+                scores.append(norm[cand, c])
                 index.append(cand)
             continue
         w = np.abs(rq.standardised)
         score = np.where(rq.active & np.any(np.isfinite(w), axis=1), np.nanmax(np.nan_to_num(w, nan=0.0), axis=1), 0.0)
         cand = np.nonzero(score > limit)[0]
         kinds += [kind] * cand.size
-        scores.append(score[cand])
+        scores.append(np.sqrt(np.nansum(w[cand] ** 2, axis=1)))
         index.append(cand)
     masks = {k: np.zeros(getattr(q, k).weight.size, bool) for k in KINDS if getattr(q, k) is not None}
     axes = np.zeros((len(problem.block.control), 3), bool)
@@ -312,6 +326,43 @@ def _protect(problem: Problem, weights: ObservationWeights, masks: dict[str, np.
     return {**masks, "control_axes": protect_datum(problem, weights, axes, score, kept)}
 
 
+class _Snooping:
+    """The rounds of data snooping, run again after each re-admission: one exclusion per point per round."""
+
+    def __init__(self, problem: Problem, quality: QualitySettings, ls: AdjustmentSettings,
+                 extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None, limit: float, kept: np.ndarray,
+                 flagged_by: dict[str, np.ndarray], say: Callable[[str], object]) -> None:
+        self.problem, self.quality, self.ls, self.extra = problem, quality, ls, extra_factors
+        self.limit, self.kept, self.flagged_by, self.say = limit, kept, flagged_by, say
+        self.rounds = 0
+        self.history: list[int] = []  # factors excluded in each round (0: the round that found none)
+
+    def run(self, solution: Solution, weights: ObservationWeights) -> tuple[Solution, ObservationWeights, Quality]:
+        """Rounds from ``solution`` until none is beyond the limit (or the rounds run out); the solution, its
+        weights and its quality."""
+        problem, quality, kept = self.problem, self.quality, self.kept
+        fixed = problem.block.control.fixed()
+        while True:
+            q = observation_quality(problem, solution)
+            if self.rounds >= quality.max_snooping_rounds:
+                return solution, weights, q
+            limit = self.limit * (solution.sigma0 if quality.use_posterior_sigma0 else 1.0)
+            masks = snooping_candidates(problem, q, limit, kept)
+            score = None if q.control is None else control_components(q.control.standardised,
+                                                                       q.control.active_rows & ~fixed)
+            masks = _protect(problem, weights, masks, score, kept)
+            n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
+            if "control_axes" in masks:
+                n_new += int(masks["control_axes"][:, [0, 2]].sum())
+            self.history.append(n_new)
+            if n_new == 0:
+                return solution, weights, q
+            self.rounds += 1
+            weights = exclude(problem, weights, masks, self.flagged_by, stage=2)
+            self.say(f"data snooping round {self.rounds}: {n_new} observations beyond |w| = {limit:.2f} excluded")
+            solution = solve(problem, self.ls, self.extra, weights=weights, start=solution.state, check=False)
+
+
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
                     progress: Callable[[str], object] | None = None,
                     extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None = None) -> tuple[Solution, BlunderRun]:
@@ -352,34 +403,34 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     # three steps; iterating on from snooping_tolerance (1e-6) to 1e-10 changes the cost by 3e-13
     # relative (tests/test_quality.py)
     ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
-    rounds = 0
-    history: list[int] = []
-    q: Quality | None = None
     first = ls if start is not None else settings  # without the robust pass it starts at the initial values
     solution = solve(problem, first, extra_factors, weights=weights, start=start, check=robust_solution is None)
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
-    for rounds in range(1, quality.max_snooping_rounds + 1):
-        q = observation_quality(problem, solution)
-        scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
-        masks = snooping_candidates(problem, q, limit * scale, kept)
-        score = None if q.control is None else control_components(q.control.standardised,
-                                                                   q.control.active_rows & ~problem.block.control.fixed())
-        masks = _protect(problem, weights, masks, score, kept)
-        n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
-        if "control_axes" in masks:
-            n_new += int(masks["control_axes"][:, [0, 2]].sum())
-        history.append(n_new)
-        if n_new == 0:
-            rounds -= 1
+    loop = _Snooping(problem, quality, ls, extra_factors, limit, kept, flagged_by, say)
+    solution, weights, q = loop.run(solution, weights)
+    final = {k: np.zeros(v.size, bool) for k, v in flagged_by.items()}
+    final["control_axes"] = np.zeros((len(problem.block.control), 3), bool)
+    readmitted = 0
+    for _ in range(quality.readmission_passes):
+        back = readmit(problem, solution.state, q, weights, limit, final)
+        if back.count() == 0:
             break
-        weights = exclude(problem, weights, masks, flagged_by, stage=2)
-        say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
-        solution = solve(problem, ls, extra_factors, weights=weights, start=solution.state, check=False)
-        q = None
+        readmitted += back.count()
+        for kind, mask in back.masks.items():
+            final[kind] |= mask
+            if kind != "control_axes":
+                flagged_by[kind][mask] = 0
+        weights = back.weights
+        whole = np.all((weights.control_rows() > 0) | ~problem.block.control.mask(), axis=1)
+        flagged_by["control"][whole] = 0
+        say(f"re-admission: {back.count()} excluded observations pass against the final solution")
+        solution = solve(problem, ls, extra_factors, weights=weights, start=back.state, check=False)
+        solution, weights, q = loop.run(solution, weights)
     solution.determinability = design
     if kept.any():
         say(f"{int(np.any(kept, axis=1).sum())} control points beyond the critical value kept: they hold the datum")
-    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q, kept, limit, row_alpha, n_rows)
+    run = BlunderRun(weights, flagged_by, loop.rounds, robust_solution, loop.history, q, kept, limit, row_alpha, n_rows,
+                     readmitted)
     return solution, run
 
 
@@ -396,5 +447,6 @@ __all__ = [
     "protect_datum",
     "snooping_candidates",
     "snooping_limit",
+    "test_size",
     "tested_rows",
 ]

@@ -15,6 +15,18 @@ them the tail of the distribution of the good rows: the retained rows'
 expected squared standardised residual is ``kappa(c) = 1 - 2 c phi(c) /
 (2 Phi(c) - 1)`` (0.988 at ``c = 3.29``, 1 - 1e-5 at 5), so the test
 compares ``Omega_g / kappa`` with the chi-square distribution.
+
+Significance and relevance: with ``f`` in the hundreds of thousands the
+test resolves a sigma factor of 1.005, far less than an a priori image
+sigma is known to. A group fails (``passed`` False, a warning) only when
+the test is significant (``p < model_test_alpha``) and its sigma factor
+``sqrt(Omega_g / (kappa f_g))`` lies beyond ``1 + model_test_margin`` (or
+below ``1 / (1 + model_test_margin)``); ``significant`` tells the first
+alone. Measured (``docs/quality-control.md``): the slowly varying and
+the white GPS/IMU errors of the default simulation between the fixes,
+which the model does not describe, raise the image groups' sigma factors
+of a clean ``large`` block to 1.014-1.021 (p < 1e-4); an unmodelled camera
+error raises them to 1.2-1.7, a datum error the control's to 2.2.
 """
 
 from __future__ import annotations
@@ -37,8 +49,13 @@ def truncation_factor(limit: float) -> float:
     return float(1.0 - 2.0 * limit * stats.norm.pdf(limit) / inside)
 
 
-def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0) -> dict[str, object]:
-    """Two-sided chi-square test of ``omega`` (a weighted sum of squares) with ``dof`` degrees of freedom."""
+def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0,
+                    margin: float = 0.0) -> dict[str, object]:
+    """Two-sided chi-square test of ``omega`` (a weighted sum of squares) with ``dof`` degrees of freedom.
+
+    It fails when significant at ``alpha`` and the sigma factor (corrected
+    by ``kappa``) lies beyond ``1 + margin`` or below ``1 / (1 + margin)``.
+    """
     from scipy import stats
 
     if not dof > 0:
@@ -46,9 +63,11 @@ def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0) 
     t = omega / kappa
     lower, upper = float(stats.chi2.cdf(t, dof)), float(stats.chi2.sf(t, dof))
     p = min(1.0, 2.0 * min(lower, upper))
+    factor = float(np.sqrt(t / dof))
+    relevant = factor > 1.0 + margin or factor < 1.0 / (1.0 + margin)
     return {"omega": float(omega), "redundancy": float(dof), "variance_factor": float(omega / dof),
-            "sigma_factor": float(np.sqrt(omega / dof)), "p_value": p, "passed": bool(p >= alpha),
-            "direction": "high" if upper < lower else "low"}
+            "sigma_factor": float(np.sqrt(omega / dof)), "p_value": p, "significant": bool(p < alpha),
+            "passed": bool(p >= alpha or not relevant), "direction": "high" if upper < lower else "low"}
 
 
 def model_tests(results: Results) -> dict[str, object]:
@@ -59,11 +78,12 @@ def model_tests(results: Results) -> dict[str, object]:
     prob, sol = results.problem, results.solution
     qs = results.quality_settings
     alpha = qs.model_test_alpha if qs is not None else 0.01
+    margin = qs.model_test_margin if qs is not None else 0.0
     run = results.blunders
     kappa = truncation_factor(run.limit) if run is not None and np.isfinite(run.limit) else 1.0
     q = results.observation_quality()
-    out: dict[str, object] = {"alpha": alpha, "truncation": kappa,
-                              "global": chi_square_test(2.0 * sol.cost, float(sol.redundancy), alpha, kappa)}
+    out: dict[str, object] = {"alpha": alpha, "margin": margin, "truncation": kappa,
+                              "global": chi_square_test(2.0 * sol.cost, float(sol.redundancy), alpha, kappa, margin)}
     groups: dict[str, object] = {}
     for name in group_names(prob):
         omega = dof = 0.0
@@ -76,7 +96,7 @@ def model_tests(results: Results) -> dict[str, object]:
             ok = rq.active_rows[mask] & np.isfinite(v) & np.isfinite(r)
             omega += float(np.sum(v[ok] ** 2))
             dof += float(np.sum(r[ok]))
-        groups[name] = chi_square_test(omega, dof, alpha, kappa)
+        groups[name] = chi_square_test(omega, dof, alpha, kappa, margin)
     out["groups"] = groups
     return out
 

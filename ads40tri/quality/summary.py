@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, SupportsFloat, TypeAlias
 import numpy as np
 
 from ads40tri.io.tables import FLOAT64, write_table
+from ads40tri.quality.blunders import test_size
 from ads40tri.quality.model_test import model_tests
 from ads40tri.quality.precision import CORRELATION_WARNING, correlations, ellipses
 from ads40tri.quality.reliability import MAX_CUSTOM_POINTS, noncentrality
@@ -53,7 +54,7 @@ def _stage_of(results: Results, kind: str) -> np.ndarray:
 
 def _delta0(results: Results) -> float:
     qs = results.quality_settings
-    return noncentrality(qs.alpha, qs.power) if qs is not None else noncentrality(0.001, 0.8)
+    return noncentrality(test_size(results.problem, qs, results.blunders), qs.power if qs is not None else 0.8)
 
 
 def image_table(results: Results) -> dict[str, np.ndarray]:
@@ -233,7 +234,7 @@ def quality_summary(results: Results) -> dict[str, object]:
     if results.variance_components is not None:
         out["variance_components"] = results.variance_components.as_dict()
     qs = results.quality_settings
-    reliability: dict[str, object] = {"alpha": qs.alpha if qs else 0.001, "power": qs.power if qs else 0.8,
+    reliability: dict[str, object] = {"alpha": test_size(results.problem, qs, run), "power": qs.power if qs else 0.8,
                                       "delta0": _delta0(results), "groups": _group_reliability(results),
                                       "strips": _strip_reliability(results)}
     out["reliability"] = reliability

@@ -302,10 +302,11 @@ class Results:
 
         See :func:`ads40tri.quality.reliability.customized_external_reliability`.
         """
+        from ads40tri.quality.blunders import test_size
         from ads40tri.quality.reliability import customized_external_reliability
 
         qs = self.quality_settings
-        kw = {} if qs is None else {"alpha": qs.alpha, "power": qs.power}
+        kw = {"alpha": test_size(self.problem, qs, self.blunders), "power": 0.8 if qs is None else qs.power}
         return customized_external_reliability(self.problem, self.solution, points, self.observation_quality(), **kw)
 
     def points_in_area(self, area: Sequence[float]) -> np.ndarray:
