@@ -5,11 +5,15 @@
    residual norm then exceeds ``prefilter_sigma`` are excluded.
 2. Data snooping on the least-squares solution: standardised residuals
    ``w = v / sqrt(r)`` (see :mod:`ads40tri.quality.reliability`) beyond the critical
-   value of the two-sided test of size ``alpha`` are excluded, in rounds:
-   largest |w| first, at most one factor per point and one GPS/IMU factor
-   per fix in a round, so that one blunder does not drag the other rays of
-   its point out with it.
-3. A final least-squares adjustment without the flagged observations.
+   value (:func:`snooping_limit`) are excluded, in rounds: the largest norm
+   of a factor's |w| first, at most one factor per point and one GPS/IMU
+   factor per fix in a round, so that one blunder does not drag the other
+   rays of its point out with it. Each round's adjustment starts from the
+   previous round's solution.
+3. Re-admission (:mod:`ads40tri.quality.readmission`): in the first round
+   and whenever a round finds nothing to exclude, the excluded
+   observations are tested again against the solution; those that pass
+   come back and the rounds go on.
 
 A point left with fewer than two rays loses them all (it cannot be
 determined) and is reported; it is held out of the adjustment.
@@ -21,10 +25,10 @@ datum component GPS does not hold (:func:`datum_minimum`): such a component
 stays in, is marked in :attr:`BlunderRun.kept_control`, and the results warn.
 Fixed control coordinates (sigma 0) are never tested.
 
-The critical value is that of the per-row size ``alpha``, or with
-``alpha_family`` the Bonferroni value of ``alpha_family / n`` for ``n``
-tested rows (:func:`snooping_limit`), which bounds the expected number of
-false alarms of the whole block instead of their rate.
+The critical value is by default the Bonferroni value of ``alpha_family /
+n`` for ``n`` tested rows (:func:`snooping_limit`), which bounds the
+expected number of false alarms of the whole block instead of their rate;
+with ``alpha_family`` None that of the per-row size ``alpha``.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ads40tri.quality.readmission import readmit
+from ads40tri.quality.readmission import Readmission, admitted, readmit
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
 from ads40tri.solve.lm import Solution, solve
@@ -327,7 +331,8 @@ def _protect(problem: Problem, weights: ObservationWeights, masks: dict[str, np.
 
 
 class _Snooping:
-    """The rounds of data snooping, run again after each re-admission: one exclusion per point per round."""
+    """The rounds of data snooping with re-admission: one exclusion per point per round; in the first round and in
+    each round that finds nothing to exclude, the excluded observations that pass come back."""
 
     def __init__(self, problem: Problem, quality: QualitySettings, ls: AdjustmentSettings,
                  extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None, limit: float, kept: np.ndarray,
@@ -336,10 +341,15 @@ class _Snooping:
         self.limit, self.kept, self.flagged_by, self.say = limit, kept, flagged_by, say
         self.rounds = 0
         self.history: list[int] = []  # factors excluded in each round (0: the round that found none)
+        self.readmitted = 0
+        self.passes = 0  # rounds that re-admitted something
+        # re-admitted once: excluded again, they stay out
+        self.final = {k: np.zeros(v.size, bool) for k, v in flagged_by.items()}
+        self.final["control_axes"] = np.zeros((len(problem.block.control), 3), bool)
 
     def run(self, solution: Solution, weights: ObservationWeights) -> tuple[Solution, ObservationWeights, Quality]:
-        """Rounds from ``solution`` until none is beyond the limit (or the rounds run out); the solution, its
-        weights and its quality."""
+        """Rounds from ``solution`` until none excludes or re-admits anything (or the rounds run out); the
+        solution, its weights and its quality."""
         problem, quality, kept = self.problem, self.quality, self.kept
         fixed = problem.block.control.fixed()
         while True:
@@ -354,13 +364,45 @@ class _Snooping:
             n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
             if "control_axes" in masks:
                 n_new += int(masks["control_axes"][:, [0, 2]].sum())
+            back = None
+            if self.passes < quality.readmission_passes and (not self.history or n_new == 0):
+                back = readmit(problem, solution.state, q, weights, limit, self.final, self._busy(masks))
+                back = back if back.count() else None
             self.history.append(n_new)
-            if n_new == 0:
+            if n_new == 0 and back is None:
                 return solution, weights, q
-            self.rounds += 1
-            weights = exclude(problem, weights, masks, self.flagged_by, stage=2)
-            self.say(f"data snooping round {self.rounds}: {n_new} observations beyond |w| = {limit:.2f} excluded")
-            solution = solve(problem, self.ls, self.extra, weights=weights, start=solution.state, check=False)
+            start = solution.state
+            if n_new:
+                self.rounds += 1
+                weights = exclude(problem, weights, masks, self.flagged_by, stage=2)
+                self.say(f"data snooping round {self.rounds}: {n_new} observations beyond |w| = {limit:.2f} excluded")
+            if back is not None:
+                weights, start = self._admit(weights, back), back.state
+            solution = solve(problem, self.ls, self.extra, weights=weights, start=start, check=False)
+
+    def _busy(self, masks: dict[str, np.ndarray]) -> np.ndarray:
+        """Points with an observation excluded in this round."""
+        block = self.problem.block
+        busy = np.zeros(block.n_points, bool)
+        busy[block.observations.point[masks["image"]]] = True
+        axes = masks.get("control_axes")
+        if axes is not None:
+            busy[block.control.point[np.any(axes, axis=1)]] = True
+        return busy
+
+    def _admit(self, weights: ObservationWeights, back: Readmission) -> ObservationWeights:
+        """Re-admit ``back``'s observations; their stage is reset."""
+        self.passes += 1
+        self.readmitted += back.count()
+        for kind, mask in back.masks.items():
+            self.final[kind] |= mask
+            if kind != "control_axes":
+                self.flagged_by[kind][mask] = 0
+        weights = admitted(weights, back.masks)
+        ctrl = self.problem.block.control
+        self.flagged_by["control"][np.all((weights.control_rows() > 0) | ~ctrl.mask(), axis=1)] = 0
+        self.say(f"re-admission: {back.count()} excluded observations pass against the solution")
+        return weights
 
 
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
@@ -408,29 +450,11 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
     loop = _Snooping(problem, quality, ls, extra_factors, limit, kept, flagged_by, say)
     solution, weights, q = loop.run(solution, weights)
-    final = {k: np.zeros(v.size, bool) for k, v in flagged_by.items()}
-    final["control_axes"] = np.zeros((len(problem.block.control), 3), bool)
-    readmitted = 0
-    for _ in range(quality.readmission_passes):
-        back = readmit(problem, solution.state, q, weights, limit, final)
-        if back.count() == 0:
-            break
-        readmitted += back.count()
-        for kind, mask in back.masks.items():
-            final[kind] |= mask
-            if kind != "control_axes":
-                flagged_by[kind][mask] = 0
-        weights = back.weights
-        whole = np.all((weights.control_rows() > 0) | ~problem.block.control.mask(), axis=1)
-        flagged_by["control"][whole] = 0
-        say(f"re-admission: {back.count()} excluded observations pass against the final solution")
-        solution = solve(problem, ls, extra_factors, weights=weights, start=back.state, check=False)
-        solution, weights, q = loop.run(solution, weights)
     solution.determinability = design
     if kept.any():
         say(f"{int(np.any(kept, axis=1).sum())} control points beyond the critical value kept: they hold the datum")
     run = BlunderRun(weights, flagged_by, loop.rounds, robust_solution, loop.history, q, kept, limit, row_alpha, n_rows,
-                     readmitted)
+                     loop.readmitted)
     return solution, run
 
 

@@ -50,8 +50,6 @@ class Readmission:
 
     Attributes
     ----------
-    weights : ObservationWeights
-        The weights with the re-admitted observations back at 1.
     state : State
         The start of the next adjustment: the points of re-admitted rays
         at their local intersection.
@@ -60,7 +58,6 @@ class Readmission:
         re-admitted control coordinates.
     """
 
-    weights: ObservationWeights
     state: State
     masks: dict[str, np.ndarray]
 
@@ -170,14 +167,17 @@ def _image(problem: Problem, state: State, q: Quality, weights: ObservationWeigh
 
 
 def readmit(problem: Problem, state: State, q: Quality, weights: ObservationWeights, limit: float,
-            final: dict[str, np.ndarray]) -> Readmission:
-    """One re-admission pass at the final snooping solution ``state`` (``q`` its quality).
+            final: dict[str, np.ndarray], busy: np.ndarray | None = None) -> Readmission:
+    """One re-admission pass at the snooping solution ``state`` (``q`` its quality).
 
     ``final``: per kind the factors (``control_axes``: coordinates) that were
-    re-admitted once already; excluded again, they stay out.
+    re-admitted once already; excluded again, they stay out. ``busy`` (P,):
+    points left alone (an observation of theirs goes out in the same round).
     """
     masks: dict[str, np.ndarray] = {}
-    image, start = _image(problem, state, q, weights, (weights.image == 0) & ~final["image"], limit)
+    free = np.ones(problem.block.n_points, bool) if busy is None else ~busy
+    obs, ctrl = problem.block.observations, problem.block.control
+    image, start = _image(problem, state, q, weights, (weights.image == 0) & ~final["image"] & free[obs.point], limit)
     masks["image"] = image
     for kind in ("gps", "imu"):
         rq = getattr(q, kind)
@@ -189,21 +189,26 @@ def readmit(problem: Problem, state: State, q: Quality, weights: ObservationWeig
         masks[kind] = (w == 0) & ~final[kind] & (score < limit)
     axes = np.zeros((len(problem.block.control), 3), bool)
     if q.control is not None:
-        ctrl = problem.block.control
         out = (weights.control_rows() == 0) & ctrl.mask() & ~ctrl.fixed() & ~final["control_axes"]
+        out &= free[ctrl.point][:, None]
         w = np.abs(np.nan_to_num(q.control.standardised, nan=np.inf))
         for cols in (slice(0, 2), slice(2, 3)):
             sel = np.all(out[:, cols] | ~ctrl.mask()[:, cols], axis=1) & np.any(out[:, cols], axis=1)
             good = sel & np.all(np.where(out[:, cols], w[:, cols], 0.0) < limit, axis=1)
             axes[:, cols] = out[:, cols] & good[:, None]
     masks["control_axes"] = axes
-    new = replace(weights, image=np.where(image, 1.0, weights.image), gps=np.where(masks["gps"], 1.0, weights.gps),
-                  imu=np.where(masks["imu"], 1.0, weights.imu))
+    return Readmission(start, masks)
+
+
+def admitted(weights: ObservationWeights, masks: dict[str, np.ndarray]) -> ObservationWeights:
+    """``weights`` with the factors and control coordinates of ``masks`` (:attr:`Readmission.masks`) back at 1."""
+    new = replace(weights, **{k: np.where(masks[k], 1.0, getattr(weights, k)) for k in ("image", "gps", "imu")})
+    axes = masks["control_axes"]
     if axes.any():
         assert new.control_axes is not None, "control coordinates were excluded on their own"
         new = replace(new, control_axes=np.where(axes, 1.0, new.control_axes))
-    return Readmission(new, start, masks)
+    return new
 
 
-__all__ = ["INTERSECTION_PASSES", "SINGULAR_PIVOT", "Readmission", "controlled_points", "local_snooping",
+__all__ = ["INTERSECTION_PASSES", "SINGULAR_PIVOT", "Readmission", "admitted", "controlled_points", "local_snooping",
            "padded_rays", "readmit"]
