@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ads40tri.report.epochs import epoch_lines
+
 
 def with_verdict(value: float, sigma: float | None, verdict: str) -> str:
     """``value±sigma``, with the verdict when the component is not determined."""
@@ -22,6 +24,7 @@ def summary_text(s: dict) -> str:
     if held:
         lines.append(f"heights held: {held['points']} points held in height alone (vertical control, median sigma "
                      f"{held['sigma_m']:g} m), e.g. at their a priori heights as jigsaw's radius=no")
+    lines += epoch_lines(s)  # sigmas per fix and GPS outages
     if cp["count"]:
         r = cp["rmse_m"]
         g = cp["rmse_gsd"]
