@@ -116,6 +116,28 @@ def cmd_import(args: argparse.Namespace) -> dict:
     return info
 
 
+def cmd_export(args: argparse.Namespace) -> dict:
+    from ads40tri.report.exports import EXPORT_MARKER, export_isd, export_isis_csv
+
+    out = Path(args.out)
+    _check_output(out, args.force, EXPORT_MARKER)  # refused before any work
+    if args.format == "isd":
+        made = export_isd(args.results, out, args.step, args.force)
+        for im in made["images"]:
+            moved = " (detector centre moved)" if any(im["detector_centre_moved_px"]) else ""
+            turned = " (sensor frame turned by the camera's offsets)" if any(im["sensor_frame_turned_urad"]) else ""
+            timing = " (line times the block's)" if im["line_times_written"] else ""
+            say(f"image {im['image']}: {im['file']}, {im['samples']} samples every {im['step_s']:.6g} s{moved}{turned}"
+                f"{timing}; "
+                f"read back, within {im['agreement_px']['direct']:.2g} px (direct) and "
+                f"{im['agreement_px']['usgscsm']:.2g} px (usgscsm) of the adjusted orientation")
+    else:
+        made = export_isis_csv(args.results, out, args.force)
+        say(f"{made['points']} points, {made['measures']} measures ({made['rejected_measures']} rejected)")
+    say(f"wrote {out}")
+    return made
+
+
 def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
     if text == "auto":
         return replace(current, mode="auto", value=None)
@@ -160,6 +182,8 @@ def _quality_options(args: argparse.Namespace, quality: QualitySettings) -> Qual
         value = getattr(args, name)
         if value is not None:
             changes[name] = value
+    if args.alpha is not None and args.alpha_family is None:  # a per-row size asked for: no family-wise one
+        changes["alpha_family"] = None
     if args.reliability_area:
         try:
             changes["reliability_area"] = tuple(float(v) for v in args.reliability_area.split(","))
@@ -322,5 +346,5 @@ def cmd_sweep(args: argparse.Namespace) -> dict:
 
 
 
-__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_import",
+__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_export", "cmd_import",
            "cmd_report", "cmd_simulate", "cmd_sweep", "say"]

@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ads40tri.cli.commands import cmd_adjust, cmd_check, cmd_demo, cmd_evaluate, cmd_import, cmd_report, cmd_simulate, cmd_sweep
+from ads40tri.cli.commands import (
+    cmd_adjust,
+    cmd_check,
+    cmd_demo,
+    cmd_evaluate,
+    cmd_export,
+    cmd_import,
+    cmd_report,
+    cmd_simulate,
+    cmd_sweep,
+)
 
 
 def _version() -> str:
@@ -131,12 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="threshold of the robust loss, in a priori sigmas, > 0 (default: 2.5 for huber and "
                    "cauchy, 4.685 for tukey, 2.985 for welsch)")
     a.add_argument("--alpha", type=float, metavar="A",
-                   help="size of the two-sided w-test of data snooping, between 0 and 1 (default: 0.001, "
-                   "critical value 3.29)")
+                   help="a per-row size of the two-sided w-test of data snooping instead of the family-wise one, "
+                   "between 0 and 1 (0.001: critical value 3.29)")
     a.add_argument("--alpha-family", type=float, metavar="A",
                    help="family-wise size of data snooping, between 0 and 1: the critical value of A / n for the "
                    "n observation rows tested (Bonferroni), so that a blunder-free block of any size has A false "
-                   "alarms expected; replaces --alpha (default: the block file's quality.alpha_family, none)")
+                   "alarms expected (default: the block file's quality.alpha_family, 0.05)")
     a.add_argument("--drop-orphans", action="store_true",
                    help="remove points left with fewer than two rays before adjusting, and say which")
     a.add_argument("--strict", action="store_true",
@@ -212,6 +222,26 @@ def build_parser() -> argparse.ArgumentParser:
                     "coordinates with their aprioriMatrix sigmas) (default: check)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
+
+    ex = sub.add_parser("export", help="write a results folder in other tools' formats",
+                        description="Write the results of an imported block in other tools' formats, into a new "
+                        "folder, completely or not at all.")
+    exports = ex.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    out = argparse.ArgumentParser(add_help=False, parents=[common])
+    out.add_argument("results", type=Path, help="the results folder (written by 'ads40tri adjust')")
+    out.add_argument("-o", "--out", type=Path, required=True, help="the folder to write (must not exist)")
+    out.add_argument("--force", action="store_true", help="replace a folder that an export wrote (export.json)")
+    xi = exports.add_parser("isd", parents=[out], help="CSM ISDs of the adjusted images",
+                            description="Per image, the CSM line-scan ISD it was imported from with the adjusted "
+                            "orientation: positions and quaternions resampled every --step seconds, in J2000 with the "
+                            "ISD's own body rotation; camera and everything else kept. Each ISD is read back and held "
+                            "against the adjusted orientation (refused beyond 0.01 px).")
+    xi.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
+                    help="time between the written samples, 0.0001 .. 1 s (default: 0.01)")
+    exports.add_parser("isis-csv", parents=[out], help="jigsaw's bundleout_points.csv and residuals.csv",
+                       description="The adjusted points (latitude, longitude, radius, sigmas, corrections, X, Y, Z) "
+                       "and the measures' residuals in the columns and units of ISIS jigsaw's CSV files.")
+    ex.set_defaults(func=cmd_export)
 
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "

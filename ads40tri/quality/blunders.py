@@ -5,11 +5,15 @@
    residual norm then exceeds ``prefilter_sigma`` are excluded.
 2. Data snooping on the least-squares solution: standardised residuals
    ``w = v / sqrt(r)`` (see :mod:`ads40tri.quality.reliability`) beyond the critical
-   value of the two-sided test of size ``alpha`` are excluded, in rounds:
-   largest |w| first, at most one factor per point and one GPS/IMU factor
-   per fix in a round, so that one blunder does not drag the other rays of
-   its point out with it.
-3. A final least-squares adjustment without the flagged observations.
+   value (:func:`snooping_limit`) are excluded, in rounds: the largest norm
+   of a factor's |w| first, at most one factor per point and one GPS/IMU
+   factor per fix in a round, so that one blunder does not drag the other
+   rays of its point out with it. Each round's adjustment starts from the
+   previous round's solution.
+3. Re-admission (:mod:`ads40tri.quality.readmission`): in the first round
+   and whenever a round finds nothing to exclude, the excluded
+   observations are tested again against the solution; those that pass
+   come back and the rounds go on.
 
 A point left with fewer than two rays loses them all (it cannot be
 determined) and is reported; it is held out of the adjustment.
@@ -21,10 +25,10 @@ datum component GPS does not hold (:func:`datum_minimum`): such a component
 stays in, is marked in :attr:`BlunderRun.kept_control`, and the results warn.
 Fixed control coordinates (sigma 0) are never tested.
 
-The critical value is that of the per-row size ``alpha``, or with
-``alpha_family`` the Bonferroni value of ``alpha_family / n`` for ``n``
-tested rows (:func:`snooping_limit`), which bounds the expected number of
-false alarms of the whole block instead of their rate.
+The critical value is by default the Bonferroni value of ``alpha_family /
+n`` for ``n`` tested rows (:func:`snooping_limit`), which bounds the
+expected number of false alarms of the whole block instead of their rate;
+with ``alpha_family`` None that of the per-row size ``alpha``.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ads40tri.quality.readmission import Readmission, admitted, readmit
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
 from ads40tri.solve.lm import Solution, solve
@@ -80,6 +85,7 @@ class BlunderRun:
     limit: float = float("nan")  # the critical value of |w| data snooping used
     row_alpha: float = float("nan")  # the size of the test of each row that it corresponds to
     tested_rows: int = 0  # observation rows tested
+    readmitted: int = 0  # excluded observations re-admitted after the snooping rounds (ads40tri.quality.readmission)
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of the flagged factors of one kind."""
@@ -117,6 +123,14 @@ def snooping_limit(problem: Problem, quality: QualitySettings) -> tuple[float, f
     n = tested_rows(problem)
     row_alpha = quality.alpha if quality.alpha_family is None else quality.alpha_family / max(n, 1)
     return critical_value(row_alpha), row_alpha, n
+
+
+def test_size(problem: Problem, quality: QualitySettings | None, run: BlunderRun | None = None) -> float:
+    """The size of each row's w-test: the one data snooping used (``run``), else the one ``quality`` gives
+    (the per-row ``alpha``, or ``alpha_family / n``); the minimal detectable blunders refer to it."""
+    if run is not None and np.isfinite(run.row_alpha):
+        return run.row_alpha
+    return snooping_limit(problem, quality or QualitySettings())[1]
 
 
 def datum_minimum(problem: Problem) -> tuple[int, int]:
@@ -217,8 +231,10 @@ def _axes_of(components: np.ndarray) -> np.ndarray:
 
 def snooping_candidates(problem: Problem, q: Quality, limit: float,
                         kept: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The factors to exclude in one round: the largest |w| beyond ``limit`` first, then
-    every further one that shares no point with one already taken (a blunder inflates
+    """The factors to exclude in one round: of those with a row's |w| beyond ``limit``, the largest norm of
+    the factor's |w| first (with one redundancy along the strip the rows in x of a point's three rays share
+    the same |w|; the rows across tell the blunder), then every further one that shares no point with one
+    already taken (a blunder inflates
     the residuals of its point's other rays; the fixes are held by hundreds of
     observations and GPS/IMU, so its effect through them is small); a GPS or IMU fix
     only if no other factor of that fix was taken. Control points are tested per
@@ -234,17 +250,19 @@ def snooping_candidates(problem: Problem, q: Quality, limit: float,
             comp = control_components(rq.standardised, rq.active_rows & ~problem.block.control.fixed())
             if kept is not None:
                 comp = np.where(kept[:, [0, 2]], 0.0, comp)
+            w2 = np.where(rq.active_rows & ~problem.block.control.fixed(), np.nan_to_num(rq.standardised) ** 2, 0.0)
+            norm = np.sqrt(np.column_stack([w2[:, 0] + w2[:, 1], w2[:, 2]]))
             for c, name in enumerate(("control_h", "control_v")):
                 cand = np.nonzero(comp[:, c] > limit)[0]
                 kinds += [name] * cand.size
-                scores.append(comp[cand, c])
+                scores.append(norm[cand, c])
                 index.append(cand)
             continue
         w = np.abs(rq.standardised)
         score = np.where(rq.active & np.any(np.isfinite(w), axis=1), np.nanmax(np.nan_to_num(w, nan=0.0), axis=1), 0.0)
         cand = np.nonzero(score > limit)[0]
         kinds += [kind] * cand.size
-        scores.append(score[cand])
+        scores.append(np.sqrt(np.nansum(w[cand] ** 2, axis=1)))
         index.append(cand)
     masks = {k: np.zeros(getattr(q, k).weight.size, bool) for k in KINDS if getattr(q, k) is not None}
     axes = np.zeros((len(problem.block.control), 3), bool)
@@ -313,6 +331,81 @@ def _protect(problem: Problem, weights: ObservationWeights, masks: dict[str, np.
     return {**masks, "control_axes": protect_datum(problem, weights, axes, score, kept)}
 
 
+class _Snooping:
+    """The rounds of data snooping with re-admission: one exclusion per point per round; in the first round and in
+    each round that finds nothing to exclude, the excluded observations that pass come back."""
+
+    def __init__(self, problem: Problem, quality: QualitySettings, ls: AdjustmentSettings,
+                 extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None, limit: float, kept: np.ndarray,
+                 flagged_by: dict[str, np.ndarray], say: Callable[[str], object]) -> None:
+        self.problem, self.quality, self.ls, self.extra = problem, quality, ls, extra_factors
+        self.limit, self.kept, self.flagged_by, self.say = limit, kept, flagged_by, say
+        self.rounds = 0
+        self.history: list[int] = []  # factors excluded in each round (0: the round that found none)
+        self.readmitted = 0
+        self.passes = 0  # rounds that re-admitted something
+        # re-admitted once: excluded again, they stay out
+        self.final = {k: np.zeros(v.size, bool) for k, v in flagged_by.items()}
+        self.final["control_axes"] = np.zeros((len(problem.block.control), 3), bool)
+
+    def run(self, solution: Solution, weights: ObservationWeights) -> tuple[Solution, ObservationWeights, Quality]:
+        """Rounds from ``solution`` until none excludes or re-admits anything (or the rounds run out); the
+        solution, its weights and its quality."""
+        problem, quality, kept = self.problem, self.quality, self.kept
+        fixed = problem.block.control.fixed()
+        while True:
+            q = observation_quality(problem, solution)
+            if self.rounds >= quality.max_snooping_rounds:
+                return solution, weights, q
+            limit = self.limit * (solution.sigma0 if quality.use_posterior_sigma0 else 1.0)
+            masks = snooping_candidates(problem, q, limit, kept)
+            score = None if q.control is None else control_components(q.control.standardised,
+                                                                       q.control.active_rows & ~fixed)
+            masks = _protect(problem, weights, masks, score, kept)
+            n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
+            if "control_axes" in masks:
+                n_new += int(masks["control_axes"][:, [0, 2]].sum())
+            back = None
+            if self.passes < quality.readmission_passes and (not self.history or n_new == 0):
+                back = readmit(problem, solution.state, q, weights, limit, self.final, self._busy(masks))
+                back = back if back.count() else None
+            self.history.append(n_new)
+            if n_new == 0 and back is None:
+                return solution, weights, q
+            start = solution.state
+            if n_new:
+                self.rounds += 1
+                weights = exclude(problem, weights, masks, self.flagged_by, stage=2)
+                self.say(f"data snooping round {self.rounds}: {n_new} observations beyond |w| = {limit:.2f} excluded")
+            if back is not None:
+                weights, start = self._admit(weights, back), back.state
+            solution = solve(problem, self.ls, self.extra, weights=weights, start=start, check=False)
+
+    def _busy(self, masks: dict[str, np.ndarray]) -> np.ndarray:
+        """Points with an observation excluded in this round."""
+        block = self.problem.block
+        busy = np.zeros(block.n_points, bool)
+        busy[block.observations.point[masks["image"]]] = True
+        axes = masks.get("control_axes")
+        if axes is not None:
+            busy[block.control.point[np.any(axes, axis=1)]] = True
+        return busy
+
+    def _admit(self, weights: ObservationWeights, back: Readmission) -> ObservationWeights:
+        """Re-admit ``back``'s observations; their stage is reset."""
+        self.passes += 1
+        self.readmitted += back.count()
+        for kind, mask in back.masks.items():
+            self.final[kind] |= mask
+            if kind != "control_axes":
+                self.flagged_by[kind][mask] = 0
+        weights = admitted(weights, back.masks)
+        ctrl = self.problem.block.control
+        self.flagged_by["control"][np.all((weights.control_rows() > 0) | ~ctrl.mask(), axis=1)] = 0
+        self.say(f"re-admission: {back.count()} excluded observations pass against the solution")
+        return weights
+
+
 def detect_blunders(problem: Problem, quality: QualitySettings, settings: AdjustmentSettings | None = None,
                     progress: Callable[[str], object] | None = None,
                     extra_factors: gtsam.NonlinearFactorGraph | AddedFactors | None = None) -> tuple[Solution, BlunderRun]:
@@ -353,34 +446,16 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     # three steps; iterating on from snooping_tolerance (1e-6) to 1e-10 changes the cost by 3e-13
     # relative (tests/test_quality.py)
     ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
-    rounds = 0
-    history: list[int] = []
-    q: Quality | None = None
     first = ls if start is not None else settings  # without the robust pass it starts at the initial values
     solution = solve(problem, first, extra_factors, weights=weights, start=start, check=robust_solution is None)
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
-    for rounds in range(1, quality.max_snooping_rounds + 1):
-        q = observation_quality(problem, solution)
-        scale = solution.sigma0 if quality.use_posterior_sigma0 else 1.0
-        masks = snooping_candidates(problem, q, limit * scale, kept)
-        score = None if q.control is None else control_components(q.control.standardised,
-                                                                   q.control.active_rows & ~problem.block.control.fixed())
-        masks = _protect(problem, weights, masks, score, kept)
-        n_new = int(sum(m.sum() for k, m in masks.items() if k != "control_axes"))
-        if "control_axes" in masks:
-            n_new += int(masks["control_axes"][:, [0, 2]].sum())
-        history.append(n_new)
-        if n_new == 0:
-            rounds -= 1
-            break
-        weights = exclude(problem, weights, masks, flagged_by, stage=2)
-        say(f"data snooping round {rounds}: {n_new} observations beyond |w| = {limit * scale:.2f} excluded")
-        solution = solve(problem, ls, extra_factors, weights=weights, start=solution.state, check=False)
-        q = None
+    loop = _Snooping(problem, quality, ls, extra_factors, limit, kept, flagged_by, say)
+    solution, weights, q = loop.run(solution, weights)
     solution.determinability = design
     if kept.any():
         say(f"{int(np.any(kept, axis=1).sum())} control points beyond the critical value kept: they hold the datum")
-    run = BlunderRun(weights, flagged_by, rounds, robust_solution, history, q, kept, limit, row_alpha, n_rows)
+    run = BlunderRun(weights, flagged_by, loop.rounds, robust_solution, loop.history, q, kept, limit, row_alpha, n_rows,
+                     loop.readmitted)
     return solution, run
 
 
@@ -397,5 +472,6 @@ __all__ = [
     "protect_datum",
     "snooping_candidates",
     "snooping_limit",
+    "test_size",
     "tested_rows",
 ]
