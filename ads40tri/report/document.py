@@ -133,10 +133,10 @@ def settings_section(data: ResultsData) -> Section:
 
 def sigma0_section(data: ResultsData) -> Section:
     """sigma0, its 95% interval under the a priori model, redundancy, counts and convergence."""
-    from scipy import stats  # imported here: scipy.stats takes 0.4 s to import
+    from scipy.special import gammaincinv  # the chi-square quantile without importing scipy.stats (seconds)
     s = data.summary
     r = s["redundancy"]
-    lo, hi = (np.sqrt(stats.chi2.ppf([0.025, 0.975], r) / r) if r and r > 0 else (np.nan, np.nan))
+    lo, hi = (np.sqrt(2.0 * gammaincinv(r / 2, np.array([0.025, 0.975])) / r) if r and r > 0 else (np.nan, np.nan))
     rows = [["sigma0 (a posteriori, unit weight)", _f(s["sigma0"], ".4f")],
             ["95% range of sigma0 if the a priori model holds", f"{_f(lo, '.4f')} .. {_f(hi, '.4f')}"],
             ["degrees of freedom (redundancy n - u)", str(r)],

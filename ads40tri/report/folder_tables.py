@@ -41,8 +41,9 @@ def read_csv(path: str | PathLike[str], columns: Mapping[str, str], step: int = 
         Missing file or column, or a value of the wrong kind (naming the row).
     """
     text = read_text(Path(path))
-    plain = plain_columns(text, lambda header: None if any(c not in header for c in columns) else {
-        c: functools.partial(_plain_column, kind=kind) for c, kind in columns.items()}, step)
+    convert = lambda header: None if any(c not in header for c in columns) else {  # noqa: E731
+        c: functools.partial(_plain_column, kind=kind) for c, kind in columns.items()}
+    plain = plain_columns(_every_step(text, step), convert) if step > 1 else plain_columns(text, convert)
     if plain is not None:
         return {c: plain[c] for c in columns}
     reader = csv.reader(io.StringIO(text, newline=""))
@@ -61,6 +62,18 @@ def read_csv(path: str | PathLike[str], columns: Mapping[str, str], step: int = 
         for c, j in index.items():
             raw[c].append((rec[j].strip(), row))
     return {c: _column(raw[c], kind, c, path) for c, kind in columns.items()}
+
+
+def _every_step(text: str, step: int) -> str:
+    """The header, every ``step``-th record and the last record of a CSV text (lines as written, no blank line
+    in the middle; otherwise the whole file is read, record by record, naming the row of an error)."""
+    lines = text.rstrip("\r\n").split("\n")
+    if len(lines) <= 2:
+        return text
+    records = lines[1::step]
+    if (len(lines) - 2) % step:
+        records.append(lines[-1])
+    return "\n".join([lines[0], *records])
 
 
 def _plain_column(raw: list[str], kind: str) -> np.ndarray | None:

@@ -71,6 +71,7 @@ MAX_LAID_OUT_PANELS = 12  # figures with more panels get fixed margins instead o
 MAX_ELLIPSES = 25_000  # error ellipses of tie points drawn at most (every n-th beyond; control and check all)
 VECTORS_SHOWN = 2000  # residual vectors drawn one by one in a panel, at most; beyond: grid means
 GRID_CELLS = (24, 12)  # rows x columns of the grid of mean residual vectors
+MAX_DOTS = 50_000  # tie points drawn as dots at most (a seeded random subset beyond, said in the legend or title)
 
 
 @dataclass
@@ -318,12 +319,26 @@ def _plot_points(ax: Axes, data: ResultsData) -> None:
     for k, (marker, ms, colour) in styles.items():
         sel = kind == k
         if sel.any():
-            ax.plot(pts["x"][sel], pts["y"][sel], marker, ms=ms, color=colour, ls="none",
-                    label=f"{k} ({sel.sum()})" if k in ("tie", "check") else f"control {k} ({sel.sum()})")
+            label = f"{k} ({sel.sum()})" if k in ("tie", "check") else f"control {k} ({sel.sum()})"
+            if k == "tie" and sel.sum() > MAX_DOTS:
+                sel = dots_drawn(sel)
+                label = f"tie ({(kind == k).sum()}; {MAX_DOTS:,} drawn at random)".replace(",", " ")
+            ax.plot(pts["x"][sel], pts["y"][sel], marker, ms=ms, color=colour, ls="none", label=label)
     bad = flagged_points(data)
     if bad.any():
         ax.plot(pts["x"][bad], pts["y"][bad], "o", mfc="none", mec="red", ms=10, mew=1.2,
                 label=f"flagged observation ({bad.sum()} points)")
+
+
+def dots_drawn(sel: np.ndarray, limit: int = MAX_DOTS, seed: int = 0) -> np.ndarray:
+    """The mask ``sel`` itself, or beyond ``limit`` a seeded random subset of ``limit`` of it (the same every time):
+    a figure cannot show more dots than that one by one."""
+    idx = np.flatnonzero(sel)
+    if idx.size <= limit:
+        return sel
+    out = np.zeros(sel.size, bool)
+    out[np.random.default_rng(seed).choice(idx, limit, replace=False)] = True
+    return out
 
 
 def _flagged_fixes(data: ResultsData) -> np.ndarray:
@@ -446,13 +461,17 @@ def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes
     ax.add_collection(EllipseCollection(2 * scale * pr["a"][ok], 2 * scale * pr["b"][ok], pr["theta_deg"][ok],
                                         units="xy", offsets=xy, offset_transform=ax.transData, facecolors="none",
                                         edgecolors=[colours.get(k, "black") for k in pts["kind"][ok]], lw=0.8))
-    ax.plot(pts["x"], pts["y"], ".", ms=1.5, color="0.5")
+    dots = dots_drawn(pts["kind"] == "tie") | (pts["kind"] != "tie")
+    ax.plot(pts["x"][dots], pts["y"][dots], ".", ms=1.5, color="0.5")
     for kind, colour in (("tie", "tab:blue"), ("check", "tab:green"), ("control", "black")):
         ax.plot([], [], "o", mfc="none", color=colour, label=kind)
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.legend(loc="best", fontsize="small")
     shown = f" (every {every}th tie point)" if every > 1 else ""
+    if not dots.all():
+        n_tie = int(np.sum(pts["kind"] == "tie"))
+        shown += f"; dots: {MAX_DOTS:,} of {n_tie:,} tie points at random".replace(",", " ")
     ax.set(xlabel="x (m)", ylabel="y (m)", title=f"1-sigma horizontal error ellipses, magnified x {scale:g}{shown}")
     return fig
 
@@ -509,8 +528,6 @@ def plot_residual_histograms(source: PlotSource, bins: int = 40,
     ax : Figure or sequence of Axes, optional
         Where to draw (2 x lines panels).
     """
-    from scipy import stats
-
     data = load(source)
     res, lines = data.residuals, data.lines
     fig, axes = _panels(ax, 2, len(lines), (4.0, 3.0))
@@ -522,7 +539,7 @@ def plot_residual_histograms(source: PlotSource, bins: int = 40,
             w = w[np.isfinite(w)]
             a = axes[i, j]
             a.hist(np.clip(w, -W_RANGE, W_RANGE), bins=edges, density=True, color="tab:blue", alpha=0.6)
-            a.plot(grid, stats.norm.pdf(grid), "k-", lw=1.0, label="N(0, 1)")
+            a.plot(grid, np.exp(-grid**2 / 2.0) / np.sqrt(2.0 * np.pi), "k-", lw=1.0, label="N(0, 1)")
             out = int(np.sum(np.abs(w) > W_RANGE))
             a.set_title(f"line {ln} {comp}: n {w.size}, sd {np.std(w) if w.size else np.nan:.2f}, "
                         f"|w| > {W_RANGE:g}: {out}", fontsize="small")
@@ -541,6 +558,7 @@ PLOTS: dict[str, Callable[[PlotSource], Figure | SubFigure]] = {  # name -> plot
 __all__ = [
     "PLOTS",
     "ResultsData",
+    "dots_drawn",
     "flagged_points",
     "footprint_path",
     "line_footprints",
