@@ -108,6 +108,10 @@ def test_normal_equations_equal_sparse_jacobian(problem, case):
     lin, anchored = _linearization(problem, case)
     hpp, hpf, hff, g_p, g_f, _ = _reference(problem, lin, layout, anchored)
     ne = normal_equations(problem, lin, layout, anchored)
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=hpf.shape[1]), rng.normal(size=hpf.shape[0])
+    _close(ne.hpf_times(x), hpf @ x)  # from the blocks (the CSR matrix is not made yet)
+    _close(ne.hpf_transposed_times(y), hpf.T @ y)
     diag, off = _point_block_diagonal(hpp, layout.n_points)
     assert off == 0.0
     _close(ne.hpp, diag)
@@ -152,7 +156,8 @@ def test_small_chunks_and_general_hpf(problem):
     for chunk in (1, 5, 64):
         plan = ChunkPlan(pf.point, pf.col, pf.n_points, pf.n_blocks, chunk)
         m = plan.size  # the fix columns (the calibration columns of H_pf are empty)
-        _close(plan.products(plan.layout(pf.blocks), inv), ref[:m, :m])
+        for piece in (None, 1, 5000):  # all chunks at once, one chunk at a time, a few at a time
+            _close(plan.products(pf.blocks, inv, piece), ref[:m, :m])
     rng = np.random.default_rng(1)
     general = dense.copy()
     general[:, -3:] = rng.normal(size=(general.shape[0], 3)) * (rng.random((general.shape[0], 1)) < 0.05)

@@ -174,7 +174,7 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
         cols, a_f = image_row_columns(problem, lin_plain, system.layout, sel)  # all in the point's pattern
         pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
         # Q_pf = -W S^-1 on the row's reduced columns; Q_ff on those columns
-        q_pf = -np.take_along_axis(products[pts], pos[:, None, :], axis=2)
+        q_pf = -products[pts[:, None, None], np.arange(3)[:, None], pos[:, None, :]]  # (no copy of whole rows)
         if q_fix_pairs is None:
             q_ff = system.s_inv[cols[:, :, None], cols[:, None, :]]
         else:
@@ -208,15 +208,40 @@ def _control_rows(problem: Problem, lin_plain: Linearization, system: SchurSyste
     return RowQuality(res, weights.control, aqa, shift, None if weights.control_axes is None else weights.control_rows())
 
 
-def observation_quality(problem: Problem, solution: Solution) -> Quality:
-    """Redundancy numbers and the pieces of reliability for every observation row."""
-    layout = Layout.of(problem)
-    weights = solution.weights or ObservationWeights.ones(problem)
-    lin = evaluate(problem, solution.state, True)
+def _weighted(solution: Solution, lin: Linearization, weights: ObservationWeights) -> Linearization:
+    """``lin`` with the weights applied: the solver's own linearization at the solution where it is the same.
+
+    The solver weights the image rows in the whitening (``row_scale``);
+    with weights of 0 and 1 only that gives the same numbers as scaling the
+    whitened rows here.
+    """
+    kept = solution.solution_linearization()
+    if kept is not None and bool(np.all((weights.image == 0) | (weights.image == 1))):
+        return kept
     lin_w = copy.copy(lin)  # the same linearization with the weights applied (new arrays, lin untouched)
     apply_factor_scales(lin_w, weights.image, weights.gps, weights.imu, weights.control)
     exclude_control_axes(lin_w, weights.control_axes)
-    system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
+    return lin_w
+
+
+def observation_quality(problem: Problem, solution: Solution, system: SchurSystem | None = None) -> Quality:
+    """Redundancy numbers and the pieces of reliability for every observation row.
+
+    ``system``, the factored system at ``solution`` with every point
+    eliminated by its own block (e.g. that of the covariances,
+    :func:`ads40tri.solve.covariances.shared_system`), is used instead of
+    factoring again. Without weights the solver's linearization at the
+    solution is used too (:meth:`ads40tri.solve.lm.Solution.solution_linearization`).
+    """
+    layout = Layout.of(problem)
+    weights = solution.weights or ObservationWeights.ones(problem)
+    lin = solution.solution_linearization() if solution.weights is None else None  # unweighted: the same rows
+    if lin is None:
+        lin = evaluate(problem, solution.state, True)
+    if system is None:
+        lin_w = _weighted(solution, lin, weights)
+        system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)
+        del lin_w
     image = _image_rows(problem, lin, system, weights)
     rows = iter(fix_rows(lin, layout))
     no_gps = problem.gps_outage()  # fixes in a GPS outage have no GPS row: as if excluded
