@@ -179,6 +179,23 @@ def image_name(path: str | os.PathLike[str]) -> str:
     return out or "image"
 
 
+def images_frame(isds: Sequence[CsmIsd], names: Sequence[str], step_s: float) -> LocalFrame:
+    """The body frame of a block of ``isds`` named ``names``, once the names and the trajectory step are checked.
+
+    Raises
+    ------
+    InputError, SettingsError
+        For images of different bodies, repeated names or ``step_s`` out of range (0.0005 .. 0.1 s).
+    """
+    if not 5e-4 <= step_s <= 0.1:
+        raise SettingsError(f"the trajectory step (--step) {step_s!r} s is out of range; expected 0.0005 .. 0.1 s")
+    if len(set(names)) != len(names):
+        raise InputError(f"images {list(names)} have repeated names; expected one name per image", isds[0].path)
+    frame = body_frame(isds)
+    mapping_crs(frame.settings.crs, frame.settings.heights, "crs")
+    return frame
+
+
 def csm_block(isds: Sequence[CsmIsd], names: Sequence[str] | None = None, step_s: float = DEFAULT_STEP_S,
               point_ids: np.ndarray | None = None, observations: ImageObservations | None = None,
               control: ControlPoints | None = None, name: str = "block") -> Block:
@@ -202,15 +219,10 @@ def csm_block(isds: Sequence[CsmIsd], names: Sequence[str] | None = None, step_s
     InputError, SettingsError
         For images of different bodies, repeated names or ``step_s`` out of range.
     """
-    if not 5e-4 <= step_s <= 0.1:
-        raise SettingsError(f"the trajectory step (--step) {step_s!r} s is out of range; expected 0.0005 .. 0.1 s")
     if not isds:
         raise InputError("no images given; expected one or more ISDs")
     names = list(names) if names is not None else [image_name(i.path) for i in isds]
-    if len(set(names)) != len(names):
-        raise InputError(f"images {names} have repeated names; expected one name per image", isds[0].path)
-    frame = body_frame(isds)
-    mapping_crs(frame.settings.crs, frame.settings.heights, "crs")
+    frame = images_frame(isds, names, step_s)
     cameras = tuple(isd_camera(isd) for isd in isds)
     strips = tuple(isd_strip(isd, n, frame, k, step_s) for k, (isd, n) in enumerate(zip(isds, names)))
     obs = observations if observations is not None else ImageObservations.empty()
@@ -326,5 +338,5 @@ def import_csm(paths: Sequence[str | os.PathLike[str]], folder: str | os.PathLik
 
 
 __all__ = ["ATTITUDE_SIGMA_DEG", "DEFAULT_STEP_S", "IMPORT_FILE", "LINE_NAME", "POSITION_SIGMA_M", "SCHEME",
-           "CsmImport", "body_frame", "csm_block", "image_name", "import_csm", "isd_camera", "isd_strip",
+           "CsmImport", "body_frame", "csm_block", "image_name", "images_frame", "import_csm", "isd_camera", "isd_strip",
            "outside_tables", "sensor_R_csm", "write_import"]

@@ -32,14 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ads40tri.errors import InputError, SettingsError
-from ads40tri.geometry.frames import mapping_crs
+from ads40tri.errors import InputError
 from ads40tri.io.csm_block import (
     PLANETARY_STOCHASTIC,
     SCHEME,
     CsmImport,
-    body_frame,
     image_name,
+    images_frame,
     isd_camera,
     isd_strip,
     sensor_R_csm,
@@ -187,12 +186,7 @@ def grouped_block(isds: Sequence[CsmIsd], groups: Sequence[Group], names: Sequen
     InputError, SettingsError
         For images of different bodies, repeated names or ``step_s`` out of range.
     """
-    if not 5e-4 <= step_s <= 0.1:
-        raise SettingsError(f"the trajectory step (--step) {step_s!r} s is out of range; expected 0.0005 .. 0.1 s")
-    if len(set(names)) != len(names):
-        raise InputError(f"images {list(names)} have repeated names; expected one name per image", isds[0].path)
-    frame = body_frame(isds)
-    mapping_crs(frame.settings.crs, frame.settings.heights, "crs")
+    frame = images_frame(isds, names, step_s)
     cameras, strips, strip_names = [], [], []
     for k, g in enumerate(groups):
         members, member_names = [isds[i] for i in g.images], [names[i] for i in g.images]
