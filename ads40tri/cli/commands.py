@@ -86,9 +86,9 @@ def cmd_simulate(args: argparse.Namespace) -> dict:
     if block.frame is not None:
         info.update(crs=block.frame.settings.crs, crs_name=block.frame.crs.name, origin_lat_lon_h=list(block.frame.origin))
         say(f"on the earth in {block.frame.label}, local frame origin at latitude {block.frame.origin[0]:.6f}, "
-             f"longitude {block.frame.origin[1]:.6f} degrees")
+            f"longitude {block.frame.origin[1]:.6f} degrees")
     say(f"wrote {args.out}: {info['strips']} strips, {info['points']} points, "
-         f"{info['image_observations']} image observations")
+        f"{info['image_observations']} image observations")
     return info
 
 
@@ -109,10 +109,10 @@ def cmd_import(args: argparse.Namespace) -> dict:
         return made.summary()
     info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()
     say(f"read {args.product}: {info['platform'] or 'a product'} ({info['layout']}), {info['rows']} rows x "
-         f"{info['cols']} columns from UTC {info['start_s']:.6f} s of {info['epoch_utc'][:10]}, "
-         f"{info['ephemeris_points']} ephemeris points, {info['attitude_samples']} attitude samples")
+        f"{info['cols']} columns from UTC {info['start_s']:.6f} s of {info['epoch_utc'][:10]}, "
+        f"{info['ephemeris_points']} ephemeris points, {info['attitude_samples']} attitude samples")
     say(f"wrote {out}: strip {info['strip']} in {info['crs']} ({info['crs_name']}), trajectory in ECEF with "
-         f"{info['trajectory_samples']} samples, no measurements yet (add image_points.csv and control_points.csv)")
+        f"{info['trajectory_samples']} samples, no measurements yet (add image_points.csv and control_points.csv)")
     return info
 
 
@@ -276,7 +276,7 @@ def cmd_check(args: argparse.Namespace) -> dict:
     for p in problems:
         say(f"{p}")
     say(f"{len(problems)} problem{'s' if len(problems) != 1 else ''} in {args.block}"
-         + (f"; dropped {len(dropped)} points: {', '.join(dropped)}" if dropped else ""))
+        + (f"; dropped {len(dropped)} points: {', '.join(dropped)}" if dropped else ""))
     return {"block": str(args.block), "problems": [problem_record(p) for p in problems], "dropped": dropped,
             "written": str(args.write) if args.write and not problems else None, "exit_code": 2 if problems else 0}
 
@@ -296,7 +296,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
         say(f"{key}: error/sigma " + ", ".join(f"{v:+.2f}" for v in e["error_over_sigma"]))
     for name, e in ev["orientation"].items():
         say(f"orientation {name}: position RMS {', '.join(f'{v:.3f}' for v in e['position_rms_m'])} m, "
-             f"attitude RMS {', '.join(f'{v:.5f}' for v in e['attitude_rms_deg'])} deg")
+            f"attitude RMS {', '.join(f'{v:.5f}' for v in e['attitude_rms_deg'])} deg")
     return ev
 
 
@@ -340,7 +340,7 @@ def cmd_sweep(args: argparse.Namespace) -> dict:
         say("\ninterrupted: the finished tasks are in the CSV; run the same command again to resume")
         raise SystemExit(130) from None
     say(f"{summary['computed']} computed, {summary['skipped']} already in {summary['csv']} "
-         f"({summary['not_converged']} not converged, {summary['singular']} singular, {summary['errors']} failed)")
+        f"({summary['not_converged']} not converged, {summary['singular']} singular, {summary['errors']} failed)")
     return summary
 
 
