@@ -1,20 +1,20 @@
 """LRO NAC left and right of one orbit (ISIS's observationPair), adjusted with orientation fixes beside ISIS jigsaw.
 
-1. import the ISIS control network ``observationPair.net`` (46 points, 92 measures) and the two images' CSM ISDs
-   (``ads40tri import isis ... --hold-heights 0.01``): a strip and a camera per image in the Moon's body-fixed
-   frame, each free point's height held at its a priori one (jigsaw's ``radius=no``: the two cameras' rays
-   meet at about 0.085 degrees, so the pair cannot tell a point's height);
-2. adjust with a few orientation fixes (``FIX_SPACING_S``: 60 s gives 2 over these 51.7 s images, 17 s gives 4;
-   NAC-L and NAC-R, exposed together through the same pointing, are one strip with a line each, so they share
-   them) and an offset of each image's CCD line in the focal plane (self-calibration ``offset_x,offset_y``),
-   positions held by 1 cm (jigsaw holds them too), attitudes 0.02 degrees a priori, plain least squares: at
-   most 3 attitude unknowns per fix and 2 per line, 16 for the pair, jigsaw's 8 twice. The
-   network's two Fixed points are adjusted as tie points: these ISDs lack ISIS's 1024-line preroll and its line
-   time correction of the NAC, so the Fixed points' ground coordinates (made with ISIS's timing) project about
-   a thousand lines from their measures;
-3. compare with jigsaw's ``FunctionalTestJigsawCamSolveAll`` (a cubic pointing polynomial, 8 unknowns for the
-   pair): its mean residual 0.123064 px and its largest 0.381344 px, computed as ISIS does (the mean and the
-   largest of the measures' residual magnitudes);
+1. import the ISIS control network ``observationPair.net`` (46 points, 2 of them Fixed, 92 measures) and the
+   two images' CSM ISDs (``ads40tri import isis ... --hold-heights 0.01``): ISIS's NAC camera model applied
+   where these older ISDs lack it (the 1024-line preroll, the 0.45% line-time correction, the detector
+   centre; the import report says so), NAC-L and NAC-R, exposed together through the same pointing, one strip
+   with a CCD line each in the Moon's body-fixed frame, the Fixed points as control, and each free point's
+   height held (the two cameras' rays meet at about 0.085 degrees, so the pair cannot tell a point's height;
+   jigsaw's ``radius=no`` holds the radius its DEM gave, here it is where the rays meet less the height bias
+   the Fixed points' rays show);
+2. adjust with a few orientation fixes (``FIX_SPACING_S``: 60 s gives 2 over these 51.7 s images, 17 s gives 4),
+   shared by the two lines, and an offset of each CCD line in the focal plane (self-calibration
+   ``offset_x,offset_y``), positions held by 1 cm (jigsaw holds them too), attitudes 0.02 degrees a priori,
+   plain least squares: 3 attitude unknowns per fix and 2 per line, 10 with 2 fixes and 16 with 4;
+3. compare with jigsaw's ``FunctionalTestJigsawCamSolveAll`` (a cubic pointing polynomial in two angles per
+   image, 16 unknowns for the pair): its mean residual 0.123064 px and its largest 0.381344 px, computed as
+   ISIS does (the mean and the largest of the measures' residual magnitudes);
 4. plot the residuals and the fixes' attitude corrections along the image (``figures()``, written as PNG files);
 5. export the adjusted images as CSM ISDs (read back and held against the adjusted model) and the points and
    residuals as jigsaw's ``bundleout_points.csv`` and ``residuals.csv``.
@@ -37,7 +37,7 @@ import ads40tri
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "isis_observation_pair"
 NETWORK = DATA / "observationPair.net"
 IMAGES = [DATA / "observationImageL.isd", DATA / "observationImageR.isd"]
-HEIGHT_SIGMA_M = 0.01           # the free points' heights held at their a priori ones (jigsaw's radius=no)
+HEIGHT_SIGMA_M = 0.01           # the free points' heights held (jigsaw's radius=no)
 POSITION_SIGMA_M = 0.01         # the positions held
 ATTITUDE_SIGMA_DEG = 0.02       # the attitudes free to move by a few hundred NAC pixels
 FIX_SPACING_S = 60.0            # 2 fixes (17 s: 4)
@@ -46,19 +46,14 @@ JIGSAW_MEAN_PX, JIGSAW_MAX_PX = 0.123064, 0.381344   # FunctionalTestJigsawCamSo
 
 
 def held_block(folder: Path) -> ads40tri.Block:
-    """The imported block with the settings of step 2 (the Fixed points' control left out)."""
+    """The imported block with the settings of step 2."""
     block = ads40tri.read_block(folder)
-    keep = block.control.kind != "full"
-    ctrl = block.control
-    control = replace(ctrl, point=ctrl.point[keep], xyz_m=ctrl.xyz_m[keep], sigma_m=ctrl.sigma_m[keep],
-                      kind=ctrl.kind[keep])
     st = block.settings
     settings = replace(st, stochastic=replace(st.stochastic, gps_sigma_m=(POSITION_SIGMA_M,) * 3,
                                               imu_sigma_deg=(ATTITUDE_SIGMA_DEG,) * 3),
                        fix_spacing=replace(st.fix_spacing, mode="seconds", value=FIX_SPACING_S),
                        quality=replace(st.quality, blunder_detection=False, robust_loss="none"))
-    return ads40tri.with_switches(replace(block, control=control, settings=settings),
-                                  self_calibration=SELF_CALIBRATION)
+    return ads40tri.with_switches(replace(block, settings=settings), self_calibration=SELF_CALIBRATION)
 
 
 def residual_figures(results: ads40tri.Results) -> dict:
@@ -120,7 +115,7 @@ def main() -> dict:
                    fixes=summary["n_fixes"], unknowns=unknowns, sigma0=summary["sigma0"])
         print(f"{summary['n_fixes']} fixes and {lines} line offsets ({unknowns} unknowns), {n_points} points, "
               f"{size.size} measures: residuals {size.mean():.4f} px mean, {size.max():.4f} px largest; jigsaw's "
-              f"{JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px (8 unknowns)")
+              f"{JIGSAW_MEAN_PX} and {JIGSAW_MAX_PX} px (16 unknowns)")
         out["along"] = residual_figures(results)
         for name, figure in zip(("residuals", "fix_corrections"), figures(out["along"])):
             figure.savefig(Path(tmp) / f"{name}.png", dpi=80)
