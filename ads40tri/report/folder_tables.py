@@ -126,7 +126,9 @@ def read_results_table(folder: str | PathLike[str], stem: str, columns: Mapping[
         return read_csv(folder / f"{stem}.csv", columns, step)
     table = read_binary_table(binary, list(columns))
     n = len(next(iter(table.values()))) if table else 0
-    keep = np.unique(np.r_[0:n:max(1, step), n - 1]) if n else np.zeros(0, np.int64)
+    if step <= 1:
+        return as_kinds(table, columns)
+    keep = np.unique(np.r_[0:n:step, n - 1]) if n else np.zeros(0, np.int64)
     return as_kinds({c: v[keep] for c, v in table.items()}, columns)
 
 
@@ -139,10 +141,16 @@ def as_kinds(table: Mapping[str, npt.ArrayLike], spec: Mapping[str, str]) -> dic
             out[name] = values.astype(float)
         elif kind == NUMBER:
             out[name] = np.array([np.nan if v is None or v == "" else float(v) for v in values], dtype=float)
+        elif kind == BOOL and values.dtype.kind == "b":
+            out[name] = values.copy()
         elif kind == BOOL:
             out[name] = np.array([v is True or str(v).lower() == "true" for v in values], dtype=bool)
+        elif kind == INT:
+            out[name] = values.astype(np.int64)
+        elif values.dtype.kind == "U":  # numpy text: the same str objects as str() of each, made in C
+            out[name] = values.astype(object)
         else:
-            out[name] = values.astype(np.int64) if kind == INT else np.array([str(v) for v in values], dtype=object)
+            out[name] = np.array([str(v) for v in values], dtype=object)
     return out
 
 
