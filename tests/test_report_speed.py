@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ads40tri.errors import InputError
-from ads40tri.report.folder_tables import NUMBER, TEXT, read_csv
+from ads40tri.report.folder_tables import NUMBER, TEXT, as_kinds, read_csv
 from ads40tri.report.plots import dots_drawn
 
 SPEC = {"name": TEXT, "t": NUMBER}
@@ -44,3 +44,15 @@ def test_dots_drawn_is_a_seeded_subset_of_the_limit():
     assert few.sum() == 100 and not np.any(few & ~sel)
     assert np.array_equal(few, dots_drawn(sel, limit=100))
     assert not np.array_equal(few, dots_drawn(sel, limit=100, seed=1))
+
+
+def test_numpy_text_and_booleans_become_the_kinds_that_lists_do():
+    spec = {"name": TEXT, "flagged": "bool", "t": NUMBER}
+    as_arrays = as_kinds({"name": np.array(["a", "", "long name"]), "flagged": np.array([True, False, True]),
+                          "t": np.array([1, 2, 3])}, spec)
+    as_lists = as_kinds({"name": ["a", "", "long name"], "flagged": ["true", "false", "TRUE"], "t": [1.0, 2.0, 3.0]},
+                        spec)
+    for name in spec:
+        assert as_arrays[name].dtype == as_lists[name].dtype
+        assert as_arrays[name].tolist() == as_lists[name].tolist()
+    assert all(type(v) is str for v in as_arrays["name"])
