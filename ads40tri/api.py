@@ -176,6 +176,12 @@ def adjust(
     problem = block if isinstance(block, Problem) else prepare(block)
     settings = settings or problem.block.settings.adjustment
     quality = quality or problem.block.settings.quality
+    fitted = None
+    if problem.block.settings.gps_imu_errors.estimate:  # sigma and tau first, from a plain adjustment
+        from ads40tri.quality.markov_fit import fit
+
+        fitted = fit(problem, settings, stage)
+        problem = build_problem(fitted.apply(problem.block))
     added = added_factors(problem, extra_factors, extra_values)  # checked once, before any work
     run = components = None
     if quality.blunder_detection and weights is None:
@@ -193,7 +199,7 @@ def adjust(
         reuse = known is not None and (added is None or not added.columns.joined.size)  # the same system
         cov = covariances(problem, solution, settings.scale_covariance_by_sigma0,
                           system=known.system if reuse and known is not None else None)
-    return Results(problem, solution, cov, run, components, quality, known_quality=known)
+    return Results(problem, solution, cov, run, components, quality, known_quality=known, gps_imu_fit=fitted)
 
 
 def factor_graph(block: Block | str | PathLike[str]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, Problem]:

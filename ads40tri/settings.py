@@ -264,12 +264,16 @@ class GpsImuErrors:
     ``e_{k+1} = exp(-dt/tau) e_k + w_k`` with the steady-state sigma of the
     :class:`StochasticModel` (``gps_sigma_m``, ``imu_sigma_deg``) and the
     correlation times here (``docs/model.md``, time-correlated GPS/IMU
-    errors). A correlation time of 0 is the white model on that axis.
+    errors). A correlation time of 0 is the white model on that axis. With
+    ``estimate`` the adjustment estimates one sigma factor and one
+    correlation time per group (GPS, IMU) by restricted maximum likelihood
+    first (:mod:`ads40tri.quality.markov_fit`) and adjusts with them.
     """
 
     model: str = "white"  # white | gauss-markov
     gps_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the GPS error, world x, y, z, seconds
     imu_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the IMU error about IMU x, y, z, seconds
+    estimate: bool = False  # gauss-markov: estimate sigma and tau per group (ads40tri.quality.markov_fit); the taus start it
 
     def __post_init__(self) -> None:
         if self.model not in GPS_IMU_ERROR_MODELS:
@@ -283,6 +287,10 @@ class GpsImuErrors:
                 raise SettingsError(f"{name} needs 3 values, got {value!r}")
             _positive(name, value, allow_zero=True)
             object.__setattr__(self, name, tuple(float(v) for v in value))
+        if self.estimate is not False and self.estimate is not True:
+            raise SettingsError(f"gps_imu_errors estimate must be true or false, got {self.estimate!r}")
+        if self.estimate and not self.correlated:
+            raise SettingsError("gps_imu_errors estimate needs the gauss-markov model")
 
     @property
     def correlated(self) -> bool:

@@ -1,96 +1,82 @@
-"""Recovery of the sigma and correlation time of simulated Gauss-Markov GPS/IMU errors.
+"""Recovery of the sigma and correlation time of simulated Gauss-Markov GPS/IMU errors by the adjustment's own estimate.
 
-For each seed of a preset: simulate with the slow GPS/IMU errors drawn as
-first-order Gauss-Markov processes of correlation time ``--tau`` (GPS and IMU
-alike) and no white part, so that the block's stochastic sigmas are the
-processes' steady-state sigmas. Then:
+For each seed of a preset: simulate with Gauss-Markov GPS/IMU errors of
+correlation time ``--tau`` (GPS and IMU alike), then estimate per group
+(GPS, IMU) the sigma factor and the correlation time as ``adjust
+--gps-imu-errors gauss-markov --estimate-tau`` does
+(:func:`ads40tri.quality.markov_fit.fit`: restricted maximum likelihood with
+the log-determinants, precision from its curvature).
 
-- tau: adjust with ``gps_imu_errors = gauss-markov`` at each correlation time
-  of a grid around the truth (0.4 .. 2.5 times it), take the restricted
-  likelihood (``consistency.restricted_likelihood``) and its minimum,
-  refined by a parabola in log tau through the best grid point and its
-  neighbours;
-- sigma: at that tau, variance components of the groups ``gps`` and ``imu``
-  (the factors scale the steady-state sigmas).
+``--at-fixes`` draws the errors at the fixes and linear in between
+(``ideal=True, trajectory_errors="gauss-markov"``: the model exactly), at
+fixes every ``--fix-interval`` seconds; otherwise at the trajectory's 100 Hz
+(no white part) and the adjustment's fixes every ``--fix-interval`` seconds.
+``--tau 0 --at-fixes`` is the ``--ideal`` block (white errors at the fixes).
 
-Prints per seed the estimates and, pooled, how many seeds have tau within
-30% and both sigma factors within 15% of the truth.
+Prints per seed the estimates with their standard deviations and the z-score
+of log tau, and pooled how many seeds have tau within 30% and the sigma
+factor within 15% of the truth per group.
 
-    python benchmarks/markov_recovery.py [--preset small] [--seeds 20] [--tau 20] [--sigma-factor 1.0]
+    python benchmarks/markov_recovery.py [--preset demo] [--seeds 20] [--tau 10] [--at-fixes] [--fix-interval 2]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
 import ads40tri
-from ads40tri.quality.variance_components import estimate
-from ads40tri.settings import GpsImuErrors, QualitySettings
-from ads40tri.solve.lm import solve
+from ads40tri.api import with_fix_spacing
+from ads40tri.quality.markov_fit import GROUPS, fit
+from ads40tri.settings import GpsImuErrors
 from ads40tri.solve.problem import build_problem
-
-sys.path.insert(0, str(Path(__file__).parent))
-from consistency import restricted_likelihood  # the benchmarks folder is not a package
-
-GRID = np.array([0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5])  # times the true tau
-
-
-def with_tau(block, tau: float):
-    return replace(block, settings=replace(block.settings, gps_imu_errors=GpsImuErrors("gauss-markov", (tau,) * 3,
-                                                                                        (tau,) * 3)))
-
-
-def estimate_tau(block, taus: np.ndarray) -> float:
-    reml = []
-    for tau in taus:
-        problem = build_problem(with_tau(block, float(tau)))
-        reml.append(restricted_likelihood(problem, solve(problem)))
-    i = int(np.argmin(reml))
-    if i in (0, taus.size - 1):
-        return float(taus[i])
-    x, y = np.log(taus[i - 1 : i + 2]), np.array(reml[i - 1 : i + 2])
-    a, b, _ = np.polyfit(x, y, 2)
-    return float(np.exp(np.clip(-b / (2 * a), x[0], x[2])))
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="small")
+    p.add_argument("--preset", default="demo")
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--first-seed", type=int, default=1)
-    p.add_argument("--tau", type=float, default=20.0, help="true correlation time, seconds")
-    p.add_argument("--sigma-factor", type=float, default=1.0, help="true over a priori sigma of GPS and IMU")
+    p.add_argument("--tau", type=float, default=10.0, help="true correlation time, seconds (0: white)")
+    p.add_argument("--at-fixes", action="store_true", help="errors drawn at the fixes, linear in between")
+    p.add_argument("--fix-interval", type=float, default=2.0, help="fix spacing, seconds (0: the default)")
+    p.add_argument("--start-tau", type=float, default=20.0, help="correlation time the search starts from, seconds")
     args = p.parse_args()
-    ok_tau = ok_sigma = 0
-    taus, factors = [], []
+    counts = {g: [0, 0] for g in GROUPS}
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        s = ads40tri.preset(args.preset, seed=seed, trajectory_errors="gauss-markov", gps_tau_s=args.tau,
-                            imu_tau_s=args.tau, gps_white_m=0.0, imu_white_deg=0.0,
-                            true_sigma_factors=(1.0, args.sigma_factor, args.sigma_factor))
-        block, _ = ads40tri.simulate(s)
-        tau = estimate_tau(block, args.tau * GRID)
-        problem = build_problem(with_tau(block, tau))
-        _, vc = estimate(problem, solve(problem), QualitySettings(variance_components=True, vce_groups=("gps", "imu")))
-        f = np.sqrt(vc.factors) / args.sigma_factor  # estimated over true sigma, per group
-        good_tau = abs(tau / args.tau - 1) <= 0.3
-        good_sigma = bool(np.all(np.abs(f - 1) <= 0.15))
-        ok_tau += good_tau
-        ok_sigma += good_sigma
-        taus.append(tau)
-        factors.append(f)
-        print(f"seed {seed:2d}: tau {tau:6.1f} s ({tau / args.tau:.2f} of the truth); sigma over truth "
-              f"gps {f[0]:.3f} imu {f[1]:.3f}", flush=True)
-    t = np.array(taus) / args.tau
-    fa = np.array(factors)
-    print(f"{args.preset}, true tau {args.tau:g} s, sigma factor {args.sigma_factor:g}, {args.seeds} seeds: tau within "
-          f"30% on {ok_tau}, both sigmas within 15% on {ok_sigma}; tau / truth median {np.median(t):.2f} "
-          f"[{t.min():.2f}, {t.max():.2f}]; sigma / truth gps median {np.median(fa[:, 0]):.3f}, "
-          f"imu median {np.median(fa[:, 1]):.3f}")
+        t0 = time.perf_counter()
+        kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids")
+        if args.at_fixes:
+            s = ads40tri.preset(args.preset, seed=seed, ideal=True, ideal_fix_interval_s=args.fix_interval, **kw)
+            block, _ = ads40tri.simulate(s)
+        else:
+            s = ads40tri.preset(args.preset, seed=seed, gps_white_m=0.0, imu_white_deg=0.0, **kw)
+            block, _ = ads40tri.simulate(s)
+            if args.fix_interval > 0:
+                block = with_fix_spacing(block, args.fix_interval, "seconds", s)
+        errs = GpsImuErrors("gauss-markov", (args.start_tau,) * 3, (args.start_tau,) * 3, estimate=True)
+        problem = build_problem(replace(block, settings=replace(block.settings, gps_imu_errors=errs)))
+        f = fit(problem)
+        parts = []
+        for g in GROUPS:
+            tau, fac, fsd = f.tau_s[g], f.sigma_factor[g], f.sigma_factor_sd[g]
+            iv = f.tau_interval_s[g]
+            sd_log = (np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964) if iv else float("nan")
+            z = np.log(tau / args.tau) / sd_log if args.tau > 0 and iv else float("nan")
+            counts[g][0] += bool(args.tau > 0 and abs(tau / args.tau - 1) <= 0.3)
+            counts[g][1] += bool(abs(fac - 1) <= 0.15)
+            parts.append(f"{g} tau {tau:7.2f} s" + (" (lower bound)" if f.at_lower_bound[g] else
+                                                     f" sd(log) {sd_log:.2f} z {z:+.2f}")
+                         + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else ""))
+        gain = f.minus_2_log_likelihood - f.white_minus_2_log_likelihood
+        print(f"seed {seed:2d}: " + "; ".join(parts) + f"; -2logL gm-white {gain:+.1f}; {f.evaluations} adjustments, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"{args.preset}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
+          f"{args.fix_interval:g} s, {args.seeds} seeds: " + "; ".join(
+              f"{g} tau within 30% on {counts[g][0]}, sigma within 15% on {counts[g][1]}" for g in GROUPS))
 
 
 if __name__ == "__main__":

@@ -144,6 +144,8 @@ def _block_with_options(args: argparse.Namespace) -> Block:
                                  ("scale_covariance_by_sigma0", False if args.unscaled_covariances else None)) if v is not None}
     adj = replace(adj, **changes)
     errs = replace(st.gps_imu_errors, model=args.gps_imu_errors) if args.gps_imu_errors else st.gps_imu_errors
+    if args.estimate_tau:
+        errs = replace(errs, estimate=True)  # GpsImuErrors refuses it without gauss-markov
     return replace(block, settings=replace(st, switches=sw, fix_spacing=fs, adjustment=adj,
                                            quality=_quality_options(args, st.quality), gps_imu_errors=errs))
 
@@ -267,6 +269,14 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
                 say(f"additional parameters ({e['count']}): largest |error/sigma| {e['max_abs_error_over_sigma']:.2f}")
             continue
         say(f"{key}: error/sigma " + ", ".join(f"{v:+.2f}" for v in e["error_over_sigma"]))
+    c = ev["consistency"].get("check_points")
+    if c:
+        lo, hi = c["band_95"]
+        say(f"check points: NEES {c['nees']:.1f} for {c['dof']} dof ({'joint' if c['joint'] else 'per axis'}), "
+            f"95% band {lo:.1f}..{hi:.1f} ({'inside' if c['inside_band'] else 'OUTSIDE'})")
+    for key, z in ev["consistency"].get("calibration", {}).items():
+        if z["count"]:
+            say(f"z-scores {key} ({z['count']}): mean z^2 {z['mean_z2']:.2f}, max |z| {z['max_abs_z']:.2f}")
     for name, e in ev["orientation"].items():
         say(f"orientation {name}: position RMS {', '.join(f'{v:.3f}' for v in e['position_rms_m'])} m, "
              f"attitude RMS {', '.join(f'{v:.5f}' for v in e['attitude_rms_deg'])} deg")

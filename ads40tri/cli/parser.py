@@ -105,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--gps-imu-errors", metavar="|".join(GPS_IMU_ERROR_MODELS), help="GPS/IMU errors at the fixes "
                    "independent (white) or Gauss-Markov processes per strip and axis with the block file's correlation "
                    "times (gauss-markov) (default: the block file's gps_imu_errors.model, white if it sets none)")
+    a.add_argument("--estimate-tau", action="store_true", help="with gauss-markov: estimate the sigma factor and the "
+                   "correlation time of the GPS and of the IMU errors (restricted maximum likelihood) before adjusting")
     a.add_argument("--fix-spacing", metavar="auto|<seconds>s|<metres>m",
                    help="spacing of the orientation fixes: auto (the short base), <seconds>s (e.g. 6s) or "
                    "<metres>m along the flight (e.g. 400m); auto and metres are capped by the gyro stability "

@@ -232,6 +232,8 @@ def quality_summary(results: Results) -> dict[str, object]:
     out["model_test"] = model_tests(results)
     if results.variance_components is not None:
         out["variance_components"] = results.variance_components.as_dict()
+    if results.gps_imu_fit is not None:
+        out["gps_imu_errors_estimated"] = results.gps_imu_fit.as_dict()
     qs = results.quality_settings
     reliability: dict[str, object] = {"alpha": qs.alpha if qs else 0.001, "power": qs.power if qs else 0.8,
                                       "delta0": _delta0(results), "groups": _group_reliability(results),

@@ -54,6 +54,9 @@ def summary_text(s: dict) -> str:
         parts = [f"{g} {v['sigma_factor']:.3f}" + ("" if v["estimated"] else " (not estimated)")
                  for g, v in vc.items() if g != "_meta"]
         lines.append("variance components (sigma factors): " + ", ".join(parts))
+    gm = s.get("gps_imu_errors_estimated")
+    if gm:
+        lines.append("GPS/IMU errors estimated: " + "; ".join(markov_text(g, gm[g]) for g in ("gps", "imu")))
     if s.get("blunders_flagged"):
         k = s["blunders_by_kind"]
         lines.append(f"flagged as blunders: {s['blunders_flagged']} (image {k['image']}, GPS {k['gps']}, "
@@ -63,4 +66,14 @@ def summary_text(s: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["summary_text", "with_verdict"]
+def markov_text(group: str, e: dict) -> str:
+    """One group's estimated Gauss-Markov sigma factor and correlation time with their precision."""
+    sd = e.get("sigma_factor_sd")
+    text = f"{group.upper()} sigma x {e['sigma_factor']:.3f}" + (f"±{sd:.3f}" if sd is not None else "")
+    if e.get("tau_at_lower_bound"):
+        return text + f", tau {e['tau_s']:.2g} s (lower end of the search: independent from fix to fix)"
+    iv = e.get("tau_interval_95_s")
+    return text + f", tau {e['tau_s']:.1f} s" + (f" (95% {iv[0]:.1f}..{iv[1]:.1f} s)" if iv else " (not determined)")
+
+
+__all__ = ["markov_text", "summary_text", "with_verdict"]

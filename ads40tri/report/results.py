@@ -10,6 +10,8 @@ angles in degrees, omega-phi-kappa of ``world_R_sensor``):
   sigma, verdict and reasons (:mod:`ads40tri.quality.determinability`);
 - ``points.csv``: ``point_id, x, y, z, sx, sy, sz, n_rays, n_active_rays, kind`` (``n_active_rays``
   leaves out flagged rays);
+- ``check_covariance.csv``: the joint covariance of the check points (at most
+  100), ``point_i, axis_i, point_j, axis_j, covariance_m2``, upper triangle;
 - ``fixes.csv``: ``strip, index, time_s, x, y, z, omega_deg, phi_deg,
   kappa_deg, sx, sy, sz`` (world-frame position sigmas, metres) and
   ``s_rx_deg, s_ry_deg, s_rz_deg`` (attitude sigmas about the sensor axes);
@@ -68,11 +70,14 @@ if TYPE_CHECKING:
 
     from ads40tri.model.block import Block
     from ads40tri.quality.blunders import BlunderRun
+    from ads40tri.quality.markov_fit import MarkovFit
     from ads40tri.quality.reliability import CustomReliability, Quality
     from ads40tri.quality.variance_components import VarianceComponents
 
 RESULTS_MARKER = "summary.json"  # a folder with this file is an ads40tri results folder
 ADDED_RESIDUALS = "added_factors.csv"  # the whitened residuals of the user's own factors
+CHECK_COVARIANCE = "check_covariance.csv"  # the check points' joint covariance (as the results' covariances), m^2
+MAX_JOINT_CHECK_POINTS = 100  # more check points: no joint covariance file
 LARGE_TABLE_FORMATS = ("csv", "npz")  # the forms of orientation_<strip> and residuals (Results.write)
 
 
@@ -96,6 +101,8 @@ class Results:
         The settings of blunder detection, variance components and reliability.
     known_quality : Quality or None
         The observation quality at the solution, if already made (else made on demand).
+    gps_imu_fit : MarkovFit or None
+        The estimated sigmas and correlation times of the GPS/IMU errors (None if not estimated).
     """
 
     problem: Problem
@@ -105,6 +112,7 @@ class Results:
     variance_components: VarianceComponents | None = None
     quality_settings: QualitySettings | None = None
     known_quality: Quality | None = field(default=None, repr=False)  # observation quality at the solution, if already made
+    gps_imu_fit: MarkovFit | None = None
     _orientation: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False)
     _residuals: np.ndarray | None = field(default=None, repr=False)
@@ -410,6 +418,7 @@ class Results:
                      "kind": self.point_kinds()},
                     {"x": "%.4f", "y": "%.4f", "z": "%.4f", "sx": f6, "sy": f6, "sz": f6})
         self._write_fixes(folder)
+        self._write_check_covariance(folder)
         write_quality_tables(self, folder, binary)
         for i, st in enumerate(block.strips):
             rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
@@ -436,6 +445,20 @@ class Results:
             table = factor_residuals(added.graph, added.values(prob, state))
             write_table(folder / ADDED_RESIDUALS, table, {"error": "%.9g", "norm": "%.6f", "robust_weight": "%.6f"}
                         | {name: "%.6f" for name in table if name.startswith("w_")})
+
+    def _write_check_covariance(self, folder: Path) -> None:
+        """``check_covariance.csv``: the joint covariance of the check points (upper triangle), if not too many."""
+        block = self.problem.block
+        idx = block.control.point[block.control.kind == "check"]
+        if self.covariances is None or not 0 < idx.size <= MAX_JOINT_CHECK_POINTS:
+            return
+        cov = self.covariances.joint_points(idx)
+        i, j = np.triu_indices(cov.shape[0])
+        ids = np.asarray(block.point_ids, dtype=object)[idx]
+        axes = np.array(list("xyz"), dtype=object)
+        write_table(folder / CHECK_COVARIANCE,
+                    {"point_i": ids[i // 3], "axis_i": axes[i % 3], "point_j": ids[j // 3], "axis_j": axes[j % 3],
+                     "covariance_m2": cov[i, j]}, {"covariance_m2": "%.9e"})
 
     def _write_fixes(self, folder: Path) -> None:
         prob, state = self.problem, self.solution.state
@@ -503,5 +526,5 @@ def strict_json(value: object) -> object:
     return value
 
 
-__all__ = ["ADDED_RESIDUALS", "LARGE_TABLE_FORMATS", "RESULTS_MARKER", "Results", "adjusted_camera_file",
+__all__ = ["ADDED_RESIDUALS", "CHECK_COVARIANCE", "LARGE_TABLE_FORMATS", "RESULTS_MARKER", "Results", "adjusted_camera_file",
            "strict_json"]

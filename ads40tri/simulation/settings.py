@@ -46,7 +46,8 @@ class SimulationSettings:
     imu_sigma_deg: tuple = (0.004, 0.004, 0.007)  # IMU error at a fix (ideal) or total RMS, degrees
     imu_white_deg: float = 0.0002  # white part of the IMU error (non-ideal), degrees
     error_periods_s: tuple = (45.0, 110.0, 260.0)  # periods of the slowly varying GPS/IMU errors
-    trajectory_errors: str = "sinusoids"  # the slow GPS/IMU errors (non-ideal): sinusoids or gauss-markov
+    trajectory_errors: str = "sinusoids"  # the slow GPS/IMU errors: sinusoids or gauss-markov (ideal: at the fixes)
+    ideal_fix_interval_s: float = 0.0  # ideal: interval of the fixes the errors are drawn at, seconds; 0: short base, <= 8 s
     gps_tau_s: float = 60.0  # gauss-markov: correlation time of the slow GPS error, seconds
     imu_tau_s: float = 60.0  # gauss-markov: correlation time of the slow IMU error, seconds
     lever_arm_prior_m: tuple = (0.10, 0.00, 1.20)  # a priori lever arm (sensor frame)
@@ -114,7 +115,7 @@ class SimulationSettings:
         if self.trajectory_errors not in TRAJECTORY_ERROR_MODELS:
             raise SettingsError(f"trajectory_errors {self.trajectory_errors!r} is unknown; "
                                 f"valid: {', '.join(TRAJECTORY_ERROR_MODELS)}")
-        for f in ("gps_tau_s", "imu_tau_s"):
+        for f in ("gps_tau_s", "imu_tau_s", "ideal_fix_interval_s"):
             if not getattr(self, f) >= 0:
                 raise SettingsError(f"{f} must be >= 0, got {getattr(self, f)}")
         if self.trajectory_kind not in TRAJECTORY_KINDS:

@@ -251,14 +251,21 @@ def _add_image_noise(nxy: tuple[np.ndarray, ...], s: SimulationSettings, cameras
 def _trajectory_errors_ideal(rng: np.random.Generator, s: SimulationSettings, sto: StochasticModel, times: np.ndarray,
                              fix_t: np.ndarray, true_R: tuple[np.ndarray, np.ndarray],
                              true_c: tuple[np.ndarray, np.ndarray], cal_true: Calibration,
-                             cal_prior: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Observed sensor poses whose errors are white at the fixes and linear in between."""
+                             cal_prior: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Observed sensor poses whose errors are white at the fixes and linear in between; the errors at the fixes.
+
+    With ``trajectory_errors="gauss-markov"`` the errors at the fixes are
+    Gauss-Markov processes of the stochastic model's sigmas and the settings'
+    correlation times instead of white: the model of
+    ``gps_imu_errors: gauss-markov`` exactly.
+    """
     fr, fc = true_R[1], true_c[1]  # at the fix times
     m_true, m0 = cal_true.sensor_R_imu, cal_prior.sensor_R_imu
     a_true, a0 = cal_true.lever_arm_m, cal_prior.lever_arm_m
     k = fix_t.size
-    e_gps = rng.normal(0.0, 1.0, (k, 3)) * np.asarray(sto.gps_sigma_m) * s.true_sigma_factors[1]
-    e_imu = rng.normal(0.0, 1.0, (k, 3)) * np.radians(np.asarray(sto.imu_sigma_deg)) * s.true_sigma_factors[2]
+    tau = (s.gps_tau_s, s.imu_tau_s) if s.trajectory_errors == "gauss-markov" else (0.0, 0.0)
+    e_gps = gauss_markov(rng, fix_t, np.asarray(sto.gps_sigma_m), tau[0]) * s.true_sigma_factors[1]
+    e_imu = gauss_markov(rng, fix_t, np.radians(np.asarray(sto.imu_sigma_deg)), tau[1]) * s.true_sigma_factors[2]
     antenna = fc + fr @ a_true + e_gps
     imu = fr @ m_true @ exp_so3(e_imu)
     obs_R = imu @ m0.T
@@ -272,7 +279,7 @@ def _trajectory_errors_ideal(rng: np.random.Generator, s: SimulationSettings, st
     d_t = c * dpos[kk] + (1 - c) * dpos[kk + 1]
     r_obs = true_R[0] @ exp_so3(-phi_t)
     c_obs = true_c[0] - d_t
-    return c_obs + r_obs @ a0, r_obs @ m0
+    return c_obs + r_obs @ a0, r_obs @ m0, e_gps, e_imu
 
 
 def _trajectory_errors_real(rng: np.random.Generator, s: SimulationSettings, times: np.ndarray, true_R: np.ndarray,
@@ -371,7 +378,7 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         image_sigma_px=s.image_sigma_px, gps_sigma_m=tuple(s.gps_sigma_m), imu_sigma_deg=tuple(s.imu_sigma_deg),
         lever_arm_sigma_m=tuple(s.lever_arm_sigma_m), misalignment_sigma_deg=tuple(s.misalignment_sigma_deg),
     )
-    interval = min(_along_base_m(s, camera) / s.ground_speed_m_s, FixSpacing().gyro_stability_s)
+    interval = s.ideal_fix_interval_s or min(_along_base_m(s, camera) / s.ground_speed_m_s, FixSpacing().gyro_stability_s)
     spacing = FixSpacing(mode="seconds", value=interval, cover="scan") if s.ideal else FixSpacing()
     recorded = []  # strips with the GPS/IMU as recorded, before the planted trajectory errors
     markov_errors: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # Gauss-Markov errors per strip, for the truth
@@ -381,9 +388,11 @@ def simulate(s: SimulationSettings) -> tuple[Block, Truth]:
         if s.ideal:
             ft = fix_times(0.0, (n_rows - 1) * per, interval, (t[0], t[-1]))
             f_rot, f_centre = flight.poses(ft)
-            antenna, imu = _trajectory_errors_ideal(
+            antenna, imu, gps_err, imu_err = _trajectory_errors_ideal(
                 noise, s, sto, t, ft, (rot, f_rot), (centre, f_centre), cal_true, cal_prior
             )
+            if s.trajectory_errors == "gauss-markov":
+                markov_errors[f"S{i + 1}"] = (ft, gps_err, imu_err)
         else:
             antenna, imu, gps_err, imu_err = _trajectory_errors_real(noise, s, t, rot, centre, cal_true)
             if s.trajectory_errors == "gauss-markov":

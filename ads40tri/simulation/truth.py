@@ -120,12 +120,13 @@ def _markov_truth(block: Block, truth: Truth, folder: Path) -> dict:
                      "imu_x_deg": deg[:, 0], "imu_y_deg": deg[:, 1], "imu_z_deg": deg[:, 2]},
                     {"time_s": FLOAT64, **{f"gps_{a}_m": "%.7f" for a in "xyz"},
                      **{f"imu_{a}_deg": "%.9f" for a in "xyz"}})
-    slow = np.sqrt(np.maximum(np.square(s.gps_sigma_m) - s.gps_white_m**2, 0.0))
-    slow_imu = np.sqrt(np.maximum(np.square(s.imu_sigma_deg) - s.imu_white_deg**2, 0.0))
+    white = (0.0, 0.0) if s.ideal else (s.gps_white_m, s.imu_white_deg)  # ideal: the process at the fixes alone
+    slow = np.sqrt(np.maximum(np.square(s.gps_sigma_m) - white[0]**2, 0.0))
+    slow_imu = np.sqrt(np.maximum(np.square(s.imu_sigma_deg) - white[1]**2, 0.0))
     f = s.true_sigma_factors
     return {"model": "gauss-markov", "gps_sigma_m": [float(v) * f[1] for v in slow], "gps_tau_s": s.gps_tau_s,
-            "gps_white_m": s.gps_white_m * f[1], "imu_sigma_deg": [float(v) * f[2] for v in slow_imu],
-            "imu_tau_s": s.imu_tau_s, "imu_white_deg": s.imu_white_deg * f[2],
+            "gps_white_m": white[0] * f[1], "imu_sigma_deg": [float(v) * f[2] for v in slow_imu],
+            "imu_tau_s": s.imu_tau_s, "imu_white_deg": white[1] * f[2],
             "files": [f"gps_imu_errors_{st.name}.csv" for st in block.strips]}
 
 
@@ -176,11 +177,85 @@ def evaluate_results(results_folder: str | os.PathLike[str], truth_folder: str |
                 entry["mean_normalised_error_squared"] = [float(v) for v in np.mean((err[sel] / sig) ** 2, axis=0)]
             points[kind] = entry
     summary_path = results_folder / "summary.json"
+    consistency: dict[str, object] = {}
+    out["consistency"] = consistency
+    scaled = None
     if summary_path.is_file():
         summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        out["calibration"] = _calibration_errors(summary, cal)
+        calibration = _calibration_errors(summary, cal)
+        out["calibration"] = calibration
+        consistency["calibration"] = calibration_z_scores(calibration)
+        scaled = summary.get("covariances_scaled_by_sigma0")
+    check = res["kind"] == "check"
+    if np.any(check) and "sx" in res and np.all(np.isfinite(res["sx"][check])):
+        ids = [str(v) for v in np.asarray(res["point_id"])[check]]
+        sig = np.column_stack([res["sx"], res["sy"], res["sz"]])[check]
+        joint = _check_covariance(results_folder, ids)
+        consistency["check_points"] = {**nees(err[check], sig, joint), "covariances_scaled_by_sigma0": scaled}
     out["orientation"] = _orientation_errors(results_folder, truth)
     return out
+
+
+def nees(errors: np.ndarray, sigmas: np.ndarray, joint: np.ndarray | None) -> dict[str, object]:
+    """Normalised estimation error squared of points: ``e^T C^-1 e`` with its dof and two-sided 95% chi-square band.
+
+    ``errors`` and ``sigmas`` (n, 3), metres; ``joint`` the (3n, 3n)
+    covariance of the points in that order (None: the sigmas alone, points
+    and axes taken as uncorrelated).
+    """
+    from scipy import stats
+
+    e = np.asarray(errors, float).ravel()
+    value = float(e @ np.linalg.solve(joint, e)) if joint is not None else float(np.sum((e / np.ravel(sigmas)) ** 2))
+    lo, hi = (float(v) for v in stats.chi2.ppf([0.025, 0.975], e.size))
+    return {"nees": value, "dof": int(e.size), "band_95": [lo, hi], "inside_band": bool(lo <= value <= hi),
+            "joint": joint is not None,
+            "mean_normalised_error_squared": [float(v) for v in np.mean((errors / sigmas) ** 2, axis=0)]}
+
+
+def calibration_z_scores(calibration: dict) -> dict[str, object]:
+    """Mean z^2 and largest |z| of the estimated calibration parameters against the truth, per group and pooled.
+
+    ``z = error / sigma`` of every parameter with a sigma (``error_over_sigma``
+    in :func:`evaluate_results`'s ``calibration``).
+    """
+    def collect(node: object, into: list[float]) -> list[float]:
+        if isinstance(node, dict):
+            if "error_over_sigma" in node:
+                into.extend(v for v in node["error_over_sigma"] if np.isfinite(v))
+            else:
+                for v in node.values():
+                    collect(v, into)
+        return into
+
+    def stats_of(z: list[float]) -> dict[str, object]:
+        a = np.asarray(z, float)
+        return {"count": int(a.size), "mean_z2": float(np.mean(a**2)) if a.size else None,
+                "max_abs_z": float(np.max(np.abs(a))) if a.size else None}
+
+    groups = {k: stats_of(collect(v, [])) for k, v in calibration.items()}
+    return {"all": stats_of(collect(calibration, [])), **groups}
+
+
+def _check_covariance(results_folder: Path, ids: list[str]) -> np.ndarray | None:
+    """The check points' joint covariance from ``check_covariance.csv`` in the order of ``ids``; None without the file."""
+    from ads40tri.report.results import CHECK_COVARIANCE
+
+    path = results_folder / CHECK_COVARIANCE
+    if not path.is_file():
+        return None
+    t = read_table(path, {"point_i": str, "axis_i": str, "point_j": str, "axis_j": str, "covariance_m2": float})
+    where = {pid: k for k, pid in enumerate(ids)}
+    axis = {"x": 0, "y": 1, "z": 2}
+    cov = np.full((3 * len(ids), 3 * len(ids)), np.nan)
+    for row, (pi, ai, pj, aj, v) in enumerate(zip(t["point_i"], t["axis_i"], t["point_j"], t["axis_j"], t["covariance_m2"])):
+        if pi not in where or pj not in where or ai not in axis or aj not in axis:
+            raise InputError(f"row {row + 2}: expected a check point of points.csv and an axis x, y or z", path)
+        a, b = 3 * where[pi] + axis[ai], 3 * where[pj] + axis[aj]
+        cov[a, b] = cov[b, a] = v
+    if np.isnan(cov).any():
+        raise InputError("expected an entry for every pair of check points and axes", path)
+    return cov
 
 
 def _calibration_errors(summary: dict, cal: dict) -> dict:
@@ -237,18 +312,8 @@ def _additional_errors(extra: dict, cal: dict) -> dict:
         out["camera"] = _camera_errors(extra["camera"], cal["camera"])
     if "cameras" in extra and "cameras" in cal:  # several cameras, each against its own planted error
         out["cameras"] = {name: _camera_errors(cam, cal["cameras"].get(name, {})) for name, cam in extra["cameras"].items()}
-    ratios: list[float] = []
-
-    def collect(node: object) -> None:
-        if isinstance(node, dict):
-            if "error_over_sigma" in node:
-                ratios.extend(v for v in node["error_over_sigma"] if np.isfinite(v))
-            else:
-                for v in node.values():
-                    collect(v)
-    collect(out)
-    out["max_abs_error_over_sigma"] = float(np.max(np.abs(ratios))) if ratios else None
-    out["count"] = len(ratios)
+    z: dict[str, Any] = calibration_z_scores(out)["all"]  # type: ignore[assignment]
+    out["max_abs_error_over_sigma"], out["count"] = z["max_abs_z"], z["count"]
     return out
 
 
@@ -290,4 +355,5 @@ def without_planted(block: Block, truth: Truth) -> Block:
     return drop_orphans(replace(block, observations=o, control=c))[0]
 
 
-__all__ = ["TRAJECTORY_TRUTH_RATE_HZ", "Truth", "evaluate_results", "without_planted", "write_truth"]
+__all__ = ["TRAJECTORY_TRUTH_RATE_HZ", "Truth", "calibration_z_scores", "evaluate_results", "nees", "without_planted",
+           "write_truth"]

@@ -1,0 +1,266 @@
+"""The sigma and correlation time of the Gauss-Markov GPS/IMU errors estimated from the block.
+
+With ``gps_imu_errors: {model: gauss-markov, estimate: true}``
+(:class:`ads40tri.settings.GpsImuErrors`) the steady-state sigma of each
+group (GPS antenna position, IMU attitude: one factor on the stochastic
+model's three sigmas of the group) and its correlation time (one per group,
+all three axes alike) are the maximum of the restricted (REML) likelihood of
+the adjustment::
+
+    -2 log L_R = sum z^2 + log det C(sigma, tau) + log det(J^T J)  (+ const)
+
+``z`` the whitened rows at the solution of the block adjusted with those
+parameters, ``C`` the covariance of the GPS and IMU observations of the
+Gauss-Markov model (per fix and axis ``sigma^2 (1 - phi^2)``) and ``J^T J``
+the normal matrix (points and reduced system). The log-determinants matter:
+the cost alone falls without bound as the sigmas grow. The restricted form
+accounts for the variables the adjustment estimates, so that residuals made
+small by the adjustment do not pass for small errors.
+
+The four parameters are searched in logarithms (Nelder-Mead, each
+evaluation an adjustment started from the previous one); their precision is
+the inverse curvature of ``-2 log L_R`` at the maximum (covariance ``2
+H^-1``). A correlation time at the lower end of the search is reported as
+such: the errors are independent from fix to fix (the white model).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ads40tri.errors import SettingsError
+from ads40tri.model.block import Block
+from ads40tri.settings import AdjustmentSettings, GpsImuErrors
+from ads40tri.solve.elimination import factor_schur
+from ads40tri.solve.gauss_markov import coefficients
+from ads40tri.solve.layout import Layout
+from ads40tri.solve.lm import Solution, solve
+from ads40tri.solve.problem import Problem, State, build_problem
+from ads40tri.solve.residuals import evaluate
+
+GROUPS = ("gps", "imu")
+LOG_STEP = 0.1  # step of the curvature's central differences, in natural log units of sigma and tau
+
+
+def restricted_likelihood(problem: Problem, sol: Solution) -> float:
+    """``-2 log`` of the restricted likelihood at ``sol`` up to a constant that depends on nothing estimated here.
+
+    ``2 cost + log det C + log det H``: ``C`` the GPS/IMU covariance of the
+    block's stochastic model and GPS/IMU error model (sigmas in metres and
+    radians), ``H = J^T J`` the normal matrix at the solution.
+    """
+    block = problem.block
+    errs, sto, sw = block.settings.gps_imu_errors, block.settings.stochastic, block.settings.switches
+    logdet_c = 0.0
+    for used, sigma, tau in ((sw.use_gps, np.asarray(sto.gps_sigma_m), errs.gps_tau_s),
+                             (sw.use_imu, np.radians(np.asarray(sto.imu_sigma_deg)), errs.imu_tau_s)):
+        if not used:
+            continue
+        logdet_c += 2.0 * problem.n_fixes * float(np.sum(np.log(sigma)))
+        if errs.correlated:
+            phi, _ = coefficients(problem, tau)
+            logdet_c += float(np.sum(np.log1p(-phi**2)))
+    lin = evaluate(problem, sol.state, True)
+    system = factor_schur(problem, lin, Layout.of(problem))
+    logdet_h = -float(np.sum(np.linalg.slogdet(system.hpp_inv)[1])) - float(np.linalg.slogdet(system.s_inv)[1])
+    return 2.0 * sol.cost + logdet_c + logdet_h
+
+
+@dataclass(frozen=True)
+class MarkovFit:
+    """Estimated steady-state sigmas and correlation times of the GPS and IMU errors.
+
+    Attributes
+    ----------
+    sigma_factor : dict
+        Per group (``gps``, ``imu``): estimated over a priori steady-state sigma.
+    sigma_factor_sd : dict
+        Its standard deviation (curvature of the likelihood), None if not determined.
+    tau_s : dict
+        Per group: correlation time, seconds.
+    tau_interval_s : dict
+        Per group: 95% interval of the correlation time (from the curvature in log tau), seconds;
+        None if not determined.
+    at_lower_bound : dict
+        Per group: the correlation time is at the short end of the search (independent errors).
+    minus_2_log_likelihood : float
+        ``-2 log L_R`` at the estimate; ``white_minus_2_log_likelihood`` of the white model with the
+        a priori sigmas, for comparison.
+    evaluations : int
+        Adjustments run.
+    """
+
+    sigma_factor: dict[str, float]
+    sigma_factor_sd: dict[str, float | None]
+    tau_s: dict[str, float]
+    tau_interval_s: dict[str, tuple[float, float] | None]
+    at_lower_bound: dict[str, bool]
+    a_priori_sigma: dict[str, tuple[float, ...]]
+    minus_2_log_likelihood: float
+    white_minus_2_log_likelihood: float
+    evaluations: int
+
+    def sigma(self, group: str) -> tuple[float, ...]:
+        """Estimated steady-state sigmas of a group per axis (GPS metres, IMU degrees)."""
+        return tuple(v * self.sigma_factor[group] for v in self.a_priori_sigma[group])
+
+    def tau_sd_s(self, group: str) -> float | None:
+        """Standard deviation of the correlation time (delta method from log tau), seconds."""
+        iv = self.tau_interval_s[group]
+        if iv is None:
+            return None
+        return float(self.tau_s[group] * (np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964))
+
+    def apply(self, block: Block) -> Block:
+        """``block`` with the estimated sigmas in its stochastic model and the correlation times in its GPS/IMU errors."""
+        return with_parameters(block, self.sigma_factor["gps"], self.tau_s["gps"], self.sigma_factor["imu"],
+                               self.tau_s["imu"])
+
+    def as_dict(self) -> dict[str, object]:
+        """For ``summary.json`` (``gps_imu_errors_estimated``)."""
+        out: dict[str, object] = {}
+        for g, unit in (("gps", "m"), ("imu", "deg")):
+            iv = self.tau_interval_s[g]
+            out[g] = {f"sigma_{unit}": list(self.sigma(g)), "sigma_factor": self.sigma_factor[g],
+                      "sigma_factor_sd": self.sigma_factor_sd[g], "tau_s": self.tau_s[g], "tau_sd_s": self.tau_sd_s(g),
+                      "tau_interval_95_s": list(iv) if iv is not None else None,
+                      "tau_at_lower_bound": self.at_lower_bound[g]}
+        out["_meta"] = {"minus_2_log_restricted_likelihood": self.minus_2_log_likelihood,
+                        "white_minus_2_log_restricted_likelihood": self.white_minus_2_log_likelihood,
+                        "adjustments": self.evaluations}
+        return out
+
+
+def with_parameters(block: Block, gps_factor: float, gps_tau_s: float, imu_factor: float, imu_tau_s: float) -> Block:
+    """``block`` with its GPS and IMU sigmas times the factors and the Gauss-Markov model of these correlation times."""
+    st = block.settings
+    sto = replace(st.stochastic, gps_sigma_m=tuple(v * gps_factor for v in st.stochastic.gps_sigma_m),
+                  imu_sigma_deg=tuple(v * imu_factor for v in st.stochastic.imu_sigma_deg))
+    errs = replace(st.gps_imu_errors, model="gauss-markov", gps_tau_s=(gps_tau_s,) * 3, imu_tau_s=(imu_tau_s,) * 3)
+    return replace(block, settings=replace(st, stochastic=sto, gps_imu_errors=errs))
+
+
+def tau_bounds(problem: Problem) -> tuple[float, float]:
+    """The search range of the correlation times, seconds: a tenth of the shortest fix interval to 20 strip lengths."""
+    t = problem.fix_time_s
+    start = problem.fix_local == 0
+    dt = np.diff(t)[~start[1:]]
+    dt = dt[dt > 0]
+    if not dt.size:
+        return 0.1, 1000.0
+    strip = np.split(t, np.nonzero(start)[0][1:])
+    longest = max(float(s.max() - s.min()) for s in strip)
+    return 0.1 * float(dt.min()), 20.0 * max(longest, float(dt.max()))
+
+
+def fit(problem: Problem, settings: AdjustmentSettings | None = None,
+        stage: Callable[[str], object] | None = None) -> MarkovFit:
+    """Estimate the sigma factor and correlation time of the GPS and of the IMU errors (plain least squares).
+
+    Groups switched off keep factor 1 and their settings' correlation time
+    (first axis).
+    """
+    block = problem.block
+    sw, errs = block.settings.switches, block.settings.gps_imu_errors
+    used = {"gps": sw.use_gps, "imu": sw.use_imu}
+    lo, hi = tau_bounds(problem)
+    start_tau = {"gps": float(errs.gps_tau_s[0]), "imu": float(errs.imu_tau_s[0])}
+    free = [g for g in GROUPS if used[g]]
+    if not free:
+        raise SettingsError("gps_imu_errors estimate: neither GPS nor IMU observations are used")
+    last: list[State] = []  # the latest solution: the next adjustment starts from it
+    cache: dict[tuple[float, ...], float] = {}
+
+    def params(x: np.ndarray) -> tuple[float, float, float, float]:
+        v = {g: (1.0, start_tau[g]) for g in GROUPS}
+        for i, g in enumerate(free):
+            v[g] = (float(np.exp(x[2 * i])), float(np.exp(x[2 * i + 1])))
+        return v["gps"][0], v["gps"][1], v["imu"][0], v["imu"][1]
+
+    def value(x: np.ndarray) -> float:
+        key = tuple(np.round(x, 10))
+        if key in cache:
+            return cache[key]
+        p = build_problem(with_parameters(block, *params(x)))
+        sol = solve(p, settings, start=last[-1] if last else None, check=False)
+        last[:] = [sol.state]
+        cache[key] = restricted_likelihood(p, sol)
+        return cache[key]
+
+    if stage is not None:
+        stage(f"estimating the sigma and correlation time of {' and '.join(g.upper() for g in free)} errors ...")
+    bounds = []
+    x0 = []
+    for g in free:
+        bounds += [(np.log(0.1), np.log(10.0)), (np.log(lo), np.log(hi))]
+        x0 += [0.0, float(np.log(np.clip(start_tau[g], 2 * lo, hi / 2)))]
+    best = minimize(value, np.array(x0), method="Nelder-Mead", bounds=bounds,
+                    options={"xatol": 0.01, "fatol": 0.01, "initial_simplex": _simplex(np.array(x0)),
+                             "maxfev": 400})
+    x = best.x
+    f0 = value(x)
+    cov = _curvature_covariance(value, x, bounds)
+    factors: dict[str, float] = {}
+    taus: dict[str, float] = {}
+    fsd: dict[str, float | None] = {}
+    ivs: dict[str, tuple[float, float] | None] = {}
+    low: dict[str, bool] = {}
+    g_f, g_t, i_f, i_t = params(x)
+    est = {"gps": (g_f, g_t), "imu": (i_f, i_t)}
+    for g in GROUPS:
+        factors[g], taus[g] = est[g]
+        fsd[g], ivs[g], low[g] = None, None, False
+        if g not in free:
+            continue
+        j = free.index(g)
+        low[g] = bool(x[2 * j + 1] <= np.log(lo) + 2 * LOG_STEP)
+        if cov is not None:
+            sd_f, sd_t = np.sqrt(cov[2 * j, 2 * j]), np.sqrt(cov[2 * j + 1, 2 * j + 1])
+            fsd[g] = float(factors[g] * sd_f) if np.isfinite(sd_f) else None
+            if np.isfinite(sd_t) and not low[g]:
+                ivs[g] = (float(taus[g] * np.exp(-1.959964 * sd_t)), float(taus[g] * np.exp(1.959964 * sd_t)))
+    sto = block.settings.stochastic
+    white_block = replace(block, settings=replace(block.settings, gps_imu_errors=GpsImuErrors()))
+    wp = build_problem(white_block)
+    white = restricted_likelihood(wp, solve(wp, settings, start=last[-1] if last else None, check=False))
+    return MarkovFit(factors, fsd, taus, ivs, low, {"gps": tuple(sto.gps_sigma_m), "imu": tuple(sto.imu_sigma_deg)},
+                     f0, white, len(cache) + 1)
+
+
+def _simplex(x0: np.ndarray) -> np.ndarray:
+    """A starting simplex of steps 0.3 in log sigma and 1 in log tau."""
+    steps = np.tile([0.3, 1.0], x0.size // 2)
+    return np.vstack([x0] + [x0 + np.eye(x0.size)[i] * steps[i] for i in range(x0.size)])
+
+
+def _curvature_covariance(value: Callable[[np.ndarray], float], x: np.ndarray,
+                          bounds: list[tuple[float, float]]) -> np.ndarray | None:
+    """``2 H^-1`` of ``-2 log L`` by central differences (one-sided away from a bound); None if not positive definite."""
+    n = x.size
+    h = LOG_STEP
+    xc = x.copy()
+    for i, (lo, hi) in enumerate(bounds):  # keep the stencil inside the bounds
+        xc[i] = min(max(xc[i], lo + h), hi - h)
+    f0 = value(xc)
+    hess = np.zeros((n, n))
+    e = np.eye(n) * h
+    fp = [value(xc + e[i]) for i in range(n)]
+    fm = [value(xc - e[i]) for i in range(n)]
+    for i in range(n):
+        hess[i, i] = (fp[i] - 2 * f0 + fm[i]) / h**2
+        for j in range(i):
+            fpp, fmm = value(xc + e[i] + e[j]), value(xc - e[i] - e[j])
+            hess[i, j] = hess[j, i] = (fpp - fp[i] - fp[j] + 2 * f0 - fm[i] - fm[j] + fmm) / (2 * h**2)
+    try:
+        np.linalg.cholesky(hess)
+    except np.linalg.LinAlgError:
+        diag = np.diag(hess)
+        return np.diag(np.where(diag > 0, 2.0 / np.where(diag > 0, diag, 1.0), np.inf))
+    return 2.0 * np.linalg.inv(hess)
+
+
+__all__ = ["GROUPS", "MarkovFit", "fit", "restricted_likelihood", "tau_bounds", "with_parameters"]
