@@ -138,3 +138,21 @@ def test_evaluate_gives_the_nees_of_the_check_points_in_band(simulated_block, ru
     z = ev["calibration"]["additional_parameters"]
     assert z["count"] == 7 and z["max_abs_z"] < 3.9  # seven z-scores: |z| > 3.9 has probability 7e-4
     assert "NEES" in r.err and "mean z^2" in r.err
+
+
+def test_ideal_gauss_markov_errors_are_drawn_at_the_fixes():
+    """ideal + gauss-markov: the errors at the block's fixes, whose whitened innovations have unit variance."""
+    s = ads40tri.preset("small", seed=2, ideal=True, trajectory_errors="gauss-markov", gps_tau_s=20.0, imu_tau_s=10.0,
+                        ideal_fix_interval_s=2.0)
+    block, truth = ads40tri.simulate(s)
+    assert block.settings.fix_spacing.value == 2.0
+    z2 = []
+    for t, gps, imu in truth.trajectory_errors.values():
+        assert np.allclose(np.diff(t), 2.0)
+        for e, sigma, tau in ((gps, np.asarray(s.gps_sigma_m), 20.0), (imu, np.radians(s.imu_sigma_deg), 10.0)):
+            phi = np.exp(-2.0 / tau)
+            z = np.vstack([e[:1], (e[1:] - phi * e[:-1]) / np.sqrt(1 - phi**2)]) / sigma
+            z2.append(z.ravel() ** 2)
+    z2 = np.concatenate(z2)
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], z2.size)
+    assert lo < z2.sum() < hi

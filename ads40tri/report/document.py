@@ -248,8 +248,17 @@ def _a_priori_sigma(data: ResultsData, group: str) -> str:
 def vce_section(data: ResultsData) -> Section:
     """Variance components (``summary.json`` ``variance_components``)."""
     vc = data.summary.get("variance_components")
+    gm = data.summary.get("gps_imu_errors_estimated")
+    estimated: list[SectionItem] = [] if not gm else [
+        "GPS/IMU errors as Gauss-Markov processes, sigma and correlation time estimated (restricted likelihood):",
+        Table(["group", "sigma factor", "std error", "tau (s)", "tau 95% (s)"],
+              [[g, _f(gm[g]["sigma_factor"], ".3f"), _f(gm[g].get("sigma_factor_sd"), ".3f"), _f(gm[g]["tau_s"], ".2f"),
+                "lower end: white" if gm[g].get("tau_at_lower_bound") else
+                ("{:.1f}..{:.1f}".format(*gm[g]["tau_interval_95_s"]) if gm[g].get("tau_interval_95_s") else NA)]
+               for g in ("gps", "imu")])]
     if not vc:
-        return Section(SECTIONS[5], ["Variance components were not estimated (adjust with --vce or --vce-groups)."])
+        return Section(SECTIONS[5], ["Variance components were not estimated (adjust with --vce or --vce-groups).",
+                                     *estimated])
     rows = [[g, _f(v.get("variance_factor"), ".4f"), _f(v.get("sigma_factor"), ".4f"), _f(v.get("std_error"), ".4f"),
              _f(v.get("redundancy"), ".1f"), "yes" if v.get("estimated", True) else "no", _a_priori_sigma(data, g)]
             for g, v in vc.items() if not g.startswith("_")]
@@ -260,7 +269,7 @@ def vce_section(data: ResultsData) -> Section:
     meta = vc.get("_meta")
     if meta:
         items.append(f"{meta.get('iterations', NA)} iterations, converged: {meta.get('converged', NA)}.")
-    return Section(SECTIONS[5], items)
+    return Section(SECTIONS[5], items + estimated)
 
 
 def _calibration_table(data: ResultsData) -> Table:
