@@ -139,6 +139,10 @@ def adjust(
     With the block's quality settings (or ``quality``): blunder detection
     (robust adjustment, data snooping), variance components, then
     covariances; the results carry redundancy numbers and reliability.
+    With ``gps_imu_errors.estimate`` the sigma and correlation time of the
+    GPS and IMU errors are estimated first, by plain least squares of the
+    block alone (:func:`ads40tri.quality.markov_fit.fit`), and the block is
+    adjusted with them (``results.gps_imu_fit``).
 
     Parameters
     ----------

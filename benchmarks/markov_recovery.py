@@ -18,11 +18,13 @@ of log tau, and pooled how many seeds have tau within 30% and the sigma
 factor within 15% of the truth per group.
 
     python benchmarks/markov_recovery.py [--preset demo] [--seeds 20] [--tau 10] [--at-fixes] [--fix-interval 2]
+        [--set strip_length_m=12000 ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import replace
 
@@ -44,11 +46,16 @@ def main() -> None:
     p.add_argument("--at-fixes", action="store_true", help="errors drawn at the fixes, linear in between")
     p.add_argument("--fix-interval", type=float, default=2.0, help="fix spacing, seconds (0: the default)")
     p.add_argument("--start-tau", type=float, default=20.0, help="correlation time the search starts from, seconds")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a simulation setting (JSON value)")
     args = p.parse_args()
+    over = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     counts = {g: [0, 0] for g in GROUPS}
+    ratios: dict[str, list[float]] = {g: [] for g in GROUPS}
+    zs: dict[str, list[float]] = {g: [] for g in GROUPS}
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         t0 = time.perf_counter()
-        kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids")
+        kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids",
+                  **over)
         if args.at_fixes:
             s = ads40tri.preset(args.preset, seed=seed, ideal=True, ideal_fix_interval_s=args.fix_interval, **kw)
             block, _ = ads40tri.simulate(s)
@@ -68,15 +75,23 @@ def main() -> None:
             z = np.log(tau / args.tau) / sd_log if args.tau > 0 and iv else float("nan")
             counts[g][0] += bool(args.tau > 0 and abs(tau / args.tau - 1) <= 0.3)
             counts[g][1] += bool(abs(fac - 1) <= 0.15)
+            ratios[g].append(tau / args.tau if args.tau > 0 else tau)
+            zs[g].append(z)
             parts.append(f"{g} tau {tau:7.2f} s" + (" (lower bound)" if f.at_lower_bound[g] else
                                                      f" sd(log) {sd_log:.2f} z {z:+.2f}")
                          + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else ""))
         gain = f.minus_2_log_likelihood - f.white_minus_2_log_likelihood
         print(f"seed {seed:2d}: " + "; ".join(parts) + f"; -2logL gm-white {gain:+.1f}; {f.evaluations} adjustments, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
-    print(f"{args.preset}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
+    print(f"{args.preset} {over or ''}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
           f"{args.fix_interval:g} s, {args.seeds} seeds: " + "; ".join(
               f"{g} tau within 30% on {counts[g][0]}, sigma within 15% on {counts[g][1]}" for g in GROUPS))
+    for g in GROUPS:
+        z = np.array(zs[g])
+        z = z[np.isfinite(z)]
+        print(f"  {g}: tau {'/ truth' if args.tau > 0 else 's'} median {np.median(ratios[g]):.2f} "
+              f"[{min(ratios[g]):.2f}, {max(ratios[g]):.2f}]"
+              + (f"; z of log tau: mean {z.mean():+.2f}, sd {z.std(ddof=1):.2f} ({z.size})" if z.size > 1 else ""))
 
 
 if __name__ == "__main__":
