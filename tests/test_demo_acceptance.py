@@ -55,7 +55,15 @@ def test_results_folder_round_trip(demo, tmp_path):
     out = res.write(tmp_path / "results", orientation_step=50)
     names = {p.name for p in out.iterdir()}
     assert names == {"summary.json", "points.csv", "fixes.csv", "residuals.csv", "control_residuals.csv", "fix_residuals.csv",
-                     "blunders.csv", "precision.csv", "orientation_S1.csv", "orientation_S2.csv", "orientation_S3.csv"}
+                     "blunders.csv", "precision.csv", "orientation_S1.csv", "orientation_S2.csv", "orientation_S3.csv",
+                     "check_covariance.csv"}
+    chk = block.control.point[block.control.kind == "check"]
+    cc = read_table(out / "check_covariance.csv", {"point_i": str, "axis_i": str, "point_j": str, "axis_j": str,
+                                                   "covariance_m2": float})
+    joint = res.covariances.joint_points(chk)
+    i, j = np.triu_indices(joint.shape[0])
+    assert list(cc["point_i"]) == [block.point_ids[chk[k]] for k in i // 3]
+    np.testing.assert_allclose(cc["covariance_m2"], joint[i, j], rtol=1e-8, atol=0)
     summary = json.loads((out / "summary.json").read_text())
     expected = res.summary()
     for key in ("sigma0", "converged", "iterations", "n_observations", "n_unknowns", "redundancy", "n_points"):

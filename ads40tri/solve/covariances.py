@@ -162,7 +162,7 @@ def schur_joint(system: SchurSystem, columns: ExtendedColumns, keys: list[int]) 
     # from (points, reduced) back to the order of the keys
     pos = np.empty(len(keys), np.int64)
     pos[is_point] = np.r_[0, np.cumsum(dim[is_point])[:-1]] if is_point.any() else []
-    pos[~is_point] = prow.size + (np.r_[0, np.cumsum(dim[~is_point])[:-1]] if (~is_point).any() else [])
+    pos[~is_point] = prow.size + (np.r_[0, np.cumsum(dim[~is_point])[:-1]] if (~is_point).any() else np.zeros(0, np.int64))
     order = np.concatenate([p + np.arange(d) for p, d in zip(pos, dim)]) if keys else np.zeros(0, int)
     return whole[np.ix_(order, order)]
 
