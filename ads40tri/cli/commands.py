@@ -98,11 +98,13 @@ def cmd_import(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     _check_output(out, args.force, IMPORT_FILE)  # refused before any work (every import writes import.json)
     if args.format != "dimap":
-        from ads40tri.io.csm_block import import_csm
+        from ads40tri.io.csm_observations import import_csm_images
         from ads40tri.io.isis_block import import_isis
-        made = import_csm(args.isds, out, args.step, args.force) if args.format == "csm" else \
-            import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, args.lidar,
-                        args.lidar_as)
+        models, separate = not args.as_written, args.separate_images
+        made = import_csm_images(args.isds, out, args.step, args.force, models, separate) if args.format == "csm" \
+            else import_isis(args.network, args.images, out, args.step, args.force, args.hold_heights, args.lidar,
+                             args.lidar_as, camera_models=models, separate_images=separate,
+                             height_bias_from_control=not args.heights_where_rays_meet)
         say("\n".join(made.lines()))
         return made.summary()
     info = import_dimap(args.product, out, args.crs, args.step, args.force, args.heights or "").summary()
@@ -112,6 +114,28 @@ def cmd_import(args: argparse.Namespace) -> dict:
     say(f"wrote {out}: strip {info['strip']} in {info['crs']} ({info['crs_name']}), trajectory in ECEF with "
          f"{info['trajectory_samples']} samples, no measurements yet (add image_points.csv and control_points.csv)")
     return info
+
+
+def cmd_export(args: argparse.Namespace) -> dict:
+    from ads40tri.report.exports import EXPORT_MARKER, export_isd, export_isis_csv
+
+    out = Path(args.out)
+    _check_output(out, args.force, EXPORT_MARKER)  # refused before any work
+    if args.format == "isd":
+        made = export_isd(args.results, out, args.step, args.force)
+        for im in made["images"]:
+            moved = " (detector centre moved)" if any(im["detector_centre_moved_px"]) else ""
+            turned = " (sensor frame turned by the camera's offsets)" if any(im["sensor_frame_turned_urad"]) else ""
+            timing = " (line times the block's)" if im["line_times_written"] else ""
+            say(f"image {im['image']}: {im['file']}, {im['samples']} samples every {im['step_s']:.6g} s{moved}{turned}"
+                f"{timing}; "
+                f"read back, within {im['agreement_px']['direct']:.2g} px (direct) and "
+                f"{im['agreement_px']['usgscsm']:.2g} px (usgscsm) of the adjusted orientation")
+    else:
+        made = export_isis_csv(args.results, out, args.force)
+        say(f"{made['points']} points, {made['measures']} measures ({made['rejected_measures']} rejected)")
+    say(f"wrote {out}")
+    return made
 
 
 def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
@@ -330,5 +354,5 @@ def cmd_sweep(args: argparse.Namespace) -> dict:
 
 
 
-__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_import",
+__all__ = ["DEMO_MARKER", "STRICT_EXIT", "cmd_adjust", "cmd_check", "cmd_demo", "cmd_evaluate", "cmd_export", "cmd_import",
            "cmd_report", "cmd_simulate", "cmd_sweep", "say"]

@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ads40tri.cli.commands import cmd_adjust, cmd_check, cmd_demo, cmd_evaluate, cmd_import, cmd_report, cmd_simulate, cmd_sweep
+from ads40tri.cli.commands import (
+    cmd_adjust,
+    cmd_check,
+    cmd_demo,
+    cmd_evaluate,
+    cmd_export,
+    cmd_import,
+    cmd_report,
+    cmd_simulate,
+    cmd_sweep,
+)
 
 
 def _version() -> str:
@@ -187,7 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
     planetary = argparse.ArgumentParser(add_help=False, parents=[target])
     planetary.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
                            help="trajectory sample step, 0.0005 .. 0.1 s (default: 0.01)")
-    what = "each image a strip with its own camera and a body-fixed projection-centre trajectory"
+    planetary.add_argument("--as-written", action="store_true",
+                           help="use the ISDs as written: no camera-model corrections of ISDs of an older form (LRO "
+                           "NAC: the 1024-line preroll, the 0.45%% line-time correction, the detector centre)")
+    planetary.add_argument("--separate-images", action="store_true",
+                           help="a strip per image, also for images taken together (LRO NAC-L and NAC-R of one "
+                           "observation), which are otherwise one strip with a camera of a line per image")
+    what = ("each image a strip with its own camera and a body-fixed projection-centre trajectory, images taken "
+            "together (LRO NAC-L and NAC-R) one strip with a line per image")
     cs = formats.add_parser("csm", parents=[planetary], help="CSM line-scan ISDs", description=f"CSM ISDs: {what}.")
     cs.add_argument("isds", nargs="+", metavar="ISD", help="the images' ISDs (JSON)")
     ns = formats.add_parser("isis", parents=[planetary], help="an ISIS control network and its images' ISDs",
@@ -195,7 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
                             "columns counted from 1, Fixed and Constrained points as control, Free as tie points.")
     ns.add_argument("network", type=Path, help="the control network (PVL or binary)")
     ns.add_argument("--images", nargs="+", required=True, metavar="ISD_OR_LABEL", help="ISDs, labels or SERIAL=ISD")
-    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M", help="hold free points' heights (jigsaw's radius=no)")
+    ns.add_argument("--hold-heights", type=float, metavar="SIGMA_M",
+                    help="hold free points' heights (jigsaw's radius=no) at their a priori heights with this sigma, m: "
+                    "the network's, else where their rays meet less the height bias the control points' rays show")
+    ns.add_argument("--heights-where-rays-meet", action="store_true",
+                    help="with --hold-heights: hold them where the rays meet, without the control points' bias")
     ns.add_argument("--lidar", type=Path, metavar="LIDAR_JSON",
                     help="ISIS lidar data (lidarData.json): add its points, measured in the images")
     ns.add_argument("--lidar-as", choices=("check", "control"), default="check",
@@ -203,6 +224,26 @@ def build_parser() -> argparse.ArgumentParser:
                     "coordinates with their aprioriMatrix sigmas) (default: check)")
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
+
+    ex = sub.add_parser("export", help="write a results folder in other tools' formats",
+                        description="Write the results of an imported block in other tools' formats, into a new "
+                        "folder, completely or not at all.")
+    exports = ex.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    out = argparse.ArgumentParser(add_help=False, parents=[common])
+    out.add_argument("results", type=Path, help="the results folder (written by 'ads40tri adjust')")
+    out.add_argument("-o", "--out", type=Path, required=True, help="the folder to write (must not exist)")
+    out.add_argument("--force", action="store_true", help="replace a folder that an export wrote (export.json)")
+    xi = exports.add_parser("isd", parents=[out], help="CSM ISDs of the adjusted images",
+                            description="Per image, the CSM line-scan ISD it was imported from with the adjusted "
+                            "orientation: positions and quaternions resampled every --step seconds, in J2000 with the "
+                            "ISD's own body rotation; camera and everything else kept. Each ISD is read back and held "
+                            "against the adjusted orientation (refused beyond 0.01 px).")
+    xi.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
+                    help="time between the written samples, 0.0001 .. 1 s (default: 0.01)")
+    exports.add_parser("isis-csv", parents=[out], help="jigsaw's bundleout_points.csv and residuals.csv",
+                       description="The adjusted points (latitude, longitude, radius, sigmas, corrections, X, Y, Z) "
+                       "and the measures' residuals in the columns and units of ISIS jigsaw's CSV files.")
+    ex.set_defaults(func=cmd_export)
 
     r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
                        description="Write report.html and report.txt into a results folder, from its files alone; "

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
+from ads40tri.report.epochs import epoch_lines
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
@@ -147,6 +148,8 @@ def sigma0_section(data: ResultsData) -> Section:
              f"{s.get('n_image_observations', NA)} / {s.get('n_points', NA)} / {s.get('n_fixes', NA)}"],
             ["fix interval (s)", ", ".join(f"{k} {_f(v, '.2f')}" for k, v in (s.get("fix_interval_s") or {}).items())],
             ["GSD (m)", _f(s["gsd_m"], ".4f")],
+            ["heights held (vertical control only)", "none" if not s.get("heights_held") else
+             f"{s['heights_held']['points']} points, median sigma {s['heights_held']['sigma_m']:g} m"],
             ["GPS / IMU used", f"{s.get('use_gps', NA)} / {s.get('use_imu', NA)}"],
             ["covariances scaled by sigma0^2", str(s.get("covariances_scaled_by_sigma0", NA))],
             ["flagged observations", str(s.get("blunders_flagged", NA))]]
@@ -194,7 +197,7 @@ def group_section(data: ResultsData) -> Section:
     notes = ["RMS and max |w| over the observations not flagged; image residuals v = projected - measured, "
              "control v = adjusted - given, GPS and IMU v = adjusted - observed (fix_residuals.csv; GPS in the "
              "world frame, IMU about the IMU axes)."]
-    return Section(SECTIONS[2], [Table(header, rows), *notes])
+    return Section(SECTIONS[2], [Table(header, rows), *notes, *epoch_lines(data.summary)])
 
 
 def _strip_line_row(res: dict[str, np.ndarray], sel: np.ndarray, strip: str, line: str) -> list[str]:
