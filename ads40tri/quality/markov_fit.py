@@ -54,16 +54,18 @@ def restricted_likelihood(problem: Problem, sol: Solution) -> float:
     radians), ``H = J^T J`` the normal matrix at the solution.
     """
     block = problem.block
-    errs, sto, sw = block.settings.gps_imu_errors, block.settings.stochastic, block.settings.switches
+    errs, sw = block.settings.gps_imu_errors, block.settings.switches
     logdet_c = 0.0
-    for used, sigma, tau in ((sw.use_gps, np.asarray(sto.gps_sigma_m), errs.gps_tau_s),
-                             (sw.use_imu, np.radians(np.asarray(sto.imu_sigma_deg)), errs.imu_tau_s)):
+    active = ~problem.gps_outage()  # a fix in a GPS outage has no GPS row
+    for used, sigma, tau, rows in ((sw.use_gps, problem.gps_sigma_m(), errs.gps_tau_s, active),
+                                   (sw.use_imu, np.radians(problem.imu_sigma_deg()), errs.imu_tau_s,
+                                    np.ones(problem.n_fixes, bool))):
         if not used:
             continue
-        logdet_c += 2.0 * problem.n_fixes * float(np.sum(np.log(sigma)))
+        logdet_c += 2.0 * float(np.sum(np.log(sigma[rows])))
         if errs.correlated:
             phi, _ = coefficients(problem, tau)
-            logdet_c += float(np.sum(np.log1p(-phi**2)))
+            logdet_c += float(np.sum(np.log1p(-phi[rows] ** 2)))
     lin = evaluate(problem, sol.state, True)
     system = factor_schur(problem, lin, Layout.of(problem))
     logdet_h = -float(np.sum(np.linalg.slogdet(system.hpp_inv)[1])) - float(np.linalg.slogdet(system.s_inv)[1])
@@ -172,6 +174,9 @@ def fit(problem: Problem, settings: AdjustmentSettings | None = None,
     free = [g for g in GROUPS if used[g]]
     if not free:
         raise SettingsError("gps_imu_errors estimate: neither GPS nor IMU observations are used")
+    if problem.quality is not None and problem.quality.per_epoch:
+        raise SettingsError("gps_imu_errors estimate: the trajectories give sigmas per epoch, which the estimated "
+                            "sigma factors would not scale; estimate on the block without those columns")
     last: list[State] = []  # the latest solution: the next adjustment starts from it
     cache: dict[tuple[float, ...], float] = {}
 
