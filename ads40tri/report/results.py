@@ -123,8 +123,11 @@ class Results:
         """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.reliability.Quality`)."""
         if self.known_quality is None:
             from ads40tri.quality.reliability import observation_quality
+            from ads40tri.solve.covariances import shared_system
 
-            self.known_quality = observation_quality(self.problem, self.solution)
+            # the covariances' factored system, when it is the one the quality needs (no second factorization)
+            self.known_quality = observation_quality(self.problem, self.solution,
+                                                     shared_system(self.covariances, self.solution))
         return self.known_quality
 
     def flagged(self, kind: str) -> np.ndarray:
@@ -314,10 +317,11 @@ class Results:
 
         See :func:`ads40tri.quality.reliability.customized_external_reliability`.
         """
+        from ads40tri.quality.blunders import test_size
         from ads40tri.quality.reliability import customized_external_reliability
 
         qs = self.quality_settings
-        kw = {} if qs is None else {"alpha": qs.alpha, "power": qs.power}
+        kw = {"alpha": test_size(self.problem, qs, self.blunders), "power": 0.8 if qs is None else qs.power}
         return customized_external_reliability(self.problem, self.solution, points, self.observation_quality(), **kw)
 
     def points_in_area(self, area: Sequence[float]) -> np.ndarray:
