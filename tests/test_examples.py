@@ -74,7 +74,8 @@ def _check_two_cameras(out):
 
 def _check_lro_nac_pair(out):
     assert out["points"] == 46 and out["unknowns"] <= 16  # all of jigsaw's 46 points; at most twice its unknowns
-    assert out["mean_px"] <= 0.123064 and out["max_px"] <= 0.381344  # jigsaw's (measured: 0.0916 and 0.3598 px, the Fixed points as control)
+    # jigsaw's (measured: 0.0916 and 0.3598 px, the Fixed points as control)
+    assert out["mean_px"] <= 0.123064 and out["max_px"] <= 0.381344
     assert out["isd_agreement_px"] < 0.01  # the exported ISDs read back (measured: 1.7e-3 px)
     assert abs(out["csv_mean_px"] - out["mean_px"]) < 1e-4  # jigsaw's residuals.csv says the same
 
