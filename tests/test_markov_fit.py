@@ -156,3 +156,11 @@ def test_ideal_gauss_markov_errors_are_drawn_at_the_fixes():
     z2 = np.concatenate(z2)
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], z2.size)
     assert lo < z2.sum() < hi
+
+
+def test_command_line_refuses_estimate_tau_with_sigmas_per_epoch(simulated_block, run_cli, tmp_path):
+    """Estimated sigma factors would not scale the trajectory's own sigmas: refused, naming the columns' meaning."""
+    block = simulated_block("small", seed=2, ideal=True, sigma_profile=((0.0, 1.0), (1.0, 3.0)), **TINY)
+    r = run_cli(["adjust", block, "-o", tmp_path / "r", "--gps-imu-errors", "gauss-markov", "--estimate-tau"])
+    assert r.code == 2 and "sigmas per epoch" in r.err
+    assert not (tmp_path / "r").exists()
