@@ -29,22 +29,26 @@ def read_observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[S
                   sigma_px: float) -> tuple[np.ndarray, ImageObservations]:
     path = folder / IMAGE_POINTS
     cols = read_table(path, {"point_id": str, "strip": str, "line": str, "row": float, "col": float}, {"sigma_px": float})
-    row = [int(r) for r in cols["_row"]]
+    row = cols["_row"]
+    strip_names, strip_code = factorize(cols["strip"])
     strip_lookup = {s.name: i for i, s in enumerate(strips)}
-    known = np.isin(cols["strip"], list(strip_lookup))
-    if not np.all(known):
-        i = int(np.argmin(known))
-        raise InputError(f"unknown strip {cols['strip'][i]!r}; valid: {', '.join(strip_lookup)}", path, row[i])
-    strip = np.array([strip_lookup[s] for s in cols["strip"]], dtype=np.int64)
+    strip = np.array([strip_lookup.get(n, -1) for n in strip_names], dtype=np.int64)[strip_code]
+    if np.any(strip < 0):
+        i = int(np.argmax(strip < 0))
+        raise InputError(f"unknown strip {cols['strip'][i]!r}; valid: {', '.join(strip_lookup)}", path, int(row[i]))
+    line_names, line_code = factorize(cols["line"])
     line = np.zeros(strip.size, dtype=np.int64)
-    for cam_index in dict.fromkeys(s.camera_index for s in strips):  # the lines of each strip's own camera
+    cameras_used = list(dict.fromkeys(s.camera_index for s in strips))
+    for cam_index in cameras_used:  # the lines of each strip's own camera
         line_lookup = {n: i for i, n in enumerate(cameras[cam_index].line_names)}
-        sel = np.nonzero(np.isin(strip, [i for i, s in enumerate(strips) if s.camera_index == cam_index]))[0]
-        known = np.isin(cols["line"][sel], list(line_lookup))
-        if not np.all(known):
-            i = int(sel[np.argmin(known)])
-            raise InputError(f"unknown CCD line {cols['line'][i]!r}; valid: {', '.join(line_lookup)}", path, row[i])
-        line[sel] = [line_lookup[s] for s in cols["line"][sel]]
+        sel = slice(None) if len(cameras_used) == 1 else \
+            np.nonzero(np.isin(strip, [i for i, s in enumerate(strips) if s.camera_index == cam_index]))[0]
+        line[sel] = np.array([line_lookup.get(n, -1) for n in line_names], dtype=np.int64)[line_code[sel]]
+        bad = np.flatnonzero(line[sel] < 0)
+        if bad.size:
+            i = int(np.arange(strip.size)[sel][bad[0]])
+            raise InputError(f"unknown CCD line {cols['line'][i]!r}; valid: {', '.join(line_lookup)}", path,
+                             int(row[i]))
     first_col = np.zeros((len(strips), max(len(c.lines) for c in cameras)), dtype=np.int64)  # per strip and line
     last_col = np.zeros_like(first_col)
     for i, st in enumerate(strips):
@@ -63,7 +67,7 @@ def read_observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[S
         if np.any(bad):
             i = int(np.argmax(bad))
             raise InputError(f"{name} {v[i]} is outside the scene ({lo[i]} .. {hi[i]})", path, int(row[i]))
-    ids, point = _factorize(cols["point_id"])
+    ids, point = factorize(cols["point_id"])
     key = np.sort((point * len(strips) + strip) * first_col.shape[1] + line)
     if np.any(key[1:] == key[:-1]):
         _duplicate(cols, path)
@@ -71,15 +75,17 @@ def read_observations(folder: Path, cameras: tuple[Camera, ...], strips: tuple[S
     return ids, obs
 
 
-def _factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The sorted distinct values (object array) and the index of each value among them."""
-    first: dict[str, int] = {}
-    seen = np.fromiter((first.setdefault(v, len(first)) for v in values), np.int64, len(values))
-    names = list(first)
-    order = sorted(range(len(names)), key=names.__getitem__)
-    rank = np.empty(len(names), np.int64)
-    rank[order] = np.arange(len(names))
-    return np.array([names[i] for i in order], dtype=object), rank[seen]
+def factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sorted distinct values of a column of names (object array) and the index of each value among them.
+
+    Sorted in Python's order of ``str``; the distinct names are found and
+    the values looked up by dictionaries driven from C (``dict.fromkeys``,
+    ``map``), with no Python code run per value.
+    """
+    items = values.tolist()
+    names = sorted(dict.fromkeys(items))
+    rank = {name: i for i, name in enumerate(names)}
+    return np.array(names, dtype=object), np.fromiter(map(rank.__getitem__, items), np.int64, len(items))
 
 
 def _duplicate(cols: dict[str, np.ndarray], path: Path) -> NoReturn:
@@ -104,12 +110,13 @@ def read_control(folder: Path, point_ids: np.ndarray, frame: LocalFrame | None =
         return ControlPoints(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=object))
     cols = read_table(path, {"point_id": str, "x": float, "y": float, "z": float, "sx": float, "sy": float, "sz": float,
                              "kind": str})
-    lookup = {pid: i for i, pid in enumerate(point_ids)}
+    idx = np.minimum(np.searchsorted(point_ids, cols["point_id"]), max(len(point_ids) - 1, 0))  # ids sorted
+    found = point_ids[idx] == cols["point_id"] if len(point_ids) else np.zeros(len(idx), bool)
     row = [int(r) for r in cols["_row"]]
     for i, (pid, kind) in enumerate(zip(cols["point_id"], cols["kind"])):
         if kind not in CONTROL_KINDS:
             raise InputError(f"kind {kind!r} is unknown; valid: {', '.join(CONTROL_KINDS)}", path, row[i])
-        if pid not in lookup:
+        if not found[i]:
             raise InputError(f"point {pid} has no image observations in {IMAGE_POINTS}", path, row[i])
     sig = np.column_stack([cols["sx"], cols["sy"], cols["sz"]])
     bad = np.nonzero(np.any(~(sig >= 0), axis=1))[0]  # 0: a fixed coordinate (ads40tri.model.block.FIXED_SIGMA_M)
@@ -121,11 +128,11 @@ def read_control(folder: Path, point_ids: np.ndarray, frame: LocalFrame | None =
         i = int(first[np.argmax(counts > 1)])
         again = _second(cols["point_id"].astype(str)[:, None], i, row)
         raise InputError(f"point {cols['point_id'][i]} is listed twice (again in row {again})", path, row[i])
-    idx = np.array([lookup[p] for p in cols["point_id"]], dtype=np.int64)
+    idx = idx.astype(np.int64)
     xyz = np.column_stack([cols["x"], cols["y"], cols["z"]])
     if mapping_files.control_in_mapping(frame):
         xyz = mapping_files.control_to_local(frame, xyz, cols["point_id"], path, cols["_row"])
     return ControlPoints(idx, xyz, sig, cols["kind"])
 
 
-__all__ = ["CONTROL_POINTS", "IMAGE_POINTS", "read_control", "read_observations"]
+__all__ = ["CONTROL_POINTS", "IMAGE_POINTS", "factorize", "read_control", "read_observations"]

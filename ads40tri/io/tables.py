@@ -100,7 +100,11 @@ def _kinds(header: list[str], required: Mapping[str, type | str],
 
 def read_header(path: Path) -> list[str]:
     """The column names of a CSV file (raises :class:`InputError` like :func:`read_table`)."""
-    return _read_records(path, read_text(path), header_only=True)[0]
+    text = read_text(path)
+    end = text.find("\n")
+    if end >= 0 and '"' not in text[:end]:  # the header is the first line: the csv module reads only that
+        text = text[: end + 1]
+    return _read_records(path, text, header_only=True)[0]
 
 
 def read_text(path: Path) -> str:
