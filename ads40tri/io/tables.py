@@ -33,7 +33,7 @@ MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not 
 FLOAT64 = "float64 exact"
 BINARY_SUFFIX = ".npz"  # the binary columnar form of a table (:func:`write_table` with ``binary=True``)
 # text that makes a file not plain (read by the csv module instead): quotes, whitespace, blank lines,
-# a line that starts with an empty field, control characters the fast path uses as markers
+# a line that starts with an empty field, control characters
 _NOT_PLAIN = ('"', " ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "\x00", "\x01", "\x02", "\n\n", "\n,")
 _CHUNK = 1 << 22  # characters of a plain file split at a time (bounds the memory of the split fields)
 _ROWS_PER_BLOCK = 20_000  # rows formatted by one template when writing
@@ -244,23 +244,20 @@ def _chunks(body: str) -> Iterator[str]:
 
 
 def _split_plain(chunk: str, n_cols: int, wanted: set[int]) -> list[list[str]] | None:
-    """The fields of whole lines, column by column (those not ``wanted`` left empty); None unless every
+    """The fields of whole lines (ASCII), column by column (those not ``wanted`` left empty); None unless every
     line has ``n_cols`` fields.
 
-    Each line end becomes ``",\\x01"``, so the first field of every line
-    but the first starts with the marker: the lines all have ``n_cols``
-    fields exactly when the markers are all in column 0.
+    The commas of each line are counted by numpy on the bytes (the commas
+    before each line end, by a search in the sorted comma positions), then
+    the text is split once with the line ends made into commas.
     """
-    n_lines = chunk.count("\n") + 1
-    fields = chunk.replace("\n", ",\x01").split(",")
-    if len(fields) != n_lines * n_cols:
+    data = np.frombuffer(chunk.encode("ascii"), np.uint8)
+    commas = np.flatnonzero(data == 44)
+    bounds = np.concatenate(([0], np.flatnonzero(data == 10), [data.size]))
+    if np.any(np.diff(np.searchsorted(commas, bounds)) != n_cols - 1):
         return None
-    first = fields[0::n_cols]
-    if "".join(first).count("\x01") != n_lines - 1:
-        return None
-    if 0 in wanted and n_lines > 1:
-        first = first[:1] + "\x02".join(first[1:]).replace("\x01", "").split("\x02")
-    return [first] + [fields[j::n_cols] if j in wanted else [] for j in range(1, n_cols)]
+    fields = chunk.replace("\n", ",").split(",")
+    return [fields[j::n_cols] if j in wanted else [] for j in range(n_cols)]
 
 
 def _plain_numbers(raw: list[str], kind: type | str) -> np.ndarray | None:
