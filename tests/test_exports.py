@@ -35,14 +35,12 @@ GRID = 21                    # image positions per axis of the acceptance grid
 
 def held_pair(folder):
     """Edit an imported observationPair block as ``test_isis_import`` adjusts it: positions held by 1 cm, attitudes
-    0.02 degrees a priori, the Fixed points as tie points, 4 fixes per image, no robust loss."""
+    0.02 degrees a priori, the Fixed points as control, 4 fixes, no robust loss."""
     data = json.loads((folder / "block.json").read_text())
     data["stochastic"].update(gps_sigma_m=[0.01] * 3, imu_sigma_deg=[0.02] * 3)
     data["fix_spacing"].update(mode="seconds", value=17.0)
     data["quality"].update(blunder_detection=False, robust_loss="none")
     (folder / "block.json").write_text(json.dumps(data))
-    rows = (folder / "control_points.csv").read_text().splitlines()
-    (folder / "control_points.csv").write_text("\n".join(r for r in rows if not r.endswith(",full")) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +209,8 @@ def test_isis_csv_files_have_jigsaws_columns(adjusted, run_cli):
     header, points = _csv(root / "csv" / "bundleout_points.csv")
     assert [len(h.split(",")) for h in header] == [14, 14, 14] and all(len(p) == 14 for p in points)
     assert header[1] == "Point,Point,Accepted,Rejected,Residual,Latitude,Longitude,Radius,Latitude,Longitude,Radius,X,Y,Z"
-    assert len(points) == 46 and {p[1] for p in points} == {"FREE"} and {p[2] for p in points} == {"2"}
+    assert len(points) == 46 and {p[2] for p in points} == {"2"}
+    assert sorted(p[1] for p in points) == ["FIXED"] * 2 + ["FREE"] * 44      # the 2 Fixed points held by 1 mm
     block = results.problem.block
     xyz = block.frame.local_to_ecef(results.solution.state.points_m)
     got = np.array([[float(v) for v in p[11:14]] for p in points]) * 1e3
@@ -221,8 +220,12 @@ def test_isis_csv_files_have_jigsaws_columns(adjusted, run_cli):
     np.testing.assert_allclose([[float(v) for v in p[5:8]] for p in points],
                                np.column_stack([np.degrees(lat), np.degrees(lon), radius / 1e3]), atol=1e-8)
     corrections = np.array([[float(v) for v in p[8:11]] for p in points])
-    initial = block.frame.local_to_ecef(results.problem.initial.points_m[order])
-    np.testing.assert_allclose(corrections[:, 2], (radius - np.linalg.norm(initial, axis=1)), atol=1e-4)  # points.csv: 0.1 mm
+    fixed = np.array([p[1] == "FIXED" for p in points])
+    assert np.abs(corrections[fixed]).max() < 0.01     # from their control coordinates, held by 1 mm
+    # every height held (1 mm, 1 cm) in the local frame's z, not a kilometre (the rays meet 3 km high): the few m
+    # left are the plan moves of a few hundred m across the curved surface
+    assert np.abs(corrections[:, 2]).max() < 10.0
+    assert np.abs(corrections[~fixed, :2]).max() > 1.0  # the free points' plan positions do move
     header, measures = _csv(root / "csv" / "residuals.csv")
     assert [len(h.split(",")) for h in header] == [10, 10, 11] and all(len(m) == 10 for m in measures)
     assert len(measures) == 92 and {m[2] for m in measures} == {"LRO/1/269182000:51104/NACL",
@@ -305,13 +308,23 @@ def _frame_camera(root, tmp_path):
     return ["isd", results], f"{path}: element 'name_model'"
 
 
+def _bad_line(root, tmp_path):
+    results, _ = _copied(root, tmp_path, lambda d: None)
+    rows = (results / "residuals.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    first = rows[1].split(",")
+    first[head.index("line")] = "BOGUS"
+    (results / "residuals.csv").write_text("\n".join([rows[0], ",".join(first), *rows[2:]]) + "\n")
+    return ["isis-csv", results], f"{results / 'residuals.csv'}: row 1: line 'BOGUS' is not a line of strip"
+
+
 def _missing_key(root, tmp_path):
     results, path = _copied(root, tmp_path, lambda d: d["instrument_pointing"].pop("quaternions"))
     return ["isis-csv", results], f"{path}: element 'instrument_pointing.quaternions'"
 
 
 @pytest.mark.parametrize("case", [_not_imported, _no_block, _too_coarse, _step_out_of_range, _frame_camera,
-                                  _missing_key],
+                                  _missing_key, _bad_line],
                          ids=lambda f: f.__name__.strip("_"))
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(adjusted, tmp_path, run_cli, case):
     argv, expected = case(adjusted[1], tmp_path)

@@ -1,4 +1,4 @@
-"""Command line: ``ads40tri simulate | check | adjust | evaluate | report | demo | sweep``.
+"""Command line: ``ads40tri simulate | import | check | adjust | export | evaluate | report | demo | sweep``.
 
 Thin shims over :mod:`ads40tri.api`. ``--json`` prints one JSON object to
 stdout; human messages go to stderr. Errors in the input print one line

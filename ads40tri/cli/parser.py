@@ -236,12 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
     xi = exports.add_parser("isd", parents=[out], help="CSM ISDs of the adjusted images",
                             description="Per image, the CSM line-scan ISD it was imported from with the adjusted "
                             "orientation: positions and quaternions resampled every --step seconds, in J2000 with the "
-                            "ISD's own body rotation; camera and everything else kept. Each ISD is read back and held "
+                            "ISD's own body rotation; the camera and the rest kept, but for the line times and "
+                            "detector centre that the import corrected, written as the block holds them. "
+                            "Each ISD is read back and held "
                             "against the adjusted orientation (refused beyond 0.01 px).")
     xi.add_argument("--step", type=float, default=0.01, metavar="SECONDS",
                     help="time between the written samples, 0.0001 .. 1 s (default: 0.01)")
     exports.add_parser("isis-csv", parents=[out], help="jigsaw's bundleout_points.csv and residuals.csv",
-                       description="The adjusted points (latitude, longitude, radius, sigmas, corrections, X, Y, Z) "
+                       description="The adjusted points (latitude, longitude, radius, corrections, X, Y, Z; no sigmas) "
                        "and the measures' residuals in the columns and units of ISIS jigsaw's CSV files.")
     ex.set_defaults(func=cmd_export)
 

@@ -46,11 +46,11 @@ def gps_shift(problem: Problem, lin: Linearization, layout: Layout,
     w = np.ones(k) if gps_weight is None else np.asarray(gps_weight, float)
     jt = w[:, None, None] * wg[:, :, None] * np.eye(3)[None]  # (K, 3, 3): whitened d residual / d shift
     if lin.gps_jprev is not None:  # Gauss-Markov rows: a shift enters as scale (1 - phi) (ads40tri.solve.gauss_markov)
-        from ads40tri.solve.gauss_markov import coefficients, previous_fix
+        from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 
         phi, scale = coefficients(problem, problem.block.settings.gps_imu_errors.gps_tau_s)
         share = scale * (1.0 - phi)
-        share[problem.gps_outage()[previous_fix(problem)]] = 1.0  # a fresh start after an outage: a white row
+        share[gps_restarts(problem)] = 1.0  # a fresh start after an outage: a white row
         jt = jt * share[:, :, None]
     b = np.zeros((f, 3))
     b[: 6 * k] = np.einsum("kri,krj->kij", lin.gps_jfix, jt).reshape(6 * k, 3)

@@ -36,7 +36,7 @@ from ads40tri.errors import SettingsError
 from ads40tri.model.block import Block
 from ads40tri.settings import AdjustmentSettings, GpsImuErrors
 from ads40tri.solve.elimination import factor_schur
-from ads40tri.solve.gauss_markov import coefficients
+from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import Solution, solve
 from ads40tri.solve.problem import Problem, State, build_problem
@@ -57,15 +57,17 @@ def restricted_likelihood(problem: Problem, sol: Solution) -> float:
     errs, sw = block.settings.gps_imu_errors, block.settings.switches
     logdet_c = 0.0
     active = ~problem.gps_outage()  # a fix in a GPS outage has no GPS row
-    for used, sigma, tau, rows in ((sw.use_gps, problem.gps_sigma_m(), errs.gps_tau_s, active),
-                                   (sw.use_imu, np.radians(problem.imu_sigma_deg()), errs.imu_tau_s,
-                                    np.ones(problem.n_fixes, bool))):
+    every = np.ones(problem.n_fixes, bool)
+    correlated_gps = active & ~gps_restarts(problem)  # the first fix after an outage has its white row
+    for used, sigma, tau, rows, innovations in (
+            (sw.use_gps, problem.gps_sigma_m(), errs.gps_tau_s, active, correlated_gps),
+            (sw.use_imu, np.radians(problem.imu_sigma_deg()), errs.imu_tau_s, every, every)):
         if not used:
             continue
         logdet_c += 2.0 * float(np.sum(np.log(sigma[rows])))
         if errs.correlated:
             phi, _ = coefficients(problem, tau)
-            logdet_c += float(np.sum(np.log1p(-phi[rows] ** 2)))
+            logdet_c += float(np.sum(np.log1p(-phi[innovations] ** 2)))
     lin = evaluate(problem, sol.state, True)
     system = factor_schur(problem, lin, Layout.of(problem))
     logdet_h = -float(np.sum(np.linalg.slogdet(system.hpp_inv)[1])) - float(np.linalg.slogdet(system.s_inv)[1])

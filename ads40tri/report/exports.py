@@ -121,6 +121,9 @@ def imported_results(source: Results | str | os.PathLike[str], need_import: bool
         raise InputError(f"no {RESULTS_MARKER}; expected a results folder written by 'ads40tri adjust'", folder) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"cannot read it: {e}", path) from None
+    if not isinstance(summary, dict):
+        raise InputError(f"expected a JSON object (the summary of 'ads40tri adjust'), got {type(summary).__name__}",
+                         path)
     block_folder = Path(str(summary.get("block", "")))
     if not (block_folder / "block.json").is_file():
         raise InputError(f"element 'block': the block folder {str(block_folder)!r} holds no block.json; expected the "
@@ -439,13 +442,25 @@ def _statuses(block: Block, ids: np.ndarray) -> list[str]:
 
 def _point_rows(res: ImportedResults, table: dict, residuals: dict, initial: dict) -> dict[str, Any]:
     """What ``bundleout_points.csv`` needs: body-fixed points, residual RMS and corrections against the a priori
-    (the adjustment's initial values)."""
+    (a control point's control coordinates, a held height's height, else the adjustment's initial values)."""
     block, frame = res.block, res.block.frame
-    assert frame is not None
+    if frame is None:
+        raise InputError("the block has no CRS; expected a block in a body-fixed frame (made by 'ads40tri import')",
+                         block.source)
     ids = table["point_id"]
     local = np.column_stack([table["x"], table["y"], table["z"]])
     xyz = frame.local_to_ecef(local)
-    a_priori = frame.local_to_ecef(np.array([initial.get(i, np.full(3, np.nan)) for i in ids.tolist()]))
+    start = np.array([initial.get(i, np.full(3, np.nan)) for i in ids.tolist()])
+    ctrl, row = block.control, {p: k for k, p in enumerate(ids.tolist())}
+    for k in range(len(ctrl.point)):  # a controlled point's a priori is its control, as in jigsaw
+        j = row.get(str(block.point_ids[ctrl.point[k]]))
+        if j is None:
+            continue
+        if ctrl.kind[k] == "full":
+            start[j] = ctrl.xyz_m[k]
+        elif ctrl.kind[k] == "vertical":  # the height held: the a priori point is the start moved to it
+            start[j, 2] = ctrl.xyz_m[k, 2]
+    a_priori = frame.local_to_ecef(start)
     lat, lon, radius = spherical(xyz)
     lat0, lon0, radius0 = spherical(a_priori)
     d_lon = np.angle(np.exp(1j * (lon - lon0)))
@@ -471,8 +486,14 @@ def _measure_images(res: ImportedResults, residuals: dict) -> tuple[np.ndarray, 
         raise InputError(f"strip {residuals['strip'][np.argmax(strip < 0)]!r} is not the block's; expected one of "
                          f"{', '.join(block.strip_names)}", res.folder / "residuals.csv")
     col, focal = residuals["col"], np.full((strip.size, 2), np.nan)
-    lines = np.array([block.cameras[block.strips[k].camera_index].line_names.index(n)
-                      for k, n in zip(strip, residuals["line"].tolist())], dtype=np.int64)
+    of_strip = [block.cameras[block.strips[k].camera_index].line_names for k in strip.tolist()]
+    lines = np.array([ln.index(n) if n in ln else -1 for ln, n in zip(of_strip, residuals["line"].tolist())],
+                     dtype=np.int64)
+    if np.any(lines < 0):
+        bad = int(np.argmax(lines < 0))
+        raise InputError(f"row {bad + 1}: line {residuals['line'][bad]!r} is not a line of strip "
+                         f"{residuals['strip'][bad]!r}; expected one of {', '.join(of_strip[bad])}",
+                         res.folder / "residuals.csv")
     serial_of = res.record.get("serial_numbers", {})
     if not isinstance(res.record.get("images"), list):     # a block of another import: strips name the images
         for k, st in enumerate(block.strips):

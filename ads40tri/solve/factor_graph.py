@@ -308,8 +308,8 @@ def without_outages(problem: Problem, factors: Sequence[gtsam.NonlinearFactor],
     outage = problem.gps_outage()
     if not np.any(outage):
         return list(factors)
-    prev = gauss_markov.previous_fix(problem)
-    return [None if outage[k] else (white[k] if outage[prev[k]] else f) for k, f in enumerate(factors)]
+    restart = gauss_markov.gps_restarts(problem)
+    return [None if outage[k] else (white[k] if restart[k] else f) for k, f in enumerate(factors)]
 
 
 def extra_prior_factors(problem: Problem) -> list[gtsam.NonlinearFactor]:

@@ -44,6 +44,16 @@ def previous_fix(problem: Problem) -> np.ndarray:
     return np.where(start, k, prev)
 
 
+def gps_restarts(problem: Problem) -> np.ndarray:
+    """The fixes (K,) bool that start the GPS error process afresh: the first fix after a GPS outage.
+
+    Such a fix has its white GPS row (variance sigma^2, nothing on the previous fix), in the batch
+    linearization, in the graph and in the likelihood of the correlation times alike.
+    """
+    outage = problem.gps_outage()
+    return ~outage & outage[previous_fix(problem)]
+
+
 def coefficients(problem: Problem, tau_s: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     """``phi`` (K, 3) towards the previous fix and the row scale ``1 / sqrt(1 - phi^2)`` (K, 3), per axis.
 
@@ -148,4 +158,4 @@ def _pair_factor(this_fix: gtsam.NonlinearFactor, prev_fix: gtsam.NonlinearFacto
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(3), keys, error)
 
 
-__all__ = ["coefficients", "correlate", "correlated_factors", "previous_fix"]
+__all__ = ["coefficients", "correlate", "correlated_factors", "gps_restarts", "previous_fix"]
