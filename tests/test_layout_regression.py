@@ -7,12 +7,22 @@ subpackages (commit 1f644d1). The cases and the figures below are the
 definitions of the script that recorded them; this test recomputes them with
 the current code and compares.
 
-Re-recorded once since, on purpose: when data snooping became family-wise by
-default (``alpha_family`` 0.05 instead of the per-row ``alpha`` 0.001) and
-learnt to re-admit excluded observations that pass against the final
-solution, the cases flag fewer good observations (``n_flagged_image``) and
-their figures move accordingly; recorded with one BLAS thread, as
-``conftest.py`` runs the tests.
+Data snooping has changed since: it became family-wise by default
+(``alpha_family`` 0.05 instead of the per-row ``alpha`` 0.001) and learnt
+to re-admit excluded observations that pass against the final solution.
+So the cases are adjusted here with the snooping of the record
+(:data:`SNOOPING_BEFORE`: per-row 0.001, no re-admission), and the
+record stays the one from before the reorganisation. The figures of the
+current defaults are pinned beside it, in
+``tests/data/regression/figures_defaults.json`` (recorded with one BLAS
+thread when the defaults changed; they flag fewer good observations,
+``n_flagged_image``, and their figures move accordingly). ``large`` is held
+to the defaults' record only: snooping now takes, among the rays of one
+point, the one whose two rows have the largest combined w-test first (three
+rays of one strip share one redundancy in their along-strip rows, so their
+|w| tie), and with the record's snooping it flags as many observations as
+recorded (231) but not all the same ones (its check-point RMSE moves by
+5e-5 relative).
 
 Counts must be equal; every other figure agrees to ``RTOL`` relative.
 Measured on the reorganised code: with the default BLAS threads (as
@@ -26,6 +36,7 @@ another BLAS or another machine.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +46,8 @@ import ads40tri
 from ads40tri import with_switches
 
 RECORD = Path(__file__).parent / "data" / "regression" / "figures_before_layout.json"
+DEFAULTS_RECORD = Path(__file__).parent / "data" / "regression" / "figures_defaults.json"
+SNOOPING_BEFORE = dict(alpha_family=None, readmission_passes=0)  # the data snooping of the record
 SEED = 3
 CASES = {  # as recorded: preset, simulation overrides, model switches
     "demo": dict(preset="demo", sim={}, switches={}),
@@ -61,11 +74,15 @@ def extra_values(v):
     return [float(x) for x in np.concatenate([v.camera, v.datum_R.ravel(), v.datum_t, [v.datum_scale], v.strip.ravel()])]
 
 
-def adjusted(case: dict):
-    """The results of one case, simulated and adjusted as the recording script did."""
+def adjusted(case: dict, quality: dict | None = None):
+    """The results of one case, simulated and adjusted as the recording script did (``quality``: settings that
+    replace the block's quality settings)."""
     block, _ = ads40tri.simulate(ads40tri.preset(case["preset"], seed=SEED, **case["sim"]))
     if case["switches"]:
         block = with_switches(block, **case["switches"])
+    if quality:
+        st = block.settings
+        block = replace(block, settings=replace(st, quality=replace(st.quality, **quality)))
     return ads40tri.adjust(block)
 
 
@@ -89,19 +106,28 @@ def figures(res) -> dict:
     }
 
 
+RECORDS = {"before_layout": (RECORD, SNOOPING_BEFORE), "defaults": (DEFAULTS_RECORD, None)}
+DEFAULTS_ONLY = {"large"}  # another choice among rays of tied w-tests since the record (module docstring)
+
+
 @pytest.fixture(scope="module")
 def recorded() -> dict:
-    return json.loads(RECORD.read_text(encoding="utf-8"))
+    return {k: json.loads(path.read_text(encoding="utf-8")) for k, (path, _) in RECORDS.items()}
 
 
 def test_the_record_holds_every_case(recorded):
-    assert set(recorded) == set(CASES)
+    assert all(set(r) == set(CASES) for r in recorded.values())
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in CASES])
-def test_figures_equal_the_record_from_before_the_reorganisation(name, recorded):
-    want = recorded[name]
-    res = adjusted(CASES[name])
+PAIRS = [pytest.param(n, r, marks=pytest.mark.slow) if n in SLOW else (n, r)
+         for r in sorted(RECORDS) for n in CASES if not (r == "before_layout" and n in DEFAULTS_ONLY)]
+
+
+@pytest.mark.parametrize(("name", "record"), PAIRS)
+def test_figures_equal_the_record(name, record, recorded):
+    """The figures of ``before_layout`` (with its snooping) and of the current defaults."""
+    want = recorded[record][name]
+    res = adjusted(CASES[name], RECORDS[record][1])
     got = figures(res)
     assert set(got) == set(want)
     for key in COUNTS:

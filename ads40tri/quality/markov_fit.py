@@ -246,7 +246,11 @@ def _simplex(x0: np.ndarray) -> np.ndarray:
 
 def _curvature_covariance(value: Callable[[np.ndarray], float], x: np.ndarray,
                           bounds: list[tuple[float, float]]) -> np.ndarray | None:
-    """``2 H^-1`` of ``-2 log L`` by central differences (one-sided away from a bound); None if not positive definite."""
+    """``2 H^-1`` of ``-2 log L`` by central differences; None if not positive definite.
+
+    Near a bound the stencil's centre is moved inside it by one step, so the curvature there is that of the
+    point one step from the bound, not of the estimate on it.
+    """
     n = x.size
     h = LOG_STEP
     xc = x.copy()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 from ads40tri.errors import SettingsError
@@ -124,6 +125,8 @@ class SimulationSettings:
         for f in ("gps_tau_s", "imu_tau_s", "ideal_fix_interval_s"):
             if not getattr(self, f) >= 0:
                 raise SettingsError(f"{f} must be >= 0, got {getattr(self, f)}")
+        if not math.isfinite(self.ideal_fix_interval_s):
+            raise SettingsError(f"ideal_fix_interval_s must be finite, got {self.ideal_fix_interval_s}")
         if self.trajectory_kind not in TRAJECTORY_KINDS:
             raise SettingsError(f"trajectory_kind {self.trajectory_kind!r} is unknown; valid: {', '.join(TRAJECTORY_KINDS)}")
         if len(self.second_camera_angles_deg) != 3 or not self.second_camera_focal_m > 0:
