@@ -41,14 +41,6 @@ def spherical(xyz_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.arctan2(z, np.hypot(x, y)), lon, np.linalg.norm(xyz_m, axis=1)
 
 
-def north_east_radial(xyz_m: np.ndarray) -> np.ndarray:
-    """Unit vectors (n, 3, 3), rows north, east and radial, of each body-fixed point's spherical frame."""
-    lat, lon, _ = spherical(xyz_m)
-    up = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], axis=1)
-    east = np.stack([-np.sin(lon), np.cos(lon), np.zeros_like(lon)], axis=1)
-    return np.stack([np.cross(up, east), east, up], axis=1)
-
-
 def _number(value: float) -> str:
     return f"{value:16.8f}" if np.isfinite(value) else ""
 
@@ -102,5 +94,5 @@ def residuals_csv(labels: Sequence[str], files: Sequence[str], serials: Sequence
     return "".join(out)
 
 
-__all__ = ["POINT_HEADER", "RESIDUAL_HEADER", "STATUSES", "north_east_radial", "points_csv", "residuals_csv",
+__all__ = ["POINT_HEADER", "RESIDUAL_HEADER", "STATUSES", "points_csv", "residuals_csv",
            "spherical"]

@@ -57,6 +57,7 @@ from ads40tri.io.csm_export import (
     timing_differs,
 )
 from ads40tri.io.csm_isd import CsmIsd, parse_csm_isd
+from ads40tri.io.isis_block import FIXED_SIGMA_M as ISIS_FIXED_SIGMA_M
 from ads40tri.io.isis_csv import points_csv, residuals_csv, spherical
 from ads40tri.model.block import Block
 from ads40tri.model.camera import Camera
@@ -397,7 +398,6 @@ def export_isd(results: Results | str | os.PathLike[str], out: str | os.PathLike
 POINT_COLUMNS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "n_rays": INT, "n_active_rays": INT}
 RESIDUAL_COLUMNS = {"point_id": TEXT, "strip": TEXT, "line": TEXT, "row": NUMBER, "col": NUMBER, "vx_px": NUMBER, "vy_px": NUMBER,
                     "flagged": BOOL}
-FIXED_SIGMA_M = 0.001            # full control held this tightly or tighter is reported FIXED (as the import holds Fixed)
 
 
 def _where(results: Results | str | os.PathLike[str]) -> str:
@@ -435,7 +435,7 @@ def _statuses(block: Block, ids: np.ndarray) -> list[str]:
     ctrl = block.control
     status = dict.fromkeys(ids.tolist(), "FREE")
     for k in np.flatnonzero(ctrl.kind == "full"):
-        held = bool(np.all(ctrl.sigma_m[k] <= FIXED_SIGMA_M))
+        held = bool(np.all(ctrl.sigma_m[k] <= ISIS_FIXED_SIGMA_M))  # as the import holds Fixed points
         status[block.point_ids[ctrl.point[k]]] = "FIXED" if held else "CONSTRAINED"
     return [status[i] for i in ids.tolist()]
 
