@@ -82,7 +82,7 @@ def control_warnings(results: Results, tests: dict[str, Any] | None = None) -> l
         out.append(warning(
             "systematic_error_likely",
             f"the control points disagree with the block as a whole (global model test of the control: sigma "
-            f"factor {misfit['sigma_factor']:.3f}, p = {misfit['p_value']:.2g}) although "
+            f"factor {misfit['sigma_factor_tested']:.3f}, p = {misfit['p_value']:.2g}) although "
             f"{'none' if not ids else 'only ' + ', '.join(ids)} of {n} was flagged on its own: a systematic error is "
             f"more likely than blunders; usual causes: {SYSTEMATIC_CAUSES}", "control"))
     if kept.any():
@@ -105,7 +105,7 @@ def model_test_warnings(tests: dict[str, Any]) -> list[dict[str, Any]]:
             word = "larger" if t["direction"] == "high" else "smaller"
             out.append(warning(
                 "model_test_failed",
-                f"the global model test of group {name} failed: sigma factor {t['sigma_factor']:.3f} on "
+                f"the global model test of group {name} failed: sigma factor {t['sigma_factor_tested']:.3f} on "
                 f"{t['redundancy']:.1f} redundancy (p = {t['p_value']:.2g} < {alpha:g}); its residuals are {word} "
                 "than the a priori sigmas say", name))
     return out

@@ -54,7 +54,8 @@ def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0,
     """Two-sided chi-square test of ``omega`` (a weighted sum of squares) with ``dof`` degrees of freedom.
 
     It fails when significant at ``alpha`` and the sigma factor (corrected
-    by ``kappa``) lies beyond ``1 + margin`` or below ``1 / (1 + margin)``.
+    by ``kappa``; ``sigma_factor_tested``, beside the plain ``sigma_factor``)
+    lies beyond ``1 + margin`` or below ``1 / (1 + margin)``.
     """
     from scipy import stats
 
@@ -66,7 +67,8 @@ def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0,
     factor = float(np.sqrt(t / dof))
     relevant = factor > 1.0 + margin or factor < 1.0 / (1.0 + margin)
     return {"omega": float(omega), "redundancy": float(dof), "variance_factor": float(omega / dof),
-            "sigma_factor": float(np.sqrt(omega / dof)), "p_value": p, "significant": bool(p < alpha),
+            "sigma_factor": float(np.sqrt(omega / dof)), "sigma_factor_tested": factor, "p_value": p,
+            "significant": bool(p < alpha),
             "passed": bool(p >= alpha or not relevant), "direction": "high" if upper < lower else "low"}
 
 
