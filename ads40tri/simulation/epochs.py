@@ -79,16 +79,23 @@ def outage_flags(s: SimulationSettings, strip: int, t: np.ndarray) -> np.ndarray
     return (t >= s.gps_outage[1]) & (t <= s.gps_outage[2])
 
 
+def outage_amplitude(s: SimulationSettings) -> np.ndarray:
+    """The drift's amplitude (3,), world metres, drawn once per block from its own stream."""
+    return planted_rng(noise_seed(s), OUTAGE_STREAM).normal(0.0, s.gps_outage_error_m, 3)
+
+
+def _outage_shape(s: SimulationSettings, t: np.ndarray) -> np.ndarray:
+    """The drift's shape (n,): a half sine over the outage, 0 outside it."""
+    _, t0, t1 = s.gps_outage
+    inside = (t > t0) & (t < t1)
+    return np.where(inside, np.sin(np.pi * (np.clip(t, t0, t1) - t0) / (t1 - t0)), 0.0)
+
+
 def outage_drift(s: SimulationSettings, strip: int, t: np.ndarray) -> np.ndarray:
     """The inertial drift (n, 3) of the antenna position at times ``t`` of a strip, world metres (zeros outside the outage)."""
-    drift = np.zeros((np.size(t), 3))
     if outage_flags(s, strip, t) is None:
-        return drift
-    _, t0, t1 = s.gps_outage
-    amplitude = planted_rng(noise_seed(s), OUTAGE_STREAM).normal(0.0, s.gps_outage_error_m, 3)
-    inside = (t > t0) & (t < t1)
-    drift[inside] = np.sin(np.pi * (t[inside] - t0) / (t1 - t0))[:, None] * amplitude
-    return drift
+        return np.zeros((np.size(t), 3))
+    return _outage_shape(s, t)[:, None] * outage_amplitude(s)
 
 
 def epoch_quality(s: SimulationSettings, strip: int, t: np.ndarray, scan_s: float) -> EpochQuality | None:
@@ -99,8 +106,8 @@ def epoch_quality(s: SimulationSettings, strip: int, t: np.ndarray, scan_s: floa
     factor = profile_factor(s, t, scan_s)[:, None]
     position = None if not s.sigma_profile else np.asarray(s.gps_sigma_m, float) * factor
     attitude = None if not s.sigma_profile else np.asarray(s.imu_sigma_deg, float) * factor
-    if position is not None and flags is not None:  # the inertial drift's size on top, in the outage
-        position = np.hypot(position, np.abs(outage_drift(s, strip, t)))
+    if position is not None and flags is not None:  # the inertial drift's expected size on top, in the outage
+        position = np.hypot(position, s.gps_outage_error_m * _outage_shape(s, t)[:, None])
     return EpochQuality(position, attitude, flags)
 
 
@@ -111,11 +118,11 @@ def epochs_truth(s: SimulationSettings, strip_names: tuple[str, ...]) -> dict:
         out["sigma_profile"] = [[float(f), float(v)] for f, v in s.sigma_profile]
     if s.gps_outage:
         strip = int(s.gps_outage[0]) - 1
-        amplitude = planted_rng(noise_seed(s), OUTAGE_STREAM).normal(0.0, s.gps_outage_error_m, 3)
+        amplitude = outage_amplitude(s)
         out["gps_outage"] = {"strip": strip_names[strip], "start_s": float(s.gps_outage[1]),
                              "end_s": float(s.gps_outage[2]), "drift_amplitude_m": [float(v) for v in amplitude]}
     return out
 
 
-__all__ = ["OUTAGE_STREAM", "check_epoch_settings", "epoch_quality", "epochs_truth", "outage_drift", "outage_flags",
-           "profile_factor"]
+__all__ = ["OUTAGE_STREAM", "check_epoch_settings", "epoch_quality", "epochs_truth", "outage_amplitude", "outage_drift",
+           "outage_flags", "profile_factor"]
