@@ -33,7 +33,8 @@ from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, matrix_to_quaternion, opk_to_matrix, quaternion_to_matrix
 from ads40tri.io import mapping_files
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
-from ads40tri.io.trajectory_sigmas import quality_columns, read_quality
+from ads40tri.io.trajectory_sigmas import quality_columns, quality_from_table, quality_wanted, read_quality
+from ads40tri.model.epoch_quality import EpochQuality
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import TrajectoryInterpolation
 
@@ -70,14 +71,14 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
         How the trajectory is interpolated (the strip's ``interpolation``);
         None: linear positions and slerp attitudes.
     """
-    tr = _read_samples(path, frame, interpolation)
-    quality = read_quality(path, tr.time_s.size)
+    tr, quality = _read_samples(path, frame, interpolation)
     return tr if quality is None else replace(tr, quality=quality)
 
 
 def _read_samples(path: Path, frame: LocalFrame | None,
-                  interpolation: TrajectoryInterpolation | None) -> Trajectory:
-    """The samples of a trajectory file in any of its forms (see :func:`read_trajectory`)."""
+                  interpolation: TrajectoryInterpolation | None) -> tuple[Trajectory, EpochQuality | None]:
+    """The samples of a trajectory file in any of its forms (see :func:`read_trajectory`) and their quality
+    columns (None without any), read with the samples in one pass over a Cartesian file."""
     how = interpolation or TrajectoryInterpolation()
     header = read_header(path)
     if mapping_files.is_geographic(header):
@@ -85,7 +86,7 @@ def _read_samples(path: Path, frame: LocalFrame | None,
             raise InputError("position interpolation 'hermite' needs velocities, and a geographic trajectory "
                              f"carries none; use a Cartesian file with columns {', '.join(VELOCITY_COLUMNS)}, or "
                              "'lagrange'", path)
-        return mapping_files.read_geographic_trajectory(path, frame, how)
+        return mapping_files.read_geographic_trajectory(path, frame, how), read_quality(path, header)
     ecef = any(c in header for c in ECEF_COLUMNS)
     if ecef and frame is None:
         raise InputError(f"the trajectory is in ECEF ({', '.join(ECEF_COLUMNS)}), so block.json needs a "
@@ -93,18 +94,19 @@ def _read_samples(path: Path, frame: LocalFrame | None,
                          path)
     position = {"time_s": float, **dict.fromkeys(ECEF_COLUMNS, float)} if ecef else TRAJECTORY_COLUMNS
     velocity = dict.fromkeys(VELOCITY_COLUMNS, float) if any(c in header for c in VELOCITY_COLUMNS) else {}
+    velocity_and_quality = {**velocity, **quality_wanted(header, path)}  # the quality columns read beside the samples
     if all(c in header for c in OPK_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(OPK_COLUMNS, float), **velocity})
+        cols = read_table(path, {**position, **dict.fromkeys(OPK_COLUMNS, float), **velocity_and_quality})
         rot = opk_to_matrix(np.column_stack([cols[c] for c in OPK_COLUMNS]))
     elif all(c in header for c in QUATERNION_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(QUATERNION_COLUMNS, float), **velocity})
+        cols = read_table(path, {**position, **dict.fromkeys(QUATERNION_COLUMNS, float), **velocity_and_quality})
         q = np.column_stack([cols[c] for c in QUATERNION_COLUMNS])
         bad = np.nonzero(np.linalg.norm(q, axis=1) < 1e-9)[0]
         if bad.size:
             raise InputError("the quaternion is zero; expected a rotation", path, int(cols["_row"][bad[0]]))
         rot = quaternion_to_matrix(q)
     elif all(c in header for c in MATRIX_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(MATRIX_COLUMNS, float), **velocity})
+        cols = read_table(path, {**position, **dict.fromkeys(MATRIX_COLUMNS, float), **velocity_and_quality})
         rot = _rotations(np.column_stack([cols[c] for c in MATRIX_COLUMNS]).reshape(-1, 3, 3), cols["_row"], path)
     else:
         raise InputError(f"missing attitude columns; expected {', '.join(OPK_COLUMNS)}, {', '.join(QUATERNION_COLUMNS)} "
@@ -114,13 +116,14 @@ def _read_samples(path: Path, frame: LocalFrame | None,
     check_increasing(cols["time_s"], cols["_row"], path)
     pos = np.column_stack([cols[c] for c in (ECEF_COLUMNS if ecef else ("x_m", "y_m", "z_m"))])
     vel = np.column_stack([cols[c] for c in VELOCITY_COLUMNS]) if velocity else None
+    quality = quality_from_table(cols, path)
     if not ecef:
-        return Trajectory(cols["time_s"], pos, rot, str(path), vel, how)
+        return Trajectory(cols["time_s"], pos, rot, str(path), vel, how), quality
     assert frame is not None  # refused above
     lat, lon, _ = frame.ecef_to_geographic(pos)
     frame.check_area(lat, lon, "the trajectory sample", path, cols["_row"])
     return Trajectory(cols["time_s"], frame.ecef_to_local(pos), frame.ecef_to_local_rotation(rot), str(path),
-                      None if vel is None else frame.ecef_to_local_vector(vel), how, ECEF)
+                      None if vel is None else frame.ecef_to_local_vector(vel), how, ECEF), quality
 
 
 def _rotations(m: np.ndarray, rows: np.ndarray, path: Path) -> np.ndarray:

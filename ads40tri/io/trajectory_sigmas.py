@@ -33,16 +33,14 @@ OUTAGE_COLUMN = "gps_outage"  # 1 where the GPS had no solution, else 0
 SIGMA_FORMAT = "%.6g"  # sigmas are written to six significant digits
 
 
-def read_quality(path: Path, n_samples: int) -> EpochQuality | None:
-    """The quality columns of a trajectory file (None when it has none).
+def quality_wanted(header: list[str], path: Path) -> dict[str, type | str]:
+    """The quality columns of a file with column names ``header``, with their types for :func:`read_table`.
 
     Raises
     ------
     InputError
-        A triple given in part, a sigma that is not positive and finite, or
-        an outage flag other than 0 and 1; the message names the row.
+        A triple given in part.
     """
-    header = read_header(path)
     wanted: dict[str, type | str] = {}
     for triple in (POSITION_SIGMA_COLUMNS, ATTITUDE_SIGMA_COLUMNS):
         present = [c for c in triple if c in header]
@@ -53,11 +51,18 @@ def read_quality(path: Path, n_samples: int) -> EpochQuality | None:
         wanted.update(dict.fromkeys(present, float))
     if OUTAGE_COLUMN in header:
         wanted[OUTAGE_COLUMN] = int
-    if not wanted:
-        return None
-    cols = read_table(path, wanted)
-    if cols["_row"].size != n_samples:  # the trajectory's own reading has made sure of this already
-        raise InputError(f"the quality columns have {cols['_row'].size} rows, the trajectory {n_samples}", path)
+    return wanted
+
+
+def quality_from_table(cols: dict[str, np.ndarray], path: Path) -> EpochQuality | None:
+    """The quality of the samples from columns :func:`read_table` read (None when they hold none).
+
+    Raises
+    ------
+    InputError
+        A sigma that is not positive and finite, or an outage flag other
+        than 0 and 1; the message names the row.
+    """
     rows = cols["_row"]
     position = _sigmas(cols, POSITION_SIGMA_COLUMNS, rows, path)
     attitude = _sigmas(cols, ATTITUDE_SIGMA_COLUMNS, rows, path)
@@ -69,7 +74,21 @@ def read_quality(path: Path, n_samples: int) -> EpochQuality | None:
             raise InputError(f"{OUTAGE_COLUMN} is {int(flags[bad[0]])}; expected 1 (no GPS solution) or 0",
                              path, int(rows[bad[0]]))
         outage = flags == 1
+    if position is None and attitude is None and outage is None:
+        return None
     return EpochQuality(position, attitude, outage)
+
+
+def read_quality(path: Path, header: list[str] | None = None) -> EpochQuality | None:
+    """The quality columns of a trajectory file (None when it has none); ``header``: its column names, if read.
+
+    Raises
+    ------
+    InputError
+        As :func:`quality_wanted` and :func:`quality_from_table`.
+    """
+    wanted = quality_wanted(read_header(path) if header is None else header, path)
+    return quality_from_table(read_table(path, wanted), path) if wanted else None
 
 
 def _sigmas(cols: dict[str, np.ndarray], names: tuple[str, ...], rows: np.ndarray, path: Path) -> np.ndarray | None:
@@ -101,4 +120,4 @@ def quality_columns(tr: Trajectory) -> tuple[dict[str, np.ndarray], dict[str, st
 
 
 __all__ = ["ATTITUDE_SIGMA_COLUMNS", "OUTAGE_COLUMN", "POSITION_SIGMA_COLUMNS", "SIGMA_FORMAT", "quality_columns",
-           "read_quality"]
+           "quality_from_table", "quality_wanted", "read_quality"]
