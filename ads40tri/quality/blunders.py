@@ -98,8 +98,9 @@ class BlunderRun:
 
 def critical_value(alpha: float) -> float:
     """Critical value of the two-sided standard-normal test of size ``alpha``."""
-    from scipy import stats  # imported here: scipy.stats takes 0.4 s to import
-    return float(stats.norm.ppf(1.0 - alpha / 2.0))
+    from scipy.special import ndtri  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
+
+    return float(ndtri(1.0 - alpha / 2.0))
 
 
 def tested_rows(problem: Problem) -> int:

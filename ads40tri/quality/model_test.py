@@ -41,12 +41,13 @@ if TYPE_CHECKING:
 
 def truncation_factor(limit: float) -> float:
     """``E[w^2 | |w| < limit]`` for a standard-normal ``w`` (1 for an infinite limit)."""
-    from scipy import stats  # imported here: scipy.stats takes 0.4 s to import
+    from scipy.special import ndtr  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
 
     if not np.isfinite(limit):
         return 1.0
-    inside = 2.0 * stats.norm.cdf(limit) - 1.0
-    return float(1.0 - 2.0 * limit * stats.norm.pdf(limit) / inside)
+    inside = 2.0 * float(ndtr(limit)) - 1.0
+    density = np.exp(-0.5 * limit * limit) / np.sqrt(2.0 * np.pi)
+    return float(1.0 - 2.0 * limit * density / inside)
 
 
 def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0,
@@ -57,12 +58,12 @@ def chi_square_test(omega: float, dof: float, alpha: float, kappa: float = 1.0,
     by ``kappa``; ``sigma_factor_tested``, beside the plain ``sigma_factor``)
     lies beyond ``1 + margin`` or below ``1 / (1 + margin)``.
     """
-    from scipy import stats
+    from scipy.special import chdtr, chdtrc  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
 
     if not dof > 0:
         return {"omega": omega, "redundancy": dof, "variance_factor": None, "p_value": None, "passed": None}
     t = omega / kappa
-    lower, upper = float(stats.chi2.cdf(t, dof)), float(stats.chi2.sf(t, dof))
+    lower, upper = float(chdtr(dof, t)), float(chdtrc(dof, t))
     p = min(1.0, 2.0 * min(lower, upper))
     factor = float(np.sqrt(t / dof))
     relevant = factor > 1.0 + margin or factor < 1.0 / (1.0 + margin)

@@ -11,8 +11,9 @@ CORRELATION_WARNING = 0.9  # |rho| above this is reported as a warning
 
 def confidence_scale(dim: int, level: float = 0.95) -> float:
     """Factor from 1-sigma semi-axes to a ``level`` confidence region in ``dim`` dimensions."""
-    from scipy import stats  # imported here: scipy.stats takes 0.4 s to import
-    return float(np.sqrt(stats.chi2.ppf(level, dim)))
+    from scipy.special import chdtri  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
+
+    return float(np.sqrt(chdtri(dim, 1.0 - level)))
 
 
 @dataclass

@@ -48,10 +48,11 @@ MAX_CUSTOM_POINTS = 2000  # largest set of points for the customized external re
 
 def noncentrality(alpha: float, power: float) -> float:
     """``delta0`` of a two-sided test of size ``alpha`` with the given power."""
-    from scipy import stats  # imported here: scipy.stats takes 0.4 s to import
+    from scipy.special import ndtri  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
+
     if not (0 < alpha < 1 and 0 < power < 1):
         raise SettingsError(f"alpha and power must lie in (0, 1), got {alpha}, {power}")
-    return float(stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power))
+    return float(ndtri(1 - alpha / 2) + ndtri(power))
 
 
 @dataclass

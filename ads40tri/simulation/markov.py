@@ -10,7 +10,6 @@ exp(-2 dt/tau)))`` and ``e_0 ~ N(0, sigma^2)``: stationary, covariance
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
 
 TRAJECTORY_ERROR_MODELS = ("sinusoids", "gauss-markov")  # how the simulator's realistic GPS/IMU errors vary in time
 
@@ -30,6 +29,8 @@ def gauss_markov(rng: np.random.Generator, times_s: np.ndarray, sigma: np.ndarra
     drive[0] = n[0]
     drive[1:] = n[1:] * np.sqrt(1.0 - phi**2)[:, None]
     if np.allclose(phi, phi[0], rtol=1e-9, atol=0.0):  # evenly sampled: one recursive filter
+        from scipy.signal import lfilter  # here: scipy.signal takes most of a second to import
+
         e = lfilter([1.0], [1.0, -float(phi[0])], drive, axis=0)
     else:
         e = drive.copy()

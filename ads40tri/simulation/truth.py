@@ -205,11 +205,11 @@ def nees(errors: np.ndarray, sigmas: np.ndarray, joint: np.ndarray | None) -> di
     covariance of the points in that order (None: the sigmas alone, points
     and axes taken as uncorrelated).
     """
-    from scipy import stats
+    from scipy.special import chdtri  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
 
     e = np.asarray(errors, float).ravel()
     value = float(e @ np.linalg.solve(joint, e)) if joint is not None else float(np.sum((e / np.ravel(sigmas)) ** 2))
-    lo, hi = (float(v) for v in stats.chi2.ppf([0.025, 0.975], e.size))
+    lo, hi = (float(v) for v in chdtri(e.size, [0.975, 0.025]))
     return {"nees": value, "dof": int(e.size), "band_95": [lo, hi], "inside_band": bool(lo <= value <= hi),
             "joint": joint is not None,
             "mean_normalised_error_squared": [float(v) for v in np.mean((errors / sigmas) ** 2, axis=0)]}
