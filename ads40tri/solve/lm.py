@@ -16,6 +16,7 @@ The covariances at the solution are :mod:`ads40tri.solve.covariances`.
 
 from __future__ import annotations
 
+import copy
 import re
 import time
 from collections.abc import Callable
@@ -208,11 +209,21 @@ class _Solver:
 
     def linearize(self, state: State, jacobians: bool = True) -> Linearization:
         """The weighted (and, with Jacobians, robustly reweighted) linearization."""
-        lin = evaluate(self.problem, state, jacobians, self.weights)
-        lin.robust_cost = robust_cost(lin, self.robust) if self.robust is not None else None
-        if jacobians and self.robust is not None:
-            reweight(lin, self.robust)
-        return lin
+        return self.robustified(evaluate(self.problem, state, jacobians, self.weights), jacobians)
+
+    def robustified(self, lin: Linearization, jacobians: bool = True) -> Linearization:
+        """``lin``, the weighted least-squares linearization, with the robust cost and reweighted (with Jacobians).
+
+        The reweighting makes new arrays: ``lin`` itself stays the least-squares one.
+        """
+        if self.robust is None:
+            lin.robust_cost = None
+            return lin
+        out = copy.copy(lin)
+        out.robust_cost = robust_cost(out, self.robust)
+        if jacobians:
+            reweight(out, self.robust)
+        return out
 
     def cost(self, lin: Linearization, state: State) -> float:
         """The cost of a linearization at ``state``, the added factors' error included."""
@@ -327,17 +338,17 @@ def solve(
     state = problem.initial if start is None else start
     if solver.added is not None and (state.user is None or state.user.size() != solver.added.initial.size()):
         state = replace(state, user=solver.added.initial)
-    lin = solver.linearize(state)
+    plain = evaluate(problem, state, True, solver.weights)  # (the check's least-squares linearization too)
+    lin = solver.robustified(plain)
     determinability = Determinability(analysed=False)
     first_system = None  # normal equations at the start, shared by the check and the first step
     if check:  # on the least-squares weights: a robust loss may silence factors at the start
-        plain = lin if robust is None else evaluate(problem, state, True, solver.weights)
         if solver.engine == "schur":
             first_system = normal_equations(problem, plain, layout, solver.anchored)
         determinability = check_design(problem, plain, layout, state, solver.anchored, first_system)
         if robust is not None:
             first_system = None
-        del plain
+    del plain
     cost = initial_cost = solver.cost(lin, state)
     lam = settings.lambda_initial
     history: list[Iteration] = []
