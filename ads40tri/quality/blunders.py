@@ -43,7 +43,7 @@ from ads40tri.quality.readmission import Readmission, admitted, readmit
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
 from ads40tri.solve.lm import Solution, solve
-from ads40tri.solve.problem import Problem, State
+from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import evaluate
 from ads40tri.solve.robust import RobustLoss, factor_norms
 from ads40tri.solve.weights import ObservationWeights
@@ -315,12 +315,16 @@ def prefilter_candidates(problem: Problem, norms: dict[str, np.ndarray | None], 
     return out
 
 
-def _control_norms(problem: Problem, state: State, weights: ObservationWeights, kept: np.ndarray) -> np.ndarray | None:
-    """Whitened norms of the horizontal and the vertical component of every control point, (C, 2)."""
-    lin = evaluate(problem, state, weights=weights)
-    if lin.ctrl_r is None:
+def _control_norms(problem: Problem, ctrl_r: np.ndarray | None, weights: ObservationWeights,
+                   kept: np.ndarray) -> np.ndarray | None:
+    """Whitened norms of the horizontal and the vertical component of every control point, (C, 2).
+
+    ``ctrl_r`` (C, 3): the control points' whitened residuals without weights (the excluded coordinates, weight 0,
+    are masked here, so the same residuals serve every pass of the pre-filter).
+    """
+    if ctrl_r is None:
         return None
-    comp = control_components(lin.ctrl_r, (weights.control_rows() > 0) & ~problem.block.control.fixed())
+    comp = control_components(ctrl_r, (weights.control_rows() > 0) & ~problem.block.control.fixed())
     return np.where(kept[:, [0, 2]], 0.0, comp)
 
 
@@ -373,6 +377,10 @@ class _Snooping:
             self.history.append(n_new)
             if n_new == 0 and back is None:
                 return solution, weights, q
+            # this round's quality (its factored system) and the solution's linearization are not needed past
+            # here: freed before the next adjustment and quality are formed (1 GiB on the huge block)
+            del q
+            solution.linearization = None
             start = solution.state
             if n_new:
                 self.rounds += 1
@@ -433,7 +441,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
         lin = evaluate(problem, robust_solution.state, weights=weights)
         norms = factor_norms(lin)
         while True:  # the robust solution hardly feels a blunder: peel them off point by point
-            norms["control"] = _control_norms(problem, robust_solution.state, weights, kept)
+            norms["control"] = _control_norms(problem, lin.ctrl_r, weights, kept)
             masks = prefilter_candidates(problem, norms, quality.prefilter_sigma, weights)
             masks = _protect(problem, weights, masks, norms["control"], kept)
             if not any(m.any() for m in masks.values()):
