@@ -37,7 +37,7 @@ import numpy as np
 
 from ads40tri.quality.reliability import Quality
 from ads40tri.solve.problem import Problem, State
-from ads40tri.solve.residuals import evaluate
+from ads40tri.solve.residuals import image_rows
 from ads40tri.solve.weights import ObservationWeights
 
 INTERSECTION_PASSES = 2  # Gauss-Newton linearizations of the local intersection (the start may be metres off)
@@ -156,10 +156,11 @@ def _image(problem: Problem, state: State, q: Quality, weights: ObservationWeigh
     pts, table, filled = padded_rays(obs.point, np.nonzero(usable & touched[obs.point])[0])
     points = state.points_m.copy()
     passing = filled
+    rows, at = np.unique(table, return_inverse=True)  # only these points' rays are linearized
+    at = at.reshape(table.shape)
     for _ in range(INTERSECTION_PASSES):
-        lin = evaluate(problem, replace(state, points_m=points), jacobians=True)
-        assert lin.image_jp is not None, "a linearization with Jacobians"
-        passing, step = local_snooping(lin.image_r[table], lin.image_jp[table], filled, limit)
+        r, jp = image_rows(problem, replace(state, points_m=points), rows)
+        passing, step = local_snooping(r[at], jp[at], filled, limit)
         points[pts] += step
     ok = np.zeros(obs.point.size, bool)
     ok[table[passing]] = True

@@ -31,7 +31,7 @@ from ads40tri.geometry.rotation import log_so3, right_jacobian_inverse, skew
 from ads40tri.model import addparams
 from ads40tri.model.camera import Camera
 from ads40tri.model.selfcal import Corrections
-from ads40tri.model.sensor import fix_corrections, pushbroom_residuals
+from ads40tri.model.sensor import BATCH_MIN_OBSERVATIONS, fix_corrections, pushbroom_residuals
 from ads40tri.solve import gauss_markov
 from ads40tri.solve.problem import Problem, State
 from ads40tri.solve.weights import ObservationWeights
@@ -306,6 +306,35 @@ def exclude_control_axes(lin: Linearization, axes: np.ndarray | None) -> None:
         lin.ctrl_w = lin.ctrl_w * axes
 
 
+def image_rows(problem: Problem, state: State, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Whitened residuals (n, 2) and Jacobians on the point (n, 2, 3) of the image observations ``rows`` alone.
+
+    The same numbers as the rows of :func:`evaluate` (no weights): the rows
+    are computed by the same vectorised path (padded to
+    :data:`ads40tri.model.sensor.BATCH_MIN_OBSERVATIONS` rows when fewer),
+    so that a few points can be linearized without the whole block.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    n = rows.size
+    idx = np.concatenate([rows, np.full(max(BATCH_MIN_OBSERVATIONS - n, 0), rows[0] if n else 0)])
+    if not len(problem.block.observations):
+        return np.zeros((0, 2)), np.zeros((0, 2, 3))
+    corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
+    measured: np.ndarray = problem.obs_xy_m[idx]
+    focal = problem.obs_focal_m
+    focal_rows: float | np.ndarray = focal if np.ndim(focal) == 0 else np.asarray(focal)[idx]
+    ap = problem.params
+    if ap is not None:
+        assert state.extra is not None, "a state of a problem with additional parameters holds their values"
+        measured, focal_rows, _ = addparams.image_terms(ap, state.extra, problem_cameras(problem), problem.lines[idx],
+                                                        measured)
+    r, jac = pushbroom_residuals(measured, focal_rows, problem.obs_R[idx], problem.obs_centre[idx], problem.obs_c[idx],
+                                 corr, problem.obs_k[idx], state.points_m[problem.block.observations.point[idx]], True,
+                                 row_scale=1.0 / problem.obs_sigma_m[idx])
+    assert jac is not None, "Jacobians were asked for"
+    return r[:n], jac.point[:n]
+
+
 def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.ndarray | None,
                         imu: np.ndarray | None, control: np.ndarray | None) -> None:
     """Multiply each factor's whitened residual and Jacobian by a scale, in place."""
@@ -320,5 +349,5 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
 
 
 __all__ = ["GPS_ROWS", "Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
-           "fix_misalignments", "gps_residuals", "imu_residuals", "problem_cameras", "restart_after_outages",
+           "fix_misalignments", "gps_residuals", "image_rows", "imu_residuals", "problem_cameras", "restart_after_outages",
            "rotation_prior_residual"]
