@@ -206,3 +206,17 @@ def test_structure_reused_only_for_the_same_observations(problem):
     c = normal_equations(problem, lin, layout)
     _close(c.hpf, a.hpf)
     _close(reduce(c)[2], reduce(a)[2])
+
+
+def test_inverse_spd_is_the_symmetric_inverse():
+    from ads40tri.solve.elimination import inverse_spd
+
+    rng = np.random.default_rng(11)
+    a = rng.standard_normal((40, 40))
+    s = a @ a.T + 40 * np.eye(40)
+    inv = inverse_spd(s)
+    np.testing.assert_array_equal(inv, inv.T)
+    np.testing.assert_allclose(inv @ s, np.eye(40), atol=1e-12)
+    assert inverse_spd(np.zeros((0, 0))).shape == (0, 0)
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse_spd(np.array([[1.0, 2.0], [2.0, 1.0]]))
