@@ -149,6 +149,21 @@ def image_row_columns(problem: Problem, lin: Linearization, layout: Layout,
     return cols, a_f
 
 
+def _pattern_positions(keys: np.ndarray, pts: np.ndarray, cols: np.ndarray, f: int, m: int) -> np.ndarray:
+    """Positions (n, c) of each row's reduced columns ``cols`` in its point's pattern (``keys``: the patterns, flat).
+
+    The first 12 columns are the whole blocks of fixes k and k + 1, held
+    side by side in the pattern: only their first columns are searched for.
+    """
+    base = pts[:, None] * (f + 1)
+    first = np.searchsorted(keys, base + cols[:, [0, 6]]) - pts[:, None] * m  # (n, 2)
+    pos = np.empty(cols.shape, dtype=np.int64)
+    pos[:, :12] = (first[:, :, None] + np.arange(6)).reshape(-1, 12)
+    if cols.shape[1] > 12:  # the camera columns, anywhere in the pattern
+        pos[:, 12:] = np.searchsorted(keys, base + cols[:, 12:]) - pts[:, None] * m
+    return pos
+
+
 def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
                 weights: ObservationWeights) -> RowQuality:
     """a Q a^T of every image row and the shift of its point per unit blunder."""
@@ -173,7 +188,7 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
         pts = obs.point[sel]
         k = problem.obs_k[sel]
         cols, a_f = image_row_columns(problem, lin_plain, system.layout, sel)  # all in the point's pattern
-        pos = np.searchsorted(keys, pts[:, None] * (f + 1) + cols) - pts[:, None] * m
+        pos = _pattern_positions(keys, pts, cols, f, m)
         # Q_pf = -W S^-1 on the row's reduced columns; Q_ff on those columns
         q_pf = -products[pts[:, None, None], np.arange(3)[:, None], pos[:, None, :]]  # (no copy of whole rows)
         if q_fix_pairs is None:
