@@ -235,3 +235,24 @@ def test_plots_do_not_need_pyplot(adjusted):
                          env={k: v for k, v in os.environ.items() if k not in ("MPLBACKEND", "DISPLAY")},
                          timeout=120)
     assert run.returncode == 0, run.stderr
+
+
+def test_many_ellipses_are_thinned_to_one_per_grid_cell_with_a_reference(adjusted, monkeypatch):
+    from matplotlib.collections import EllipseCollection
+    from matplotlib.patches import Circle
+
+    from ads40tri.report import plots
+
+    _, folder = adjusted
+    data = load(folder)
+    n_tie = int(np.sum(data.points["kind"] == "tie"))
+    others = int(np.sum(data.points["kind"] != "tie"))
+    monkeypatch.setattr(plots, "MAX_ELLIPSES", 16)  # a 4 x 4 grid
+    assert n_tie > 16
+    ax = plots.plot_error_ellipses(data).axes[0]
+    drawn = sum(len(c.get_offsets()) for c in ax.collections if isinstance(c, EllipseCollection))
+    assert others < drawn <= 16 + others  # at most one tie point per cell, every control and check point
+    assert drawn > others + 8  # most cells of a block's grid hold tie points
+    assert any(isinstance(p, Circle) for p in ax.patches)  # the reference circle
+    assert "reference: 1 sigma" in " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    assert ax.get_legend().get_bbox_to_anchor().x0 > ax.bbox.x1 - 1  # the legend is beside the data, not on them

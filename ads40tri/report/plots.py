@@ -35,7 +35,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.collections import EllipseCollection
 from matplotlib.figure import Figure, SubFigure
-from matplotlib.patches import PathPatch
+from matplotlib.patches import Circle, PathPatch
 from matplotlib.path import Path as MplPath
 
 from ads40tri.errors import InputError
@@ -68,10 +68,11 @@ TRACK_STEP = 200  # Level 0 rows between track samples taken from a Results obje
 FOOTPRINT_VERTICES = 100  # track samples per footprint edge, at most
 W_RANGE = 5.0  # histograms of w span -W_RANGE .. W_RANGE
 MAX_LAID_OUT_PANELS = 12  # figures with more panels get fixed margins instead of the constrained layout
-MAX_ELLIPSES = 25_000  # error ellipses of tie points drawn at most (every n-th beyond; control and check all)
+MAX_ELLIPSES = 600  # tie-point error ellipses drawn at most: beyond, one per cell of an even grid (all control and check)
 VECTORS_SHOWN = 2000  # residual vectors drawn one by one in a panel, at most; beyond: grid means
 GRID_CELLS = (24, 12)  # rows x columns of the grid of mean residual vectors
 MAX_DOTS = 50_000  # tie points drawn as dots at most (a seeded random subset beyond, said in the legend or title)
+DENSE_DOTS = 5_000  # beyond this many tie points, their dots are drawn small and light
 
 
 @dataclass
@@ -225,7 +226,7 @@ def _panels(ax: Axes | Panels | None, nrows: int, ncols: int,
         fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout=None if many else "constrained")
         if many:  # fixed margins: the constrained layout measures every tick label of every panel, twice
             fig.subplots_adjust(left=0.8 / (size[0] * ncols), right=1 - 0.2 / (size[0] * ncols),
-                                bottom=0.6 / (size[1] * nrows), top=1 - 0.7 / (size[1] * nrows), wspace=0.3, hspace=0.45)
+                                bottom=0.6 / (size[1] * nrows), top=1 - 1.0 / (size[1] * nrows), wspace=0.4, hspace=0.5)
         return fig, fig.subplots(nrows, ncols, squeeze=False)
     if isinstance(ax, Figure):
         return ax, ax.subplots(nrows, ncols, squeeze=False)
@@ -292,7 +293,7 @@ def plot_block_overview(source: PlotSource, ax: Axes | None = None) -> Figure | 
         Axes to draw into (default: a new Figure).
     """
     data = load(source)
-    fig, axes = _panels(ax, 1, 1, (8.0, 6.5))
+    fig, axes = _panels(ax, 1, 1, (10.0, 6.5))
     ax = axes[0, 0]
     for i, name in enumerate(data.strips):
         colour = f"C{i % 10}"
@@ -307,7 +308,7 @@ def plot_block_overview(source: PlotSource, ax: Axes | None = None) -> Figure | 
                 label="flagged GPS/IMU fix")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set(xlabel="x (m)", ylabel="y (m)", title="block overview: footprints, fixes (triangles), points")
-    ax.legend(loc="best", fontsize="small")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")  # outside: the data stay visible
     return fig
 
 
@@ -323,6 +324,8 @@ def _plot_points(ax: Axes, data: ResultsData) -> None:
             if k == "tie" and sel.sum() > MAX_DOTS:
                 sel = dots_drawn(sel)
                 label = f"tie ({(kind == k).sum()}; {MAX_DOTS:,} drawn at random)".replace(",", " ")
+            if k == "tie" and sel.sum() > DENSE_DOTS:  # many: small and light, so footprints and fixes show through
+                ms, colour = 1.0, "0.55"
             ax.plot(pts["x"][sel], pts["y"][sel], marker, ms=ms, color=colour, ls="none", label=label)
     bad = flagged_points(data)
     if bad.any():
@@ -433,42 +436,61 @@ def _residual_panel(ax: Axes, res: dict[str, np.ndarray], sel: np.ndarray, v: np
 def plot_error_ellipses(source: PlotSource, scale: float | None = None, ax: Axes | None = None) -> Figure | SubFigure:
     """Horizontal 1-sigma error ellipses of the points (``precision.csv``), magnified by ``scale``.
 
+    Beyond :data:`MAX_ELLIPSES` tie points, one tie point per cell of an even
+    grid over the block (so that the ellipses stay apart and readable); every
+    control and check point always. A reference circle of a round radius
+    (metres, before magnification) beside the data gives the scale.
+
     Parameters
     ----------
     source : Results, path or ResultsData
         The adjustment.
     scale : float, optional
         Magnification (default: a round number making the median semi-major
-        axis about 1.5% of the block's extent).
+        axis about 1.5% of the block's extent, or a third of a grid cell).
     ax : matplotlib.axes.Axes, optional
         Axes to draw into.
     """
     data = load(source)
-    fig, axes = _panels(ax, 1, 1, (8.0, 6.5))
+    fig, axes = _panels(ax, 1, 1, (10.0, 6.5))
     ax = axes[0, 0]
     pts, pr = data.points, data.precision
     ok = np.isfinite(pr["a"]) & np.isfinite(pr["b"]) & np.isfinite(pr["theta_deg"])
     extent = max(np.ptp(pts["x"]), np.ptp(pts["y"]), 1.0)
     med = np.median(pr["a"][ok]) if ok.any() else np.nan
     tie = np.flatnonzero(ok & (pts["kind"] == "tie"))
-    every = max(1, -(-tie.size // MAX_ELLIPSES))
-    if every > 1:  # every n-th tie point, every control and check point
+    fraction = 0.015
+    thinned = tie.size > MAX_ELLIPSES
+    if thinned:  # one tie point per grid cell, every control and check point
+        cells = int(np.sqrt(MAX_ELLIPSES))
+        cx = np.minimum(((pts["x"][tie] - pts["x"].min()) / extent * cells).astype(int), cells - 1)
+        cy = np.minimum(((pts["y"][tie] - pts["y"].min()) / extent * cells).astype(int), cells - 1)
         ok = ok & (pts["kind"] != "tie")
-        ok[tie[::every]] = True
-    scale = scale or (_nice(0.015 * extent / med) if np.isfinite(med) and med > 0 else 1.0)
+        ok[tie[np.unique(cy * cells + cx, return_index=True)[1]]] = True
+        fraction = 0.33 / cells
+    scale = scale or (_nice(fraction * extent / med) if np.isfinite(med) and med > 0 else 1.0)
     colours = {"tie": "tab:blue", "check": "tab:green"}
     xy = np.column_stack([pts["x"], pts["y"]])[ok]
     ax.add_collection(EllipseCollection(2 * scale * pr["a"][ok], 2 * scale * pr["b"][ok], pr["theta_deg"][ok],
                                         units="xy", offsets=xy, offset_transform=ax.transData, facecolors="none",
                                         edgecolors=[colours.get(k, "black") for k in pts["kind"][ok]], lw=0.8))
     dots = dots_drawn(pts["kind"] == "tie") | (pts["kind"] != "tie")
-    ax.plot(pts["x"][dots], pts["y"][dots], ".", ms=1.5, color="0.5")
+    ax.plot(pts["x"][dots], pts["y"][dots], ".", ms=1.0 if thinned else 1.5, color="0.75" if thinned else "0.5")
     for kind, colour in (("tie", "tab:blue"), ("check", "tab:green"), ("control", "black")):
         ax.plot([], [], "o", mfc="none", color=colour, label=kind)
+    if np.isfinite(med) and med > 0 and len(pts["x"]):
+        ref = _nice(float(med))
+        r = scale * ref
+        centre = (float(np.max(pts["x"])) + 2.0 * r, float(np.min(pts["y"])) - 2.0 * r)
+        ax.add_patch(Circle(centre, r, fill=False, color="red", lw=1.2))
+        ax.plot([], [], "o", mfc="none", color="red", label=f"reference: 1 sigma = {ref:g} m")
+        ax.text(centre[0], centre[1] - 1.2 * r, f"{ref:g} m", ha="center", va="top", fontsize="small", color="red")
+        ax.update_datalim([(centre[0] - r, centre[1] - 2 * r), (centre[0] + r, centre[1] + r)])
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
-    ax.legend(loc="best", fontsize="small")
-    shown = f" (every {every}th tie point)" if every > 1 else ""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")  # outside: the data stay visible
+    shown = f"\none tie point per cell of a {int(np.sqrt(MAX_ELLIPSES))} x {int(np.sqrt(MAX_ELLIPSES))} grid" \
+        if thinned else ""
     if not dots.all():
         n_tie = int(np.sum(pts["kind"] == "tie"))
         shown += f"; dots: {MAX_DOTS:,} of {n_tie:,} tie points at random".replace(",", " ")
