@@ -442,8 +442,8 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
     jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, -1] = lin.image_jk, lin.image_jk1, r
     if jx is not None and p:
         jfr[:, :, 12:-1] = jx
-    # J_p^T J_k and J_p^T J_k+1 of every row, (2, n, 3, 6): by einsum, three times as fast as a batched matmul of
-    # 3x2 by 2x12 matrices and its copy into the two halves
+    # J_p^T J_k and J_p^T J_k+1 of every row, (2, n, 3, 6), by one einsum straight into the two halves the pair sums
+    # take (no (n, 3, 12) temporary to copy from)
     vals = np.einsum("nri,nrhc->hnic", jp, jfr[:, :, :12].reshape(n, 2, 2, 6))
     blocks = _sum_rows(st.by_pair, vals.reshape(2 * n, 3, 6))
     del vals
