@@ -442,9 +442,10 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
     jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, -1] = lin.image_jk, lin.image_jk1, r
     if jx is not None and p:
         jfr[:, :, 12:-1] = jx
-    # J_p^T J_k and J_p^T J_k+1 of every row, (2, n, 3, 6), by one einsum straight into the two halves the pair sums
-    # take (no (n, 3, 12) temporary to copy from)
-    vals = np.einsum("nri,nrhc->hnic", jp, jfr[:, :, :12].reshape(n, 2, 2, 6))
+    pf_rows = np.matmul(np.swapaxes(jp, 1, 2), jfr[:, :, :12])  # (n, 3, 12)
+    vals = np.empty((2, n, 3, 6))
+    vals[0], vals[1] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
+    del pf_rows
     blocks = _sum_rows(st.by_pair, vals.reshape(2 * n, 3, 6))
     del vals
     if jx is not None and p:  # the camera columns' pairs, merged in (sorted by point, then block)
