@@ -26,39 +26,40 @@ EXACT_BELOW = 2.0**52  # |value * 10^N| below this: the nearest integer is exact
 TIE_MARGIN = 1e-3  # |frac - 1/2| closer than this (relative to the product's rounding): decided by ``%``
 
 
-def _digits(magnitude: np.ndarray, min_digits: int) -> tuple[np.ndarray, np.ndarray]:
-    """Decimal digits of non-negative integers (n,) as ASCII (w, n), the last digit in the last row, and how many
-    of them to show (at least ``min_digits``, leading zeros)."""
-    top = int(magnitude.max()) if magnitude.size else 0
-    width = max(len(str(top)), min_digits)
-    out = np.empty((width, magnitude.size), dtype=np.uint8)
-    rest = magnitude.astype(np.uint32) if top < 2**32 else magnitude.copy()  # (32-bit division is faster)
-    first = np.full(magnitude.size, width - 1)
-    for j in range(width - 1, -1, -1):
+POW10 = 10 ** np.arange(19, dtype=np.int64)  # 10^0 .. 10^18
+SPECIAL = {"nan": np.isnan, "inf": np.isposinf, "-inf": np.isneginf}  # what ``%`` gives for values not finite
+
+
+def _integer_part(magnitude: np.ndarray, negative: np.ndarray, extra: int) -> np.ndarray:
+    """(1 + w + extra, n) bytes, a column per value: ``[-]digits`` of non-negative integers (n,) right-aligned
+    in the first ``1 + w`` rows (NUL before), and ``extra`` rows after them left for the caller.
+
+    ``w`` is the number of digits of the largest; each value shows its own
+    digits (at least one), the sign just before the first. (A row per
+    place: numpy writes each contiguously.)
+    """
+    n = magnitude.size
+    top = int(magnitude.max()) if n else 0
+    width = len(str(top))
+    out = np.empty((1 + width + extra, n), np.uint8)
+    _digit_rows(magnitude.astype(np.uint32) if top < 2**32 else magnitude, out[1 : width + 1])
+    lead = width - 1 - np.searchsorted(POW10[1:width], magnitude, side="right")  # the sign's place
+    out[: width + 1] *= np.arange(width + 1)[:, None] > lead  # NUL up to the sign's place
+    cols = np.flatnonzero(negative)
+    out[lead[cols], cols] = ord("-")
+    return out
+
+
+def _digit_rows(values: np.ndarray, out: np.ndarray) -> None:
+    """The decimal digits of non-negative integers (n,) into ``out`` (w, n) as ASCII, the last digit in the last
+    row, leading zeros shown (the integers below 10^w)."""
+    rest = values.copy()
+    for j in range(out.shape[0] - 1, 0, -1):
         nxt = rest // 10
-        out[j] = rest - nxt * 10
-        first[out[j] != 0] = j  # (the first non-zero digit, from the right)
+        rest -= nxt * 10  # (faster than divmod)
+        np.add(rest, ord("0"), out=out[j], casting="unsafe")
         rest = nxt
-    out += ord("0")
-    return out, np.maximum(width - first, min_digits)
-
-
-def _signed(sign: np.ndarray, digits: np.ndarray, count: np.ndarray, point: int) -> np.ndarray:
-    """``[-]digits`` (the last ``count`` of each column of ``digits`` (w, n)) with a decimal point before the last
-    ``point``, as (n, w') bytes, NUL-padded."""
-    width, n = digits.shape
-    lead = width - count  # leading digits not shown
-    out = np.zeros((width + (2 if point else 1), n), np.uint8)
-    body = out[1 : width - point + 1]
-    body[...] = digits[: width - point]
-    for j in range(width - point - 1):  # (the last digit before the point is always shown)
-        body[j, lead > j] = NUL
-    if point:
-        out[width - point + 1] = ord(".")
-        out[width - point + 2 :] = digits[width - point :]
-    cols = np.nonzero(sign)[0]
-    out[lead[cols], cols] = ord("-")  # just before the first digit shown
-    return out.T
+    np.add(rest, ord("0"), out=out[0], casting="unsafe")
 
 
 def text_bytes(values: np.ndarray | list[str]) -> np.ndarray | None:
@@ -88,16 +89,25 @@ def text_bytes(values: np.ndarray | list[str]) -> np.ndarray | None:
 def fixed_point(values: np.ndarray, decimals: int) -> np.ndarray:
     """``"%.{decimals}f" % v`` of every value, as (n, w) bytes, NUL-padded."""
     v = np.asarray(values, dtype=np.float64)
-    scaled = v * 10.0**decimals
-    ok = np.abs(scaled) < EXACT_BELOW  # (False where not finite)
-    scaled = np.where(ok, scaled, 0.0)
+    scaled = np.abs(v)
+    scaled *= 10.0**decimals
     nearest = np.rint(scaled)
-    off = np.abs(scaled - nearest)
-    ok &= off < 0.5 - TIE_MARGIN - np.abs(scaled) * 2.0**-50  # the nearest integer of the exact value, surely
-    magnitude = np.where(ok, np.abs(nearest), 0).astype(np.int64)
-    digits, count = _digits(magnitude, decimals + 1)
-    out = _signed(np.signbit(v) & ok, digits, count, decimals)
-    return _patched(out, v, ~ok, f"%.{decimals}f")
+    with np.errstate(invalid="ignore"):  # (inf - inf, NaN: not ok)
+        off = np.subtract(scaled, nearest)
+        np.abs(off, out=off)
+        room = np.multiply(scaled, -(2.0**-50))
+        room += 0.5 - TIE_MARGIN
+        ok = off < room  # the nearest integer of the exact value, surely
+        ok &= scaled < EXACT_BELOW  # (then it is exact in float64)
+    magnitude = np.where(ok, nearest, 0.0).astype(np.int64)
+    negative = np.signbit(v) & ok
+    if decimals == 0:
+        return _patched(_integer_part(magnitude, negative, 0).T, v, ~ok, "%.0f")
+    whole, fraction = np.divmod(magnitude, POW10[decimals])
+    out = _integer_part(whole, negative, decimals + 1)
+    out[-decimals - 1] = ord(".")
+    _digit_rows(fraction.astype(np.uint32), out[-decimals:])  # (below 10^9)
+    return _patched(out.T, v, ~ok, f"%.{decimals}f")
 
 
 def integers(values: np.ndarray) -> np.ndarray:
@@ -105,20 +115,31 @@ def integers(values: np.ndarray) -> np.ndarray:
     v = np.asarray(values, dtype=np.int64)
     ok = v > np.iinfo(np.int64).min
     magnitude = np.abs(np.where(ok, v, 0))
-    digits, count = _digits(magnitude, 1)
-    return _patched(_signed(v < 0, digits, count, 0), v, ~ok, "%d")
+    return _patched(_integer_part(magnitude, v < 0, 0).T, v, ~ok, "%d")
 
 
 def _patched(out: np.ndarray, values: np.ndarray, redo: np.ndarray, fmt: str) -> np.ndarray:
-    """``out`` with the rows ``redo`` formatted by ``fmt`` with Python's ``%``."""
-    rows = np.nonzero(redo)[0]
+    """``out`` with the rows ``redo`` formatted as ``fmt`` with Python's ``%`` does: ``nan``, ``inf`` and
+    ``-inf`` for values not finite, the others by ``%``."""
+    rows = np.flatnonzero(redo)
     if rows.size == 0:
         return out
-    patch = np.array([fmt % x for x in values[rows].tolist()], dtype=bytes)  # (ASCII: digits, signs, nan, inf)
+    if out.shape[1] < 4 and values.dtype.kind == "f":  # (room for "-inf")
+        out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out], axis=1)
+    out[rows] = NUL
+    redo = redo.copy()
+    if values.dtype.kind == "f":
+        for text, where in SPECIAL.items():
+            special = np.flatnonzero(where(values[rows]))
+            out[rows[special], : len(text)] = np.frombuffer(text.encode("ascii"), np.uint8)
+            redo[rows[special]] = False
+        rows = np.flatnonzero(redo)
+        if rows.size == 0:
+            return out
+    patch = np.array([fmt % x for x in values[rows].tolist()], dtype=bytes)  # (ASCII: digits, signs)
     width = patch.dtype.itemsize
     if width > out.shape[1]:
         out = np.concatenate([np.zeros((out.shape[0], width - out.shape[1]), np.uint8), out], axis=1)
-    out[rows] = NUL
     out[rows, :width] = patch.view(np.uint8).reshape(rows.size, width)  # (where the NULs are does not matter)
     return out
 
