@@ -65,6 +65,14 @@ def _digit_rows(values: np.ndarray, out: np.ndarray) -> None:
 def text_bytes(values: np.ndarray | list[str]) -> np.ndarray | None:
     """(n, w) bytes of the ``str`` of each value, NUL-padded (None if one is not ASCII, holds a NUL or needs
     csv's quotes)."""
+    strings = values if isinstance(values, list) else values.tolist() if values.dtype.kind == "O" else None
+    if strings:
+        try:
+            joined = "\n".join(strings)  # (TypeError unless all are str)
+        except TypeError:
+            pass
+        else:
+            return _joined_bytes(joined, len(strings))
     arr = np.asarray(values)
     n = arr.shape[0]
     if arr.dtype.kind == "U":  # code points (n, w): ASCII if all below 128
@@ -84,6 +92,30 @@ def text_bytes(values: np.ndarray | list[str]) -> np.ndarray | None:
     if np.isin(mat, QUOTED).any():
         return None
     return mat
+
+
+def _joined_bytes(joined: str, n: int) -> np.ndarray | None:
+    """(n, w) bytes of ``n`` strings joined by line breaks, NUL-padded (None as :func:`text_bytes` gives it).
+
+    The text is encoded once and its bytes scattered into the matrix (each
+    byte moves by the offset of its string), not a string at a time.
+    """
+    if not joined.isascii():
+        return None
+    data = np.frombuffer(joined.encode("ascii") + b"\n", np.uint8)
+    ends = np.flatnonzero(data == NEWLINE)
+    if ends.size != n or any(c in joined for c in ',"\r\x00'):
+        return None  # a line break, a comma, a quote or a NUL inside a field
+    starts = np.empty(n, np.int64)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    lengths = ends - starts
+    width = int(lengths.max())
+    out = np.zeros((n, width + 1), np.uint8)
+    offset = np.arange(n, dtype=np.int64) * (width + 1) - starts  # where a string's bytes go, less where they are
+    out.ravel()[np.arange(data.size, dtype=np.int64) + np.repeat(offset, lengths + 1)] = data
+    out[np.arange(n), lengths] = NUL  # (the line breaks)
+    return out[:, :width]
 
 
 def fixed_point(values: np.ndarray, decimals: int) -> np.ndarray:

@@ -373,9 +373,9 @@ def _python_text(values: np.ndarray, fmt: str | None) -> list[str]:
     """The fields of a column as :func:`_cells` makes them, one Python string each."""
     field, cells = _cells(values, fmt)
     if field == "%r":
-        return [repr(v) for v in cells]
+        return list(map(repr, cells))
     if field == "%s":
-        return [str(v) for v in cells]
+        return list(map(str, cells))
     return [field % v for v in cells]
 
 
