@@ -197,14 +197,20 @@ def column_bytes(values: Collection[object], fmt: str | None) -> np.ndarray | No
 
 
 def rows_text(fields: list[np.ndarray]) -> bytes:
-    """The CSV lines of columns of fields (each (n, w_j) bytes, NUL-padded): joined by commas, one line a row."""
+    """The CSV lines of columns of fields (each (n, w_j) bytes, NUL-padded): joined by commas, one line a row.
+
+    The fields and separators are set side by side in one matrix, whose
+    bytes less the NULs are the text (``bytes.translate`` drops them).
+    """
     n = fields[0].shape[0]
-    parts: list[np.ndarray] = []
-    for j, f in enumerate(fields):
-        parts.append(f)
-        parts.append(np.full((n, 1), NEWLINE if j == len(fields) - 1 else COMMA, dtype=np.uint8))
-    whole = np.concatenate(parts, axis=1)
-    return whole[whole != NUL].tobytes()
+    whole = np.empty((n, sum(f.shape[1] + 1 for f in fields)), np.uint8)
+    at = 0
+    for f in fields:
+        whole[:, at : at + f.shape[1]] = f
+        at += f.shape[1] + 1
+        whole[:, at - 1] = COMMA
+    whole[:, -1] = NEWLINE
+    return whole.tobytes().translate(None, b"\x00")
 
 
 __all__ = ["column_bytes", "fixed_point", "integers", "rows_text", "text_bytes"]

@@ -23,7 +23,8 @@ control ``(C, 3)`` (NaN where a coordinate is not observed).
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -57,59 +58,81 @@ def noncentrality(alpha: float, power: float) -> float:
 
 @dataclass
 class RowQuality:
-    """Per-row quality of one factor kind (arrays of shape (n, d))."""
+    """Per-row quality of one factor kind (arrays of shape (n, d)).
+
+    The derived arrays (``rows``, ``redundancy``, ``standardised``, ...)
+    are computed once and read-only: the summary, the tables and the tests
+    ask for them many times, and the fields are not changed once made.
+    """
 
     residual: np.ndarray  # whitened residual v (a priori sigma, weights not applied)
     weight: np.ndarray  # (n,) the static weight s of each factor
     aqa: np.ndarray  # a Q a^T of the unweighted whitened row
     point_shift_per_sigma: np.ndarray | None = None  # (n, d, 3) shift of the own point per sigma of blunder
     row_weight: np.ndarray | None = None  # (n, d) weight of each row, where rows of a factor are excluded on their own
+    _by_delta0: dict[tuple[str, float], np.ndarray] = field(default_factory=dict, init=False, repr=False,
+                                                           compare=False)  # mdb and external, per delta0
 
     @property
     def active(self) -> np.ndarray:
         """Whether each factor takes part (weight above 0)."""
         return self.weight > 0
 
-    @property
+    @cached_property
     def rows(self) -> np.ndarray:
         """The weight of every row, (n, d)."""
-        return self.weight[:, None] * np.ones(self.residual.shape[1]) if self.row_weight is None else self.row_weight
+        return _read_only(self.weight[:, None] * np.ones(self.residual.shape[1]) if self.row_weight is None
+                          else self.row_weight.copy())
 
-    @property
+    @cached_property
     def active_rows(self) -> np.ndarray:
         """Whether each row takes part, (n, d)."""
-        return self.rows > 0
+        return _read_only(self.rows > 0)
 
-    @property
+    @cached_property
     def redundancy(self) -> np.ndarray:
         """Redundancy numbers (excluded rows: NaN)."""
-        return np.where(self.active_rows, 1.0 - self.rows**2 * self.aqa, np.nan)
+        return _read_only(np.where(self.active_rows, 1.0 - self.rows**2 * self.aqa, np.nan))
 
-    @property
+    @cached_property
     def standardised(self) -> np.ndarray:
         """Standardised residuals (prediction test for excluded rows)."""
         s = self.rows
         r = np.clip(1.0 - s**2 * self.aqa, 1e-12, None)
         predicted = np.clip(1.0 + self.aqa, 1.0, None)  # a Q a^T >= 0; rounding may push it below
-        return np.where(self.active_rows, s * self.residual / np.sqrt(r), self.residual / np.sqrt(predicted))
+        return _read_only(np.where(self.active_rows, s * self.residual / np.sqrt(r),
+                                   self.residual / np.sqrt(predicted)))
 
-    @property
+    @cached_property
     def blunder_estimate(self) -> np.ndarray:
         """Estimated blunder in a priori sigmas."""
         r = np.clip(self.redundancy, 1e-12, None)
-        return np.where(self.active_rows, self.residual / r, self.residual)
+        return _read_only(np.where(self.active_rows, self.residual / r, self.residual))
 
     def mdb(self, delta0: float) -> np.ndarray:
         """Minimal detectable blunder in a priori sigmas (NaN where r is about 0)."""
-        r = self.redundancy
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(r > 1e-9, delta0 / (self.rows * np.sqrt(r)), np.nan)
+        key = ("mdb", float(delta0))
+        if key not in self._by_delta0:
+            r = self.redundancy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._by_delta0[key] = _read_only(np.where(r > 1e-9, delta0 / (self.rows * np.sqrt(r)), np.nan))
+        return self._by_delta0[key]
 
     def external(self, delta0: float) -> np.ndarray:
         """Baarda's external reliability ``delta0 sqrt((1 - r) / r)`` (sigmas of the unknowns)."""
-        r = self.redundancy
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(r > 1e-9, delta0 * np.sqrt(np.clip(1 - r, 0, None) / r), np.nan)
+        key = ("external", float(delta0))
+        if key not in self._by_delta0:
+            r = self.redundancy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self._by_delta0[key] = _read_only(
+                    np.where(r > 1e-9, delta0 * np.sqrt(np.clip(1 - r, 0, None) / r), np.nan))
+        return self._by_delta0[key]
+
+
+def _read_only(values: np.ndarray) -> np.ndarray:
+    """``values``, no longer writeable (an array shared by every caller)."""
+    values.flags.writeable = False
+    return values
 
 
 @dataclass
