@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -412,6 +413,29 @@ class Results:
         return Path(folder)
 
     def _write_into(self, folder: Path, orientation_step: int, binary: bool = False) -> None:
+        block = self.problem.block
+        with ThreadPoolExecutor(max_workers=1) as pool:  # the orientation files beside the rest (numpy frees the GIL)
+            lines = pool.submit(self._write_orientation, folder, orientation_step, binary)
+            self._write_tables(folder, binary)
+        lines.result()  # (its error, if it had one)
+        if block.frame is not None:  # the same results in the mapping CRS and geographic terms
+            write_mapping_results(self, folder, orientation_step)
+
+    def _write_orientation(self, folder: Path, orientation_step: int, binary: bool) -> None:
+        """``orientation_<strip>.csv`` (or ``.npz``): the adjusted pose of every ``orientation_step``-th line."""
+        for i, st in enumerate(self.problem.block.strips):
+            rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
+            opk = matrix_to_opk(rot)
+            write_table(folder / f"orientation_{st.name}.csv",
+                        {"strip": np.full(rows.size, st.name, dtype=object), "row": rows, "time_s": t,
+                         "x": centre[:, 0], "y": centre[:, 1], "z": centre[:, 2],
+                         "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
+                         "extrapolated": np.where(extra, "true", "false")},
+                        {"time_s": FLOAT64, "x": "%.4f", "y": "%.4f", "z": "%.4f",
+                         "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"}, binary)
+
+    def _write_tables(self, folder: Path, binary: bool) -> None:
+        """The summary, points, fixes, quality tables, cameras and added factors' residuals."""
         prob, state = self.problem, self.solution.state
         block = prob.block
         summary = json.dumps(strict_json(self.summary()), indent=2, allow_nan=False)
@@ -428,18 +452,6 @@ class Results:
         self._write_fixes(folder)
         self._write_check_covariance(folder)
         write_quality_tables(self, folder, binary)
-        for i, st in enumerate(block.strips):
-            rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
-            opk = matrix_to_opk(rot)
-            write_table(folder / f"orientation_{st.name}.csv",
-                        {"strip": np.full(rows.size, st.name, dtype=object), "row": rows, "time_s": t,
-                         "x": centre[:, 0], "y": centre[:, 1], "z": centre[:, 2],
-                         "omega_deg": opk[:, 0], "phi_deg": opk[:, 1], "kappa_deg": opk[:, 2],
-                         "extrapolated": np.where(extra, "true", "false")},
-                        {"time_s": FLOAT64, "x": "%.4f", "y": "%.4f", "z": "%.4f",
-                         "omega_deg": "%.8f", "phi_deg": "%.8f", "kappa_deg": "%.8f"}, binary)
-        if block.frame is not None:  # the same results in the mapping CRS and geographic terms
-            write_mapping_results(self, folder, orientation_step)
         cameras = self.adjusted_cameras()
         if cameras is not None and block.n_cameras == 1:  # what a block can use next ("camera": "adjusted_camera.json")
             write_camera_file(cameras[block.camera_names[0]], folder / ADJUSTED_CAMERA)
