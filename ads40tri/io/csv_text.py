@@ -5,11 +5,14 @@ results of 10^6 observations hold some 3·10^7. Here a column becomes a
 matrix of bytes (one row per record, NUL where a field is shorter than its
 column), the columns and the separators are set side by side, and the NULs
 dropped: the text of a block of rows in a few numpy passes. The digits of
-``"%.Nf"`` come from the integer nearest to ``value * 10^N``; a value that
-lies too near a tie for the float product to decide it (or too large, or
-not finite) is formatted by ``%`` instead, so that the text is the same as
-``%`` gives, byte for byte (``tests/test_tables.py``).
-"""
+``"%.Nf"`` come from the integer nearest to ``value * 10^N`` (its whole and
+fraction parts, a decimal place per contiguous row of a (places, values)
+matrix); NaN and the infinities are set as ``%`` spells them; a value that
+lies too near a tie for the float product to decide it (or too large) is
+formatted by ``%`` instead, so that the text is the same as ``%`` gives,
+byte for byte (``tests/test_csv_text.py``, ``tests/test_tables.py``). A
+column of ``str`` objects is joined, encoded once and scattered into its
+matrix."""
 
 from __future__ import annotations
 
@@ -24,8 +27,6 @@ NUL, COMMA, NEWLINE = 0, ord(","), ord("\n")
 QUOTED = np.array([ord(","), ord('"'), ord("\r"), ord("\n")], dtype=np.uint8)  # bytes that make csv quote a field
 EXACT_BELOW = 2.0**52  # |value * 10^N| below this: the nearest integer is exact in float64
 TIE_MARGIN = 1e-3  # |frac - 1/2| closer than this (relative to the product's rounding): decided by ``%``
-
-
 POW10 = 10 ** np.arange(19, dtype=np.int64)  # 10^0 .. 10^18
 SPECIAL = {"nan": np.isnan, "inf": np.isposinf, "-inf": np.isneginf}  # what ``%`` gives for values not finite
 
@@ -122,9 +123,9 @@ def fixed_point(values: np.ndarray, decimals: int) -> np.ndarray:
     """``"%.{decimals}f" % v`` of every value, as (n, w) bytes, NUL-padded."""
     v = np.asarray(values, dtype=np.float64)
     scaled = np.abs(v)
-    scaled *= 10.0**decimals
-    nearest = np.rint(scaled)
-    with np.errstate(invalid="ignore"):  # (inf - inf, NaN: not ok)
+    with np.errstate(invalid="ignore", over="ignore"):  # (inf - inf, NaN, values beyond 1e308: not ok)
+        scaled *= 10.0**decimals
+        nearest = np.rint(scaled)
         off = np.subtract(scaled, nearest)
         np.abs(off, out=off)
         room = np.multiply(scaled, -(2.0**-50))
