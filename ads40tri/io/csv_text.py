@@ -154,25 +154,26 @@ def integers(values: np.ndarray) -> np.ndarray:
 def _patched(out: np.ndarray, values: np.ndarray, redo: np.ndarray, fmt: str) -> np.ndarray:
     """``out`` with the rows ``redo`` formatted as ``fmt`` with Python's ``%`` does: ``nan``, ``inf`` and
     ``-inf`` for values not finite, the others by ``%``."""
+    if not redo.any():
+        return out
+    if values.dtype.kind == "f":
+        if out.shape[1] < 4:  # (room for "-inf")
+            out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out], axis=1)
+        for text, where in SPECIAL.items():
+            special = where(values)
+            if special.any():
+                row = np.zeros(out.shape[1], np.uint8)
+                row[: len(text)] = np.frombuffer(text.encode("ascii"), np.uint8)
+                out[special] = row
+        redo = redo & np.isfinite(values)
     rows = np.flatnonzero(redo)
     if rows.size == 0:
         return out
-    if out.shape[1] < 4 and values.dtype.kind == "f":  # (room for "-inf")
-        out = np.concatenate([np.zeros((out.shape[0], 4 - out.shape[1]), np.uint8), out], axis=1)
-    out[rows] = NUL
-    redo = redo.copy()
-    if values.dtype.kind == "f":
-        for text, where in SPECIAL.items():
-            special = np.flatnonzero(where(values[rows]))
-            out[rows[special], : len(text)] = np.frombuffer(text.encode("ascii"), np.uint8)
-            redo[rows[special]] = False
-        rows = np.flatnonzero(redo)
-        if rows.size == 0:
-            return out
     patch = np.array([fmt % x for x in values[rows].tolist()], dtype=bytes)  # (ASCII: digits, signs)
     width = patch.dtype.itemsize
     if width > out.shape[1]:
         out = np.concatenate([np.zeros((out.shape[0], width - out.shape[1]), np.uint8), out], axis=1)
+    out[rows] = NUL
     out[rows, :width] = patch.view(np.uint8).reshape(rows.size, width)  # (where the NULs are does not matter)
     return out
 
