@@ -17,7 +17,7 @@ matrix."""
 from __future__ import annotations
 
 import re
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 
 import numpy as np
 
@@ -28,7 +28,8 @@ QUOTED = np.array([ord(","), ord('"'), ord("\r"), ord("\n")], dtype=np.uint8)  #
 EXACT_BELOW = 2.0**52  # |value * 10^N| below this: the nearest integer is exact in float64
 TIE_MARGIN = 1e-3  # |frac - 1/2| closer than this (relative to the product's rounding): decided by ``%``
 POW10 = 10 ** np.arange(19, dtype=np.int64)  # 10^0 .. 10^18
-SPECIAL = {"nan": np.isnan, "inf": np.isposinf, "-inf": np.isneginf}  # what ``%`` gives for values not finite
+# what ``%`` gives for values not finite, and where
+SPECIAL: dict[str, Callable[[np.ndarray], np.ndarray]] = {"nan": np.isnan, "inf": np.isposinf, "-inf": np.isneginf}
 
 
 def _integer_part(magnitude: np.ndarray, negative: np.ndarray, extra: int) -> np.ndarray:
