@@ -3,7 +3,8 @@
 Each path is checked against the Python formatting it replaces: the digits
 of ``%.Nf`` from integers (values near ties, negative zero, values too large
 for the integer path, NaN and infinities), the digits of integers, and text
-columns encoded in one piece (and the fields that must go to the csv module).
+columns encoded in one piece (and the fields that must go to the csv module),
+and the shortest text of float64 values that reads back (``repr``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import pytest
 
 import ads40tri
 from ads40tri.errors import Ads40Error
-from ads40tri.io.csv_text import fixed_point, integers, rows_text, text_bytes
+from ads40tri.io import tables
+from ads40tri.io.csv_text import fixed_point, integers, rows_text, shortest_repr, text_bytes
+from ads40tri.io.tables import FLOAT64, write_table
 from ads40tri.quality.reliability import RowQuality
 from ads40tri.report.results import Results
 
@@ -120,3 +123,33 @@ def test_an_error_while_writing_the_orientation_files_leaves_no_folder(small_blo
     with pytest.raises(Ads40Error, match="orientation failed"):
         results.write(tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def repr_test_values(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Float64 values whose shortest text is hard to get right: any bit pattern, times of lines, short decimals,
+    ties of the last decimal (x.25 with a spacing of 1/8), powers of two, neighbours of powers of ten."""
+    bits = rng.integers(0, 2**64 - 1, n, dtype=np.uint64).view(np.float64)
+    sign = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+    short = np.array([float(f"{x:.{k}f}") for x, k in zip((rng.random(n) * 1e4).tolist(), rng.integers(0, 9, n).tolist())])
+    ties = (rng.integers(2**49, 2**50, n) + 0.25) * sign  # spacing 1/8: .2 and .3 read back alike
+    return np.concatenate([
+        bits, np.arange(n) * (0.026 / 7), 1234.5 + np.arange(n) * 0.0025, short * sign, ties,
+        rng.random(n) * 10.0 ** rng.integers(-6, 20, n) * sign, rng.integers(1, 2**53, n) * sign,
+        np.ldexp(1.0, rng.integers(-12, 56, n)) * sign,
+        np.nextafter(10.0 ** rng.integers(-5, 18, n), np.where(sign > 0, np.inf, -np.inf)),
+        [0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 1e-3, -1e-3, 9.999999999999999e-4, 2.0**53, 2.0**53 - 1,
+         1e16, 9999999999999998.0, 0.1, 1 / 3, 5e-324, 1e308, 2.5, 0.30000000000000004]])
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_shortest_text_of_floats_is_repr(seed):
+    v = repr_test_values(np.random.default_rng(seed), 30_000)
+    assert fields(shortest_repr(v)) == [repr(x).encode() for x in v.tolist()]
+
+
+def test_times_are_written_as_repr(tmp_path, monkeypatch):
+    """The times of a table (``FLOAT64``) go through the byte matrices, and give what ``repr`` gives."""
+    monkeypatch.setattr(tables, "_write_blocks", lambda *args: pytest.fail("not written as whole columns"))
+    v = repr_test_values(np.random.default_rng(5), 5000)
+    path = write_table(tmp_path / "t.csv", {"time_s": v, "n": np.arange(v.size)}, {"time_s": FLOAT64})
+    assert path.read_bytes() == b"time_s,n\n" + b"".join(f"{x!r},{i}\n".encode() for i, x in enumerate(v.tolist()))

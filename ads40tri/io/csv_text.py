@@ -10,9 +10,11 @@ fraction parts, a decimal place per contiguous row of a (places, values)
 matrix); NaN and the infinities are set as ``%`` spells them; a value that
 lies too near a tie for the float product to decide it (or too large) is
 formatted by ``%`` instead, so that the text is the same as ``%`` gives,
-byte for byte (``tests/test_csv_text.py``, ``tests/test_tables.py``). A
-column of ``str`` objects is joined, encoded once and scattered into its
-matrix."""
+byte for byte (``tests/test_csv_text.py``, ``tests/test_tables.py``). The
+shortest text of a float64 that reads back (``repr``, for times) comes from
+the fewest decimals whose nearest multiple lies within half the value's
+spacing, decided exactly (Dekker's product); a column of ``str`` objects is
+joined, encoded once and scattered into its matrix."""
 
 from __future__ import annotations
 
@@ -179,6 +181,120 @@ def _patched(out: np.ndarray, values: np.ndarray, redo: np.ndarray, fmt: str) ->
     return out
 
 
+SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's splitting of a float64 into two halves of 26 bits
+P10 = 10.0 ** np.arange(20)  # 10^0 .. 10^19, exact in float64
+P10_HIGH = SPLIT * P10 - (SPLIT * P10 - P10)  # their halves
+P10_LOW = P10 - P10_HIGH
+POW10_U = 10 ** np.arange(20, dtype=np.uint64)
+MANTISSA = np.uint64(2**52 - 1)  # the bits of a float64's mantissa
+REPR_POSITIONAL = (1e-3, 2.0**53)  # |values| made here: Python's repr is positional (1e-4 to 1e16) and exact below
+
+
+def _two_sum(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``a + b`` as its float64 and the exact remainder (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+class _Floats:
+    """Positive normal float64 values (n,) with what deciding their shortest decimals needs."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        self.x = x
+        c = SPLIT * x
+        self.high = c - (c - x)
+        self.low = x - self.high
+        self.half_ulp = np.ldexp(1.0, np.frexp(x)[1] - 54)  # half the spacing to the neighbours
+        self.even = (x.view(np.uint64) & 1) == 0  # (a decimal half way reads back as the even neighbour)
+
+    def nearest(self, sel: np.ndarray, decimals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For the values ``sel``: whether the multiple of 10^-decimals nearest to each reads back as the value,
+        that multiple times 10^decimals (int64), and whether it is known (False where two are as near: a tie,
+        which ``repr`` breaks).
+
+        ``x 10^d`` is ``hi + lo`` exactly (Dekker's product); its nearest
+        integer ``m`` and ``x 10^d - m`` follow exactly, which is compared
+        with half the spacing of ``x`` times ``10^d``.
+        """
+        x, xh, xl = self.x[sel], self.high[sel], self.low[sel]
+        b, bh, bl = P10[decimals], P10_HIGH[decimals], P10_LOW[decimals]
+        hi = x * b
+        lo = ((xh * bh - hi) + xh * bl + xl * bh) + xl * bl
+        whole = np.rint(hi)
+        s, e = _two_sum(hi - whole, lo)
+        step = np.rint(s)
+        off, e = _two_sum(s - step, e)  # x 10^d - m = off + e, exactly
+        bound = self.half_ulp[sel] * b
+        known = (np.abs(s - step) != 0.5) | (bound < 0.25)  # (a remainder of a half beyond the bound: not inside)
+        size = np.abs(off)
+        inside = (size < bound) | ((size == bound) & (((np.sign(e) == -np.sign(off)) & (e != 0))
+                                                      | ((e == 0) & self.even[sel])))
+        return inside & known, whole.astype(np.int64) + step.astype(np.int64), known
+
+
+def _shortest_decimals(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fewest decimals ``d`` whose nearest multiple ``m 10^-d`` reads back as each positive value, ``m``,
+    and whether they were found (else the value is left to ``repr``).
+
+    Seventeen significant digits always read back; from there the decimals
+    go down while they still do (most values need 16 or 17), the rest by
+    bisection (reading back at ``d`` implies reading back at ``d + 1``).
+    """
+    floats = _Floats(x)
+    n = x.size
+    d = np.clip(16 - np.floor(np.log10(x)).astype(np.int64), 0, P10.size - 1)  # 17 significant digits
+    found, m, _ = floats.nearest(np.arange(n), d)
+    act = np.flatnonzero(found & (d > 0))
+    for _ in range(2):
+        ok, fewer, known = floats.nearest(act, d[act] - 1)
+        found[act[~known]] = False
+        act = act[ok]
+        d[act] -= 1
+        m[act] = fewer[ok]
+        act = act[d[act] > 0]
+    low = np.zeros(n, np.int64)  # the fewest lie in [low, d]
+    while act.size:
+        mid = (low[act] + d[act] - 1) // 2
+        ok, fewer, known = floats.nearest(act, mid)
+        found[act[~known]] = False
+        d[act[ok]], m[act[ok]] = mid[ok], fewer[ok]
+        low[act[~ok]] = mid[~ok] + 1
+        act = act[(low[act] < d[act]) & found[act]]
+    return d, m, found
+
+
+def shortest_repr(values: np.ndarray) -> np.ndarray:
+    """``repr(v)`` of every float64 value, as (n, w) bytes, NUL-padded: the shortest text that reads back as it.
+
+    Values from 1e-3 to 2^53 in size (positional text) are made here:
+    ``[-]whole.fraction`` with the fewest decimals that read back (``.0``
+    for none); any other value, and a value whose decimals the float
+    arithmetic cannot decide, is written by ``repr``.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    size = np.abs(v)
+    with np.errstate(invalid="ignore"):
+        here = (size >= REPR_POSITIONAL[0]) & (size < REPR_POSITIONAL[1])
+    here &= (size.view(np.uint64) & MANTISSA) != 0  # (powers of two: the neighbour below is nearer)
+    idx = np.flatnonzero(here)
+    d, m, found = _shortest_decimals(size[idx])
+    here[idx[~found]] = False
+    d, m = np.where(found, d, 0), np.where(found, m, 0).astype(np.uint64)
+    width = max(int(d.max()) if d.size else 0, 1)
+    decimals = np.zeros(v.size, np.int64)
+    decimals[idx] = d
+    whole = np.zeros(v.size, np.uint64)
+    whole[idx] = m // POW10_U[d]
+    fraction = np.zeros(v.size, np.uint64)
+    fraction[idx] = (m - whole[idx] * POW10_U[d]) * POW10_U[width - d]  # left-aligned in ``width`` places
+    out = _integer_part(whole, np.signbit(v) & here, width + 1)
+    out[-width - 1] = ord(".")
+    _digit_rows(fraction, out[-width:])
+    out[-width:] *= np.arange(width)[:, None] < np.maximum(decimals, 1)  # (``.0`` for none)
+    return _patched(out.T, v, ~here, "%r")
+
+
 def column_bytes(values: Collection[object], fmt: str | None) -> np.ndarray | None:
     """The CSV fields of a column as (n, w) bytes, NUL-padded, or None where this module cannot make them.
 
@@ -216,4 +332,4 @@ def rows_text(fields: list[np.ndarray]) -> bytes:
     return whole.tobytes().translate(None, b"\x00")
 
 
-__all__ = ["column_bytes", "fixed_point", "integers", "rows_text", "text_bytes"]
+__all__ = ["column_bytes", "fixed_point", "integers", "rows_text", "shortest_repr", "text_bytes"]

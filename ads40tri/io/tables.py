@@ -7,7 +7,8 @@ a column at a time; any other file, and any file with an error in it, goes
 through :mod:`csv` record by record, which gives the messages that name the
 row. Both give the same columns for the same file (``tests/test_tables.py``).
 Writing makes whole columns into byte matrices (:mod:`ads40tri.io.csv_text`:
-fixed-point numbers, integers, ASCII text), else formats a block of rows
+fixed-point numbers, integers, the shortest text of float64 times, ASCII
+text), else formats a block of rows
 with one ``%`` template (C speed); both give the same text as :mod:`csv`
 does (fields that need quotes go through it).
 """
@@ -26,7 +27,7 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from ads40tri.errors import InputError
-from ads40tri.io.csv_text import column_bytes, rows_text, text_bytes
+from ads40tri.io.csv_text import column_bytes, rows_text, shortest_repr, text_bytes
 
 MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not available
 # column format: the shortest text that reads back as the same float64 (Python's repr); for times
@@ -351,7 +352,7 @@ def _write_vectorised(path: Path, names: list[str], columns: Mapping[str, Collec
         for name, arr in zip(names, arrays):
             part = arr[start : start + _ROWS_PER_MATRIX]
             fmt = formats.get(name)
-            field = column_bytes(part, fmt)
+            field = shortest_repr(part) if fmt == FLOAT64 and part.dtype == np.float64 else column_bytes(part, fmt)
             if field is None:  # formatted by Python, then checked like any text
                 field = text_bytes(_python_text(part, fmt))
                 if field is None:
