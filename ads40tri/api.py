@@ -58,7 +58,8 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
     Returns
     -------
     block : Block or None
-        The block (None if it could not be read: the reading error is then the one problem).
+        The block (None if it could not be read: every problem of its files is then listed, and the checks run
+        on what could be read).
     problems : list of InputError
         Every problem found (:func:`ads40tri.model.checks.block_problems`), one each.
     dropped : list of str
@@ -69,7 +70,7 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
     try:
         found = load_block(block)
     except InputError as exc:
-        return None, [exc], []
+        return _collected_problems(block, exc, drop_orphans)
     dropped: list[str] = []
     if drop_orphans:
         found, dropped = checks.drop_orphans(found)
@@ -78,6 +79,25 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
         with atomic_folder(write_to, False, "block.json") as tmp:
             write_block(found, tmp)
     return found, problems, dropped
+
+
+def _collected_problems(block: Block | str | PathLike[str], first: InputError,
+                        drop_orphans: bool) -> tuple[None, list[InputError], list[str]]:
+    """Every problem of a block folder whose reading raised ``first``: read again, logging each problem of each
+    file, then the checks of :func:`check` on what could be read (not those that follow from what could not)."""
+    from ads40tri.io.block_files import collect_block
+    from ads40tri.model import checks
+
+    if isinstance(block, Block):
+        return None, [first], []
+    found, log = collect_block(block)
+    problems = log.errors or [first]
+    dropped: list[str] = []
+    if found is not None:
+        if drop_orphans:
+            found, dropped = checks.drop_orphans(found)
+        problems = problems + checks.block_problems(found, checks.Unread(log.points, log.strips, log.files))
+    return None, problems, dropped
 
 
 def prepare(block: Block | str | PathLike[str]) -> Problem:

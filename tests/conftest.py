@@ -53,6 +53,7 @@ import pytest  # noqa: E402
 import ads40tri  # noqa: E402
 
 ERROR_PREFIX = "ads40tri: error: "
+PROBLEM_PREFIX = "ads40tri: problem: "  # each of several problems a refused adjustment lists
 
 
 # ---------------------------------------------------------------- files
@@ -282,6 +283,22 @@ class CliRun:
         if alone:
             assert lines == errors, self.err
         return errors[0]
+
+    def problem_lines(self) -> list[str]:
+        """The problems a refused ``adjust`` listed (``ads40tri: problem: ...``), prefix removed; empty if it
+        stopped at one (then the one error line, alone, holds it)."""
+        line = self.error_line(alone=False)
+        lines = self.err.splitlines()
+        problems = [ln[len(PROBLEM_PREFIX):] for ln in lines if ln.startswith(PROBLEM_PREFIX)]
+        if problems:
+            assert line.endswith(f"{len(problems)} problems in the block (listed above)"), self.err
+            assert len(lines) == len(problems) + 1, self.err
+        return problems
+
+    def first_problem(self) -> str:
+        """The one error line, alone on stderr, or of several problems listed the first."""
+        problems = self.problem_lines()
+        return problems[0] if problems else self.error_line()
 
     def json(self):
         """Standard output of a successful run (exit code 0) read as one JSON document (``--json``)."""

@@ -353,7 +353,7 @@ def test_bad_block_is_refused(corrupt, block, tmp_path, run_cli):
     out = tmp_path / "results"
     res = run_cli(["adjust", str(block), "-o", str(out)])
     assert res.code == 2, res.err
-    line = res.error_line()
+    line = res.first_problem()  # one problem, or the first of a list (renamed_strip: each row on the strip)
     assert name in line
     if row is None:
         assert ", row " not in line

@@ -134,8 +134,10 @@ def test_an_ecef_file_needs_a_mapping_section(earth_block_dir, tmp_path, run_cli
     write_block(in_ecef(block), folder)
     edit_json(folder / "block.json", lambda d: d.pop("mapping"))
     run = run_cli(["adjust", folder, "-o", tmp_path / "r"])
-    assert run.code == 2 and len(run.err.strip().splitlines()) == 1
-    assert "trajectory_S1.csv" in run.err and "ecef_x_m" in run.err and "EPSG:4978" in run.err
+    assert run.code == 2
+    problems = run.problem_lines()  # every trajectory file of the block is named
+    assert [p.split(":")[0].rsplit("/", 1)[-1] for p in problems] == [f"trajectory_{s.name}.csv" for s in block.strips]
+    assert all("ecef_x_m" in p and "EPSG:4978" in p for p in problems)
     assert not (tmp_path / "r").exists()
 
 

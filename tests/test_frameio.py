@@ -135,9 +135,10 @@ def test_results_in_mapping_and_geographic_terms(earth_block_dir, tmp_path):
 
 
 def assert_one_line_error(run, *needles) -> None:
-    """Exit code 2 and one line ``ads40tri: error: ...`` on stderr (after any progress) holding every needle."""
+    """Exit code 2 and one line ``ads40tri: error: ...`` on stderr (after any progress) holding every needle, or
+    with several problems listed, the first of them holding them."""
     assert run.code == 2, run.err
-    line = run.error_line(alone=False)
+    line = run.first_problem() if run.problem_lines() else run.error_line(alone=False)
     for needle in needles:
         assert needle in line, line
 

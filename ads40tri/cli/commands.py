@@ -151,10 +151,8 @@ def _fix_spacing(text: str, current: FixSpacing) -> FixSpacing:
     return replace(current, mode=modes[unit], value=value)
 
 
-def _block_with_options(args: argparse.Namespace) -> Block:
-    from ads40tri import api
-
-    block = api.load_block(args.block)
+def _block_with_options(args: argparse.Namespace, block: Block) -> Block:
+    """The block with the command line's options on its settings."""
     st = block.settings
     sw = replace(st.switches, use_gps=st.switches.use_gps and not args.no_gps, use_imu=st.switches.use_imu and not args.no_imu)
     # the command line wins over the block file
@@ -228,10 +226,10 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     out = Path(args.output) if args.output else _default_output(args.block)
     api.check_results_target(args.block, out)
     _check_output(out, args.force, RESULTS_MARKER)
-    block, problems, dropped = api.check(_block_with_options(args), args.drop_orphans)
+    block, problems, dropped = api.check(args.block, args.drop_orphans)
     _refuse(problems, dropped)
     assert block is not None  # no problems: it was read
-    problem = api.prepare(block)
+    problem = api.prepare(_block_with_options(args, block))
     block = problem.block
     if block.settings.quality.variance_components:
         vce.validate_groups(problem, block.settings.quality.vce_groups)

@@ -21,7 +21,8 @@ import numpy as np
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.io import block_cameras, mapping_files
-from ads40tri.io.block_points import CONTROL_POINTS, IMAGE_POINTS, read_control, read_observations
+from ads40tri.io.block_points import CONTROL_POINTS, IMAGE_POINTS, point_tables, read_control, read_observations
+from ads40tri.io.problem_log import ProblemLog, attempt
 from ads40tri.io.tables import FLOAT64, read_header, read_table, read_text, write_table
 from ads40tri.io.trajectory_files import ECEF, check_increasing, read_trajectory, write_ecef_trajectory, write_trajectory
 from ads40tri.model.block import Block, Calibration, Strip
@@ -198,38 +199,63 @@ def _trajectory_files(data: dict, folder: Path, path: Path) -> list[Path]:
 
 
 def _strips(data: dict, folder: Path, path: Path, frame: LocalFrame | None = None,
-            cameras: tuple = ("camera",)) -> tuple[Strip, ...]:
-    strips = []
-    for i, st in enumerate(_get(data, "strips", "block", path, list)):
-        where = f"strips[{i}]"
-        name = _get(st, "name", where, path, str)
-        if not SAFE_NAME.fullmatch(name):
-            raise InputError(f"{where}.name {name!r}: a strip name names files too; use letters, digits, "
-                             "'_', '-' and '.'", path)
-        period = _get(st, "line_period_s", where, path, float)
-        n_rows = _get(st, "n_rows", where, path, int)
-        if period <= 0 or n_rows < 1:
-            raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
-        epoch = _optional(st, "epoch_s", where, path, float, 0.0)
-        first = _optional(st, "first_line_time_s", where, path, float, 0.0)
-        first_row = _optional(st, "first_row", where, path, int, 0)
-        how = _interpolation(st, where, path)
-        traj = read_trajectory(folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"), frame,
-                               how)
-        line_times = None
-        if "line_times" in st:
-            line_times = _line_times(folder / _get(st, "line_times", where, path, str), n_rows, first_row)
-        kind = block_cameras.trajectory_kind(st, where, path)
-        if kind != traj.kind:  # the samples are the projection centre itself
-            traj = replace(traj, kind=kind)
-        camera = block_cameras.strip_camera_index(st, where, path, cameras)
-        strips.append(Strip(name, epoch, first, period, n_rows, traj, line_times, first_row, camera_index=camera))
-    if not strips:
+            cameras: tuple = ("camera",), log: ProblemLog | None = None) -> tuple[Strip, ...] | None:
+    """The strips of ``block.json`` with their trajectories; with a log, every strip is read even after one
+    failed, and None comes back if one could not be read (its name, if known, noted in the log)."""
+    entries = _get(data, "strips", "block", path, list)
+    strips, complete = [], True
+    for i, st in enumerate(entries):
+        strip = attempt(log, _strip, st, f"strips[{i}]", folder, path, frame, cameras, log)
+        if strip is not None:
+            strips.append(strip)
+        elif log is not None and isinstance(st, dict) and isinstance(st.get("name"), str):
+            log.strips.add(st["name"])  # the block is read without it, and without its observations
+            log.lost_strips.add(st["name"])
+        else:
+            complete = False
+    if not entries:
         raise InputError("block.strips is empty", path)
+    if not (complete and strips):
+        return None
     names = [s.name for s in strips]
     if len(set(names)) != len(names):
         raise InputError(f"strip names must be unique, got {names}", path)
     return tuple(strips)
+
+
+def _strip(st: dict, where: str, folder: Path, path: Path, frame: LocalFrame | None, cameras: tuple,
+           log: ProblemLog | None) -> Strip | None:
+    """One strip entry and its files (with a log: all of them read, None if one could not be)."""
+    name = _get(st, "name", where, path, str)
+    if not SAFE_NAME.fullmatch(name):
+        raise InputError(f"{where}.name {name!r}: a strip name names files too; use letters, digits, "
+                         "'_', '-' and '.'", path)
+    head = attempt(log, _strip_timing, st, where, path)
+    traj = attempt(log, read_trajectory, folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"),
+                   frame, None if head is None else head[5], log)
+    line_times = None
+    if "line_times" in st and head is not None:
+        line_times = attempt(log, _line_times, folder / _get(st, "line_times", where, path, str), head[1], head[2])
+    kind = attempt(log, block_cameras.trajectory_kind, st, where, path)
+    camera = attempt(log, block_cameras.strip_camera_index, st, where, path, cameras)
+    if head is None or traj is None or kind is None or camera is None or ("line_times" in st and line_times is None):
+        return None
+    if kind != traj.kind:  # the samples are the projection centre itself
+        traj = replace(traj, kind=kind)
+    return Strip(name, head[3], head[4], head[0], head[1], traj, line_times, head[2], camera_index=camera)
+
+
+def _strip_timing(st: dict, where: str,
+                  path: Path) -> tuple[float, int, int, float, float, TrajectoryInterpolation]:
+    """``line_period_s, n_rows, first_row, epoch_s, first_line_time_s`` and the interpolation of a strip entry."""
+    period = _get(st, "line_period_s", where, path, float)
+    n_rows = _get(st, "n_rows", where, path, int)
+    if period <= 0 or n_rows < 1:
+        raise InputError(f"{where}: line_period_s must be positive and n_rows at least 1", path)
+    epoch = _optional(st, "epoch_s", where, path, float, 0.0)
+    first = _optional(st, "first_line_time_s", where, path, float, 0.0)
+    first_row = _optional(st, "first_row", where, path, int, 0)
+    return period, n_rows, first_row, epoch, first, _interpolation(st, where, path)
 
 
 def _interpolation(strip: dict, where: str, path: Path) -> TrajectoryInterpolation:
@@ -324,10 +350,63 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
     Raises
     ------
     InputError
-        With the file, the row and what was expected, for any problem.
+        With the file, the row and what was expected, for the first problem
+        (:func:`collect_block` finds them all).
     """
-    folder = Path(folder)
+    block = _read(Path(folder), None)
+    assert block is not None  # without a log, what cannot be read raises
+    return block
+
+
+def collect_block(folder: str | os.PathLike[str]) -> tuple[Block | None, ProblemLog]:
+    """Read a block folder, every file even after another failed, and log every problem instead of raising.
+
+    Returns
+    -------
+    block : Block or None
+        The block without the rows that could not be read, or None if a
+        part it needs (``block.json``, a camera, a strip or its trajectory,
+        the point tables) could not be read at all.
+    log : ProblemLog
+        Every problem in the order of reading, and what was left unread.
+    """
+    log = ProblemLog()
+    return log.attempt(_read, Path(folder), log), log
+
+
+def _read(folder: Path, log: ProblemLog | None) -> Block | None:
+    """A block folder (see :func:`read_block`); with a log, None if a part of it could not be read."""
     path = folder / BLOCK_FILE
+    data = attempt(log, _block_data, path)
+    if data is None:
+        if path.is_file():  # a block folder with a bad block.json: its point tables are read on their own
+            point_tables(folder, log)
+        return None
+    errors = len(log.errors) if log is not None else 0
+    frame = attempt(log, mapping_files.read_frame, data, path, lambda: _trajectory_files(data, folder, path))
+    frame_read = log is None or len(log.errors) == errors
+    found = attempt(log, block_cameras.read_cameras, data, folder, path, read_camera)
+    cameras, camera_names = found if found is not None else ((), _camera_names(data))
+    strips = attempt(log, _strips, data, folder, path, frame, camera_names, log) if frame_read else None
+    cal = attempt(log, _calibration, data, path) or Calibration(np.zeros(3), np.zeros(3))
+    settings = attempt(log, _settings, data, path) or BlockSettings()
+    if not (cameras and strips):
+        point_tables(folder, log)
+        return None
+    read = attempt(log, read_observations, folder, cameras, strips, settings.stochastic.image_sigma_px, log)
+    if read is None:
+        point_tables(folder, log, image=False)
+        return None
+    point_ids, obs = read
+    control = attempt(log, read_control, folder, point_ids, frame, log)
+    if control is None:
+        return None
+    return Block(str(data.get("name", folder.name)), cameras, strips, cal, point_ids, obs, control, settings,
+                 str(folder), frame, camera_names)  # points with too few rays: listed by model.checks
+
+
+def _block_data(path: Path) -> dict:
+    """The content of ``block.json``, of the format version this reads."""
     if not path.is_file():
         raise InputError("file not found (is this a block folder?)", path)
     try:
@@ -337,20 +416,19 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
     version = data.get("format_version") if isinstance(data, dict) else None
     if version != FORMAT_VERSION:
         raise InputError(f"format_version is {version!r}; this version of ads40tri reads {FORMAT_VERSION}", path)
-    frame = mapping_files.read_frame(data, path, lambda: _trajectory_files(data, folder, path))
-    cameras, camera_names = block_cameras.read_cameras(data, folder, path, read_camera)
-    strips = _strips(data, folder, path, frame, camera_names)
+    return data
+
+
+def _camera_names(data: dict) -> tuple:
+    """The camera names of ``block.json`` when its cameras could not be read."""
+    cams = data.get("cameras")
+    return tuple(cams) if isinstance(cams, dict) and cams else ("camera",)
+
+
+def _calibration(data: dict, path: Path) -> Calibration:
     cal = _get(data, "calibration", "block", path)
-    calibration = Calibration(_vector3(cal, "lever_arm_m", "calibration", path),
-                              _vector3(cal, "misalignment_deg", "calibration", path))
-    settings = _settings(data, path)
-    point_ids, obs = read_observations(folder, cameras, strips, settings.stochastic.image_sigma_px)
-    control = read_control(folder, point_ids, frame)
-    block = Block(str(data.get("name", folder.name)), cameras, strips, calibration, point_ids, obs, control, settings,
-                  str(folder), frame, camera_names)
-    return block  # points with too few rays: listed by ads40tri.model.checks, refused by build_problem
-
-
+    return Calibration(_vector3(cal, "lever_arm_m", "calibration", path),
+                       _vector3(cal, "misalignment_deg", "calibration", path))
 
 
 def _strip_json(st: Strip, block: Block) -> dict:
@@ -491,4 +569,4 @@ def _write_calibration_table(camera: Camera, folder: Path, name: str = CALIBRATI
                  "y_m": np.concatenate(ys)}, {"col": "%.4f", "x_m": "%.10e", "y_m": "%.10e"})
 
 
-__all__ = ["FORMAT_VERSION", "block_to_json", "read_block", "write_block"]
+__all__ = ["FORMAT_VERSION", "block_to_json", "collect_block", "read_block", "write_block"]

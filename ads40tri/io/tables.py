@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import functools
 import io
+import math
 import os
 import re
 from collections.abc import Callable, Collection, Iterator, Mapping
@@ -27,6 +28,7 @@ import numpy as np
 
 from ads40tri.errors import InputError
 from ads40tri.io.csv_text import column_bytes, rows_text, text_bytes
+from ads40tri.io.problem_log import ProblemLog, report_rows
 
 MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not available
 # column format: the shortest text that reads back as the same float64 (Python's repr); for times
@@ -38,11 +40,13 @@ _NOT_PLAIN = ('"', " ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "\
 _CHUNK = 1 << 22  # characters of a plain file split at a time (bounds the memory of the split fields)
 _ROWS_PER_BLOCK = 20_000  # rows formatted by one template when writing
 _ROWS_PER_MATRIX = 100_000  # rows made into byte matrices at once when writing (about 10 MB of text)
+_SHORT = 2  # in read_table's marks of bad rows with a log: a record with the wrong number of fields
 _ONE_FORMAT = re.compile(r"%[-+ #0]*\d*(?:\.\d+)?[diouxXeEfFgG]")  # a format that is one conversion only
 
 
 def read_table(path: Path, required: Mapping[str, type | str],
-               optional: Mapping[str, type | str] | None = None) -> dict[str, np.ndarray]:
+               optional: Mapping[str, type | str] | None = None,
+               log: ProblemLog | None = None) -> dict[str, np.ndarray]:
     """Read a CSV file with a header into typed numpy columns.
 
     Parameters
@@ -52,6 +56,12 @@ def read_table(path: Path, required: Mapping[str, type | str],
     required, optional : dict of str to type
         Column name -> ``float``, ``int``, ``str`` or :data:`MAYBE_FLOAT`.
         Optional columns that are absent are missing from the result.
+    log : ProblemLog or None
+        With a log, each bad row (a wrong number of fields, a bad value) is
+        logged instead of raised, the values of the file that can be read
+        are returned, and ``"_bad"`` marks the rows with a problem (their
+        bad values are nan, 0 or empty). Problems of the whole file are
+        raised as without a log.
 
     Returns
     -------
@@ -65,7 +75,7 @@ def read_table(path: Path, required: Mapping[str, type | str],
     InputError
         Missing or unreadable file, text that is not UTF-8, a missing or
         repeated column, a wrong number of fields, or a value that is not a
-        finite number where one is expected.
+        finite number where one is expected (without a log: the first).
     """
     optional = optional or {}
     text = read_text(path)
@@ -81,14 +91,20 @@ def read_table(path: Path, required: Mapping[str, type | str],
     repeated = [c for i, c in enumerate(header) if c in header[:i]]
     if repeated:
         raise InputError(f"column {repeated[0]!r} appears twice in the header", path)
-    for rec, row in zip(records, rows):
-        if len(rec) != len(header):
-            raise InputError(f"{len(rec)} fields, expected {len(header)} ({', '.join(header)})", path, row)
-    out = {"_row": np.array(rows, dtype=np.int64)}
+    n = len(header)
+    short = [i for i, rec in enumerate(records) if len(rec) != n]
+    report_rows(log, short, lambda i: InputError(f"{len(records[i])} fields, expected {n} ({', '.join(header)})",
+                                                 path, rows[i]))
+    bad = np.zeros(len(records), dtype=np.int8)  # with a log: 1 where a value is bad, 2 where the record is
+    for i in short:
+        records[i], bad[i] = (records[i] + [""] * n)[:n], _SHORT
+    out: dict[str, np.ndarray] = {"_row": np.array(rows, dtype=np.int64)}
     for name, kind in _kinds(header, required, optional).items():
         j = header.index(name)
         raw = [rec[j].strip() for rec in records]
-        out[name] = _convert(raw, kind, name, path, out["_row"])
+        out[name] = _convert(raw, kind, name, path, out["_row"], log, bad)
+    if log is not None:
+        out["_bad"] = bad > 0
     return out
 
 
@@ -276,11 +292,22 @@ def _plain_numbers(raw: list[str], kind: type | str) -> np.ndarray | None:
     return values
 
 
-def _convert(raw: list[str], kind: type | str, name: str, path: Path, rows: np.ndarray) -> np.ndarray:
+def _convert(raw: list[str], kind: type | str, name: str, path: Path, rows: np.ndarray,
+             log: ProblemLog | None = None, bad: np.ndarray | None = None) -> np.ndarray:
+    """A column of :func:`read_table` from its raw fields: raises at the first bad value without a log; with
+    one, logs every bad value (of the records not marked short in ``bad``), marks its row in ``bad`` and gives
+    it the value nan (0 for whole numbers)."""
+    def flag(found: list[int] | np.ndarray, expected: str) -> None:
+        found = [int(i) for i in found if bad is None or bad[i] != _SHORT]
+        what = "is empty" if expected == "a name" else "has {!r}"
+        report_rows(log, found, lambda i: InputError(f"column {name!r} {what.format(raw[i])}; expected {expected}",
+                                                     path, int(rows[i])))
+        if bad is not None:
+            bad[found] = np.maximum(bad[found], 1)
+
     if kind is str:
         if "" in raw:
-            i = raw.index("")
-            raise InputError(f"column {name!r} is empty; expected a name", path, int(rows[i]))
+            flag([i for i, v in enumerate(raw) if v == ""], "a name")
         return np.array(raw, dtype=object)
     if kind == MAYBE_FLOAT:
         raw = ["nan" if v.lower() in ("", "nan") else v for v in raw]
@@ -290,23 +317,25 @@ def _convert(raw: list[str], kind: type | str, name: str, path: Path, rows: np.n
     except ValueError:
         values = None
     if values is None or not np.all(np.isfinite(values)):
-        for i, v in enumerate(raw):
-            try:
-                x = float(v)
-            except ValueError:
-                x = None
-            if kind == MAYBE_FLOAT and v == "nan":
-                continue
-            if x is None or not np.isfinite(x):
-                raise InputError(f"column {name!r} has {v!r}; expected a finite number", path, int(rows[i]))
-    assert values is not None  # numpy reads what float() reads: a value it could not read has raised above
+        numbers = [_number(v, kind) for v in raw]
+        flag([i for i, x in enumerate(numbers) if x is None], "a finite number")
+        values = np.array([np.nan if x is None else x for x in numbers], dtype=float)
     if kind is int:
-        frac = np.nonzero(values != np.round(values))[0]
-        if frac.size:
-            i = int(frac[0])
-            raise InputError(f"column {name!r} has {raw[i]!r}; expected a whole number", path, int(rows[i]))
-        return values.astype(np.int64)
+        frac = np.nonzero(np.isfinite(values) & (values != np.round(values)))[0]
+        flag(frac, "a whole number")
+        return np.where(np.isfinite(values) & (values == np.round(values)), values, 0).astype(np.int64)
     return values
+
+
+def _number(value: str, kind: type | str) -> float | None:
+    """The number of a field, or None if it is not a finite number (nan counts where the column allows it)."""
+    try:
+        x = float(value)
+    except ValueError:
+        return None
+    if math.isfinite(x) or (kind == MAYBE_FLOAT and value == "nan"):
+        return x
+    return None
 
 
 def write_table(path: str | os.PathLike[str], columns: Mapping[str, Collection[object]],

@@ -32,8 +32,15 @@ import numpy as np
 from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, matrix_to_quaternion, opk_to_matrix, quaternion_to_matrix
 from ads40tri.io import mapping_files
+from ads40tri.io.problem_log import ProblemLog, keep_rows, readable_rows, report_rows
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
-from ads40tri.io.trajectory_sigmas import quality_columns, quality_from_table, quality_wanted, read_quality
+from ads40tri.io.trajectory_sigmas import (
+    bad_quality_rows,
+    quality_columns,
+    quality_from_table,
+    quality_wanted,
+    read_quality,
+)
 from ads40tri.model.epoch_quality import EpochQuality
 from ads40tri.model.trajectory import Trajectory
 from ads40tri.settings import TrajectoryInterpolation
@@ -52,7 +59,7 @@ ORTHONORMAL_TOLERANCE = 1e-6  # |R^T R - I| accepted for a rotation matrix in a 
 
 
 def read_trajectory(path: Path, frame: LocalFrame | None = None,
-                    interpolation: TrajectoryInterpolation | None = None) -> Trajectory:
+                    interpolation: TrajectoryInterpolation | None = None, log: ProblemLog | None = None) -> Trajectory:
     """Read ``trajectory_<strip>.csv``: time, antenna x, y, z, attitude (opk or quaternion), optional velocity.
 
     The optional quality columns (sigmas per sample, GPS outages;
@@ -70,13 +77,16 @@ def read_trajectory(path: Path, frame: LocalFrame | None = None,
     interpolation : TrajectoryInterpolation or None
         How the trajectory is interpolated (the strip's ``interpolation``);
         None: linear positions and slerp attitudes.
+    log : ProblemLog or None
+        With a log, the bad rows of a Cartesian or ECEF file are logged
+        (every one) and left out, and the file is noted as read in part.
     """
-    tr, quality = _read_samples(path, frame, interpolation)
+    tr, quality = _read_samples(path, frame, interpolation, log)
     return tr if quality is None else replace(tr, quality=quality)
 
 
-def _read_samples(path: Path, frame: LocalFrame | None,
-                  interpolation: TrajectoryInterpolation | None) -> tuple[Trajectory, EpochQuality | None]:
+def _read_samples(path: Path, frame: LocalFrame | None, interpolation: TrajectoryInterpolation | None,
+                  log: ProblemLog | None = None) -> tuple[Trajectory, EpochQuality | None]:
     """The samples of a trajectory file in any of its forms (see :func:`read_trajectory`) and their quality
     columns (None without any), read with the samples in one pass over a Cartesian file."""
     how = interpolation or TrajectoryInterpolation()
@@ -86,7 +96,7 @@ def _read_samples(path: Path, frame: LocalFrame | None,
             raise InputError("position interpolation 'hermite' needs velocities, and a geographic trajectory "
                              f"carries none; use a Cartesian file with columns {', '.join(VELOCITY_COLUMNS)}, or "
                              "'lagrange'", path)
-        return mapping_files.read_geographic_trajectory(path, frame, how), read_quality(path, header)
+        return mapping_files.read_geographic_trajectory(path, frame, how), read_quality(path, header, log)
     ecef = any(c in header for c in ECEF_COLUMNS)
     if ecef and frame is None:
         raise InputError(f"the trajectory is in ECEF ({', '.join(ECEF_COLUMNS)}), so block.json needs a "
@@ -96,24 +106,33 @@ def _read_samples(path: Path, frame: LocalFrame | None,
     velocity = dict.fromkeys(VELOCITY_COLUMNS, float) if any(c in header for c in VELOCITY_COLUMNS) else {}
     velocity_and_quality = {**velocity, **quality_wanted(header, path)}  # the quality columns read beside the samples
     if all(c in header for c in OPK_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(OPK_COLUMNS, float), **velocity_and_quality})
+        cols = _readable(read_table(path, {**position, **dict.fromkeys(OPK_COLUMNS, float), **velocity_and_quality},
+                                    log=log), path, log)
         rot = opk_to_matrix(np.column_stack([cols[c] for c in OPK_COLUMNS]))
     elif all(c in header for c in QUATERNION_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(QUATERNION_COLUMNS, float), **velocity_and_quality})
+        cols = _readable(read_table(path, {**position, **dict.fromkeys(QUATERNION_COLUMNS, float),
+                                           **velocity_and_quality}, log=log), path, log)
         q = np.column_stack([cols[c] for c in QUATERNION_COLUMNS])
-        bad = np.nonzero(np.linalg.norm(q, axis=1) < 1e-9)[0]
-        if bad.size:
-            raise InputError("the quaternion is zero; expected a rotation", path, int(cols["_row"][bad[0]]))
+        zero = np.linalg.norm(q, axis=1) < 1e-9
+        report_rows(log, np.nonzero(zero)[0], lambda i: InputError("the quaternion is zero; expected a rotation",
+                                                                   path, int(cols["_row"][i])))
+        q[zero] = (1.0, 0.0, 0.0, 0.0)  # with a log: the row is left out below
         rot = quaternion_to_matrix(q)
+        cols["_keep"] = ~zero
     elif all(c in header for c in MATRIX_COLUMNS):
-        cols = read_table(path, {**position, **dict.fromkeys(MATRIX_COLUMNS, float), **velocity_and_quality})
-        rot = _rotations(np.column_stack([cols[c] for c in MATRIX_COLUMNS]).reshape(-1, 3, 3), cols["_row"], path)
+        cols = _readable(read_table(path, {**position, **dict.fromkeys(MATRIX_COLUMNS, float), **velocity_and_quality},
+                                    log=log), path, log)
+        rot, cols["_keep"] = _rotations(np.column_stack([cols[c] for c in MATRIX_COLUMNS]).reshape(-1, 3, 3),
+                                        cols["_row"], path, log)
     else:
         raise InputError(f"missing attitude columns; expected {', '.join(OPK_COLUMNS)}, {', '.join(QUATERNION_COLUMNS)} "
                          f"or {', '.join(MATRIX_COLUMNS)}", path)
+    if log is not None:
+        cols, rot = _collected(cols, rot, path, log)
     if cols["time_s"].size < 2:
         raise InputError(f"a trajectory needs at least two samples, got {cols['time_s'].size}", path)
     check_increasing(cols["time_s"], cols["_row"], path)
+    cols.pop("_keep", None)
     pos = np.column_stack([cols[c] for c in (ECEF_COLUMNS if ecef else ("x_m", "y_m", "z_m"))])
     vel = np.column_stack([cols[c] for c in VELOCITY_COLUMNS]) if velocity else None
     quality = quality_from_table(cols, path)
@@ -126,26 +145,46 @@ def _read_samples(path: Path, frame: LocalFrame | None,
                       None if vel is None else frame.ecef_to_local_vector(vel), how, ECEF), quality
 
 
-def _rotations(m: np.ndarray, rows: np.ndarray, path: Path) -> np.ndarray:
-    """Rotation matrices given row by row, checked to be rotations (1e-6) and made exactly orthonormal."""
+def _rotations(m: np.ndarray, rows: np.ndarray, path: Path,
+               log: ProblemLog | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation matrices given row by row, checked to be rotations (1e-6) and made exactly orthonormal; and the
+    mask of those that are (with a log, the others are logged and replaced by the identity)."""
     err = np.abs(np.swapaxes(m, -1, -2) @ m - np.eye(3)).max(axis=(1, 2))
-    bad = np.nonzero(~(err < ORTHONORMAL_TOLERANCE) | ~(np.linalg.det(m) > 0))[0]
-    if bad.size:
-        i = int(bad[0])
-        raise InputError(f"r11 .. r33 are not a rotation (|R^T R - I| = {err[i]:.1e}, det {np.linalg.det(m[i]):.6f}); "
-                         f"expected an orthonormal matrix of determinant 1 to {ORTHONORMAL_TOLERANCE:g}", path,
-                         int(rows[i]))
+    bad = ~(err < ORTHONORMAL_TOLERANCE) | ~(np.linalg.det(m) > 0)
+    report_rows(log, np.nonzero(bad)[0], lambda i: InputError(
+        f"r11 .. r33 are not a rotation (|R^T R - I| = {err[i]:.1e}, det {np.linalg.det(m[i]):.6f}); "
+        f"expected an orthonormal matrix of determinant 1 to {ORTHONORMAL_TOLERANCE:g}", path, int(rows[i])))
+    m[bad] = np.eye(3)
     u, _, vt = np.linalg.svd(m)
-    return u @ vt
+    return u @ vt, ~bad
 
 
-def check_increasing(t: np.ndarray, rows: np.ndarray, path: Path) -> None:
-    """Raise :class:`InputError` at the first time that does not follow its predecessor."""
-    bad = np.nonzero(np.diff(t) <= 0)[0]
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise InputError(f"times must increase strictly; time {float(t[i])!r} does not follow "
-                         f"{float(t[i - 1])!r}", path, int(rows[i]))
+def _readable(cols: dict[str, np.ndarray], path: Path, log: ProblemLog | None) -> dict[str, np.ndarray]:
+    """The columns without their unreadable rows (with a log; the file is then noted as read in part)."""
+    if log is not None and cols.get("_bad", np.zeros(0, bool)).any():
+        log.files.add(str(path))
+    return readable_rows(cols, log)
+
+
+def _collected(cols: dict[str, np.ndarray], rot: np.ndarray, path: Path,
+               log: ProblemLog) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """With a log: every bad quality value and every time that does not increase logged, and their rows (and
+    those of bad attitudes) left out, so that the samples kept make a trajectory."""
+    quality_from_table(cols, path, log)
+    keep = cols.pop("_keep", np.ones(rot.shape[0], dtype=bool)) & ~bad_quality_rows(cols)
+    t, rows = cols["time_s"], cols["_row"]
+    check_increasing(t[keep], rows[keep], path, log)
+    later = np.flatnonzero(keep)
+    keep[later] &= t[later] > np.maximum.accumulate(np.concatenate(([-np.inf], t[later][:-1])))
+    if not keep.all():
+        log.files.add(str(path))
+    return keep_rows(cols, keep), rot[keep]
+
+
+def check_increasing(t: np.ndarray, rows: np.ndarray, path: Path, log: ProblemLog | None = None) -> None:
+    """Raise :class:`InputError` at the first time that does not follow its predecessor (with a log: log each)."""
+    report_rows(log, np.nonzero(np.diff(t) <= 0)[0] + 1, lambda i: InputError(
+        f"times must increase strictly; time {float(t[i])!r} does not follow {float(t[i - 1])!r}", path, int(rows[i])))
 
 
 def write_ecef_trajectory(path: Path, tr: Trajectory, frame: LocalFrame) -> None:

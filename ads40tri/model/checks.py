@@ -16,6 +16,9 @@ with the same list (a :class:`SuspectInput` alone, it adjusts and warns). Unit m
 
 from __future__ import annotations
 
+from collections.abc import Collection
+from dataclasses import dataclass
+
 import numpy as np
 
 from ads40tri.errors import InputError
@@ -144,8 +147,10 @@ def control_problems(block: Block) -> list[InputError]:
                        "the block's frame", f"{block.source}/control_points.csv")]
 
 
-def structure_problems(block: Block) -> list[InputError]:
-    """Points with fewer than two rays, strips without observations, observations outside a trajectory's span."""
+def structure_problems(block: Block, unread: Unread | None = None) -> list[InputError]:
+    """Points with fewer than two rays, strips without observations, observations outside a trajectory's span
+    (not judged for the points, strips and trajectory files of ``unread``)."""
+    unread = unread or Unread()
     out = []
     obs = block.observations
     rays = block.rays_per_point()
@@ -154,6 +159,8 @@ def structure_problems(block: Block) -> list[InputError]:
     kind = np.full(block.n_points, "tie", dtype=object)
     kind[block.control.point] = block.control.kind
     for i in (int(v) for v in np.nonzero((rays < 2) & ~full)[0]):
+        if str(block.point_ids[i]) in unread.points:
+            continue
         rows = obs.source_row[obs.point == i]
         what = "a check point" if kind[i] == "check" else "a tie point" if kind[i] == "tie" else f"a {kind[i]} control point"
         out.append(InputError(f"point {block.point_ids[i]} has {int(rays[i])} ray{'s' if rays[i] != 1 else ''}; "
@@ -163,8 +170,11 @@ def structure_problems(block: Block) -> list[InputError]:
     for k, s in enumerate(block.strips):
         sel = obs.strip == k
         if not sel.any():
-            out.append(InputError(f"strip {s.name} has no image observations; expected observations on every strip "
-                                  "(or remove the strip from block.json)", f"{block.source}/block.json"))
+            if s.name not in unread.strips:
+                out.append(InputError(f"strip {s.name} has no image observations; expected observations on every "
+                                      "strip (or remove the strip from block.json)", f"{block.source}/block.json"))
+            continue
+        if s.trajectory.source in unread.files:  # samples left out: the span may be shorter than the file's
             continue
         t0, t1 = s.trajectory.span
         bad = np.nonzero(sel & ((t < t0) | (t > t1)))[0]
@@ -178,9 +188,21 @@ def structure_problems(block: Block) -> list[InputError]:
     return out
 
 
-def block_problems(block: Block) -> list[InputError]:
-    """Every problem of the block found without adjusting it, one error each."""
-    return camera_problems(block) + trajectory_problems(block) + control_problems(block) + structure_problems(block)
+@dataclass(frozen=True)
+class Unread:
+    """What a block was read without (rows that could not be read): the problems that would only follow from it
+    are not reported."""
+
+    points: Collection[str] = ()  # ids of points with an observation or a control entry left out
+    strips: Collection[str] = ()  # strips with an entry or observations left out
+    files: Collection[str] = ()  # trajectory files with samples left out
+
+
+def block_problems(block: Block, unread: Unread | None = None) -> list[InputError]:
+    """Every problem of the block found without adjusting it, one error each (``unread``: what the block was read
+    without; see :func:`ads40tri.io.block_files.collect_block`)."""
+    return camera_problems(block) + trajectory_problems(block) + control_problems(block) + \
+        structure_problems(block, unread)
 
 
 def problem_record(error: InputError) -> dict[str, object]:
@@ -212,5 +234,5 @@ def drop_orphans(block: Block) -> tuple[Block, list[str]]:
     return replace(block, point_ids=block.point_ids[keep], observations=observations, control=control), removed
 
 
-__all__ = ["SuspectInput", "block_problems", "blocking", "camera_problems", "control_problems", "drop_orphans",
+__all__ = ["SuspectInput", "Unread", "block_problems", "blocking", "camera_problems", "control_problems", "drop_orphans",
            "problem_record", "structure_problems", "trajectory_problems"]
