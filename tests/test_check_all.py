@@ -151,3 +151,23 @@ def test_every_bad_row_is_logged_up_to_a_cap(tmp_path):
     assert len(log.errors) == 1 + ROWS_PER_PROBLEM + 1 + 2
     assert cols["_bad"].tolist() == [True] * n_bad + [False] * (40 - n_bad) + [True, True]
     assert np.isnan(cols["b"][:n_bad]).all() and cols["b"][n_bad:40].tolist() == list(range(n_bad, 40))
+
+
+def test_geographic_trajectories_list_every_bad_row(simulated_block, block_copy, run_cli):
+    """A block in a mapping CRS: bad values and times in its geographic trajectory files are listed row by row."""
+    folder = block_copy(simulated_block("small", seed=4, crs="EPSG:25832", crs_heights="ellipsoidal",
+                                        earth_centre_deg=(51.0, 10.2)))
+    header, rows = read_rows(folder / "trajectory_S1.csv")
+    rows[10][header.index("lat_deg")] = "fifty"
+    rows[20][header.index("heading_deg")] = ""
+    write_rows(folder / "trajectory_S1.csv", header, rows)
+    header, rows = read_rows(folder / "trajectory_S2.csv")
+    it = header.index("time_s")
+    rows[30][it], rows[31][it] = rows[31][it], rows[30][it]
+    write_rows(folder / "trajectory_S2.csv", header, rows)
+    run = run_cli(["--json", "check", folder])
+    assert run.code == 2
+    found = [(p["file"].rsplit("/", 1)[-1], p["row"], p["problem"].split(";")[0]) for p in json.loads(run.out)["problems"]]
+    assert found == [("trajectory_S1.csv", 11, "column 'lat_deg' has 'fifty'"),
+                     ("trajectory_S1.csv", 21, "column 'heading_deg' has ''"),
+                     ("trajectory_S2.csv", 32, "times must increase strictly")], found

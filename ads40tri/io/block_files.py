@@ -235,7 +235,8 @@ def _strip(st: dict, where: str, folder: Path, path: Path, frame: LocalFrame | N
                    frame, None if head is None else head[5], log)
     line_times = None
     if "line_times" in st and head is not None:
-        line_times = attempt(log, _line_times, folder / _get(st, "line_times", where, path, str), head[1], head[2])
+        line_times = attempt(log, _line_times, folder / _get(st, "line_times", where, path, str), head[1], head[2],
+                             log)
     kind = attempt(log, block_cameras.trajectory_kind, st, where, path)
     camera = attempt(log, block_cameras.strip_camera_index, st, where, path, cameras)
     if head is None or traj is None or kind is None or camera is None or ("line_times" in st and line_times is None):
@@ -276,9 +277,12 @@ def _interpolation(strip: dict, where: str, path: Path) -> TrajectoryInterpolati
         raise SettingsError(exc.detail if exc.detail.startswith(name) else f"{name}: {exc.detail}", path) from None
 
 
-def _line_times(path: Path, n_rows: int, first_row: int = 0) -> np.ndarray:
-    """The per-row time table of a strip: rows ``first_row .. first_row + n_rows - 1`` in order, increasing times."""
-    cols = read_table(path, {"row": int, "time_s": float})
+def _line_times(path: Path, n_rows: int, first_row: int = 0, log: ProblemLog | None = None) -> np.ndarray | None:
+    """The per-row time table of a strip: rows ``first_row .. first_row + n_rows - 1`` in order, increasing times
+    (with a log: every bad value logged, and None if there is one)."""
+    cols = read_table(path, {"row": int, "time_s": float}, log=log)
+    if log is not None and cols.pop("_bad").any():
+        return None  # the rows are not checked: those left out would make gaps
     rows, t, where = cols["row"], cols["time_s"], cols["_row"]
     last = first_row + n_rows - 1
     wrong = np.nonzero(rows != first_row + np.arange(rows.size))[0]
@@ -289,8 +293,9 @@ def _line_times(path: Path, n_rows: int, first_row: int = 0) -> np.ndarray:
     if rows.size != n_rows:
         raise InputError(f"{rows.size} rows, expected {n_rows} (rows {first_row} .. {last}, the strip's n_rows)",
                          path)
-    check_increasing(t, where, path)
-    return t
+    errors = len(log.errors) if log is not None else 0
+    check_increasing(t, where, path, log)
+    return t if log is None or len(log.errors) == errors else None
 
 
 def _settings(data: dict, path: Path) -> BlockSettings:

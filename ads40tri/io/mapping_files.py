@@ -44,6 +44,7 @@ from ads40tri.geometry.frames import (
     local_frame,
 )
 from ads40tri.geometry.geodesy import Ellipsoid, ecef_to_geodetic
+from ads40tri.io.problem_log import ProblemLog, increasing_rows, keep_rows, readable_rows, report_rows
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
 from ads40tri.io.trajectory_sigmas import quality_columns
 from ads40tri.model.trajectory import Trajectory
@@ -165,9 +166,13 @@ def is_geographic(header: list) -> bool:
     return "lat_deg" in header
 
 
-def read_geographic_trajectory(path: Path, frame: LocalFrame | None,
-                               interpolation: TrajectoryInterpolation | None = None) -> Trajectory:
+def read_geographic_trajectory(path: Path, frame: LocalFrame | None, interpolation: TrajectoryInterpolation | None = None,
+                               log: ProblemLog | None = None) -> Trajectory:
     """Read a geographic trajectory file into the block's local frame, interpolated by ``interpolation``.
+
+    With a log, the rows with a value that is not a number and the times
+    that do not increase are logged (every one) and left out, and the file
+    is noted as read in part.
 
     Raises
     ------
@@ -179,7 +184,9 @@ def read_geographic_trajectory(path: Path, frame: LocalFrame | None,
     if frame is None:
         raise InputError(f"the trajectory is geographic ({', '.join(GEOGRAPHIC_COLUMNS[1:4])}), so block.json needs "
                          f"a {SECTION!r} section naming the CRS, e.g. {{\"crs\": \"EPSG:4937\"}}", path)
-    cols = read_table(path, dict.fromkeys(GEOGRAPHIC_COLUMNS, float))
+    cols = read_table(path, dict.fromkeys(GEOGRAPHIC_COLUMNS, float), log=log)
+    if log is not None:
+        cols = _readable_samples(cols, path, log)
     rows = cols["_row"]
     lat, lon, h = cols["lat_deg"], cols["lon_deg"], cols["h_m"]
     _check_latitudes(lat, lon, path, rows)
@@ -198,6 +205,19 @@ def read_geographic_trajectory(path: Path, frame: LocalFrame | None,
     level = level_R_body(cols["roll_deg"], cols["pitch_deg"], cols["heading_deg"], frame.settings.local_level)
     return Trajectory(t, antenna, frame.level_to_local_attitude(lat, lon, level), str(path), None,
                       interpolation or TrajectoryInterpolation())
+
+
+def _readable_samples(cols: dict[str, np.ndarray], path: Path, log: ProblemLog) -> dict[str, np.ndarray]:
+    """The samples of a geographic file without the rows that could not be read and those whose time does not
+    increase (each logged)."""
+    read = readable_rows(dict(cols), log)
+    t, rows = read["time_s"], read["_row"]
+    report_rows(log, np.nonzero(np.diff(t) <= 0)[0] + 1, lambda i: InputError(
+        f"times must increase strictly; time {float(t[i])!r} does not follow {float(t[i - 1])!r}", path, int(rows[i])))
+    keep = increasing_rows(t)
+    if read["_row"].size < cols["_row"].size or not keep.all():
+        log.files.add(str(path))
+    return keep_rows(read, keep)
 
 
 def _check_swapped(frame: LocalFrame, lat: np.ndarray, lon: np.ndarray, path: Path, rows: np.ndarray) -> None:

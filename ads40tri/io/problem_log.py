@@ -87,6 +87,12 @@ def readable_rows(cols: dict[str, np.ndarray], log: ProblemLog | None, names: Se
     return keep_rows(cols, ~bad)
 
 
+def increasing_rows(t: np.ndarray) -> np.ndarray:
+    """The samples to keep so that the times increase strictly: those later than every sample before them
+    (a mask)."""
+    return t > np.maximum.accumulate(np.concatenate(([-np.inf], t[:-1]))) if t.size else np.ones(0, dtype=bool)
+
+
 def note_rows(cols: dict[str, np.ndarray], rows: np.ndarray, log: ProblemLog, names: Sequence[str]) -> None:
     """Note the points and strips of the rows ``rows`` (a mask) as not read in full."""
     for name in names:
@@ -95,5 +101,5 @@ def note_rows(cols: dict[str, np.ndarray], rows: np.ndarray, log: ProblemLog, na
             target.update(str(v) for v in cols[name][rows] if v != "")
 
 
-__all__ = ["ROWS_PER_PROBLEM", "ProblemLog", "attempt", "keep_rows", "note_rows", "readable_rows", "report",
+__all__ = ["ROWS_PER_PROBLEM", "ProblemLog", "attempt", "increasing_rows", "keep_rows", "note_rows", "readable_rows", "report",
            "report_rows"]

@@ -32,7 +32,7 @@ import numpy as np
 from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, matrix_to_quaternion, opk_to_matrix, quaternion_to_matrix
 from ads40tri.io import mapping_files
-from ads40tri.io.problem_log import ProblemLog, keep_rows, readable_rows, report_rows
+from ads40tri.io.problem_log import ProblemLog, increasing_rows, keep_rows, readable_rows, report_rows
 from ads40tri.io.tables import FLOAT64, read_header, read_table, write_table
 from ads40tri.io.trajectory_sigmas import (
     bad_quality_rows,
@@ -96,7 +96,7 @@ def _read_samples(path: Path, frame: LocalFrame | None, interpolation: Trajector
             raise InputError("position interpolation 'hermite' needs velocities, and a geographic trajectory "
                              f"carries none; use a Cartesian file with columns {', '.join(VELOCITY_COLUMNS)}, or "
                              "'lagrange'", path)
-        return mapping_files.read_geographic_trajectory(path, frame, how), read_quality(path, header, log)
+        return mapping_files.read_geographic_trajectory(path, frame, how, log), read_quality(path, header, log)
     ecef = any(c in header for c in ECEF_COLUMNS)
     if ecef and frame is None:
         raise InputError(f"the trajectory is in ECEF ({', '.join(ECEF_COLUMNS)}), so block.json needs a "
@@ -174,8 +174,7 @@ def _collected(cols: dict[str, np.ndarray], rot: np.ndarray, path: Path,
     keep = cols.pop("_keep", np.ones(rot.shape[0], dtype=bool)) & ~bad_quality_rows(cols)
     t, rows = cols["time_s"], cols["_row"]
     check_increasing(t[keep], rows[keep], path, log)
-    later = np.flatnonzero(keep)
-    keep[later] &= t[later] > np.maximum.accumulate(np.concatenate(([-np.inf], t[later][:-1])))
+    keep[keep] = increasing_rows(t[keep])
     if not keep.all():
         log.files.add(str(path))
     return keep_rows(cols, keep), rot[keep]
