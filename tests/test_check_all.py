@@ -171,3 +171,30 @@ def test_geographic_trajectories_list_every_bad_row(simulated_block, block_copy,
     assert found == [("trajectory_S1.csv", 11, "column 'lat_deg' has 'fifty'"),
                      ("trajectory_S1.csv", 21, "column 'heading_deg' has ''"),
                      ("trajectory_S2.csv", 32, "times must increase strictly")], found
+
+
+def test_line_time_tables_are_read_in_the_collecting_pass(tmp_path):
+    """A clean line-time table is read as before when another file has a problem; each bad value of one is listed,
+    and the observations of its strip are then not judged (not said to have no strip)."""
+    import dataclasses
+
+    import ads40tri
+    from ads40tri.api import check
+    from ads40tri.io.block_files import write_block
+
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=2))
+    strips = tuple(dataclasses.replace(st, line_times_s=st.row_to_time(np.arange(st.n_rows))) for st in block.strips)
+    write_block(dataclasses.replace(block, strips=strips), tmp_path)
+    header, rows = read_rows(tmp_path / "image_points.csv")
+    rows[4][header.index("row")] = "four"
+    write_rows(tmp_path / "image_points.csv", header, rows)
+    problems = check(tmp_path)[1]
+    assert [(p.row, p.detail) for p in problems] == [(5, "column 'row' has 'four'; expected a finite number")]
+    header, rows = read_rows(tmp_path / "line_times_S1.csv")
+    rows[7][header.index("time_s")] = "soon"
+    rows[9][header.index("row")] = "9.5"
+    write_rows(tmp_path / "line_times_S1.csv", header, rows)
+    problems = check(tmp_path)[1]
+    assert [(p.path.rsplit("/", 1)[-1], p.row, p.detail.split(";")[0]) for p in problems] == [
+        ("line_times_S1.csv", 10, "column 'row' has '9.5'"), ("line_times_S1.csv", 8, "column 'time_s' has 'soon'"),
+        ("image_points.csv", 5, "column 'row' has 'four'")]

@@ -15,7 +15,7 @@ import os
 import re
 from dataclasses import MISSING, asdict, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -232,23 +232,34 @@ def _strip(st: dict, where: str, folder: Path, path: Path, frame: LocalFrame | N
                          "'_', '-' and '.'", path)
     head = attempt(log, _strip_timing, st, where, path)
     traj = attempt(log, read_trajectory, folder / _optional(st, "trajectory", where, path, str, f"trajectory_{name}.csv"),
-                   frame, None if head is None else head[5], log)
+                   frame, None if head is None else head.interpolation, log)
     line_times = None
     if "line_times" in st and head is not None:
-        line_times = attempt(log, _line_times, folder / _get(st, "line_times", where, path, str), head[1], head[2],
-                             log)
+        line_times = attempt(log, _line_times, folder / _get(st, "line_times", where, path, str), head.n_rows,
+                             head.first_row, log)
     kind = attempt(log, block_cameras.trajectory_kind, st, where, path)
     camera = attempt(log, block_cameras.strip_camera_index, st, where, path, cameras)
     if head is None or traj is None or kind is None or camera is None or ("line_times" in st and line_times is None):
         return None
     if kind != traj.kind:  # the samples are the projection centre itself
         traj = replace(traj, kind=kind)
-    return Strip(name, head[3], head[4], head[0], head[1], traj, line_times, head[2], camera_index=camera)
+    return Strip(name, head.epoch_s, head.first_line_time_s, head.line_period_s, head.n_rows, traj, line_times,
+                 head.first_row, camera_index=camera)
 
 
-def _strip_timing(st: dict, where: str,
-                  path: Path) -> tuple[float, int, int, float, float, TrajectoryInterpolation]:
-    """``line_period_s, n_rows, first_row, epoch_s, first_line_time_s`` and the interpolation of a strip entry."""
+class _Timing(NamedTuple):
+    """The timing entries of a strip in ``block.json`` (see :class:`ads40tri.model.block.Strip`)."""
+
+    line_period_s: float
+    n_rows: int
+    first_row: int
+    epoch_s: float
+    first_line_time_s: float
+    interpolation: TrajectoryInterpolation
+
+
+def _strip_timing(st: dict, where: str, path: Path) -> _Timing:
+    """The line period, rows, times and interpolation of a strip entry."""
     period = _get(st, "line_period_s", where, path, float)
     n_rows = _get(st, "n_rows", where, path, int)
     if period <= 0 or n_rows < 1:
@@ -256,7 +267,7 @@ def _strip_timing(st: dict, where: str,
     epoch = _optional(st, "epoch_s", where, path, float, 0.0)
     first = _optional(st, "first_line_time_s", where, path, float, 0.0)
     first_row = _optional(st, "first_row", where, path, int, 0)
-    return period, n_rows, first_row, epoch, first, _interpolation(st, where, path)
+    return _Timing(period, n_rows, first_row, epoch, first, _interpolation(st, where, path))
 
 
 def _interpolation(strip: dict, where: str, path: Path) -> TrajectoryInterpolation:
@@ -281,7 +292,7 @@ def _line_times(path: Path, n_rows: int, first_row: int = 0, log: ProblemLog | N
     """The per-row time table of a strip: rows ``first_row .. first_row + n_rows - 1`` in order, increasing times
     (with a log: every bad value logged, and None if there is one)."""
     cols = read_table(path, {"row": int, "time_s": float}, log=log)
-    if log is not None and cols.pop("_bad").any():
+    if log is not None and cols.pop("_bad", np.zeros(0, dtype=bool)).any():
         return None  # the rows are not checked: those left out would make gaps
     rows, t, where = cols["row"], cols["time_s"], cols["_row"]
     last = first_row + n_rows - 1

@@ -60,8 +60,8 @@ def read_table(path: Path, required: Mapping[str, type | str],
         With a log, each bad row (a wrong number of fields, a bad value) is
         logged instead of raised, the values of the file that can be read
         are returned, and ``"_bad"`` marks the rows with a problem (their
-        bad values are nan, 0 or empty). Problems of the whole file are
-        raised as without a log.
+        bad values are nan, 0 or empty; the key may be absent when there is
+        none). Problems of the whole file are raised as without a log.
 
     Returns
     -------
