@@ -26,6 +26,7 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from ads40tri.errors import InputError
+from ads40tri.io.arrow_tables import read_arrow_table
 from ads40tri.io.csv_text import column_bytes, rows_text, text_bytes
 
 MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not available
@@ -68,6 +69,9 @@ def read_table(path: Path, required: Mapping[str, type | str],
         finite number where one is expected.
     """
     optional = optional or {}
+    fast = read_arrow_table(path, required, optional)  # a large plain file without errors, parsed by pyarrow
+    if fast is not None:
+        return fast
     text = read_text(path)
     plain = _plain_table(text, required, optional)
     if plain is not None:
