@@ -33,3 +33,14 @@ def test_factorize_keeps_names_that_end_in_nul() -> None:
 def test_factorize_of_no_names() -> None:
     distinct, index = factorize(np.zeros(0, dtype=object))
     assert distinct.size == 0 and index.size == 0
+
+
+def test_factorize_of_runs_equals_that_of_the_values_one_by_one() -> None:
+    rng = np.random.default_rng(5)
+    names = ["P1", "P10", "P2", "p2", "Z", "ž", "", "A\x00"]
+    values = [names[i] for i in np.repeat(rng.integers(0, len(names), 300), rng.integers(1, 9, 300))]
+    for column in (values, values[::-1], values[:2], values[:1]):
+        distinct, index = factorize(np.array(column, dtype=object))
+        want_distinct, want_index = _python_factorize(column)
+        assert distinct.tolist() == want_distinct
+        assert index.dtype == np.int64 and index.tolist() == want_index

@@ -80,12 +80,29 @@ def factorize(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Sorted in Python's order of ``str``; the distinct names are found and
     the values looked up by dictionaries driven from C (``dict.fromkeys``,
-    ``map``), with no Python code run per value.
+    ``map``), with no Python code run per value. A column of runs of equal
+    names (the observations of a point, of a strip, written together) is
+    looked up once per run.
     """
-    items = values.tolist()
-    names = sorted(dict.fromkeys(items))
-    rank = {name: i for i, name in enumerate(names)}
-    return np.array(names, dtype=object), np.fromiter(map(rank.__getitem__, items), np.int64, len(items))
+    starts = _run_starts(values)
+    heads = values.tolist() if starts is None else values[starts].tolist()
+    names = sorted(dict.fromkeys(heads))
+    rank = dict(zip(names, range(len(names))))
+    index = np.fromiter(map(rank.__getitem__, heads), np.int64, len(heads))
+    if starts is not None:
+        index = np.repeat(index, np.diff(starts, append=values.size))
+    return np.array(names, dtype=object), index
+
+
+def _run_starts(values: np.ndarray) -> np.ndarray | None:
+    """Where each run of equal values starts, or None if there are more than half as many runs as values."""
+    if values.size < 2:
+        return None
+    change = np.empty(values.size, dtype=bool)
+    change[0] = True
+    np.not_equal(values[1:], values[:-1], out=change[1:])
+    starts = np.flatnonzero(change)
+    return starts if 2 * starts.size <= values.size else None
 
 
 def _duplicate(cols: dict[str, np.ndarray], path: Path) -> NoReturn:
