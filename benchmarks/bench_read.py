@@ -49,17 +49,22 @@ for name in ("read_observations", "read_control", "_observations", "_control"):
         setattr(block_files, name, getattr(points, name))
 t0 = time.perf_counter()
 api.load_block(sys.argv[1])
-print(json.dumps({"read": time.perf_counter() - t0, **seconds}))
+print(json.dumps({"read": time.perf_counter() - t0, **seconds, "package": api.__file__}))
 """
 
 
 def run(tree: Path, block: str) -> dict[str, float]:
     """One reading of ``block`` by the source tree ``tree`` in a fresh interpreter (seconds per part)."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run([sys.executable, "-c", CHILD, block], capture_output=True, text=True, env=env)
+    # run in the tree: "python -c" puts the working directory first on sys.path, before PYTHONPATH
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(Path(block).resolve())], capture_output=True, text=True,
+                          env=env, cwd=tree)
     if proc.returncode != 0:
         sys.exit(f"reading {block} with {tree} failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    if not Path(out.pop("package")).resolve().is_relative_to(tree):
+        sys.exit(f"the run meant for {tree} imported ads40tri from elsewhere")
+    return out
 
 
 def main() -> int:
