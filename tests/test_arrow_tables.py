@@ -36,6 +36,7 @@ def assert_same_bits(a: dict, b: dict) -> None:
     for name in a:
         assert a[name].dtype == b[name].dtype, name
         assert a[name].shape == b[name].shape, name
+        assert a[name].flags.writeable and a[name].flags.c_contiguous, name
         if a[name].dtype == object:
             assert a[name].tolist() == b[name].tolist(), name
             assert all(type(v) is str for v in a[name].tolist()), name

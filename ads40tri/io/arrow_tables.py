@@ -114,7 +114,7 @@ def _parse(data: memoryview, kinds: Mapping[str, type | str]) -> Any:
     types = {name: names if kind is str else pa.float64() for name, kind in kinds.items()}
     try:
         return pa_csv.read_csv(
-            pa.py_buffer(data),
+            pa.BufferReader(pa.py_buffer(data)),
             read_options=pa_csv.ReadOptions(use_threads=True),  # pyarrow's pool: one thread per core
             parse_options=pa_csv.ParseOptions(quote_char=False, double_quote=False, escape_char=False,
                                               newlines_in_values=False, ignore_empty_lines=False),
@@ -137,7 +137,7 @@ def _values(column: Any, kind: type | str) -> np.ndarray | None:
         if np.any(values != np.round(values)):
             return None
         return values.astype(np.int64)
-    return values
+    return values if values.flags.writeable else values.copy()  # one piece: a view of pyarrow's memory, read-only
 
 
 __all__ = ["ARROW_MIN_BYTES", "NOT_PLAIN_BYTES", "read_arrow_table"]
