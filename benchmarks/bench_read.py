@@ -8,7 +8,12 @@ commit, e.g. ``git archive <commit> | tar -x -C DIR``) the runs of this tree
 and of that one alternate, so a change of the machine's load touches both
 alike; the script prints every run, the medians and their ratio.
 
-    python benchmarks/bench_read.py BLOCK [--runs 3] [--other DIR]
+    python benchmarks/bench_read.py BLOCK [--runs 3] [--other DIR] [--check]
+
+With ``--check`` the block is first read twice by this tree, with and
+without the pyarrow path of ``read_table``, and every array of the two
+blocks compared bit for bit (on ``huge``: the whole 10^6 observations,
+which the tests do not read).
 """
 
 from __future__ import annotations
@@ -67,12 +72,56 @@ def run(tree: Path, block: str) -> dict[str, float]:
     return out
 
 
+CHECK = r"""
+import sys
+import ads40tri.api as api
+from ads40tri.io import tables
+parsed = []
+def counted(*args, _inner=tables.read_arrow_table, **kwargs):
+    out = _inner(*args, **kwargs)
+    parsed.append(out is not None)
+    return out
+tables.read_arrow_table = counted
+fast = api.load_block(sys.argv[1])
+tables.read_arrow_table = lambda *args, **kwargs: None
+own = api.load_block(sys.argv[1])
+def same(a, b):
+    return a.dtype == b.dtype and a.shape == b.shape and (a.tolist() == b.tolist() if a.dtype == object
+                                                          else a.tobytes() == b.tobytes())
+pairs = {f"observations.{f}": (getattr(fast.observations, f), getattr(own.observations, f))
+         for f in ("point", "strip", "line", "row", "col", "sigma_px", "source_row")}
+pairs["point_ids"] = (fast.point_ids, own.point_ids)
+pairs.update({f"control.{f}": (getattr(fast.control, f), getattr(own.control, f))
+              for f in ("point", "xyz_m", "sigma_m", "kind")})
+for a, b in zip(fast.strips, own.strips):
+    pairs.update({f"{a.name}.{f}": (getattr(a.trajectory, f), getattr(b.trajectory, f))
+                  for f in ("time_s", "antenna_m", "world_R_imu")})
+bad = [name for name, (a, b) in pairs.items() if not same(a, b)]
+print(f"{sum(parsed)} of {len(parsed)} tables parsed by pyarrow; {len(pairs)} arrays compared, "
+      f"{fast.observations.row.size} observations; different: {bad or 'none'}")
+sys.exit(1 if bad or not any(parsed) else 0)
+"""
+
+
+def check(block: str) -> None:
+    """Read ``block`` by this tree with and without pyarrow's path and stop unless the arrays are the same bits."""
+    env = {**os.environ, "PYTHONPATH": str(HERE)}
+    proc = subprocess.run([sys.executable, "-c", CHECK, str(Path(block).resolve())], capture_output=True, text=True,
+                          env=env, cwd=HERE)
+    print(proc.stdout.strip() or proc.stderr[-3000:], flush=True)
+    if proc.returncode != 0:
+        sys.exit("the two paths of read_table read the block differently")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("block", help="a block folder")
     parser.add_argument("--runs", type=int, default=3, help="runs per tree (default 3)")
     parser.add_argument("--other", type=Path, help="another source tree to compare with")
+    parser.add_argument("--check", action="store_true", help="first compare both reading paths of this tree")
     args = parser.parse_args()
+    if args.check:
+        check(args.block)
     trees = {"this": HERE, **({"other": args.other.resolve()} if args.other else {})}
     results: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
     for i in range(args.runs):
