@@ -315,8 +315,9 @@ def plot_block_overview(source: PlotSource, ax: Axes | None = None) -> Figure | 
 def _plot_points(ax: Axes, data: ResultsData) -> None:
     """Tie, control and check points; points with flagged observations circled in red."""
     pts, kind = data.points, data.points["kind"]
-    styles = {"tie": (".", 3, "0.3"), "full": ("s", 7, "black"), "horizontal": ("D", 6, "black"),
-              "vertical": ("v", 6, "black"), "check": ("P", 8, "tab:green")}
+    styles: dict[str, tuple[str, float, str]] = {  # marker, size (points), colour
+        "tie": (".", 3, "0.3"), "full": ("s", 7, "black"), "horizontal": ("D", 6, "black"),
+        "vertical": ("v", 6, "black"), "check": ("P", 8, "tab:green")}
     for k, (marker, ms, colour) in styles.items():
         sel = kind == k
         if sel.any():
