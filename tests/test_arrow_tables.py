@@ -133,7 +133,10 @@ def test_other_kinds_and_small_files_are_left_to_the_own_path(tmp_path):
 
 def random_numbers(rng: np.random.Generator, n: int) -> list[str]:
     """Decimal texts of many shapes: signs, points, exponents, long mantissas, the shortest repr of floats."""
-    digits = ["".join(rng.choice(list("0123456789"), rng.integers(1, 30))) for _ in range(n)]
+    lengths = rng.integers(1, 30, n)
+    pool = "".join(map(str, rng.integers(0, 10, int(lengths.sum()))))
+    ends = np.cumsum(lengths).tolist()
+    digits = [pool[e - k : e] for e, k in zip(ends, lengths.tolist())]
     out = []
     for i, d in enumerate(digits):
         k = int(rng.integers(0, len(d) + 1))
