@@ -28,6 +28,7 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from ads40tri.errors import InputError
+from ads40tri.io.arrow_tables import read_arrow_table
 from ads40tri.io.csv_text import column_bytes, rows_text, shortest_repr, text_bytes
 from ads40tri.io.problem_log import ProblemLog, report_rows
 
@@ -79,6 +80,9 @@ def read_table(path: Path, required: Mapping[str, type | str],
         finite number where one is expected (without a log: the first).
     """
     optional = optional or {}
+    fast = read_arrow_table(path, required, optional)  # a large plain file without errors, parsed by pyarrow
+    if fast is not None:
+        return fast
     text = read_text(path)
     plain = _plain_table(text, required, optional)
     if plain is not None:
