@@ -313,7 +313,7 @@ def cmd_evaluate(args: argparse.Namespace) -> dict:
 def cmd_report(args: argparse.Namespace) -> dict:
     from ads40tri.report.document import write_report
 
-    for path in (written := write_report(args.results, progress=say)):
+    for path in (written := write_report(args.results, progress=lambda message: say(f"report: {message}"))):
         say(f"wrote {path}")
     return {"written": [str(p) for p in written]}
 

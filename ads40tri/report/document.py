@@ -18,9 +18,7 @@ settings. Both files are written completely or not at all.
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -28,11 +26,11 @@ from pathlib import Path
 from typing import Any, SupportsFloat, TypeAlias
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
 from ads40tri.report.epochs import epoch_lines
+from ads40tri.report.figure_drawing import draw_figures, figure_png_base64
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
 from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
 
@@ -43,7 +41,6 @@ REPORT_FILES = ("report.html", "report.txt")
 # the report's figures, in order: the plots, the fix corrections strip after strip on a block of many strips
 FIGURES = {**PLOTS, "fix corrections (seed figure 7)": plot_fix_corrections_along_block,
            "GPS and IMU residuals along the strips": plot_fix_residuals}
-FIGURE_DPI = 90  # resolution of the embedded PNG figures
 WEAKEST_SHOWN = 10  # image observations with the largest MDB listed under reliability
 NA = "n/a"
 
@@ -509,13 +506,6 @@ def _html_table(t: Table) -> str:
     return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def figure_png_base64(fig: Figure) -> str:
-    """A Figure as base64-encoded PNG."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=FIGURE_DPI)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
 CSS = ("body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:0.8em 0}"
        "td,th{border:1px solid #bbb;padding:2px 6px;text-align:right;font-size:90%}th{background:#eee}"
        "td:first-child{text-align:left}caption{text-align:left;font-weight:bold;padding:4px 0}"
@@ -546,7 +536,8 @@ def write_report(results_folder: str | PathLike[str], progress: Callable[[str], 
     results_folder : str or pathlib.Path
         A folder written by ``ads40tri adjust`` or :meth:`Results.write`.
     progress : callable, optional
-        ``progress(message)`` after reading the folder and before each figure and the writing.
+        ``progress(message)``: a line per stage (each file read, the tables, each figure ``figure 3/6:
+        name``, the writing).
 
     Returns
     -------
@@ -561,18 +552,19 @@ def write_report(results_folder: str | PathLike[str], progress: Callable[[str], 
     """
     say = progress or (lambda message: None)
     folder = Path(results_folder)
-    data = read_results_folder(folder)  # errors come alone, before any progress
-    say(f"read {folder}: {data.residuals['row'].size} image observations, {data.points['x'].size} points")
-    sections = build_sections(data)
-    figures: dict[str, str] = {}
-    for name, plot in FIGURES.items():
-        say(f"drawing {name}")
-        fig = plot(data)
-        assert isinstance(fig, Figure), "with no Axes given, a plot draws into a new Figure"
-        figures[name] = figure_png_base64(fig)
-    say("writing the report")
+    data = read_results_folder(folder, progress=say)  # errors name the file; nothing is written then
+    say(f"read {data.residuals['row'].size} image observations, {data.points['x'].size} points")
+    sections: list[Section] = []
+
+    def tables() -> None:  # while a second process draws figures
+        say("tables")
+        sections.extend(build_sections(data))
+
+    figures = draw_figures(data, FIGURES, say, meanwhile=tables)
+    say(f"writing {', '.join(REPORT_FILES)}")
     return write_texts({folder / REPORT_FILES[0]: render_html(sections, figures, folder, data.summary),
                        folder / REPORT_FILES[1]: render_text(sections, folder, data.summary)})
 
 
-__all__ = ["SECTIONS", "Section", "Table", "build_sections", "render_html", "render_text", "write_report"]
+__all__ = ["SECTIONS", "Section", "Table", "build_sections", "figure_png_base64", "render_html", "render_text",
+           "write_report"]

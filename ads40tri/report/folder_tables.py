@@ -3,7 +3,8 @@
 Column kinds: :data:`NUMBER` (float; empty or ``nan`` gives NaN),
 :data:`INT`, :data:`TEXT` (may be empty) and :data:`BOOL` (``true`` /
 ``false``). A plain CSV file is read a column at a time
-(:func:`ads40tri.io.tables.plain_columns`), any other record by record; both
+(numpy's C reader, :func:`numpy.loadtxt`, else
+:func:`ads40tri.io.tables.plain_columns`), any other record by record; all
 give the same columns. The plots and the report read a results folder
 through :func:`read_csv` and :func:`read_results_table`.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import csv
 import functools
 import io
+import warnings
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
@@ -24,6 +26,8 @@ from ads40tri.errors import InputError
 from ads40tri.io.tables import BINARY_SUFFIX, plain_columns, read_binary_table, read_text
 
 NUMBER, INT, TEXT, BOOL = "number", "int", "text", "bool"  # column kinds of the results tables
+# text that keeps a file from numpy's C reader: quotes, whitespace (stripped by the csv module), carriage returns
+_NOT_PARSED = ('"', " ", "\t", "\r", "\x0b", "\x0c", "\x00")
 
 
 def read_csv(path: str | PathLike[str], columns: Mapping[str, str], step: int = 1) -> dict[str, np.ndarray]:
@@ -41,6 +45,9 @@ def read_csv(path: str | PathLike[str], columns: Mapping[str, str], step: int = 
         Missing file or column, or a value of the wrong kind (naming the row).
     """
     text = read_text(Path(path))
+    parsed = parsed_columns(Path(path), text, columns) if step == 1 else None
+    if parsed is not None:
+        return parsed
     convert = lambda header: None if any(c not in header for c in columns) else {  # noqa: E731
         c: functools.partial(_plain_column, kind=kind) for c, kind in columns.items()}
     plain = plain_columns(_every_step(text, step), convert) if step > 1 else plain_columns(text, convert)
@@ -62,6 +69,57 @@ def read_csv(path: str | PathLike[str], columns: Mapping[str, str], step: int = 
         for c, j in index.items():
             raw[c].append((rec[j].strip(), row))
     return {c: _column(raw[c], kind, c, path) for c, kind in columns.items()}
+
+
+def parsed_columns(path: Path, text: str, columns: Mapping[str, str]) -> dict[str, np.ndarray] | None:
+    """The ``columns`` of a plain CSV file parsed by numpy's C reader (:func:`numpy.loadtxt`), or None.
+
+    ``text`` is the file's content (as :func:`ads40tri.io.tables.read_text`
+    gives it). None (the caller reads the file otherwise, naming the row
+    of an error) unless the text is ASCII without quotes or whitespace,
+    the header names every column once, every line has the fields of the
+    header, and every value is of its column's kind (no empty number).
+    The last column is always parsed: every line then has at least the
+    fields of the header, and the count of commas makes it exactly that.
+    """
+    body_at = text.find("\n") + 1
+    header = text[:body_at].rstrip("\n").split(",")
+    n_lines = text.count("\n", body_at) + (not text.endswith("\n"))
+    if (not body_at or n_lines < 1 or not text.isascii() or any(s in text for s in _NOT_PARSED)
+            or len(set(header)) != len(header) or any(c not in header for c in columns)
+            or text.count(",", body_at) != n_lines * (len(header) - 1)):
+        return None
+    groups = {dtype: [c for c, k in columns.items() if k == kind] for kind, dtype in ((NUMBER, float), (INT, np.int64))}
+    texts = [c for c in columns if columns[c] in (TEXT, BOOL)]
+    last = [] if header[-1] in columns else [header[-1]]
+    out: dict[str, np.ndarray] = {}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a warning of the reader (e.g. an empty file) gives up too
+            for dtype, names in groups.items():
+                if names:
+                    values = _loaded(path, [header.index(c) for c in names], dtype)
+                    out.update({c: values[:, j].copy() for j, c in enumerate(names)})
+            strings = _loaded(path, [header.index(c) for c in texts + last], str) if texts or last else None
+    except ValueError:
+        return None
+    for j, c in enumerate(texts):
+        assert strings is not None
+        if columns[c] == TEXT:
+            out[c] = strings[:, j].astype(object)
+            continue
+        out[c] = strings[:, j] == "true"
+        if not np.all(out[c] | (strings[:, j] == "false")):
+            return None
+    if any(len(v) != n_lines for v in out.values()) or (strings is not None and len(strings) != n_lines):
+        return None  # blank lines, which the reader skips
+    return {c: out[c] for c in columns}
+
+
+def _loaded(path: Path, usecols: list[int], dtype: type) -> np.ndarray:
+    """Columns ``usecols`` of a CSV file with a header line, as a 2-d array of ``dtype`` (ValueError: a bad value)."""
+    return np.loadtxt(path, dtype=dtype, delimiter=",", skiprows=1, usecols=usecols, comments=None,
+                      encoding="utf-8-sig", ndmin=2)
 
 
 def _every_step(text: str, step: int) -> str:
@@ -154,4 +212,4 @@ def as_kinds(table: Mapping[str, npt.ArrayLike], spec: Mapping[str, str]) -> dic
     return out
 
 
-__all__ = ["BOOL", "INT", "NUMBER", "TEXT", "as_kinds", "read_csv", "read_results_table"]
+__all__ = ["BOOL", "INT", "NUMBER", "TEXT", "as_kinds", "parsed_columns", "read_csv", "read_results_table"]

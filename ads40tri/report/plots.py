@@ -137,24 +137,32 @@ def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
     return summary
 
 
-def read_results_folder(folder: str | PathLike[str]) -> ResultsData:
-    """Read a results folder into :class:`ResultsData` (InputError naming a missing or invalid file)."""
+def read_results_folder(folder: str | PathLike[str], progress: Callable[[str], object] | None = None) -> ResultsData:
+    """Read a results folder into :class:`ResultsData` (InputError naming a missing or invalid file).
+
+    ``progress(message)``, if given, is called before each file is read (``reading residuals.csv``).
+    """
+    say = progress or (lambda message: None)
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError("results folder not found (expected a folder written by ads40tri adjust)", folder)
+
+    def read(stem: str, spec: dict[str, str], step: int = 0) -> dict[str, np.ndarray]:
+        """A CSV table; with a ``step``, the table may be binary (every ``step``-th record and the last)."""
+        binary = step and not (folder / f"{stem}.csv").exists() and (folder / f"{stem}{BINARY_SUFFIX}").exists()
+        say(f"reading {stem}{BINARY_SUFFIX if binary else '.csv'}")
+        return read_results_table(folder, stem, spec, step) if step else read_csv(folder / f"{stem}.csv", spec)
+
+    say("reading summary.json")
     summary = read_summary(folder)
-    control = folder / "control_residuals.csv"
-    data = ResultsData(summary, read_csv(folder / "points.csv", POINTS), read_csv(folder / "fixes.csv", FIXES),
-                       read_results_table(folder, "residuals", RESIDUALS),
-                       read_csv(folder / "precision.csv", PRECISION), read_csv(folder / "blunders.csv", BLUNDERS),
-                       read_csv(control, CONTROL) if control.exists() else None)
+    points, fixes, residuals = read("points", POINTS), read("fixes", FIXES), read("residuals", RESIDUALS, 1)
+    data = ResultsData(summary, points, fixes, residuals, read("precision", PRECISION), read("blunders", BLUNDERS),
+                       read("control_residuals", CONTROL) if (folder / "control_residuals.csv").exists() else None)
     for name in data.strips:
         stem = f"orientation_{name}"
         found = any((folder / f"{stem}{suffix}").exists() for suffix in (".csv", BINARY_SUFFIX))
-        data.tracks[name] = (read_results_table(folder, stem, TRACK, TRACK_STEP) if found
-                             else _fix_track(data.fixes, name))
-    fix_res = folder / "fix_residuals.csv"
-    data.fix_residuals = read_csv(fix_res, FIX_RESIDUALS) if fix_res.exists() else None
+        data.tracks[name] = read(stem, TRACK, TRACK_STEP) if found else _fix_track(data.fixes, name)
+    data.fix_residuals = read("fix_residuals", FIX_RESIDUALS) if (folder / "fix_residuals.csv").exists() else None
     return data
 
 
