@@ -19,6 +19,7 @@ from matplotlib.path import Path as MplPath
 import ads40tri
 from ads40tri.errors import InputError
 from ads40tri.report.document import FIGURES, REPORT_FILES, SECTIONS, write_report
+from ads40tri.report.figure_drawing import SECOND_PROCESS, draw_figures, figure_png_base64
 from ads40tri.report.plots import (
     PLOTS,
     footprint_path,
@@ -134,6 +135,37 @@ def test_cli_report(adjusted, report, tmp_path, run_cli):
     page = (copy / "report.html").read_text("utf-8")
     for n, title in enumerate(SECTIONS, 1):
         assert f'<h2 id="s{n}">{n}. {title}</h2>' in page, title
+
+
+def test_cli_report_says_each_stage_on_stderr(adjusted, tmp_path, run_cli):
+    """A line per file read, the tables, a line per figure (``figure 3/6: ...``) and the writing, on stderr; with
+    ``--json``, stdout holds the JSON alone."""
+    _, folder = adjusted
+    copy = tmp_path / "progress"
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns("report.*"))
+    run = run_cli(["--json", "report", copy])
+    assert run.code == 0 and json.loads(run.out)["written"] == [str(copy / name) for name in REPORT_FILES]
+    lines = run.err.splitlines()
+    assert all(line.startswith(("report: ", "wrote ")) for line in lines), lines
+    for name in ("summary.json", "residuals.csv", "fixes.csv", "fix_residuals.csv", "orientation_S1.csv"):
+        assert f"report: reading {name}" in lines
+    assert any("points.csv" in line for line in lines) and any("precision.csv" in line for line in lines)
+    figures = sorted(int(m[1]) for line in lines if (m := re.match(rf"report: figure (\d+)/{len(FIGURES)}: ", line)))
+    assert figures == list(range(1, len(FIGURES) + 1))
+    assert lines.index("report: tables") < lines.index("report: writing report.html, report.txt")
+    assert lines[-2:] == [f"wrote {copy / name}" for name in REPORT_FILES]
+
+
+def test_figures_drawn_in_a_second_process_are_the_same(adjusted):
+    """The PNGs of the second process are those drawn here, byte for byte, in the order of the figures."""
+    _, folder = adjusted
+    data = load(folder)
+    plots = {name: FIGURES[name] for name in FIGURES if name in SECOND_PROCESS or name == "block overview"}
+    here = {name: figure_png_base64(plot(data)) for name, plot in plots.items()}
+    said: list[str] = []
+    drawn = draw_figures(data, plots, said.append, parallel=True)
+    assert list(drawn) == list(plots) and drawn == here
+    assert len(said) == len(plots)
 
 
 def test_cli_report_on_a_missing_folder(tmp_path, run_cli):

@@ -32,7 +32,8 @@ from ads40tri.model.addparams import display_unit
 from ads40tri.report.epochs import epoch_lines
 from ads40tri.report.figure_drawing import draw_figures, figure_png_base64
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
-from ads40tri.report.plots import PLOTS, ResultsData, read_results_folder
+from ads40tri.report.plots import PLOTS
+from ads40tri.report.results_folder import ResultsData, read_results_folder
 
 SECTIONS = ("Warnings", "Sigma0 and degrees of freedom", "Residual statistics per group",
             "Residuals per strip and CCD line", "Blunders", "Variance components", "Calibration", "Check points",

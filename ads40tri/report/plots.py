@@ -24,10 +24,7 @@ Plots:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from os import PathLike
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias
 
@@ -40,31 +37,27 @@ from matplotlib.path import Path as MplPath
 
 from ads40tri.errors import InputError
 from ads40tri.geometry.rotation import matrix_to_opk, opk_to_matrix
-from ads40tri.io.tables import BINARY_SUFFIX, read_text
-from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, as_kinds, read_csv, read_results_table
+from ads40tri.report.folder_tables import as_kinds, read_csv, read_results_table
+from ads40tri.report.results_folder import (
+    ANGLES,
+    BLUNDERS,
+    CONTROL,
+    FIX_RESIDUALS,
+    FIXES,
+    POINTS,
+    PRECISION,
+    RESIDUALS,
+    TRACK_STEP,
+    ResultsData,
+    read_results_folder,
+    read_summary,
+)
 
 if TYPE_CHECKING:
     from ads40tri.report.results import Results
 
-ANGLES = {"omega_deg": NUMBER, "phi_deg": NUMBER, "kappa_deg": NUMBER}  # world_R_sensor
-POINTS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "sx": NUMBER, "sy": NUMBER, "sz": NUMBER,
-          "n_rays": INT, "kind": TEXT}
-FIXES = {"strip": TEXT, "index": INT, "time_s": NUMBER, "x": NUMBER, "y": NUMBER, "z": NUMBER, **ANGLES, "dx_m": NUMBER,
-         "dy_m": NUMBER, "dz_m": NUMBER, "phi_x_deg": NUMBER, "phi_y_deg": NUMBER, "phi_z_deg": NUMBER}
-RESIDUALS = {"point_id": TEXT, "strip": TEXT, "line": TEXT, "row": NUMBER, "col": NUMBER, "vx_px": NUMBER,
-             "vy_px": NUMBER, "w_x": NUMBER, "w_y": NUMBER, "mdb_x_px": NUMBER, "mdb_y_px": NUMBER, "flagged": BOOL}
-PRECISION = {"point_id": TEXT, "sx": NUMBER, "sy": NUMBER, "sz": NUMBER, "a": NUMBER, "b": NUMBER,
-             "theta_deg": NUMBER, "a95": NUMBER, "b95": NUMBER, "sz95": NUMBER}
-BLUNDERS = {"kind": TEXT, "point_id": TEXT, "strip": TEXT, "line": TEXT, "row": NUMBER, "col": NUMBER, "fix": TEXT,
-            "time_s": NUMBER, "w": NUMBER, "size": NUMBER, "unit": TEXT, "stage": TEXT}
-CONTROL = {"point_id": TEXT, "kind": TEXT, "vx": NUMBER, "vy": NUMBER, "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER,
-           "w_z": NUMBER, "flagged": BOOL}
-FIX_RESIDUALS = {"sensor": TEXT, "strip": TEXT, "fix": INT, "time_s": NUMBER, "vx": NUMBER, "vy": NUMBER,
-                 "vz": NUMBER, "w_x": NUMBER, "w_y": NUMBER, "w_z": NUMBER, "flagged": BOOL}
-TRACK = {"time_s": NUMBER, "x": NUMBER, "y": NUMBER, "z": NUMBER, **ANGLES}
 CORRECTIONS = (("dx_m", "dx (m)"), ("dy_m", "dy (m)"), ("dz_m", "dz (m)"), ("phi_x_deg", "phi x (deg)"),
                ("phi_y_deg", "phi y (deg)"), ("phi_z_deg", "phi z (deg)"))  # fixes.csv columns, world / sensor
-TRACK_STEP = 200  # Level 0 rows between track samples taken from a Results object
 FOOTPRINT_VERTICES = 100  # track samples per footprint edge, at most
 W_RANGE = 5.0  # histograms of w span -W_RANGE .. W_RANGE
 MAX_LAID_OUT_PANELS = 12  # figures with more panels get fixed margins instead of the constrained layout
@@ -75,101 +68,12 @@ MAX_DOTS = 50_000  # tie points drawn as dots at most (a seeded random subset be
 DENSE_DOTS = 5_000  # beyond this many tie points, their dots are drawn small and light
 
 
-@dataclass
-class ResultsData:
-    """The tables of a results folder as numpy columns (dicts of arrays).
-
-    ``summary`` is the content of ``summary.json``; ``points``, ``fixes``,
-    ``residuals``, ``precision``, ``blunders`` and ``control`` (None without
-    control points) hold the columns of the CSV files of the same names
-    (``control`` is ``control_residuals.csv``); ``tracks`` maps each strip
-    to ``time_s, x, y, z, omega_deg, phi_deg, kappa_deg`` of its projection
-    centres (metres) and attitudes (``world_R_sensor``, degrees), from
-    ``orientation_<strip>.csv`` or, without it, from the fixes.
-    """
-
-    summary: dict[str, Any]  # parsed JSON
-    points: dict[str, np.ndarray]
-    fixes: dict[str, np.ndarray]
-    residuals: dict[str, np.ndarray]
-    precision: dict[str, np.ndarray]
-    blunders: dict[str, np.ndarray]
-    control: dict[str, np.ndarray] | None = None
-    tracks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
-    fix_residuals: dict[str, np.ndarray] | None = None  # fix_residuals.csv (None without GPS and IMU)
-
-    @property
-    def strips(self) -> list[str]:
-        """Strip names in order."""
-        return list(dict.fromkeys(self.fixes["strip"]))
-
-    @property
-    def lines(self) -> list[str]:
-        """CCD line names in order."""
-        cams = [self.summary["camera"]] if "camera" in self.summary else list(self.summary.get("cameras", {}).values())
-        names = [n for cam in cams for n in cam.get("lines", {})]
-        return list(dict.fromkeys(names)) if names else list(dict.fromkeys(self.residuals["line"]))
-
-    def strip_camera(self, strip: str) -> dict[str, Any]:
-        """The ``camera`` entry of ``summary.json`` of a strip (of its own camera in a block of several)."""
-        if "camera" in self.summary:
-            return self.summary["camera"]
-        return self.summary["cameras"][self.summary["strip_cameras"][strip]]
-
 
 PlotSource: TypeAlias = "Results | ResultsData | str | Path"
 """What the plots take: a Results object, a results folder or :class:`ResultsData`."""
 Panels: TypeAlias = "Figure | Sequence[Axes] | np.ndarray"
 """Where a multi-panel plot draws: a Figure, or Axes (a sequence or an array of them), one per panel."""
 
-
-def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
-    """The content of ``summary.json`` of a results folder (InputError naming the file if absent or invalid)."""
-    path = Path(folder) / "summary.json"
-    try:
-        summary = json.loads(read_text(path))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", path, exc.lineno) from None
-    for key in ("sigma0", "redundancy", "gsd_m", "camera", "check_points"):
-        if key == "camera" and isinstance(summary, dict) and "cameras" in summary:  # a block of several cameras
-            continue
-        if not isinstance(summary, dict) or key not in summary:
-            raise InputError(f"missing field {key!r}; is this an ads40tri results folder?", path)
-    return summary
-
-
-def read_results_folder(folder: str | PathLike[str], progress: Callable[[str], object] | None = None) -> ResultsData:
-    """Read a results folder into :class:`ResultsData` (InputError naming a missing or invalid file).
-
-    ``progress(message)``, if given, is called before each file is read (``reading residuals.csv``).
-    """
-    say = progress or (lambda message: None)
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError("results folder not found (expected a folder written by ads40tri adjust)", folder)
-
-    def read(stem: str, spec: dict[str, str], step: int = 0) -> dict[str, np.ndarray]:
-        """A CSV table; with a ``step``, the table may be binary (every ``step``-th record and the last)."""
-        binary = step and not (folder / f"{stem}.csv").exists() and (folder / f"{stem}{BINARY_SUFFIX}").exists()
-        say(f"reading {stem}{BINARY_SUFFIX if binary else '.csv'}")
-        return read_results_table(folder, stem, spec, step) if step else read_csv(folder / f"{stem}.csv", spec)
-
-    say("reading summary.json")
-    summary = read_summary(folder)
-    points, fixes, residuals = read("points", POINTS), read("fixes", FIXES), read("residuals", RESIDUALS, 1)
-    data = ResultsData(summary, points, fixes, residuals, read("precision", PRECISION), read("blunders", BLUNDERS),
-                       read("control_residuals", CONTROL) if (folder / "control_residuals.csv").exists() else None)
-    for name in data.strips:
-        stem = f"orientation_{name}"
-        found = any((folder / f"{stem}{suffix}").exists() for suffix in (".csv", BINARY_SUFFIX))
-        data.tracks[name] = read(stem, TRACK, TRACK_STEP) if found else _fix_track(data.fixes, name)
-    data.fix_residuals = read("fix_residuals", FIX_RESIDUALS) if (folder / "fix_residuals.csv").exists() else None
-    return data
-
-
-def _fix_track(fixes: dict[str, np.ndarray], strip: str) -> dict[str, np.ndarray]:
-    sel = fixes["strip"] == strip
-    return {k: fixes[k][sel] for k in TRACK}
 
 
 def results_data(results: Results, track_step: int = TRACK_STEP) -> ResultsData:
@@ -323,8 +227,9 @@ def plot_block_overview(source: PlotSource, ax: Axes | None = None) -> Figure | 
 def _plot_points(ax: Axes, data: ResultsData) -> None:
     """Tie, control and check points; points with flagged observations circled in red."""
     pts, kind = data.points, data.points["kind"]
-    styles = {"tie": (".", 3, "0.3"), "full": ("s", 7, "black"), "horizontal": ("D", 6, "black"),
-              "vertical": ("v", 6, "black"), "check": ("P", 8, "tab:green")}
+    styles: dict[str, tuple[str, float, str]] = {  # marker, size, colour
+        "tie": (".", 3, "0.3"), "full": ("s", 7, "black"), "horizontal": ("D", 6, "black"),
+        "vertical": ("v", 6, "black"), "check": ("P", 8, "tab:green")}
     for k, (marker, ms, colour) in styles.items():
         sel = kind == k
         if sel.any():
@@ -563,9 +468,10 @@ def plot_residual_histograms(source: PlotSource, bins: int = 40,
     fig, axes = _panels(ax, 2, len(lines), (4.0, 3.0))
     edges = np.linspace(-W_RANGE, W_RANGE, bins + 1)
     grid = np.linspace(-W_RANGE, W_RANGE, 201)
+    line_of = res["line"].astype(str)  # compared in C, not object by object
     for j, ln in enumerate(lines):
         for i, comp in enumerate(("w_x", "w_y")):
-            w = res[comp][(res["line"] == ln) & ~res["flagged"]]
+            w = res[comp][(line_of == ln) & ~res["flagged"]]
             w = w[np.isfinite(w)]
             a = axes[i, j]
             a.hist(np.clip(w, -W_RANGE, W_RANGE), bins=edges, density=True, color="tab:blue", alpha=0.6)
