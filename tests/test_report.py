@@ -19,7 +19,14 @@ from matplotlib.path import Path as MplPath
 import ads40tri
 from ads40tri.errors import InputError
 from ads40tri.report.document import FIGURES, REPORT_FILES, SECTIONS, write_report
-from ads40tri.report.figure_drawing import SECOND_PROCESS, draw_figures, figure_png_base64
+from ads40tri.report.figure_drawing import (
+    NO_RESIDUALS,
+    SECOND_PROCESS,
+    draw_figures,
+    figure_png_base64,
+    read_with_figures,
+)
+from ads40tri.report.forked import second_process_possible
 from ads40tri.report.plots import (
     PLOTS,
     footprint_path,
@@ -147,9 +154,10 @@ def test_cli_report_says_each_stage_on_stderr(adjusted, tmp_path, run_cli):
     assert run.code == 0 and json.loads(run.out)["written"] == [str(copy / name) for name in REPORT_FILES]
     lines = run.err.splitlines()
     assert all(line.startswith(("report: ", "wrote ")) for line in lines), lines
-    for name in ("summary.json", "residuals.csv", "fixes.csv", "fix_residuals.csv", "orientation_S1.csv"):
-        assert f"report: reading {name}" in lines
-    assert any("points.csv" in line for line in lines) and any("precision.csv" in line for line in lines)
+    assert "report: reading residuals.csv" in lines
+    if not second_process_possible():  # else the other tables are read in a second process (said in one line)
+        for name in ("points.csv", "fixes.csv", "precision.csv", "fix_residuals.csv", "orientation_S1.csv"):
+            assert f"report: reading {name}" in lines
     figures = sorted(int(m[1]) for line in lines if (m := re.match(rf"report: figure (\d+)/{len(FIGURES)}: ", line)))
     assert figures == list(range(1, len(FIGURES) + 1))
     assert lines.index("report: tables") < lines.index("report: writing report.html, report.txt")
@@ -157,15 +165,25 @@ def test_cli_report_says_each_stage_on_stderr(adjusted, tmp_path, run_cli):
 
 
 def test_figures_drawn_in_a_second_process_are_the_same(adjusted):
-    """The PNGs of the second process are those drawn here, byte for byte, in the order of the figures."""
+    """The tables and PNGs of the second processes are those read and drawn here, byte for byte, in the order of
+    the figures."""
     _, folder = adjusted
     data = load(folder)
+    tables, early = read_with_figures(folder, FIGURES, parallel=True)
+    assert set(early) == set(NO_RESIDUALS) and not set(early) & set(SECOND_PROCESS)
+    for name in ("points", "fixes", "residuals", "precision", "blunders", "control", "fix_residuals"):
+        ours, theirs = getattr(data, name), getattr(tables, name)
+        assert list(ours) == list(theirs) and all(np.array_equal(ours[c], theirs[c], equal_nan=ours[c].dtype.kind == "f")
+                                                 for c in ours), name
+    assert all(np.array_equal(data.tracks[s]["x"], tables.tracks[s]["x"]) for s in data.strips)
     plots = {name: FIGURES[name] for name in FIGURES if name in SECOND_PROCESS or name == "block overview"}
     here = {name: figure_png_base64(plot(data)) for name, plot in plots.items()}
+    assert early["block overview"] == here["block overview"]
     said: list[str] = []
     drawn = draw_figures(data, plots, said.append, parallel=True)
     assert list(drawn) == list(plots) and drawn == here
     assert len(said) == len(plots)
+    assert draw_figures(data, plots, parallel=True, drawn={"block overview": "given"})["block overview"] == "given"
 
 
 def test_cli_report_on_a_missing_folder(tmp_path, run_cli):

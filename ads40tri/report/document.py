@@ -19,6 +19,7 @@ settings. Both files are written completely or not at all.
 from __future__ import annotations
 
 import html
+import itertools
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -30,10 +31,10 @@ import numpy as np
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
 from ads40tri.report.epochs import epoch_lines
-from ads40tri.report.figure_drawing import draw_figures, figure_png_base64
+from ads40tri.report.figure_drawing import draw_figures, figure_png_base64, read_with_figures
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
 from ads40tri.report.plots import PLOTS
-from ads40tri.report.results_folder import ResultsData, read_results_folder
+from ads40tri.report.results_folder import ResultsData
 
 SECTIONS = ("Warnings", "Sigma0 and degrees of freedom", "Residual statistics per group",
             "Residuals per strip and CCD line", "Blunders", "Variance components", "Calibration", "Check points",
@@ -198,23 +199,48 @@ def group_section(data: ResultsData) -> Section:
     return Section(SECTIONS[2], [Table(header, rows), *notes, *epoch_lines(data.summary)])
 
 
-def _strip_line_row(res: dict[str, np.ndarray], sel: np.ndarray, strip: str, line: str) -> list[str]:
-    ok = sel & ~res["flagged"]
-    v = np.hypot(res["vx_px"][ok], res["vy_px"][ok])
-    return [strip, line, str(sel.sum()), str((sel & res["flagged"]).sum()), _f(_rms(res["vx_px"][ok])),
-            _f(_rms(res["vy_px"][ok])), _f(_max_abs(v)), _f(_max_abs(np.r_[res["w_x"][ok], res["w_y"][ok]]), ".2f")]
+STRIP_LINE_COLUMNS = ("vx_px", "vy_px", "w_x", "w_y", "flagged")  # the columns of residuals.csv the table uses
+
+
+def _strip_line_row(cols: dict[str, np.ndarray], strip: str, line: str) -> list[str]:
+    """A row of the table: ``cols`` holds the observations of one strip and line (or all of a strip, or all)."""
+    flagged = cols["flagged"]
+    ok = ~flagged
+    v = np.hypot(cols["vx_px"][ok], cols["vy_px"][ok])
+    return [strip, line, str(flagged.size), str(flagged.sum()), _f(_rms(cols["vx_px"][ok])),
+            _f(_rms(cols["vy_px"][ok])), _f(_max_abs(v)), _f(_max_abs(np.r_[cols["w_x"][ok], cols["w_y"][ok]]), ".2f")]
+
+
+def _codes(values: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """The index of each value in ``names`` (``len(names)`` for any other), compared in C, not object by object."""
+    text = values.astype(str)
+    out = np.full(text.size, len(names), np.int64)
+    for i, name in enumerate(names):
+        out[text == name] = i
+    return out
+
+
+def _grouped(res: dict[str, np.ndarray], codes: np.ndarray, n_groups: int) -> list[dict[str, np.ndarray]]:
+    """The observations of each group (code 0 .. n_groups - 1) in the order of the file: slices of a stable sort."""
+    order = np.argsort(codes, kind="stable")
+    sorted_cols = {c: res[c][order] for c in STRIP_LINE_COLUMNS}
+    bounds = np.searchsorted(codes[order], np.arange(n_groups + 1))
+    return [{c: v[a:b] for c, v in sorted_cols.items()} for a, b in itertools.pairwise(bounds)]
 
 
 def strip_line_section(data: ResultsData) -> Section:
-    """Image residuals per strip and CCD line (and per strip over all lines)."""
+    """Image residuals per strip and CCD line (and per strip over all lines); groups sorted once, not masked."""
     res = data.residuals
-    strips, lines = res["strip"].astype(str), res["line"].astype(str)  # compared in C, not object by object
+    strips, lines = data.strips, data.lines
+    strip_code, line_code = _codes(res["strip"], strips), _codes(res["line"], lines)
+    per_strip = _grouped(res, strip_code, len(strips))
+    per_pair = _grouped(res, strip_code * (len(lines) + 1) + line_code, len(strips) * (len(lines) + 1))
     rows = []
-    for s in data.strips:
-        for ln in data.lines:
-            rows.append(_strip_line_row(res, (strips == s) & (lines == ln), s, ln))
-        rows.append(_strip_line_row(res, strips == s, s, "all"))
-    rows.append(_strip_line_row(res, np.ones(res["strip"].size, bool), "all", "all"))
+    for i, s in enumerate(strips):
+        for j, ln in enumerate(lines):
+            rows.append(_strip_line_row(per_pair[i * (len(lines) + 1) + j], s, ln))
+        rows.append(_strip_line_row(per_strip[i], s, "all"))
+    rows.append(_strip_line_row({c: res[c] for c in STRIP_LINE_COLUMNS}, "all", "all"))
     header = ["strip", "line", "observations", "flagged", "RMS vx (px)", "RMS vy (px)", "max |v| (px)", "max |w|"]
     return Section(SECTIONS[3], [Table(header, rows), "Statistics over the observations not flagged."])
 
@@ -553,7 +579,7 @@ def write_report(results_folder: str | PathLike[str], progress: Callable[[str], 
     """
     say = progress or (lambda message: None)
     folder = Path(results_folder)
-    data = read_results_folder(folder, progress=say)  # errors name the file; nothing is written then
+    data, drawn = read_with_figures(folder, FIGURES, say)  # errors name the file; nothing is written then
     say(f"read {data.residuals['row'].size} image observations, {data.points['x'].size} points")
     sections: list[Section] = []
 
@@ -561,7 +587,7 @@ def write_report(results_folder: str | PathLike[str], progress: Callable[[str], 
         say("tables")
         sections.extend(build_sections(data))
 
-    figures = draw_figures(data, FIGURES, say, meanwhile=tables)
+    figures = draw_figures(data, FIGURES, say, meanwhile=tables, drawn=drawn)
     say(f"writing {', '.join(REPORT_FILES)}")
     return write_texts({folder / REPORT_FILES[0]: render_html(sections, figures, folder, data.summary),
                        folder / REPORT_FILES[1]: render_text(sections, folder, data.summary)})

@@ -1,12 +1,14 @@
 """The report's figures drawn to base64 PNG, some of them in a second process where there are two cores.
 
-Drawing is matplotlib's work on one core: laying out and drawing every
-axes, tick and label. On a machine of two or more cores, :func:`draw_figures`
-draws :data:`SECOND_PROCESS` in a forked process (:class:`ads40tri.report.forked.Forked`)
-while this one builds the tables and draws the others; the child sends back
-only the PNG text. The PNGs are the same byte for byte either way (Agg
-draws the same pixels). If the second process cannot be started or fails,
-its figures are drawn here.
+Reading and drawing are numpy's and matplotlib's work on one core. On a
+machine of two or more cores (:class:`ads40tri.report.forked.Forked`),
+:func:`read_with_figures` reads every table but ``residuals.csv`` and draws
+:data:`NO_RESIDUALS` in a forked process while this one reads
+``residuals.csv``; then :func:`draw_figures` draws :data:`SECOND_PROCESS`
+in another while this one builds the tables and draws the rest. A child
+sends back only its tables and PNG text. The PNGs are the same byte for
+byte either way (Agg draws the same pixels). If a second process cannot be
+started or fails, its work is done here (and an error is raised here).
 """
 
 from __future__ import annotations
@@ -14,15 +16,23 @@ from __future__ import annotations
 import base64
 import io
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
+from os import PathLike
+from pathlib import Path
 
 from matplotlib.figure import Figure, SubFigure
 
+from ads40tri.errors import InputError
 from ads40tri.report.forked import Forked
-from ads40tri.report.results_folder import ResultsData
+from ads40tri.report.results_folder import ResultsData, read_residuals, read_results_folder, read_summary
 
 FIGURE_DPI = 90  # resolution of the embedded PNG figures
-# figures drawn in the second process: the costliest, about half of the drawing time on huge
-SECOND_PROCESS = ("image residual vectors", "error ellipses", "standardised residual histograms")
+# figures drawn from every table but residuals.csv: in a second process that reads those tables while this one
+# reads residuals.csv (the costliest file)
+NO_RESIDUALS = ("block overview", "error ellipses", "fix corrections (seed figure 7)",
+                "GPS and IMU residuals along the strips")
+# of the others, drawn in a second process while this one builds the tables and draws the rest
+SECOND_PROCESS = ("image residual vectors",)
 
 Plot = Callable[[ResultsData], "Figure | SubFigure"]
 Progress = Callable[[str], object]
@@ -48,9 +58,49 @@ def _drawn(data: ResultsData, plots: Mapping[str, Plot], names: Sequence[str],
     return out
 
 
+def _tables_and_figures(folder: str | PathLike[str], plots: Mapping[str, Plot], names: Sequence[str],
+                        say: Progress) -> tuple[ResultsData, dict[str, str]]:
+    """Every table of a results folder but ``residuals.csv``, and the figures ``names`` drawn from them."""
+    data = read_results_folder(folder, say, residuals=False)
+    return data, _drawn(data, plots, names, say, {n: i for i, n in enumerate(plots, 1)})
+
+
+def read_with_figures(folder: str | PathLike[str], plots: Mapping[str, Plot], progress: Progress | None = None,
+                      parallel: bool | None = None) -> tuple[ResultsData, dict[str, str]]:
+    """A results folder read, and those of ``plots`` that need no image residuals (:data:`NO_RESIDUALS`) drawn.
+
+    Where a second process can be forked (``parallel``; default: where it
+    helps), it reads every table but ``residuals.csv`` and draws those
+    figures while this process reads ``residuals.csv``.
+
+    Returns
+    -------
+    ResultsData, dict of str to str
+        The folder's tables; name -> base64 PNG of the figures drawn.
+    """
+    say = progress or (lambda message: None)
+    if not Path(folder).is_dir():
+        raise InputError("results folder not found (expected a folder written by ads40tri adjust)", folder)
+    read_summary(folder)  # a folder that is none: the error comes alone, before any progress
+    names = [n for n in plots if n in NO_RESIDUALS]
+    quiet: Progress = lambda message: None  # noqa: E731  (the child's lines are said when its work comes)
+    job = Forked(lambda: _tables_and_figures(folder, plots, names, quiet), parallel)
+    if not job.forked:
+        return _tables_and_figures(folder, plots, [], say)[0], {}
+    say(f"reading every table but residuals.csv, and drawing {len(names)} figures, in a second process")
+    residuals = read_residuals(folder, say)
+    tables, figures = job.result()
+    number = {n: i for i, n in enumerate(plots, 1)}
+    for name in names:
+        say(f"figure {number[name]}/{len(number)}: {name} (drawn in a second process"
+            + (f" that failed, so drawn here: {job.failure})" if job.failure else ")"))
+    return replace(tables, residuals=residuals), figures
+
+
 def draw_figures(data: ResultsData, plots: Mapping[str, Plot], progress: Progress | None = None,
-                 meanwhile: Callable[[], object] | None = None, parallel: bool | None = None) -> dict[str, str]:
-    """Every figure of ``plots`` as base64 PNG, in the order of ``plots``.
+                 meanwhile: Callable[[], object] | None = None, parallel: bool | None = None,
+                 drawn: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Every figure of ``plots`` as base64 PNG, in the order of ``plots`` (those in ``drawn`` taken from it).
 
     Parameters
     ----------
@@ -66,6 +116,8 @@ def draw_figures(data: ResultsData, plots: Mapping[str, Plot], progress: Progres
         Draw :data:`SECOND_PROCESS` in a second process (default: where
         there are two cores and processes can be forked, see
         :func:`ads40tri.report.forked.second_process_possible`).
+    drawn : dict of str to str, optional
+        Figures drawn already (name -> base64 PNG), not drawn again.
 
     Returns
     -------
@@ -74,14 +126,15 @@ def draw_figures(data: ResultsData, plots: Mapping[str, Plot], progress: Progres
     """
     say = progress or (lambda message: None)
     number = {n: i for i, n in enumerate(plots, 1)}
-    away = [n for n in plots if n in SECOND_PROCESS]
+    out = dict(drawn or {})
+    away = [n for n in plots if n in SECOND_PROCESS and n not in out]
     quiet: Progress = lambda message: None  # noqa: E731  (the child's lines are said when its figures come)
     job = Forked(lambda: _drawn(data, plots, away, quiet, number), parallel if away else False)
     if not job.forked:
         away = []
     if meanwhile is not None:
         meanwhile()
-    out = _drawn(data, plots, [n for n in plots if n not in away], say, number)
+    out.update(_drawn(data, plots, [n for n in plots if n not in away and n not in out], say, number))
     if away:
         out.update(job.result())
         for name in away:
@@ -90,4 +143,4 @@ def draw_figures(data: ResultsData, plots: Mapping[str, Plot], progress: Progres
     return {n: out[n] for n in plots}
 
 
-__all__ = ["FIGURE_DPI", "SECOND_PROCESS", "draw_figures", "figure_png_base64"]
+__all__ = ["FIGURE_DPI", "NO_RESIDUALS", "SECOND_PROCESS", "draw_figures", "figure_png_base64", "read_with_figures"]

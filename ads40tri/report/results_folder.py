@@ -19,8 +19,7 @@ import numpy as np
 
 from ads40tri.errors import InputError
 from ads40tri.io.tables import BINARY_SUFFIX, read_text
-from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, read_csv, read_results_table
-from ads40tri.report.forked import Forked
+from ads40tri.report.folder_tables import BOOL, INT, NUMBER, TEXT, as_kinds, read_csv, read_results_table
 
 ANGLES = {"omega_deg": NUMBER, "phi_deg": NUMBER, "kappa_deg": NUMBER}  # world_R_sensor
 POINTS = {"point_id": TEXT, "x": NUMBER, "y": NUMBER, "z": NUMBER, "sx": NUMBER, "sy": NUMBER, "sz": NUMBER,
@@ -98,29 +97,25 @@ def read_summary(folder: str | PathLike[str]) -> dict[str, Any]:
     return summary
 
 
-def read_results_folder(folder: str | PathLike[str], progress: Callable[[str], object] | None = None) -> ResultsData:
+def read_results_folder(folder: str | PathLike[str], progress: Callable[[str], object] | None = None,
+                        residuals: bool = True) -> ResultsData:
     """Read a results folder into :class:`ResultsData` (InputError naming a missing or invalid file).
 
-    ``progress(message)``, if given, is called before each file is read
-    (``reading residuals.csv``). Where there are two cores,
-    ``points.csv`` and ``precision.csv`` are read in a second process
-    (:class:`ads40tri.report.forked.Forked`) while this one reads the others.
+    ``progress(message)``, if given, is called before each file but
+    ``summary.json`` is read (``reading residuals.csv``). With ``residuals=False``, ``residuals.csv``
+    is not read (``residuals`` holds its columns empty; :func:`read_residuals`
+    reads them).
     """
     say = progress or (lambda message: None)
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError("results folder not found (expected a folder written by ads40tri adjust)", folder)
-    say("reading summary.json")
-    summary = read_summary(folder)
-    job = Forked(lambda: _point_tables(folder, lambda message: None))
-    if job.forked:
-        say("reading points.csv and precision.csv in a second process")
-    here = None if job.forked else _point_tables(folder, say)
-    fixes, residuals = _read(folder, "fixes", FIXES, say), _read(folder, "residuals", RESIDUALS, say, 1)
-    blunders = _read(folder, "blunders", BLUNDERS, say)
+    summary = read_summary(folder)  # a folder that is none, or no summary: the error comes before any progress
+    points, fixes = _read(folder, "points", POINTS, say), _read(folder, "fixes", FIXES, say)
+    image = read_residuals(folder, say) if residuals else as_kinds({c: [] for c in RESIDUALS}, RESIDUALS)
+    precision, blunders = _read(folder, "precision", PRECISION, say), _read(folder, "blunders", BLUNDERS, say)
     control = _read(folder, "control_residuals", CONTROL, say) if (folder / "control_residuals.csv").exists() else None
-    points, precision = here or job.result()
-    data = ResultsData(summary, points, fixes, residuals, precision, blunders, control)
+    data = ResultsData(summary, points, fixes, image, precision, blunders, control)
     for name in data.strips:
         stem = f"orientation_{name}"
         found = any((folder / f"{stem}{suffix}").exists() for suffix in (".csv", BINARY_SUFFIX))
@@ -130,9 +125,9 @@ def read_results_folder(folder: str | PathLike[str], progress: Callable[[str], o
     return data
 
 
-def _point_tables(folder: Path, say: Callable[[str], object]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """``points.csv`` and ``precision.csv`` of a results folder."""
-    return _read(folder, "points", POINTS, say), _read(folder, "precision", PRECISION, say)
+def read_residuals(folder: str | PathLike[str], progress: Callable[[str], object] | None = None) -> dict[str, np.ndarray]:
+    """The image residuals of a results folder (``residuals.csv``, or ``residuals.npz`` where there is no CSV)."""
+    return _read(Path(folder), "residuals", RESIDUALS, progress or (lambda message: None), 1)
 
 
 def _read(folder: Path, stem: str, spec: dict[str, str], say: Callable[[str], object],
@@ -150,4 +145,4 @@ def _fix_track(fixes: dict[str, np.ndarray], strip: str) -> dict[str, np.ndarray
 
 
 __all__ = ["ANGLES", "BLUNDERS", "CONTROL", "FIXES", "FIX_RESIDUALS", "POINTS", "PRECISION", "RESIDUALS", "TRACK",
-           "TRACK_STEP", "ResultsData", "read_results_folder", "read_summary"]
+           "TRACK_STEP", "ResultsData", "read_residuals", "read_results_folder", "read_summary"]
