@@ -2,7 +2,7 @@
 
 The report is numpy's and matplotlib's work on one core; on a machine of two
 or more cores (Linux, where a process can be forked with the data already
-in memory) :class:`Forked` runs a task in a child process and sends back
+in memory, and only one thread) :class:`Forked` runs a task in a child process and sends back
 only its result (pickled through a pipe). Where no process can be forked,
 or the child fails, :meth:`Forked.result` runs the task here instead: the
 result, and any error (an ``InputError`` naming a file), are the same.
@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 from typing import Any, Generic, TypeVar
@@ -21,8 +22,12 @@ T = TypeVar("T")
 
 
 def second_process_possible() -> bool:
-    """Whether a forked second process can help: Linux, and two cores or more for this process."""
+    """Whether a forked second process can help and is safe: Linux, two cores or more for this process, one thread
+    (a fork copies no other thread, and a lock one of them holds would stay locked in the child, as in a Jupyter
+    kernel), and not a daemonic process (which may have no children)."""
     if not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    if threading.active_count() > 1 or multiprocessing.current_process().daemon:
         return False
     return len(os.sched_getaffinity(0)) > 1
 
