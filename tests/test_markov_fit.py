@@ -13,8 +13,11 @@ from ads40tri.errors import SettingsError
 from ads40tri.quality import markov_fit
 from ads40tri.settings import GpsImuErrors
 from ads40tri.simulation.truth import calibration_z_scores, nees
+from ads40tri.solve.elimination import factor_schur
+from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import build_problem
+from ads40tri.solve.residuals import evaluate
 
 TINY = dict(strip_length_m=1500.0, tie_across=4, n_check=2)
 
@@ -37,6 +40,16 @@ def test_the_likelihood_of_zero_correlation_times_is_the_white_models(tiny_marko
         p = build_problem(with_errors(block, errors))
         values.append(markov_fit.restricted_likelihood(p, solve(p)))
     assert values[0] == pytest.approx(values[1], rel=1e-9)
+
+
+def test_the_log_determinant_of_the_normal_matrix_is_that_of_the_inverted_system(tiny_markov_block):
+    """From the Cholesky factor of the reduced matrix: the same as from its inverse and the points' blocks."""
+    block, _ = tiny_markov_block
+    p = build_problem(with_errors(block, GpsImuErrors("gauss-markov", (15.0,) * 3, (15.0,) * 3)))
+    sol = solve(p)
+    system = factor_schur(p, evaluate(p, sol.state, True), Layout.of(p))
+    inverted = -np.sum(np.linalg.slogdet(system.hpp_inv)[1]) - np.linalg.slogdet(system.s_inv)[1]
+    assert markov_fit.log_det_normal_matrix(p, sol) == pytest.approx(inverted, rel=1e-9, abs=1e-6)
 
 
 def test_the_likelihood_carries_the_log_determinant_of_the_sigmas(tiny_markov_block):

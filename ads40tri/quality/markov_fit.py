@@ -32,13 +32,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize
 
-from ads40tri.errors import SettingsError
+from ads40tri.errors import SettingsError, SingularDesignError
 from ads40tri.model.block import Block
 from ads40tri.settings import AdjustmentSettings, GpsImuErrors
-from ads40tri.solve.elimination import factor_schur
+from ads40tri.solve.elimination import reduce
 from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import Solution, solve
+from ads40tri.solve.normal_equations import normal_equations
 from ads40tri.solve.problem import Problem, State, build_problem
 from ads40tri.solve.residuals import evaluate
 
@@ -68,10 +69,28 @@ def restricted_likelihood(problem: Problem, sol: Solution) -> float:
         if errs.correlated:
             phi, _ = coefficients(problem, tau)
             logdet_c += float(np.sum(np.log1p(-phi[innovations] ** 2)))
-    lin = evaluate(problem, sol.state, True)
-    system = factor_schur(problem, lin, Layout.of(problem))
-    logdet_h = -float(np.sum(np.linalg.slogdet(system.hpp_inv)[1])) - float(np.linalg.slogdet(system.s_inv)[1])
-    return 2.0 * sol.cost + logdet_c + logdet_h
+    return 2.0 * sol.cost + logdet_c + log_det_normal_matrix(problem, sol)
+
+
+def log_det_normal_matrix(problem: Problem, sol: Solution) -> float:
+    """``log det(J^T J)`` at ``sol``: the points' 3x3 blocks and the Cholesky factor of the reduced matrix.
+
+    ``det H = det H_pp det S`` (``S`` the points' Schur complement); the factor of ``S`` gives its
+    determinant without the inverse (a third of the cost of inverting, which grows as the cube of the
+    number of fixes).
+
+    Raises
+    ------
+    SingularDesignError
+        If a point block or the reduced matrix is not positive definite.
+    """
+    ne = normal_equations(problem, evaluate(problem, sol.state, True), Layout.of(problem))
+    try:
+        hpp_inv, _, s = reduce(ne)
+        factor = np.linalg.cholesky(s) if s.size else np.ones((0, 0))
+    except np.linalg.LinAlgError:
+        raise SingularDesignError("singular design: the normal matrix is not positive definite") from None
+    return -float(np.sum(np.linalg.slogdet(hpp_inv)[1])) + 2.0 * float(np.sum(np.log(np.diag(factor))))
 
 
 @dataclass(frozen=True)
@@ -274,4 +293,4 @@ def _curvature_covariance(value: Callable[[np.ndarray], float], x: np.ndarray,
     return 2.0 * np.linalg.inv(hess)
 
 
-__all__ = ["GROUPS", "MarkovFit", "fit", "restricted_likelihood", "tau_bounds", "with_parameters"]
+__all__ = ["GROUPS", "MarkovFit", "fit", "log_det_normal_matrix", "restricted_likelihood", "tau_bounds", "with_parameters"]
