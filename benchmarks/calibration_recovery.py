@@ -31,6 +31,7 @@ IMU alike) instead of white.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import replace
 
@@ -76,12 +77,43 @@ def _truth_vector(case, truth, params):
     return truth.camera_values
 
 
-def run_case(name, case, errors, seeds):
+def planted_error_law(c, prior_sigma, truth):
+    """Covariance ``c`` of the estimates, and the law of their errors for this fixed truth: covariance and mean.
+
+    With a Gaussian prior ``N(0, P)`` on the parameters, ``c`` (the posterior covariance) describes the
+    errors of truths drawn from the prior. For one fixed truth ``t`` the errors (linear model) have mean
+    ``-c P^-1 t`` (the pull towards the prior) and covariance ``c - c P^-1 c``: the expected ``z^2`` is
+    ``1 - (c P^-1 c)_ii / c_ii + (c P^-1 t)_i^2 / c_ii``, below 1 where the truth is smaller than the prior sigma.
+    """
+    cp = c / prior_sigma[None, :] ** 2
+    return c, c - cp @ c, -cp @ truth
+
+
+def mean_z2_band(laws, draws=4000, seed=0):
+    """95% band of the pooled mean ``z^2`` if each seed's errors follow ``N(mean, cov)``, ``z`` over ``sqrt(diag c)``.
+
+    ``laws``: per seed ``(mean, cov, c)``. Monte Carlo over ``draws``; the parameters of a seed are correlated,
+    so the band is wider than a chi-square band of independent parameters.
+    """
+    rng = np.random.default_rng(seed)
+    total = np.zeros(draws)
+    n = 0
+    for mean, cov, c in laws:
+        w, v = np.linalg.eigh((cov + cov.T) / 2)
+        e = mean + (rng.standard_normal((draws, len(w))) * np.sqrt(np.clip(w, 0, None))) @ v.T
+        total += np.sum(e**2 / np.diag(c), axis=1)
+        n += len(w)
+    return tuple(float(q) for q in np.quantile(total / n, [0.025, 0.975]))
+
+
+def run_case(name, case, errors, seeds, over=None):
     planted, model = CASES[case]
     e0, e1, e2, z = [], [], [], []
+    fixed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     sigma0 = []
     for seed in seeds:
-        kw = dict(seed=seed, ideal=errors == "ideal", **{k: v for k, v in planted.items() if k == "control_layout"})
+        kw = dict(seed=seed, ideal=errors == "ideal", **{k: v for k, v in planted.items() if k == "control_layout"},
+                  **(over or {}))
         b0, t0 = simulate(preset(name, **kw))
         b1, t1 = simulate(preset(name, **kw, **{k: v for k, v in planted.items() if k != "control_layout"}))
         e0.append(_adjust(b0, t0)[3])
@@ -90,13 +122,19 @@ def run_case(name, case, errors, seeds):
         e2.append(err)
         sigma0.append(sol.sigma0)
         est, c = reported(p.params, sol.state.extra, cov.extra)
-        z.append((est - _truth_vector(case, t1, p.params)) / np.sqrt(np.diag(c)))
+        truth_vec = _truth_vector(case, t1, p.params)
+        z.append((est - truth_vec) / np.sqrt(np.diag(c)))
+        fixed.append(planted_error_law(c, p.params.prior_sigmas(p.block.settings.stochastic), truth_vec))
     rmse = [float(np.sqrt(np.mean(np.concatenate(e) ** 2) * 3)) for e in (e0, e1, e2)]
     z = np.concatenate(z)
+    expected = float(np.mean(np.concatenate([(np.diag(n) + b**2) / np.diag(c) for c, n, b in fixed])))
+    band_prior = mean_z2_band([(np.zeros(len(b)), c, c) for c, _, b in fixed])
+    band_fixed = mean_z2_band([(b, n, c) for c, n, b in fixed])
     return {"case": case, "errors": errors, "seeds": len(seeds), "rmse_undisturbed": rmse[0], "rmse_without": rmse[1],
             "rmse_with": rmse[2], "worse_without": rmse[1] / rmse[2], "with_over_undisturbed": rmse[2] / rmse[0],
             "n_parameters": int(z.size), "max_abs_z": float(np.abs(z).max()), "within_3_sigma": float(np.mean(np.abs(z) < 3)),
-            "mean_z2": float(np.mean(z**2)), "sigma0_mean": float(np.mean(sigma0))}
+            "mean_z2": float(np.mean(z**2)), "expected_z2": expected, "band_prior": band_prior,
+            "band_fixed": band_fixed, "sigma0_mean": float(np.mean(sigma0))}
 
 
 def main() -> None:
@@ -108,24 +146,29 @@ def main() -> None:
     ap.add_argument("--control", default=CONTROL, help="control layout of the datum and strip cases")
     ap.add_argument("--gps-imu-errors", default="white", help="white or gauss-markov")
     ap.add_argument("--tau", type=float, default=60.0, help="gauss-markov: correlation time, seconds")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a simulation setting (JSON value), e.g. camera_focal_m=1e-4")
     args = ap.parse_args()
+    over = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     global ERRORS
     ERRORS = GpsImuErrors(args.gps_imu_errors, (args.tau,) * 3, (args.tau,) * 3)
     for case in ("datum", "strip"):
         CASES[case][0]["control_layout"] = args.control
     seeds = [int(s) for s in args.seeds.split(",")]
-    print(f"preset {args.preset}, seeds {seeds}, control {args.control} (datum, strip), GPS/IMU errors {ERRORS}; "
+    print(f"preset {args.preset} {over or ''}, seeds {seeds}, control {args.control} (datum, strip), GPS/IMU errors {ERRORS}; "
           "RMSE 3D of the check points, metres, pooled over the seeds")
     print(f"{'case':<7} {'errors':<6} {'undisturbed':>11} {'no model':>9} {'model':>7} {'no/with':>8} {'with/undist':>11} "
-          f"{'params':>6} {'max|z|':>7} {'<3 sigma':>8} {'mean z^2':>8} {'sigma0':>6} {'seconds':>7}")
+          f"{'params':>6} {'max|z|':>7} {'<3 sigma':>8} {'mean z^2':>8} {'sigma0':>6} {'seconds':>7}  "
+          "band if truths from the prior; expected and band for the planted truths")
     for case in args.cases.split(","):
         for errors in args.errors.split(","):
             t = time.perf_counter()
-            r = run_case(args.preset, case, errors, seeds)
+            r = run_case(args.preset, case, errors, seeds, over)
             print(f"{case:<7} {errors:<6} {r['rmse_undisturbed']:11.3f} {r['rmse_without']:9.3f} {r['rmse_with']:7.3f} "
                   f"{r['worse_without']:8.2f} {r['with_over_undisturbed']:11.3f} {r['n_parameters']:6d} "
                   f"{r['max_abs_z']:7.2f} {r['within_3_sigma']:8.3f} {r['mean_z2']:8.2f} {r['sigma0_mean']:6.3f} "
-                  f"{time.perf_counter() - t:7.1f}", flush=True)
+                  f"{time.perf_counter() - t:7.1f}  {r['band_prior'][0]:.2f}-{r['band_prior'][1]:.2f}; "
+                  f"{r['expected_z2']:.2f} {r['band_fixed'][0]:.2f}-{r['band_fixed'][1]:.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,50 @@
+"""The expected z^2 of calibration parameters whose planted truth is fixed (benchmarks/calibration_recovery.py).
+
+A linear model with a Gaussian prior: the posterior sigmas describe errors of truths drawn from the prior, and a
+fixed truth smaller than the prior sigma gives z^2 below 1 by the amount the benchmark predicts.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+from calibration_recovery import mean_z2_band, planted_error_law
+
+
+def _linear_model(rng, n_params=4, n_obs=12):
+    a = rng.standard_normal((n_obs, n_params)) * np.array([0.3, 1.0, 3.0, 0.1])
+    prior = np.array([1.0, 0.5, 2.0, 1.0])
+    c = np.linalg.inv(a.T @ a + np.diag(prior**-2.0))
+    return a, prior, c
+
+
+def _monte_carlo_z2(rng, a, prior, c, truth, draws=20000):
+    t = truth(draws)
+    y = t @ a.T + rng.standard_normal((draws, a.shape[0]))
+    est = y @ a @ c  # c A^T y (c symmetric), the prior's mean 0
+    return np.mean((est - t) ** 2 / np.diag(c), axis=0)
+
+
+def test_a_fixed_truth_smaller_than_the_prior_gives_the_predicted_z2():
+    rng = np.random.default_rng(3)
+    a, prior, c = _linear_model(rng)
+    truth = 0.3 * prior * np.array([1.0, -1.0, 1.0, -1.0])
+    c_out, noise, bias = planted_error_law(c, prior, truth)
+    expected = (np.diag(noise) + bias**2) / np.diag(c_out)
+    measured = _monte_carlo_z2(rng, a, prior, c, lambda n: np.tile(truth, (n, 1)))
+    assert measured == pytest.approx(expected, rel=0.05)
+    assert expected.mean() < 0.9  # the prior carries part of these sigmas
+
+
+def test_truths_drawn_from_the_prior_give_z2_one_and_fall_in_the_band():
+    rng = np.random.default_rng(4)
+    a, prior, c = _linear_model(rng)
+    measured = _monte_carlo_z2(rng, a, prior, c, lambda n: rng.standard_normal((n, prior.size)) * prior)
+    assert measured == pytest.approx(np.ones(prior.size), rel=0.05)
+    lo, hi = mean_z2_band([(np.zeros(prior.size), c, c)] * 20)
+    chi2_half_width = 1.96 * np.sqrt(2.0 / (20 * prior.size))
+    assert lo < 1.0 < hi and hi - lo > 0.9 * 2 * chi2_half_width  # not narrower than independent parameters' band
