@@ -15,7 +15,10 @@ fixes every ``--fix-interval`` seconds; otherwise at the trajectory's 100 Hz
 
 Prints per seed the estimates with their standard deviations and the z-score
 of log tau, and pooled how many seeds have tau within 30% and the sigma
-factor within 15% of the truth per group.
+factor within 15% of the truth per group, and how many the reported
+standard deviations lead one to expect (the sum over the seeds of the
+probability of falling within, for an unbiased normal estimate): a few seeds
+tell whether a setting can hold 18 of 20.
 
     python benchmarks/markov_recovery.py [--preset demo] [--seeds 20] [--tau 10] [--at-fixes] [--fix-interval 2]
         [--set strip_length_m=12000 ...]
@@ -27,6 +30,7 @@ import argparse
 import json
 import time
 from dataclasses import replace
+from math import erf
 
 import numpy as np
 
@@ -35,6 +39,11 @@ from ads40tri.api import with_fix_spacing
 from ads40tri.quality.markov_fit import GROUPS, fit
 from ads40tri.settings import GpsImuErrors
 from ads40tri.solve.problem import build_problem
+
+
+def within_probability(upper: float, lower: float, sd: float) -> float:
+    """Probability that a normal error of ``sd`` falls within ``[lower, upper]``."""
+    return float(0.5 * (erf(upper / (sd * np.sqrt(2))) - erf(lower / (sd * np.sqrt(2)))))
 
 
 def main() -> None:
@@ -52,6 +61,7 @@ def main() -> None:
     counts = {g: [0, 0] for g in GROUPS}
     ratios: dict[str, list[float]] = {g: [] for g in GROUPS}
     zs: dict[str, list[float]] = {g: [] for g in GROUPS}
+    expect = {g: [0.0, 0.0] for g in GROUPS}  # seeds expected within 30% / 15% from the reported sds
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         t0 = time.perf_counter()
         kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids",
@@ -77,6 +87,10 @@ def main() -> None:
             counts[g][1] += bool(abs(fac - 1) <= 0.15)
             ratios[g].append(tau / args.tau if args.tau > 0 else tau)
             zs[g].append(z)
+            if iv:
+                expect[g][0] += within_probability(np.log(1.3), np.log(0.7), sd_log)
+            if fsd:
+                expect[g][1] += within_probability(0.15, -0.15, fsd)
             parts.append(f"{g} tau {tau:7.2f} s" + (" (lower bound)" if f.at_lower_bound[g] else
                                                      f" sd(log) {sd_log:.2f} z {z:+.2f}")
                          + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else ""))
@@ -86,6 +100,10 @@ def main() -> None:
     print(f"{args.preset} {over or ''}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
           f"{args.fix_interval:g} s, {args.seeds} seeds: " + "; ".join(
               f"{g} tau within 30% on {counts[g][0]}, sigma within 15% on {counts[g][1]}" for g in GROUPS))
+    if args.tau > 0:
+        print("  expected from the reported sds (estimates unbiased, normal in log tau and in the factor): "
+              + "; ".join(f"{g} tau within 30% on {expect[g][0]:.1f}, sigma within 15% on {expect[g][1]:.1f}"
+                          for g in GROUPS))
     for g in GROUPS:
         z = np.array(zs[g])
         z = z[np.isfinite(z)]
