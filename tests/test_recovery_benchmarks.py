@@ -1,4 +1,5 @@
-"""The expected z^2 of calibration parameters whose planted truth is fixed (benchmarks/calibration_recovery.py).
+"""What the recovery benchmarks predict: the expected z^2 of calibration parameters whose planted truth is fixed
+(benchmarks/calibration_recovery.py) and the seeds expected within the tau and sigma limits (markov_recovery.py).
 
 A linear model with a Gaussian prior: the posterior sigmas describe errors of truths drawn from the prior, and a
 fixed truth smaller than the prior sigma gives z^2 below 1 by the amount the benchmark predicts.
@@ -13,6 +14,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
 from calibration_recovery import mean_z2_band, planted_error_law
+from markov_recovery import within_probability
 
 
 def _linear_model(rng, n_params=4, n_obs=12):
@@ -48,3 +50,12 @@ def test_truths_drawn_from_the_prior_give_z2_one_and_fall_in_the_band():
     lo, hi = mean_z2_band([(np.zeros(prior.size), c, c)] * 20)
     chi2_half_width = 1.96 * np.sqrt(2.0 / (20 * prior.size))
     assert lo < 1.0 < hi and hi - lo > 0.9 * 2 * chi2_half_width  # not narrower than independent parameters' band
+
+
+def test_the_probability_within_the_limits_is_the_normal_ones():
+    rng = np.random.default_rng(5)
+    sd = 0.15
+    draws = rng.standard_normal(200000) * sd
+    measured = np.mean((draws <= np.log(1.3)) & (draws >= np.log(0.7)))
+    assert within_probability(np.log(1.3), np.log(0.7), sd) == pytest.approx(measured, abs=0.003)
+    assert within_probability(1.0, -1.0, 1.0) == pytest.approx(0.682689, abs=1e-6)
