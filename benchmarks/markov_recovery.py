@@ -22,12 +22,14 @@ tell whether a setting can hold 18 of 20.
 
     python benchmarks/markov_recovery.py [--preset demo] [--seeds 20] [--tau 10] [--at-fixes] [--fix-interval 2]
         [--set strip_length_m=12000 ...]
+    python benchmarks/markov_recovery.py --tau 10 --pool part1.txt part2.txt   # seeds run in parts, pooled
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
 from dataclasses import replace
 from math import erf
@@ -46,6 +48,62 @@ def within_probability(upper: float, lower: float, sd: float) -> float:
     return float(0.5 * (erf(upper / (sd * np.sqrt(2))) - erf(lower / (sd * np.sqrt(2)))))
 
 
+SEED_LINE = re.compile(r"seed +(\d+): (.*)")
+GROUP_PART = re.compile(r"(gps|imu) tau +([\d.]+) s(?: sd\(log\) ([\d.]+) z [^,]+| \(lower bound\)), sigma x ([\d.]+)"
+                        r"(?: sd ([\d.]+))?")
+
+
+def parse_seed_lines(text: str) -> dict[int, dict[str, tuple[float, float, float, float]]]:
+    """The per-seed estimates of printed ``seed N: ...`` lines: per group ``(tau, sd(log tau), factor, sd)``.
+
+    NaN where not determined (tau at its lower bound, no curvature).
+    """
+    out: dict[int, dict[str, tuple[float, float, float, float]]] = {}
+    for line in text.splitlines():
+        m = SEED_LINE.match(line.strip())
+        if not m:
+            continue
+        rec = {}
+        for g, tau, sd_log, fac, fsd in GROUP_PART.findall(m.group(2)):
+            rec[g] = (float(tau), float(sd_log) if sd_log else float("nan"), float(fac),
+                      float(fsd) if fsd else float("nan"))
+        if set(rec) == set(GROUPS):
+            out[int(m.group(1))] = rec
+    return out
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(x.std(ddof=1)) if x.size > 1 else float("nan")
+
+
+def summary(records: list[dict[str, tuple[float, float, float, float]]], true_tau: float) -> list[str]:
+    """Pooled lines: seeds within 30% (tau) and 15% (sigma), the number expected from the reported sds, the
+    medians and the z-scores (log tau, sigma factor: mean and sd)."""
+    lines = []
+    for g in GROUPS:
+        tau, sd_log, fac, fsd = (np.array([r[g][i] for r in records]) for i in range(4))
+        ok = np.isfinite(sd_log)
+        line = f"  {g}: "
+        if true_tau > 0:
+            n_tau = int(np.sum(np.abs(tau / true_tau - 1) <= 0.3))
+            e_tau = sum(within_probability(np.log(1.3), np.log(0.7), v) for v in sd_log[ok])
+            z = np.log(tau[ok] / true_tau) / sd_log[ok]
+            line += (f"tau within 30% on {n_tau} of {len(records)} (expected from the sds {e_tau:.1f}), "
+                     f"tau / truth median {np.median(tau / true_tau):.2f} [{tau.min() / true_tau:.2f}, "
+                     f"{tau.max() / true_tau:.2f}], z of log tau mean {z.mean():+.2f} sd {_sd(z):.2f}; ")
+        else:
+            line += f"tau median {np.median(tau):.2f} s [{tau.min():.2f}, {tau.max():.2f}], at the lower bound on " \
+                    f"{int(np.sum(~ok))} of {len(records)}; "
+        okf = np.isfinite(fsd)
+        n_f = int(np.sum(np.abs(fac - 1) <= 0.15))
+        e_f = sum(within_probability(0.15, -0.15, v) for v in fsd[okf])
+        zf = (fac[okf] - 1) / fsd[okf]
+        line += (f"sigma within 15% on {n_f} (expected {e_f:.1f}), factor mean {fac.mean():.3f}, "
+                 f"z mean {zf.mean():+.2f} sd {_sd(zf):.2f}")
+        lines.append(line)
+    return lines
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="demo")
@@ -56,12 +114,19 @@ def main() -> None:
     p.add_argument("--fix-interval", type=float, default=2.0, help="fix spacing, seconds (0: the default)")
     p.add_argument("--start-tau", type=float, default=20.0, help="correlation time the search starts from, seconds")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a simulation setting (JSON value)")
+    p.add_argument("--pool", nargs="+", metavar="FILE",
+                   help="pool the seed lines of earlier runs' outputs (seeds run in parts) instead of running; --tau the truth")
     args = p.parse_args()
+    if args.pool:
+        pooled: dict[int, dict[str, tuple[float, float, float, float]]] = {}
+        for name in args.pool:
+            with open(name, encoding="utf-8") as fh:
+                pooled.update(parse_seed_lines(fh.read()))
+        print(f"pooled {len(pooled)} seeds ({', '.join(str(k) for k in sorted(pooled))}), true tau {args.tau:g} s")
+        print("\n".join(summary([pooled[k] for k in sorted(pooled)], args.tau)))
+        return
     over = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
-    counts = {g: [0, 0] for g in GROUPS}
-    ratios: dict[str, list[float]] = {g: [] for g in GROUPS}
-    zs: dict[str, list[float]] = {g: [] for g in GROUPS}
-    expect = {g: [0.0, 0.0] for g in GROUPS}  # seeds expected within 30% / 15% from the reported sds
+    records = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         t0 = time.perf_counter()
         kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids",
@@ -78,38 +143,23 @@ def main() -> None:
         problem = build_problem(replace(block, settings=replace(block.settings, gps_imu_errors=errs)))
         f = fit(problem)
         parts = []
+        rec = {}
         for g in GROUPS:
             tau, fac, fsd = f.tau_s[g], f.sigma_factor[g], f.sigma_factor_sd[g]
             iv = f.tau_interval_s[g]
             sd_log = (np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964) if iv else float("nan")
             z = np.log(tau / args.tau) / sd_log if args.tau > 0 and iv else float("nan")
-            counts[g][0] += bool(args.tau > 0 and abs(tau / args.tau - 1) <= 0.3)
-            counts[g][1] += bool(abs(fac - 1) <= 0.15)
-            ratios[g].append(tau / args.tau if args.tau > 0 else tau)
-            zs[g].append(z)
-            if iv:
-                expect[g][0] += within_probability(np.log(1.3), np.log(0.7), sd_log)
-            if fsd:
-                expect[g][1] += within_probability(0.15, -0.15, fsd)
+            rec[g] = (tau, sd_log, fac, fsd if fsd is not None else float("nan"))
             parts.append(f"{g} tau {tau:7.2f} s" + (" (lower bound)" if f.at_lower_bound[g] else
                                                      f" sd(log) {sd_log:.2f} z {z:+.2f}")
                          + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else ""))
+        records.append(rec)
         gain = f.minus_2_log_likelihood - f.white_minus_2_log_likelihood
         print(f"seed {seed:2d}: " + "; ".join(parts) + f"; -2logL gm-white {gain:+.1f}; {f.evaluations} adjustments, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
     print(f"{args.preset} {over or ''}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
-          f"{args.fix_interval:g} s, {args.seeds} seeds: " + "; ".join(
-              f"{g} tau within 30% on {counts[g][0]}, sigma within 15% on {counts[g][1]}" for g in GROUPS))
-    if args.tau > 0:
-        print("  expected from the reported sds (estimates unbiased, normal in log tau and in the factor): "
-              + "; ".join(f"{g} tau within 30% on {expect[g][0]:.1f}, sigma within 15% on {expect[g][1]:.1f}"
-                          for g in GROUPS))
-    for g in GROUPS:
-        z = np.array(zs[g])
-        z = z[np.isfinite(z)]
-        print(f"  {g}: tau {'/ truth' if args.tau > 0 else 's'} median {np.median(ratios[g]):.2f} "
-              f"[{min(ratios[g]):.2f}, {max(ratios[g]):.2f}]"
-              + (f"; z of log tau: mean {z.mean():+.2f}, sd {z.std(ddof=1):.2f} ({z.size})" if z.size > 1 else ""))
+          f"{args.fix_interval:g} s, {args.seeds} seeds:")
+    print("\n".join(summary(records, args.tau)))
 
 
 if __name__ == "__main__":
