@@ -7,7 +7,8 @@ a column at a time; any other file, and any file with an error in it, goes
 through :mod:`csv` record by record, which gives the messages that name the
 row. Both give the same columns for the same file (``tests/test_tables.py``).
 Writing makes whole columns into byte matrices (:mod:`ads40tri.io.csv_text`:
-fixed-point numbers, integers, ASCII text), else formats a block of rows
+fixed-point numbers, integers, the shortest text of float64 times, ASCII
+text), else formats a block of rows
 with one ``%`` template (C speed); both give the same text as :mod:`csv`
 does (fields that need quotes go through it).
 """
@@ -27,7 +28,8 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from ads40tri.errors import InputError
-from ads40tri.io.csv_text import column_bytes, rows_text, text_bytes
+from ads40tri.io.arrow_tables import read_arrow_table
+from ads40tri.io.csv_text import column_bytes, rows_text, shortest_repr, text_bytes
 from ads40tri.io.problem_log import ProblemLog, report_rows
 
 MAYBE_FLOAT = "float or nan"  # column kind: a number, or empty / "nan" for not available
@@ -78,6 +80,9 @@ def read_table(path: Path, required: Mapping[str, type | str],
         finite number where one is expected (without a log: the first).
     """
     optional = optional or {}
+    fast = read_arrow_table(path, required, optional)  # a large plain file without errors, parsed by pyarrow
+    if fast is not None:
+        return fast
     text = read_text(path)
     plain = _plain_table(text, required, optional)
     if plain is not None:
@@ -380,7 +385,7 @@ def _write_vectorised(path: Path, names: list[str], columns: Mapping[str, Collec
         for name, arr in zip(names, arrays):
             part = arr[start : start + _ROWS_PER_MATRIX]
             fmt = formats.get(name)
-            field = column_bytes(part, fmt)
+            field = shortest_repr(part) if fmt == FLOAT64 and part.dtype == np.float64 else column_bytes(part, fmt)
             if field is None:  # formatted by Python, then checked like any text
                 field = text_bytes(_python_text(part, fmt))
                 if field is None:
@@ -402,9 +407,9 @@ def _python_text(values: np.ndarray, fmt: str | None) -> list[str]:
     """The fields of a column as :func:`_cells` makes them, one Python string each."""
     field, cells = _cells(values, fmt)
     if field == "%r":
-        return [repr(v) for v in cells]
+        return list(map(repr, cells))
     if field == "%s":
-        return [str(v) for v in cells]
+        return list(map(str, cells))
     return [field % v for v in cells]
 
 
