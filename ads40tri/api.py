@@ -91,7 +91,7 @@ def _collected_problems(block: Block | str | PathLike[str], first: InputError,
     if isinstance(block, Block):
         return None, [first], []
     found, log = collect_block(block)
-    problems = log.errors or [first]
+    problems = log.problems() or [first]
     dropped: list[str] = []
     if found is not None:
         if drop_orphans:

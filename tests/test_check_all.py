@@ -198,3 +198,12 @@ def test_line_time_tables_are_read_in_the_collecting_pass(tmp_path):
     assert [(p.path.rsplit("/", 1)[-1], p.row, p.detail.split(";")[0]) for p in problems] == [
         ("line_times_S1.csv", 10, "column 'row' has '9.5'"), ("line_times_S1.csv", 8, "column 'time_s' has 'soon'"),
         ("image_points.csv", 5, "column 'row' has 'four'")]
+
+
+def test_a_problem_found_by_two_readers_of_one_file_is_listed_once():
+    """A geographic trajectory and its quality columns are read from one file: a bad record is one problem."""
+    log = ProblemLog()
+    first = InputError("row 3: 3 fields, expected 10", "/b/trajectory_S1.csv", 3)
+    log.errors += [first, InputError("row 3: 3 fields, expected 10", "/b/trajectory_S1.csv", 3),
+                   InputError("row 3: 3 fields, expected 10", "/b/trajectory_S2.csv", 3)]
+    assert [str(e) for e in log.problems()] == [str(first), str(log.errors[2])]

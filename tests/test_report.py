@@ -164,18 +164,25 @@ def test_cli_report_says_each_stage_on_stderr(adjusted, tmp_path, run_cli):
     assert lines[-2:] == [f"wrote {copy / name}" for name in REPORT_FILES]
 
 
-def test_figures_drawn_in_a_second_process_are_the_same(adjusted):
+@pytest.mark.parametrize("parallel", [True, False])
+def test_figures_drawn_in_a_second_process_are_the_same(adjusted, parallel):
     """The tables and PNGs of the second processes are those read and drawn here, byte for byte, in the order of
-    the figures."""
+    the figures; in one process (one core, a Jupyter kernel) every table is read, residuals.csv included."""
     _, folder = adjusted
     data = load(folder)
-    tables, early = read_with_figures(folder, FIGURES, parallel=True)
-    assert set(early) == set(NO_RESIDUALS) and not set(early) & set(SECOND_PROCESS)
+    tables, early = read_with_figures(folder, FIGURES, parallel=parallel)
+    assert tables.residuals["w_x"].size == data.residuals["w_x"].size > 0
+    if not parallel:
+        assert early == {}
+    else:
+        assert set(early) == set(NO_RESIDUALS) and not set(early) & set(SECOND_PROCESS)
     for name in ("points", "fixes", "residuals", "precision", "blunders", "control", "fix_residuals"):
         ours, theirs = getattr(data, name), getattr(tables, name)
         assert list(ours) == list(theirs) and all(np.array_equal(ours[c], theirs[c], equal_nan=ours[c].dtype.kind == "f")
                                                  for c in ours), name
     assert all(np.array_equal(data.tracks[s]["x"], tables.tracks[s]["x"]) for s in data.strips)
+    if not parallel:
+        return
     plots = {name: FIGURES[name] for name in FIGURES if name in SECOND_PROCESS or name == "block overview"}
     here = {name: figure_png_base64(plot(data)) for name, plot in plots.items()}
     assert early["block overview"] == here["block overview"]

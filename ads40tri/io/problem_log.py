@@ -34,6 +34,11 @@ class ProblemLog:
     lost_strips: set[str] = field(default_factory=set)  # strips left out (entry or trajectory not read)
     files: set[str] = field(default_factory=set)  # trajectory files read with rows left out
 
+    def problems(self) -> list[InputError]:
+        """Every problem once, in the order of reading (a file read by two readers, e.g. a geographic trajectory
+        and its quality columns, gives a bad record's problem twice)."""
+        return list({(str(e.path), str(e)): e for e in self.errors}.values())
+
     def attempt(self, read: Callable[..., T], *args: Any, **kwargs: Any) -> T | None:
         """``read(*args, **kwargs)``, or None with its :class:`InputError` logged."""
         try:

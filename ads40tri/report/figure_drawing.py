@@ -85,8 +85,8 @@ def read_with_figures(folder: str | PathLike[str], plots: Mapping[str, Plot], pr
     names = [n for n in plots if n in NO_RESIDUALS]
     quiet: Progress = lambda message: None  # noqa: E731  (the child's lines are said when its work comes)
     job = Forked(lambda: _tables_and_figures(folder, plots, names, quiet), parallel)
-    if not job.forked:
-        return _tables_and_figures(folder, plots, [], say)[0], {}
+    if not job.forked:  # one process: every table, residuals.csv included, and no figure yet
+        return read_results_folder(folder, say), {}
     say(f"reading every table but residuals.csv, and drawing {len(names)} figures, in a second process")
     residuals = read_residuals(folder, say)
     tables, figures = job.result()

@@ -101,7 +101,7 @@ def parsed_columns(path: Path, text: str, columns: Mapping[str, str]) -> dict[st
                     values = _loaded(path, [header.index(c) for c in names], dtype)
                     out.update({c: values[:, j].copy() for j, c in enumerate(names)})
             strings = _loaded(path, [header.index(c) for c in texts + last], str) if texts or last else None
-    except ValueError:
+    except (ValueError, Warning):  # (numpy < 2 warns, not raises, on "1.0" read as an integer)
         return None
     for j, c in enumerate(texts):
         assert strings is not None
