@@ -143,3 +143,15 @@ def test_a_forked_task_gives_its_result_or_runs_here(monkeypatch):
     assert calls == [parent]  # the child's call is in its own memory
     with pytest.raises(InputError, match="everywhere"):
         Forked(lambda: (_ for _ in ()).throw(InputError("everywhere"))).result()
+
+
+def test_a_forked_task_is_stopped_when_this_process_fails_first():
+    if not second_process_possible():
+        pytest.skip("no second process here (one core, or no fork)")
+    import time
+
+    job = Forked(lambda: time.sleep(60))
+    child = job._child
+    job.stop()
+    assert not job.forked and not child.is_alive() and child.exitcode is not None
+    job.stop()  # nothing runs: nothing to do

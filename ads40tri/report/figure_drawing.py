@@ -88,7 +88,11 @@ def read_with_figures(folder: str | PathLike[str], plots: Mapping[str, Plot], pr
     if not job.forked:  # one process: every table, residuals.csv included, and no figure yet
         return read_results_folder(folder, say), {}
     say(f"reading every table but residuals.csv, and drawing {len(names)} figures, in a second process")
-    residuals = read_residuals(folder, say)
+    try:
+        residuals = read_residuals(folder, say)
+    except BaseException:
+        job.stop()  # not left reading and drawing (and blocked on its pipe) behind an error
+        raise
     tables, figures = job.result()
     number = {n: i for i, n in enumerate(plots, 1)}
     for name in names:
@@ -132,9 +136,13 @@ def draw_figures(data: ResultsData, plots: Mapping[str, Plot], progress: Progres
     job = Forked(lambda: _drawn(data, plots, away, quiet, number), parallel if away else False)
     if not job.forked:
         away = []
-    if meanwhile is not None:
-        meanwhile()
-    out.update(_drawn(data, plots, [n for n in plots if n not in away and n not in out], say, number))
+    try:
+        if meanwhile is not None:
+            meanwhile()
+        out.update(_drawn(data, plots, [n for n in plots if n not in away and n not in out], say, number))
+    except BaseException:
+        job.stop()
+        raise
     if away:
         out.update(job.result())
         for name in away:

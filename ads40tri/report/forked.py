@@ -82,6 +82,14 @@ class Forked(Generic[T]):
             send.close()  # the parent's copy: the pipe ends when the child closes its own
         self._child, self._conn = child, receive
 
+    def stop(self) -> None:
+        """End the child without its result (this process failed before it took it); nothing if none runs."""
+        if self._child is not None:
+            self._child.terminate()
+            self._child.join()
+            self._conn.close()
+            self._child = None
+
     def result(self) -> T:
         """The task's result: the child's, or (no child, or it failed: :attr:`failure` says why) run here."""
         if self._child is None:
