@@ -1,8 +1,8 @@
 """Large plain CSV tables parsed by pyarrow's CSV reader: the fast path of :func:`ads40tri.io.tables.read_table`.
 
 A file takes this path when it is at least :data:`ARROW_MIN_BYTES` long,
-ASCII without quotes, whitespace or control characters in it, with a header
-of distinct names and records of its length, and every value read is one
+ASCII without quotes, whitespace or the control characters the own path
+refuses as not plain, with a header of distinct names and records of its length, and every value read is one
 :func:`~ads40tri.io.tables.read_table`'s own path reads the same: names not
 empty, numbers finite. pyarrow's parser and Python's ``float`` both round a
 decimal number correctly, so a number either parses to the same float64 or

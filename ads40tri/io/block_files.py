@@ -377,6 +377,12 @@ def read_block(folder: str | os.PathLike[str]) -> Block:
 def collect_block(folder: str | os.PathLike[str]) -> tuple[Block | None, ProblemLog]:
     """Read a block folder, every file even after another failed, and log every problem instead of raising.
 
+    What needs a part that could not be read is not read: without the frame
+    (the ``crs`` or ``mapping`` section) no trajectory or line-time file; a
+    strip entry whose ``trajectory`` or ``line_times`` field is unreadable
+    is left out, its camera entries not checked. Duplicate observations and
+    control points are named at the first duplicate.
+
     Returns
     -------
     block : Block or None
