@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gtsam
 
@@ -69,8 +69,8 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
 
     try:
         found = load_block(block)
-    except InputError as exc:
-        return _collected_problems(block, exc, drop_orphans)
+    except InputError as exc:  # (a Block given is not read, so this is a folder)
+        return _collected_problems(cast("str | PathLike[str]", block), exc, drop_orphans)
     dropped: list[str] = []
     if drop_orphans:
         found, dropped = checks.drop_orphans(found)
@@ -81,15 +81,13 @@ def check(block: Block | str | PathLike[str], drop_orphans: bool = False,
     return found, problems, dropped
 
 
-def _collected_problems(block: Block | str | PathLike[str], first: InputError,
+def _collected_problems(block: str | PathLike[str], first: InputError,
                         drop_orphans: bool) -> tuple[None, list[InputError], list[str]]:
     """Every problem of a block folder whose reading raised ``first``: read again, logging each problem of each
     file, then the checks of :func:`check` on what could be read (not those that follow from what could not)."""
     from ads40tri.io.block_files import collect_block
     from ads40tri.model import checks
 
-    if isinstance(block, Block):
-        return None, [first], []
     found, log = collect_block(block)
     problems = log.problems() or [first]
     dropped: list[str] = []
