@@ -35,11 +35,10 @@ from scipy.optimize import minimize
 from ads40tri.errors import SettingsError, SingularDesignError
 from ads40tri.model.block import Block
 from ads40tri.settings import AdjustmentSettings, GpsImuErrors
-from ads40tri.solve.elimination import reduce
 from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import Solution, solve
-from ads40tri.solve.normal_equations import normal_equations
+from ads40tri.solve.normal_equations import normal_equations, reduced_matrix
 from ads40tri.solve.problem import Problem, State, build_problem
 from ads40tri.solve.residuals import evaluate
 
@@ -86,7 +85,8 @@ def log_det_normal_matrix(problem: Problem, sol: Solution) -> float:
     """
     ne = normal_equations(problem, evaluate(problem, sol.state, True), Layout.of(problem))
     try:
-        hpp_inv, _, s = reduce(ne)
+        hpp_inv = np.linalg.inv(ne.hpp) if ne.hpp.size else ne.hpp
+        s = reduced_matrix(ne, hpp_inv)  # (not W = H_pp^-1 H_pf, which the determinant does not need)
         factor = np.linalg.cholesky(s) if s.size else np.ones((0, 0))
     except np.linalg.LinAlgError:
         raise SingularDesignError("singular design: the normal matrix is not positive definite") from None
