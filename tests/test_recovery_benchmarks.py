@@ -62,14 +62,14 @@ def test_the_probability_within_the_limits_is_the_normal_ones():
 
 
 def test_pooled_seed_lines_count_as_the_run_did():
-    text = """seed  3: gps tau   13.00 s sd(log) 0.15 z +1.75, sigma x 1.064 sd 0.058; imu tau    0.80 s (lower bound), \
+    text = """seed  3: gps tau   13.50 s sd(log) 0.15 z +2.00, sigma x 1.064 sd 0.058; imu tau    0.80 s (lower bound), \
 sigma x 0.800 sd 0.055; -2logL gm-white -287.8; 115 adjustments, 202 s
 seed 12: gps tau    9.60 s sd(log) 0.14 z -0.29, sigma x 0.976 sd 0.049; imu tau   10.69 s sd(log) 0.14 z +0.47, \
 sigma x 1.047 sd 0.054; -2logL gm-white -314.8; 127 adjustments, 298 s
 demo, true tau 10 s ...""".replace("\\\n", "")
     records = parse_seed_lines(text)
     assert sorted(records) == [3, 12]
-    assert records[3]["gps"] == (13.0, 0.15, 1.064, 0.058) and np.isnan(records[3]["imu"][1])
+    assert records[3]["gps"] == (13.5, 0.15, 1.064, 0.058) and np.isnan(records[3]["imu"][1])
     gps, imu = summary([records[3], records[12]], 10.0)
     assert "tau within 30% on 1 of 2" in gps and "sigma within 15% on 2" in gps
     assert "tau within 30% on 1 of 2" in imu and "sigma within 15% on 1 " in imu
