@@ -49,7 +49,7 @@ def within_probability(upper: float, lower: float, sd: float) -> float:
 
 
 SEED_LINE = re.compile(r"seed +(\d+): (.*)")
-GROUP_PART = re.compile(r"(gps|imu) tau +([\d.]+) s(?: sd\(log\) ([\d.]+) z [^,]+| \(lower bound\)), sigma x ([\d.]+)"
+GROUP_PART = re.compile(r"(gps|imu) tau +([\d.]+) s(?: sd\(log\) ([\d.]+|nan) z [^,]+| \(lower bound\)), sigma x ([\d.]+)"
                         r"(?: sd ([\d.]+))?")
 
 

@@ -69,6 +69,8 @@ sigma x 1.047 sd 0.054; -2logL gm-white -314.8; 127 adjustments, 298 s
 demo, true tau 10 s ...""".replace("\\\n", "")
     records = parse_seed_lines(text)
     assert sorted(records) == [3, 12]
+    undetermined = "seed 4: gps tau 9.00 s sd(log) nan z +nan, sigma x 1.0 sd 0.05; imu tau 0.80 s (lower bound), sigma x 0.9"
+    assert np.isnan(parse_seed_lines(undetermined)[4]["gps"][1])  # a seed without a curvature is kept
     assert records[3]["gps"] == (13.5, 0.15, 1.064, 0.058) and np.isnan(records[3]["imu"][1])
     gps, imu = summary([records[3], records[12]], 10.0)
     assert "tau within 30% on 1 of 2" in gps and "sigma within 15% on 2" in gps
