@@ -319,8 +319,8 @@ def _control_norms(problem: Problem, ctrl_r: np.ndarray | None, weights: Observa
                    kept: np.ndarray) -> np.ndarray | None:
     """Whitened norms of the horizontal and the vertical component of every control point, (C, 2).
 
-    ``ctrl_r`` (C, 3): the control points' whitened residuals without weights (the excluded coordinates, weight 0,
-    are masked here, so the same residuals serve every pass of the pre-filter).
+    ``ctrl_r`` (C, 3): the control points' whitened residuals of the pre-filter's one linearization (weights all
+    one then); the coordinates excluded since (weight 0) are masked here, so the same residuals serve every pass.
     """
     if ctrl_r is None:
         return None
