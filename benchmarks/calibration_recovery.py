@@ -23,9 +23,21 @@ default simulation (part of them looks like a strip shift and drift).
 GPS/IMU errors as Gauss-Markov processes of that correlation time (GPS and
 IMU alike) instead of white.
 
+The camera case plants every parameter at its prior sigma (the block's
+``stochastic``: focal 100 um, line offsets 20 um, rotations 200 urad,
+bending 20 um), with random signs (``--camera-truths prior``, the default):
+truths of the prior's size, for which sigmas that describe the errors give
+a mean z^2 of 1 (the band for truths from the prior applies).
+``--camera-truths fixed`` plants the simulator's own magnitudes (focal
+30 um, offsets 5-10 um, rotations 20 urad, bending 3 um), well inside the
+priors, which pull those estimates towards zero: their expected mean z^2 is
+below 1 (about 0.7, printed with its band). ``--set camera_focal_m=...``
+overrides either.
+
     python benchmarks/calibration_recovery.py [--preset demo] [--seeds 1,2,3,4,5] [--cases datum,strip,camera]
                                               [--errors ideal,real] [--control corners+middle]
                                               [--gps-imu-errors white|gauss-markov] [--tau SECONDS]
+                                              [--camera-truths prior|fixed] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -39,7 +51,7 @@ import numpy as np
 
 from ads40tri.api import with_switches
 from ads40tri.model.addparams import reported
-from ads40tri.settings import GpsImuErrors
+from ads40tri.settings import GpsImuErrors, StochasticModel
 from ads40tri.simulation.settings import preset
 from ads40tri.simulation.simulate import simulate
 from ads40tri.solve import lm
@@ -53,7 +65,27 @@ CASES = {
     "camera": (dict(camera_error=True), dict(self_calibration="all")),
 }
 
+CAMERA_TRUTHS = ("prior", "fixed")
 
+
+def camera_truths_at_prior(sto: StochasticModel) -> dict:
+    """Simulation settings that plant each camera parameter of ``all`` at its prior sigma in ``sto`` (random signs)."""
+    return dict(camera_focal_m=sto.camera_focal_sigma_m, camera_offset_m=(sto.camera_offset_sigma_m,) * 2,
+                camera_rotation_rad=sto.camera_rotation_sigma_rad, camera_bending_m=sto.camera_bending_sigma_m)
+
+
+def planted_settings(case: str, sto: StochasticModel, camera_truths: str = "prior", over: dict | None = None) -> dict:
+    """The simulation settings of a case's disturbed block beyond the undisturbed one's (``over`` left out: it wins).
+
+    ``sto`` the stochastic model the adjustment uses (its camera priors); ``camera_truths`` one of
+    :data:`CAMERA_TRUTHS`.
+    """
+    if camera_truths not in CAMERA_TRUTHS:
+        raise ValueError(f"camera truths {camera_truths!r}; valid: {', '.join(CAMERA_TRUTHS)}")
+    extra = {k: v for k, v in CASES[case][0].items() if k != "control_layout"}
+    if case == "camera" and camera_truths == "prior":
+        extra = {**camera_truths_at_prior(sto), **extra}
+    return {k: v for k, v in extra.items() if k not in (over or {})}
 
 
 ERRORS = GpsImuErrors()  # the GPS/IMU error model of every adjustment (--gps-imu-errors, --tau)
@@ -106,7 +138,7 @@ def mean_z2_band(laws, draws=4000, seed=0):
     return tuple(float(q) for q in np.quantile(total / n, [0.025, 0.975]))
 
 
-def run_case(name, case, errors, seeds, over=None):
+def run_case(name, case, errors, seeds, over=None, camera_truths="prior"):
     planted, model = CASES[case]
     e0, e1, e2, z = [], [], [], []
     fixed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -115,7 +147,7 @@ def run_case(name, case, errors, seeds, over=None):
         kw = dict(seed=seed, ideal=errors == "ideal", **{k: v for k, v in planted.items() if k == "control_layout"},
                   **(over or {}))
         b0, t0 = simulate(preset(name, **kw))
-        b1, t1 = simulate(preset(name, **kw, **{k: v for k, v in planted.items() if k != "control_layout"}))
+        b1, t1 = simulate(preset(name, **kw, **planted_settings(case, b0.settings.stochastic, camera_truths, over)))
         e0.append(_adjust(b0, t0)[3])
         e1.append(_adjust(b1, t1)[3])
         p, sol, cov, err = _adjust(with_switches(b1, **model), t1, covariances=True)
@@ -146,6 +178,8 @@ def main() -> None:
     ap.add_argument("--control", default=CONTROL, help="control layout of the datum and strip cases")
     ap.add_argument("--gps-imu-errors", default="white", help="white or gauss-markov")
     ap.add_argument("--tau", type=float, default=60.0, help="gauss-markov: correlation time, seconds")
+    ap.add_argument("--camera-truths", choices=CAMERA_TRUTHS, default="prior",
+                    help="camera case: plant the parameters at their prior sigmas, or the simulator's fixed magnitudes")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a simulation setting (JSON value), e.g. camera_focal_m=1e-4")
     args = ap.parse_args()
@@ -155,15 +189,15 @@ def main() -> None:
     for case in ("datum", "strip"):
         CASES[case][0]["control_layout"] = args.control
     seeds = [int(s) for s in args.seeds.split(",")]
-    print(f"preset {args.preset} {over or ''}, seeds {seeds}, control {args.control} (datum, strip), GPS/IMU errors {ERRORS}; "
-          "RMSE 3D of the check points, metres, pooled over the seeds")
+    print(f"preset {args.preset} {over or ''}, seeds {seeds}, control {args.control} (datum, strip), GPS/IMU errors {ERRORS}, "
+          f"camera truths {args.camera_truths}; RMSE 3D of the check points, metres, pooled over the seeds")
     print(f"{'case':<7} {'errors':<6} {'undisturbed':>11} {'no model':>9} {'model':>7} {'no/with':>8} {'with/undist':>11} "
           f"{'params':>6} {'max|z|':>7} {'<3 sigma':>8} {'mean z^2':>8} {'sigma0':>6} {'seconds':>7}  "
           "band if truths from the prior; expected and band for the planted truths")
     for case in args.cases.split(","):
         for errors in args.errors.split(","):
             t = time.perf_counter()
-            r = run_case(args.preset, case, errors, seeds, over)
+            r = run_case(args.preset, case, errors, seeds, over, args.camera_truths)
             print(f"{case:<7} {errors:<6} {r['rmse_undisturbed']:11.3f} {r['rmse_without']:9.3f} {r['rmse_with']:7.3f} "
                   f"{r['worse_without']:8.2f} {r['with_over_undisturbed']:11.3f} {r['n_parameters']:6d} "
                   f"{r['max_abs_z']:7.2f} {r['within_3_sigma']:8.3f} {r['mean_z2']:8.2f} {r['sigma0_mean']:6.3f} "

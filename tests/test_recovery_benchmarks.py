@@ -1,11 +1,15 @@
 """What the recovery benchmarks predict: the expected z^2 of calibration parameters whose planted truth is fixed
 (benchmarks/calibration_recovery.py) and the seeds expected within the tau and sigma limits (markov_recovery.py).
 
+The camera case plants its truths at the prior sigmas by default; the one-sided bound of tau (consistency.py)
+is where the profile rises by the given amount.
+
 A linear model with a Gaussian prior: the posterior sigmas describe errors of truths drawn from the prior, and a
 fixed truth smaller than the prior sigma gives z^2 below 1 by the amount the benchmark predicts.
 """
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +17,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
-from calibration_recovery import mean_z2_band, planted_error_law
+from calibration_recovery import mean_z2_band, planted_error_law, planted_settings
+from consistency import upper_bound
 from markov_recovery import parse_seed_lines, summary, within_probability
+
+import ads40tri
+from ads40tri.api import with_switches
+from ads40tri.settings import StochasticModel
+from ads40tri.solve.problem import build_problem
 
 
 def _linear_model(rng, n_params=4, n_obs=12):
@@ -75,3 +85,30 @@ demo, true tau 10 s ...""".replace("\\\n", "")
     gps, imu = summary([records[3], records[12]], 10.0)
     assert "tau within 30% on 1 of 2" in gps and "sigma within 15% on 2" in gps
     assert "tau within 30% on 1 of 2" in imu and "sigma within 15% on 1 " in imu
+
+
+def test_the_camera_case_plants_every_parameter_at_its_prior_sigma_by_default():
+    sto = StochasticModel(camera_focal_sigma_m=2e-4)  # the priors the adjustment uses, not fixed numbers
+    block, truth = ads40tri.simulate(ads40tri.preset("demo", seed=2, **planted_settings("camera", sto)))
+    block = with_switches(replace(block, settings=replace(block.settings, stochastic=sto)), self_calibration="all")
+    prior = build_problem(block).params.prior_sigmas(sto)[: truth.camera_values.size]
+    assert np.abs(truth.camera_values) == pytest.approx(prior, rel=1e-12)
+    assert len(set(np.sign(truth.camera_values))) == 2  # random signs
+    fixed = planted_settings("camera", sto, "fixed")
+    assert fixed == {"camera_error": True}  # the simulator's own magnitudes
+    assert planted_settings("camera", sto, over={"camera_focal_m": 1e-5})["camera_rotation_rad"] == 2e-4
+    assert "camera_focal_m" not in planted_settings("camera", sto, over={"camera_focal_m": 1e-5})
+    assert planted_settings("datum", sto) == {"datum_error": True}
+
+
+def test_the_upper_bound_is_where_the_profile_rises_by_the_given_amount():
+    calls = []
+
+    def profile(x):  # -2 log L of a normal estimate of log tau: 1.5 with sd 0.4
+        calls.append(x)
+        return ((x - 1.5) / 0.4) ** 2
+
+    up = upper_bound(profile, 1.5, 10.0, 0.0, rise=2.705543, tol=1e-4)
+    assert up == pytest.approx(1.5 + 0.4 * 1.644854, abs=1e-3)  # the one-sided 95% quantile
+    assert upper_bound(lambda x: 0.1 * x, 0.0, 5.0, 0.0) == 5.0  # never rises enough before the limit: the limit
+    assert len(calls) < 30
