@@ -20,7 +20,9 @@ one-sided 95% upper bound of tau from the likelihood ratio (the tau where
 ``-2 log L_R``, minimised over that group's sigma factor, rises 2.71 above
 the estimate's; the limit of the search if it never does), and the
 correlation ``phi = exp(-dt / tau)`` of the errors of neighbouring fixes
-``dt`` apart at both (0: the white model), with the sigma factor and its sd.
+``dt`` apart at both (0: the white model), with the sigma factor and its sd;
+and ``-2 log L_R`` of the estimate minus that of the white model with the
+a priori sigmas (four parameters more).
 
     python benchmarks/consistency.py [--seeds 20] [--preset small] [--ideal] [--taus 15,30,60,120,240]
         [--set trajectory_errors=gauss-markov --set gps_tau_s=30 ...] [--scaled] [--estimate] [--per-seed]
@@ -130,6 +132,8 @@ def seed_line(seed: int, results: dict[str, dict]) -> str:
         f, up, dt = r["fit"], r["upper"], r["fix_interval"]
         if f is None or up is None:
             continue
+        line += (f"; -2logL_R gm-white {f.minus_2_log_likelihood - f.white_minus_2_log_likelihood:+.1f} "
+                 "(the estimate against white with the a priori sigmas)")
         for g in GROUPS:
             tau = f.tau_s[g]
             iv = f.tau_interval_s[g]
