@@ -15,7 +15,8 @@ from conftest import moved_state
 
 import ads40tri
 from ads40tri.solve.problem import build_problem
-from ads40tri.solve.residuals import evaluate, image_rows
+from ads40tri.solve.residuals import IMAGE_FIELDS, evaluate, image_rows, reweighted
+from ads40tri.solve.weights import ObservationWeights
 
 MODELS = {
     "plain": {},
@@ -40,3 +41,63 @@ def test_rows_alone_equal_the_whole_linearization(problem, n_rows):
     assert r.shape == (n_rows, 2) and jp.shape == (n_rows, 2, 3)
     np.testing.assert_array_equal(r, whole.image_r[rows])
     np.testing.assert_array_equal(jp, whole.image_jp[rows])
+
+
+def with_correlated_errors(block):
+    from ads40tri.settings import GpsImuErrors
+
+    settings = replace(block.settings, gps_imu_errors=GpsImuErrors("gauss-markov", (30.0, 40.0, 50.0), (20.0, 25.0, 60.0)))
+    return replace(block, settings=settings)
+
+
+@pytest.fixture(scope="module", params=["plain", "self-calibration", "correlated"])
+def any_problem(request):
+    block, _ = ads40tri.simulate(ads40tri.preset("demo", seed=3))
+    if request.param == "correlated":
+        return build_problem(with_correlated_errors(block))
+    return build_problem(ads40tri.with_switches(block, **MODELS[request.param]))
+
+
+def changed_weights(problem, rng):
+    """Weights with image rays excluded and others re-admitted, a GPS fix and a control point out."""
+    w = ObservationWeights.ones(problem)
+    n = len(problem.block.observations)
+    old_image = np.where(rng.random(n) < 0.05, 0.0, 1.0)
+    new_image = old_image.copy()
+    flip = rng.choice(n, 40, replace=False)
+    new_image[flip] = 1.0 - new_image[flip]
+    old = replace(w, image=old_image)
+    gps = w.gps.copy()
+    gps[3] = 0.0
+    control = w.control.copy()
+    control[0] = 0.0
+    return old, replace(w, image=new_image, gps=gps, control=control)
+
+
+@pytest.mark.parametrize("in_place", [False, True])
+def test_a_reweighted_linearization_is_the_evaluated_one(any_problem, in_place):
+    """New weights and a few moved points: the rows that changed evaluated anew give evaluate's very numbers."""
+    problem = any_problem
+    rng = np.random.default_rng(11)
+    state = moved_state(problem, np.random.default_rng(5))
+    old, new = changed_weights(problem, rng)
+    before = evaluate(problem, state, jacobians=True, weights=old)
+    moved = np.zeros(problem.block.n_points, bool)
+    moved[rng.choice(problem.block.n_points, 5, replace=False)] = True
+    points = state.points_m.copy()
+    points[moved] += 0.4
+    after_state = replace(state, points_m=points)
+    kept = {name: getattr(before, name) for name in IMAGE_FIELDS}
+    got = reweighted(problem, after_state, before, old, new, moved, in_place=in_place)
+    want = evaluate(problem, after_state, jacobians=True, weights=new)
+    assert (got is before) == in_place
+    for name, value in vars(want).items():
+        if value is None or np.isscalar(value):
+            assert getattr(got, name) == value, name
+        else:
+            np.testing.assert_array_equal(getattr(got, name), value, err_msg=name)
+    if not in_place:  # the given linearization is left as it was
+        for name, value in kept.items():
+            assert getattr(before, name) is value
+            if value is not None:
+                np.testing.assert_array_equal(value, evaluate(problem, state, True, old).__dict__[name])

@@ -42,7 +42,7 @@ import numpy as np
 from ads40tri.quality.readmission import Readmission, admitted, readmit
 from ads40tri.quality.reliability import Quality, observation_quality
 from ads40tri.settings import AdjustmentSettings, QualitySettings
-from ads40tri.solve.lm import Solution, solve
+from ads40tri.solve.lm import Solution, points_moved, solve
 from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import evaluate
 from ads40tri.solve.robust import RobustLoss, factor_norms
@@ -377,10 +377,11 @@ class _Snooping:
             self.history.append(n_new)
             if n_new == 0 and back is None:
                 return solution, weights, q
-            # this round's quality (its factored system) and the solution's linearization are not needed past
-            # here: freed before the next adjustment and quality are formed (1 GiB on the huge block)
+            # this round's quality (its factored system) is not needed past here: freed before the next
+            # adjustment and quality are formed (1 GiB on the huge block); the solution's linearization starts
+            # the next adjustment, only the rows whose weight or point changed evaluated anew
             del q
-            solution.linearization = None
+            start_lin = solution.take_linearization()
             start = solution.state
             if n_new:
                 self.rounds += 1
@@ -388,7 +389,12 @@ class _Snooping:
                 self.say(f"data snooping round {self.rounds}: {n_new} observations beyond |w| = {limit:.2f} excluded")
             if back is not None:
                 weights, start = self._admit(weights, back), back.state
-            solution = solve(problem, self.ls, self.extra, weights=weights, start=start, check=False)
+                moved = points_moved(solution.state, start)
+                if start_lin is not None:
+                    start_lin = None if moved is None else replace(start_lin, moved=moved)
+            solution = solve(problem, self.ls, self.extra, weights=weights, start=start, check=False,
+                             start_linearization=start_lin)
+            del start_lin
 
     def _busy(self, masks: dict[str, np.ndarray]) -> np.ndarray:
         """Points with an observation excluded in this round."""
@@ -438,7 +444,9 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     if quality.robust_loss != "none":
         loss = RobustLoss(quality.robust_loss, quality.robust_threshold)
         robust_solution = solve(problem, coarse, extra_factors, weights=weights, robust=loss)
-        lin = evaluate(problem, robust_solution.state, weights=weights)
+        lin = robust_solution.linearization  # least squares, before the robust reweighting
+        if lin is None:
+            lin = evaluate(problem, robust_solution.state, weights=weights)
         norms = factor_norms(lin)
         while True:  # the robust solution hardly feels a blunder: peel them off point by point
             norms["control"] = _control_norms(problem, lin.ctrl_r, weights, kept)
@@ -447,6 +455,7 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
             if not any(m.any() for m in masks.values()):
                 break
             weights = exclude(problem, weights, masks, flagged_by, stage=1)
+        del lin  # (it starts the least-squares adjustment below, changed in place there)
         start = robust_solution.state
         n1 = int(sum(np.count_nonzero(v == 1) for v in flagged_by.values()))
         say(f"robust {loss.name} (k = {loss.k:g}): {n1} factors beyond {quality.prefilter_sigma:g} sigma excluded")
@@ -456,7 +465,10 @@ def detect_blunders(problem: Problem, quality: QualitySettings, settings: Adjust
     # relative (tests/test_quality.py)
     ls = replace(settings, relative_tolerance=max(settings.relative_tolerance, quality.snooping_tolerance))
     first = ls if start is not None else settings  # without the robust pass it starts at the initial values
-    solution = solve(problem, first, extra_factors, weights=weights, start=start, check=robust_solution is None)
+    start_lin = None if robust_solution is None else robust_solution.take_linearization()
+    solution = solve(problem, first, extra_factors, weights=weights, start=start, check=robust_solution is None,
+                     start_linearization=start_lin)
+    del start_lin
     design = (robust_solution or solution).determinability  # analysed once, at the first solve
     loop = _Snooping(problem, quality, ls, extra_factors, limit, kept, flagged_by, say)
     solution, weights, q = loop.run(solution, weights)

@@ -36,7 +36,7 @@ from ads40tri.solve.elimination import SchurSystem
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.normal_equations import fix_rows, prior_rows
 from ads40tri.solve.problem import Problem
-from ads40tri.solve.residuals import Linearization, apply_factor_scales, evaluate, exclude_control_axes
+from ads40tri.solve.residuals import Linearization, apply_factor_scales, evaluate, exclude_control_axes, reweighted
 from ads40tri.solve.weights import ObservationWeights
 
 if TYPE_CHECKING:
@@ -274,9 +274,14 @@ def observation_quality(problem: Problem, solution: Solution, system: SchurSyste
     """
     layout = Layout.of(problem)
     weights = solution.weights or ObservationWeights.ones(problem)
-    lin = solution.solution_linearization() if solution.weights is None else None  # unweighted: the same rows
-    if lin is None:
+    kept = solution.solution_linearization()
+    if kept is None:
         lin = evaluate(problem, solution.state, True)
+    elif solution.weights is None:  # unweighted: the same rows
+        lin = kept
+    else:  # the rows without their weights: those with a weight other than one evaluated anew
+        lin = reweighted(problem, solution.state, kept, solution.weights, None)
+    del kept
     if system is None:
         lin_w = _weighted(solution, lin, weights)
         system = solution_system(problem, solution, lin_w, points_eliminated=True)  # with the added factors (if any)

@@ -20,7 +20,7 @@ import copy
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import gtsam
 import numpy as np
@@ -35,7 +35,7 @@ from ads40tri.solve.layout import Layout, sparse_jacobian
 from ads40tri.solve.normal_equations import NormalEquations, normal_equations, prior_information
 from ads40tri.solve.problem import Problem, State
 from ads40tri.solve.rank import MAX_DENSE_UNKNOWNS, Determinability, analyse, analyse_normal_equations, unreached_fixes
-from ads40tri.solve.residuals import Linearization, evaluate
+from ads40tri.solve.residuals import Linearization, evaluate, reweighted
 from ads40tri.solve.robust import RobustLoss, reweight, robust_cost
 from ads40tri.solve.weights import ObservationWeights
 
@@ -52,6 +52,34 @@ class Iteration:
     lam: float
     tries: int
     seconds: float
+
+
+@dataclass
+class StartLinearization:
+    """A least-squares linearization with Jacobians near the start of an adjustment, reweighted instead of evaluated.
+
+    ``linearization`` was made with ``weights`` at a state that differs from
+    the start at most in the coordinates of the points ``moved`` ((P,)
+    bool); :func:`solve` evaluates only the rows that changed
+    (:func:`ads40tri.solve.residuals.reweighted`) and changes it in place:
+    the caller gives it up.
+    """
+
+    linearization: Linearization | None  # (None once used)
+    weights: ObservationWeights | None
+    moved: np.ndarray | None = None
+
+
+def points_moved(before: State, after: State) -> np.ndarray | None:
+    """The points (P,) bool whose coordinates differ between two states, or None if anything else differs.
+
+    Fields other than the points are compared by identity (a state made by
+    ``replace(state, points_m=...)`` shares them), so None may also mean
+    equal values held in other arrays.
+    """
+    if any(getattr(before, f.name) is not getattr(after, f.name) for f in fields(State) if f.name != "points_m"):
+        return None
+    return np.any(before.points_m != after.points_m, axis=1)
 
 
 @dataclass
@@ -90,14 +118,25 @@ class Solution:
     robust: RobustLoss | None = None  # the robust loss used (None: least squares)
     anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # points without rays left
     added: AddedFactors | None = None  # the user's factors and variables the solution includes
-    # the weighted linearization at ``state`` (least squares only: under a robust loss it is reweighted), for the
-    # covariances and the observation quality at the solution, which would otherwise linearize again
+    # the weighted least-squares linearization at ``state`` (under a robust loss the one before the reweighting), for
+    # the covariances, the observation quality and the next adjustment, which would otherwise linearize again
     linearization: Linearization | None = field(default=None, repr=False)
 
     def solution_linearization(self) -> Linearization | None:
-        """The weighted least-squares linearization at ``state`` with Jacobians, if the solver left it (else None)."""
+        """The weighted least-squares linearization at ``state`` with Jacobians, if the solver left it (else None).
+
+        None for a solution under a robust loss: its normal equations are
+        not those of this linearization.
+        """
         lin = self.linearization
         return lin if self.robust is None and lin is not None and lin.image_jp is not None else None
+
+    def take_linearization(self) -> StartLinearization | None:
+        """The least-squares linearization at ``state`` (robust or not) for the next adjustment; the solution gives it up."""
+        lin, self.linearization = self.linearization, None
+        if lin is None or lin.image_jp is None:
+            return None
+        return StartLinearization(lin, self.weights)
 
     @property
     def redundancy(self) -> int:
@@ -202,14 +241,24 @@ class _Solver:
         self.added = extra if isinstance(extra, AddedFactors) else added_factors(problem, extra, extra_values)
         self.columns = self.added.columns if self.added is not None else ExtendedColumns(layout)
         self.last_failure = ""
+        self.plain: Linearization | None = None  # under a robust loss: the last least-squares linearization
 
     def extra_rows(self) -> int:
         """Scalar observations of the added factors."""
         return 0 if self.added is None else self.added.n_rows
 
     def linearize(self, state: State, jacobians: bool = True) -> Linearization:
-        """The weighted (and, with Jacobians, robustly reweighted) linearization."""
-        return self.robustified(evaluate(self.problem, state, jacobians, self.weights), jacobians)
+        """The weighted (and, with Jacobians, robustly reweighted) linearization.
+
+        Under a robust loss the least-squares one, before the reweighting,
+        stays in :attr:`plain` (the last one only: the last call is at the
+        solution).
+        """
+        self.plain = None  # (not kept while the next one is evaluated)
+        plain = evaluate(self.problem, state, jacobians, self.weights)
+        if self.robust is not None:
+            self.plain = plain
+        return self.robustified(plain, jacobians)
 
     def robustified(self, lin: Linearization, jacobians: bool = True) -> Linearization:
         """``lin``, the weighted least-squares linearization, with the robust cost and reweighted (with Jacobians).
@@ -292,6 +341,7 @@ def solve(
     check: bool = True,
     engine: str = "auto",
     extra_values: gtsam.Values | None = None,
+    start_linearization: StartLinearization | None = None,
 ) -> Solution:
     """Adjust the block by Levenberg-Marquardt from ``problem.initial``.
 
@@ -323,6 +373,11 @@ def solve(
         Initial values of the user's variables in ``extra_factors`` (keys
         outside the key alphabet); the solution's ``state.user`` holds them
         adjusted.
+    start_linearization : StartLinearization, optional
+        The least-squares linearization of an adjustment that ended at (or
+        next to) ``start`` (:meth:`Solution.take_linearization`): only the
+        rows whose weight or point changed are evaluated at the start, the
+        same numbers as a whole linearization. Changed in place.
 
     Raises
     ------
@@ -338,7 +393,15 @@ def solve(
     state = problem.initial if start is None else start
     if solver.added is not None and (state.user is None or state.user.size() != solver.added.initial.size()):
         state = replace(state, user=solver.added.initial)
-    plain = evaluate(problem, state, True, solver.weights)  # (the check's least-squares linearization too)
+    given = None if start_linearization is None else start_linearization.linearization
+    if start_linearization is not None and given is not None:  # (the check's least-squares linearization too)
+        start_linearization.linearization = None
+        plain = reweighted(problem, state, given, start_linearization.weights, solver.weights,
+                           start_linearization.moved, in_place=True)
+    else:
+        plain = evaluate(problem, state, True, solver.weights)
+    del given
+    solver.plain = plain if robust is not None else None
     lin = solver.robustified(plain)
     determinability = Determinability(analysed=False)
     first_system = None  # normal equations at the start, shared by the check and the first step
@@ -408,7 +471,7 @@ def solve(
         determinability=determinability,
         initial_cost=initial_cost, seconds=time.perf_counter() - started, stop_reason=reason,
         weights=solver.weights, robust=robust, anchored=solver.anchored, added=solver.added,
-        linearization=lin if robust is None else None,
+        linearization=lin if robust is None else solver.plain,
     )
 
 
@@ -418,10 +481,12 @@ __all__ = [
     "LINEAR_ENGINES",
     "Iteration",
     "Solution",
+    "StartLinearization",
     "anchored_points",
     "check_design",
     "count_observations",
     "indeterminate_variable",
     "outage_note",
+    "points_moved",
     "solve",
 ]

@@ -177,30 +177,103 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     weights : ObservationWeights, optional
         Multipliers of the whitened factors (0 excludes one).
     """
-    sw = problem.switches
+    lin = _image_part(problem, state, jacobians, image_row_scale(problem, weights))
+    _add_fix_rows(problem, state, lin, jacobians, weights)
+    return lin
+
+
+def image_row_scale(problem: Problem, weights: ObservationWeights | None) -> np.ndarray:
+    """Multipliers (N,) of the image rows: the whitening (1/metres) times the image weights."""
+    row_scale = 1.0 / problem.obs_sigma_m
+    if weights is not None and weights.image is not None:
+        row_scale = row_scale * weights.image
+    return row_scale
+
+
+def _image_part(problem: Problem, state: State, jacobians: bool, row_scale: np.ndarray,
+                rows: np.ndarray | None = None) -> Linearization:
+    """The image fields of :func:`evaluate` (``row_scale`` (N,), :func:`image_row_scale`), of all rows or of ``rows``.
+
+    ``rows`` are computed by the same vectorised path as all of them, padded
+    to :data:`ads40tri.model.sensor.BATCH_MIN_OBSERVATIONS` rows when fewer,
+    so that their numbers are those of the whole block's pass.
+    """
     ap = problem.params
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
     obs = problem.block.observations
-    pts = state.points_m[obs.point]
-    row_scale = 1.0 / problem.obs_sigma_m  # whitening, and the image weights in the same pass
-    if weights is not None and weights.image is not None:
-        row_scale = row_scale * weights.image
-    measured: np.ndarray = problem.obs_xy_m
+    idx: slice | np.ndarray = slice(None)
+    n = len(obs)
+    if rows is not None:
+        n = rows.size
+        idx = np.concatenate([rows, np.full(max(BATCH_MIN_OBSERVATIONS - n, 0), rows[0] if n else 0)])
+    pts = state.points_m[obs.point[idx]]
+    measured: np.ndarray = problem.obs_xy_m[idx]
     focal: float | np.ndarray = problem.obs_focal_m
+    if np.ndim(focal):
+        focal = np.asarray(focal)[idx]
+    scale = row_scale[idx]
     cam: Corrections | None = None
     if ap is not None:
         assert state.extra is not None, "a state of a problem with additional parameters holds their values"
-        measured, focal, cam = addparams.image_terms(ap, state.extra, problem_cameras(problem), problem.lines,
-                                                     problem.obs_xy_m)
+        measured, focal, cam = addparams.image_terms(ap, state.extra, problem_cameras(problem), problem.lines[idx],
+                                                     measured)
     r, jac = pushbroom_residuals(
-        measured, focal, problem.obs_R, problem.obs_centre,
-        problem.obs_c, corr, problem.obs_k, pts, jacobians, row_scale=row_scale,
+        measured, focal, problem.obs_R[idx], problem.obs_centre[idx],
+        problem.obs_c[idx], corr, problem.obs_k[idx], pts, jacobians, row_scale=scale,
     )
-    lin = Linearization(image_r=r)
+    lin = Linearization(image_r=r[:n])
     if jac is not None:
-        lin.image_jk, lin.image_jk1, lin.image_jp = jac.fix_k, jac.fix_k1, jac.point
+        lin.image_jk, lin.image_jk1, lin.image_jp = jac.fix_k[:n], jac.fix_k1[:n], jac.point[:n]
         if cam is not None:
-            lin.image_jx, lin.image_xcols = addparams.image_jacobian(cam, r, measured, row_scale), cam.cols
+            lin.image_jx, lin.image_xcols = addparams.image_jacobian(cam, r, measured, scale)[:n], cam.cols[:n]
+    return lin
+
+
+IMAGE_FIELDS = ("image_r", "image_jk", "image_jk1", "image_jp", "image_jx")  # the image rows' values (not columns)
+
+
+def reweighted(problem: Problem, state: State, lin: Linearization, old: ObservationWeights | None,
+               new: ObservationWeights | None, moved: np.ndarray | None = None, in_place: bool = False) -> Linearization:
+    """:func:`evaluate` at ``state`` with Jacobians and weights ``new``, from ``lin`` made there with weights ``old``.
+
+    The image rows whose weight changed, and those of the points ``moved``
+    ((P,) bool: ``state`` differs from ``lin``'s state in these points'
+    coordinates only), are evaluated anew; the others are taken over (the
+    same numbers: same state, same multiplier); the GPS, IMU, control and
+    prior rows, few, are evaluated anew. ``in_place`` changes ``lin`` itself
+    (the caller gives it up) instead of a copy.
+    """
+    assert lin.image_jp is not None, "a linearization with Jacobians"
+    scale_old, scale_new = image_row_scale(problem, old), image_row_scale(problem, new)
+    changed = scale_old != scale_new
+    if moved is not None:
+        changed |= moved[problem.block.observations.point]
+    rows = np.flatnonzero(changed)
+    out = Linearization(image_r=lin.image_r, image_jk=lin.image_jk, image_jk1=lin.image_jk1, image_jp=lin.image_jp,
+                        image_jx=lin.image_jx, image_xcols=lin.image_xcols)
+    if rows.size:
+        part = _image_part(problem, state, True, scale_new, rows)
+        for name in IMAGE_FIELDS:
+            arr = getattr(out, name)
+            if arr is None:
+                continue
+            if not in_place:
+                arr = arr.copy()
+                setattr(out, name, arr)
+            arr[rows] = getattr(part, name)
+    _add_fix_rows(problem, state, out, True, new)
+    if not in_place:
+        return out
+    for name, value in vars(out).items():
+        setattr(lin, name, value)
+    return lin
+
+
+def _add_fix_rows(problem: Problem, state: State, lin: Linearization, jacobians: bool,
+                  weights: ObservationWeights | None) -> None:
+    """The GPS, IMU, control and prior fields of :func:`evaluate` (and the correlated GPS/IMU rows), into ``lin``."""
+    sw = problem.switches
+    ap = problem.params
     sto = problem.block.settings.stochastic
     if sw.use_gps:
         wg = problem.gps_weights()  # (K, 3): per fix, 0 in a GPS outage
@@ -261,7 +334,6 @@ def evaluate(problem: Problem, state: State, jacobians: bool = False,
     if weights is not None:
         apply_factor_scales(lin, None, weights.gps, weights.imu, weights.control)  # image: in row_scale
         exclude_control_axes(lin, weights.control_axes)
-    return lin
 
 
 GPS_ROWS = ("gps_r", "gps_jfix", "gps_jlever", "gps_jx")  # the GPS rows' fields of a linearization, white or correlated
@@ -315,24 +387,11 @@ def image_rows(problem: Problem, state: State, rows: np.ndarray) -> tuple[np.nda
     so that a few points can be linearized without the whole block.
     """
     rows = np.asarray(rows, dtype=np.int64)
-    n = rows.size
-    idx = np.concatenate([rows, np.full(max(BATCH_MIN_OBSERVATIONS - n, 0), rows[0] if n else 0)])
     if not len(problem.block.observations):
         return np.zeros((0, 2)), np.zeros((0, 2, 3))
-    corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
-    measured: np.ndarray = problem.obs_xy_m[idx]
-    focal = problem.obs_focal_m
-    focal_rows: float | np.ndarray = focal if np.ndim(focal) == 0 else np.asarray(focal)[idx]
-    ap = problem.params
-    if ap is not None:
-        assert state.extra is not None, "a state of a problem with additional parameters holds their values"
-        measured, focal_rows, _ = addparams.image_terms(ap, state.extra, problem_cameras(problem), problem.lines[idx],
-                                                        measured)
-    r, jac = pushbroom_residuals(measured, focal_rows, problem.obs_R[idx], problem.obs_centre[idx], problem.obs_c[idx],
-                                 corr, problem.obs_k[idx], state.points_m[problem.block.observations.point[idx]], True,
-                                 row_scale=1.0 / problem.obs_sigma_m[idx])
-    assert jac is not None, "Jacobians were asked for"
-    return r[:n], jac.point[:n]
+    part = _image_part(problem, state, True, 1.0 / problem.obs_sigma_m, rows)
+    assert part.image_jp is not None, "Jacobians were asked for"
+    return part.image_r, part.image_jp
 
 
 def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.ndarray | None,
@@ -348,6 +407,6 @@ def apply_factor_scales(lin: Linearization, image: np.ndarray | None, gps: np.nd
                 setattr(lin, name, arr * np.asarray(s).reshape((-1,) + (1,) * (arr.ndim - 1)))
 
 
-__all__ = ["GPS_ROWS", "Linearization", "apply_factor_scales", "control_weights", "evaluate", "exclude_control_axes",
-           "fix_misalignments", "gps_residuals", "image_rows", "imu_residuals", "problem_cameras", "restart_after_outages",
-           "rotation_prior_residual"]
+__all__ = ["GPS_ROWS", "IMAGE_FIELDS", "Linearization", "apply_factor_scales", "control_weights", "evaluate",
+           "exclude_control_axes", "fix_misalignments", "gps_residuals", "image_row_scale", "image_rows", "imu_residuals",
+           "problem_cameras", "restart_after_outages", "reweighted", "rotation_prior_residual"]
