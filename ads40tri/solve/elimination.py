@@ -82,9 +82,9 @@ class SchurSystem:
         idx, pos = self._patterns()
         assert self.pairs is not None, "the patterns come from the pairs"
         n, m = idx.shape
-        wc = np.zeros((n, m // 6, 3, 6))
-        wc[self.pairs.point, pos] = self.pairs.blocks
-        return np.ascontiguousarray(wc.transpose(0, 2, 1, 3)).reshape(n, 3, m)
+        wc = np.zeros((n, 3, m // 6, 6))  # (each block written into its place of the point's rows, no transposed copy)
+        wc[self.pairs.point, :, pos] = self.pairs.blocks
+        return wc.reshape(n, 3, m)
 
     def s_inv_padded(self) -> np.ndarray:
         """``S^-1`` with a zero row and column appended (the padding column)."""
