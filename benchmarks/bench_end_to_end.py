@@ -7,6 +7,9 @@ process, in turn (so a change of the machine's load touches all alike):
   plain least squares, the results folder without sigmas;
 - ``plain``: ``ads40tri adjust --no-blunder-detection``: with covariances;
 - ``default``: ``ads40tri adjust``: blunder detection and covariances;
+- ``gm`` (only when asked for in ``--variants``): ``ads40tri adjust
+  --gps-imu-errors gauss-markov``, the default with GPS/IMU errors
+  correlated in time;
 - ``scipy``: the same block files read by ``ads40tri.read_block``, the same
   problem solved by ``scipy.optimize.least_squares`` (trf, LSMR, the exact
   sparse Jacobian, from the same start: ``benchmarks/scipy_baseline.py``),
@@ -45,7 +48,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-VARIANTS = {"lsq": ["--no-blunder-detection", "--no-covariances"], "plain": ["--no-blunder-detection"], "default": []}
+VARIANTS = {"lsq": ["--no-blunder-detection", "--no-covariances"], "plain": ["--no-blunder-detection"], "default": [],
+            "gm": ["--gps-imu-errors", "gauss-markov"]}
 STAGES = ("startup", "read", "solve", "quality", "covariances", "write")
 
 
@@ -239,7 +243,8 @@ def main() -> None:
                     print(f"{size} run {i + 1} {describe(variant, record)}", flush=True)
             print(table({size: results[size]}), flush=True)
     text = table(results)
-    print(f"\nmedians of {args.runs} (one BLAS thread: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')})")
+    print(f"\nmedians of {args.runs} (OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
+          f"ADS40TRI_THREADS={os.environ.get('ADS40TRI_THREADS')})")
     print(text)
     if args.markdown:
         args.markdown.write_text(text + "\n", encoding="utf-8")
