@@ -272,13 +272,18 @@ class GpsImuErrors:
     errors). A correlation time of 0 is the white model on that axis. With
     ``estimate`` the adjustment estimates one sigma factor and one
     correlation time per group (GPS, IMU) by restricted maximum likelihood
-    first (:mod:`ads40tri.quality.markov_fit`) and adjusts with them.
+    first (:mod:`ads40tri.quality.markov_fit`), then tests per group whether
+    the correlation is significant (restricted likelihood ratio against
+    ``tau -> 0``, of size ``tau_test_size``; :mod:`ads40tri.quality.markov_select`):
+    a group whose gain is below the critical value is taken as white (tau 0,
+    its sigma factor re-fitted). The block is adjusted with the selected model.
     """
 
     model: str = "white"  # white | gauss-markov
     gps_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the GPS error, world x, y, z, seconds
     imu_tau_s: tuple[float, ...] = (60.0, 60.0, 60.0)  # correlation time of the IMU error about IMU x, y, z, seconds
     estimate: bool = False  # gauss-markov: estimate sigma and tau per group (ads40tri.quality.markov_fit); the taus start it
+    tau_test_size: float = 0.05  # with estimate: size of the per-group test of tau -> 0 (chi2_0:chi2_1 50:50; 0.05: 2.71)
 
     def __post_init__(self) -> None:
         if self.model not in GPS_IMU_ERROR_MODELS:
@@ -296,6 +301,12 @@ class GpsImuErrors:
             raise SettingsError(f"gps_imu_errors estimate must be true or false, got {self.estimate!r}")
         if self.estimate and not self.correlated:
             raise SettingsError("gps_imu_errors estimate needs the gauss-markov model")
+        size = self.tau_test_size
+        if isinstance(size, bool) or not isinstance(size, (int, float, np.integer, np.floating)) or not 0.0 < size < 0.5:
+            raise SettingsError("gps_imu_errors tau_test_size must be a number greater than 0 and less than 0.5 (the "
+                                "size of the likelihood-ratio test of tau -> 0 per group; 0.05: critical value 2.71), "
+                                f"got {size!r}")
+        object.__setattr__(self, "tau_test_size", float(size))
 
     @property
     def correlated(self) -> bool:

@@ -49,7 +49,8 @@ def within_probability(upper: float, lower: float, sd: float) -> float:
 
 
 SEED_LINE = re.compile(r"seed +(\d+): (.*)")
-GROUP_PART = re.compile(r"(gps|imu) tau +([\d.]+) s(?: sd\(log\) ([\d.]+|nan) z [^,]+| \(lower bound\)), sigma x ([\d.]+)"
+GROUP_PART = re.compile(r"(gps|imu) tau +([\d.]+) s(?: sd\(log\) ([\d.]+|nan) z [^,]+| \(lower bound\)| \(white[^)]*\)), "
+                        r"sigma x ([\d.]+)"
                         r"(?: sd ([\d.]+))?")
 
 
@@ -127,6 +128,7 @@ def main() -> None:
         return
     over = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     records = []
+    before: dict[str, list[tuple[float, float]]] = {g: [] for g in GROUPS}  # the estimate with both correlated
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         t0 = time.perf_counter()
         kw = dict(gps_tau_s=args.tau, imu_tau_s=args.tau, trajectory_errors="gauss-markov" if args.tau > 0 else "sinusoids",
@@ -147,19 +149,34 @@ def main() -> None:
         for g in GROUPS:
             tau, fac, fsd = f.tau_s[g], f.sigma_factor[g], f.sigma_factor_sd[g]
             iv = f.tau_interval_s[g]
+            test = f.tau_test[g]
             sd_log = (np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964) if iv else float("nan")
             z = np.log(tau / args.tau) / sd_log if args.tau > 0 and iv else float("nan")
             rec[g] = (tau, sd_log, fac, fsd if fsd is not None else float("nan"))
-            parts.append(f"{g} tau {tau:7.2f} s" + (" (lower bound)" if f.at_lower_bound[g] else
-                                                     f" sd(log) {sd_log:.2f} z {z:+.2f}")
-                         + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else ""))
+            before[g].append(f.correlated_estimate[g])
+            if f.model[g] == "white":
+                prec = (f" (white, gain {test.gain:.1f} < {test.critical_value:.2f}, estimate "
+                        f"{f.correlated_estimate[g][1]:.2f} s)" if test is not None else " (white)")
+            else:
+                prec = " (lower bound)" if f.at_lower_bound[g] else f" sd(log) {sd_log:.2f} z {z:+.2f}"
+            parts.append(f"{g} tau {tau:7.2f} s" + prec + f", sigma x {fac:.3f}" + (f" sd {fsd:.3f}" if fsd is not None else "")
+                         + (f", gain {test.gain:.1f}" if test is not None and test.correlated else ""))
         records.append(rec)
-        gain = f.minus_2_log_likelihood - f.white_minus_2_log_likelihood
+        gain = f.correlated_minus_2_log_likelihood - f.white_minus_2_log_likelihood
         print(f"seed {seed:2d}: " + "; ".join(parts) + f"; -2logL gm-white {gain:+.1f}; {f.evaluations} adjustments, "
               f"{time.perf_counter() - t0:.0f} s", flush=True)
     print(f"{args.preset} {over or ''}, true tau {args.tau:g} s, {'at the fixes' if args.at_fixes else '100 Hz'}, fixes every "
           f"{args.fix_interval:g} s, {args.seeds} seeds:")
     print("\n".join(summary(records, args.tau)))
+    for g in GROUPS:
+        kept = sum(r[g][0] > 0 for r in records)
+        line = f"  {g}: Gauss-Markov selected on {kept} of {len(records)}"
+        if args.tau > 0:
+            tau, fac = (np.array([b[i] for b in before[g]]) for i in (1, 0))
+            line += (f"; the estimate with both correlated (before the selection): tau within 30% on "
+                     f"{int(np.sum(np.abs(tau / args.tau - 1) <= 0.3))}, sigma within 15% on "
+                     f"{int(np.sum(np.abs(fac - 1) <= 0.15))}")
+        print(line)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from scipy.optimize import minimize
 
 from ads40tri.errors import SettingsError, SingularDesignError
 from ads40tri.model.block import Block
+from ads40tri.quality.markov_select import TauTest, backward_elimination, critical_value
 from ads40tri.settings import AdjustmentSettings, GpsImuErrors
 from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 from ads40tri.solve.layout import Layout
@@ -95,7 +96,7 @@ def log_det_normal_matrix(problem: Problem, sol: Solution) -> float:
 
 @dataclass(frozen=True)
 class MarkovFit:
-    """Estimated steady-state sigmas and correlation times of the GPS and IMU errors.
+    """Estimated steady-state sigmas and correlation times of the GPS and IMU errors, of the selected model.
 
     Attributes
     ----------
@@ -104,17 +105,29 @@ class MarkovFit:
     sigma_factor_sd : dict
         Its standard deviation (curvature of the likelihood), None if not determined.
     tau_s : dict
-        Per group: correlation time, seconds.
+        Per group: correlation time, seconds; 0 for a group selected white.
     tau_interval_s : dict
         Per group: 95% interval of the correlation time (from the curvature in log tau), seconds;
-        None if not determined.
+        None if not determined or the group is white.
     at_lower_bound : dict
-        Per group: the correlation time is at the short end of the search (independent errors).
+        Per group: its correlation time is at the short end of the search (for a group selected white:
+        that of the estimate with both groups correlated).
     minus_2_log_likelihood : float
-        ``-2 log L_R`` at the estimate; ``white_minus_2_log_likelihood`` of the white model with the
+        ``-2 log L_R`` of the selected model; ``white_minus_2_log_likelihood`` of the white model with the
         a priori sigmas, for comparison.
     evaluations : int
         Adjustments run.
+    model : dict
+        Per group: ``gauss-markov`` or ``white``, as the test of ``tau -> 0`` selected
+        (:mod:`ads40tri.quality.markov_select`); a group not used keeps its settings' model.
+    tau_test : dict
+        Per group the test that decided it (None for a group not used).
+    correlated_estimate : dict
+        Per group ``(sigma factor, tau in seconds)`` of the estimate with both groups correlated.
+    correlated_minus_2_log_likelihood : float
+        ``-2 log L_R`` of that estimate.
+    tau_test_size : float
+        Size of each test.
     """
 
     sigma_factor: dict[str, float]
@@ -126,6 +139,11 @@ class MarkovFit:
     minus_2_log_likelihood: float
     white_minus_2_log_likelihood: float
     evaluations: int
+    model: dict[str, str]
+    tau_test: dict[str, TauTest | None]
+    correlated_estimate: dict[str, tuple[float, float]]
+    correlated_minus_2_log_likelihood: float
+    tau_test_size: float
 
     def sigma(self, group: str) -> tuple[float, ...]:
         """Estimated steady-state sigmas of a group per axis (GPS metres, IMU degrees)."""
@@ -139,7 +157,7 @@ class MarkovFit:
         return float(self.tau_s[group] * (np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964))
 
     def apply(self, block: Block) -> Block:
-        """``block`` with the estimated sigmas in its stochastic model and the correlation times in its GPS/IMU errors."""
+        """``block`` with the estimated sigmas in its stochastic model and the selected correlation times (0: white)."""
         return with_parameters(block, self.sigma_factor["gps"], self.tau_s["gps"], self.sigma_factor["imu"],
                                self.tau_s["imu"])
 
@@ -148,12 +166,18 @@ class MarkovFit:
         out: dict[str, object] = {}
         for g, unit in (("gps", "m"), ("imu", "deg")):
             iv = self.tau_interval_s[g]
-            out[g] = {f"sigma_{unit}": list(self.sigma(g)), "sigma_factor": self.sigma_factor[g],
+            test = self.tau_test[g]
+            factor, tau = self.correlated_estimate[g]
+            out[g] = {"model": self.model[g], f"sigma_{unit}": list(self.sigma(g)), "sigma_factor": self.sigma_factor[g],
                       "sigma_factor_sd": self.sigma_factor_sd[g], "tau_s": self.tau_s[g], "tau_sd_s": self.tau_sd_s(g),
                       "tau_interval_95_s": list(iv) if iv is not None else None,
-                      "tau_at_lower_bound": self.at_lower_bound[g]}
+                      "tau_at_lower_bound": self.at_lower_bound[g],
+                      "tau_test": test.as_dict() if test is not None else None,
+                      "correlated_estimate": {"sigma_factor": factor, "tau_s": tau}}
         out["_meta"] = {"minus_2_log_restricted_likelihood": self.minus_2_log_likelihood,
+                        "correlated_minus_2_log_restricted_likelihood": self.correlated_minus_2_log_likelihood,
                         "white_minus_2_log_restricted_likelihood": self.white_minus_2_log_likelihood,
+                        "tau_test_size": self.tau_test_size, "critical_value": critical_value(self.tau_test_size),
                         "adjustments": self.evaluations}
         return out
 
@@ -180,86 +204,152 @@ def tau_bounds(problem: Problem) -> tuple[float, float]:
     return 0.1 * float(dt.min()), 20.0 * max(longest, float(dt.max()))
 
 
+@dataclass(frozen=True)
+class _Model:
+    """The parameters one search varies: a log sigma factor per free group, a log tau per correlated one."""
+
+    free: tuple[str, ...]
+    correlated: frozenset[str]
+    fixed: dict[str, tuple[float, float]]  # groups not free: (factor, tau)
+
+    def params(self, x: np.ndarray) -> tuple[float, float, float, float]:
+        v = dict(self.fixed)
+        i = 0
+        for g in self.free:
+            if g in self.correlated:
+                v[g] = (float(np.exp(x[i])), float(np.exp(x[i + 1])))
+                i += 2
+            else:
+                v[g] = (float(np.exp(x[i])), 0.0)
+                i += 1
+        return v["gps"][0], v["gps"][1], v["imu"][0], v["imu"][1]
+
+    def vector(self, params: dict[str, tuple[float, float]], lo: float, hi: float) -> np.ndarray:
+        x: list[float] = []
+        for g in self.free:
+            x.append(float(np.log(params[g][0])))
+            if g in self.correlated:
+                x.append(float(np.log(np.clip(params[g][1], 2 * lo, hi / 2))))
+        return np.array(x)
+
+    def bounds(self, lo: float, hi: float) -> list[tuple[float, float]]:
+        out = []
+        for g in self.free:
+            out.append((np.log(0.1), np.log(10.0)))
+            if g in self.correlated:
+                out.append((np.log(lo), np.log(hi)))
+        return out
+
+    def steps(self, sigma: float, tau: float) -> np.ndarray:
+        return np.array([s for g in self.free for s in ((sigma, tau) if g in self.correlated else (sigma,))])
+
+
+def _by_group(values: tuple[float, float, float, float]) -> dict[str, tuple[float, float]]:
+    return {"gps": (values[0], values[1]), "imu": (values[2], values[3])}
+
+
 def fit(problem: Problem, settings: AdjustmentSettings | None = None,
         stage: Callable[[str], object] | None = None) -> MarkovFit:
-    """Estimate the sigma factor and correlation time of the GPS and of the IMU errors (plain least squares).
+    """Estimate the sigma factor and correlation time of the GPS and of the IMU errors, then select per group.
 
-    Groups switched off keep factor 1 and their settings' correlation time
-    (first axis).
+    Plain least squares. The estimate with both groups correlated comes first; then each group's
+    ``tau -> 0`` is tested by the restricted likelihood ratio (:mod:`ads40tri.quality.markov_select`,
+    size ``gps_imu_errors.tau_test_size``), and a group not significantly correlated is white (tau 0)
+    with its sigma factor from the fit with it white. Groups switched off keep factor 1 and their
+    settings' correlation time (first axis).
     """
     block = problem.block
     sw, errs = block.settings.switches, block.settings.gps_imu_errors
     used = {"gps": sw.use_gps, "imu": sw.use_imu}
     lo, hi = tau_bounds(problem)
     start_tau = {"gps": float(errs.gps_tau_s[0]), "imu": float(errs.imu_tau_s[0])}
-    free = [g for g in GROUPS if used[g]]
+    free = tuple(g for g in GROUPS if used[g])
     if not free:
         raise SettingsError("gps_imu_errors estimate: neither GPS nor IMU observations are used")
     if problem.quality is not None and problem.quality.per_epoch:
         raise SettingsError("gps_imu_errors estimate: the trajectories give sigmas per epoch, which the estimated "
                             "sigma factors would not scale; estimate on the block without those columns")
     last: list[State] = []  # the latest solution: the next adjustment starts from it
-    cache: dict[tuple[float, ...], float] = {}
+    cache: dict[tuple[object, ...], float] = {}
+    fixed = {g: (1.0, start_tau[g]) for g in GROUPS if g not in free}
 
-    def params(x: np.ndarray) -> tuple[float, float, float, float]:
-        v = {g: (1.0, start_tau[g]) for g in GROUPS}
-        for i, g in enumerate(free):
-            v[g] = (float(np.exp(x[2 * i])), float(np.exp(x[2 * i + 1])))
-        return v["gps"][0], v["gps"][1], v["imu"][0], v["imu"][1]
-
-    def value(x: np.ndarray) -> float:
-        key = tuple(np.round(x, 10))
-        if key in cache:
+    def evaluator(model: _Model) -> Callable[[np.ndarray], float]:
+        def value(x: np.ndarray) -> float:
+            key = (model.correlated, *np.round(x, 10))
+            if key not in cache:
+                p = build_problem(with_parameters(block, *model.params(x)))
+                sol = solve(p, settings, start=last[-1] if last else None, check=False)
+                last[:] = [sol.state]
+                cache[key] = restricted_likelihood(p, sol)
             return cache[key]
-        p = build_problem(with_parameters(block, *params(x)))
-        sol = solve(p, settings, start=last[-1] if last else None, check=False)
-        last[:] = [sol.state]
-        cache[key] = restricted_likelihood(p, sol)
-        return cache[key]
+        return value
 
     if stage is not None:
         stage(f"estimating the sigma and correlation time of {' and '.join(g.upper() for g in free)} errors ...")
-    bounds = []
-    x0 = []
-    for g in free:
-        bounds += [(np.log(0.1), np.log(10.0)), (np.log(lo), np.log(hi))]
-        x0 += [0.0, float(np.log(np.clip(start_tau[g], 2 * lo, hi / 2)))]
-    best = minimize(value, np.array(x0), method="Nelder-Mead", bounds=bounds,
-                    options={"xatol": 0.01, "fatol": 0.01, "initial_simplex": _simplex(np.array(x0)),
+    full = _Model(free, frozenset(free), fixed)
+    value = evaluator(full)
+    bounds = full.bounds(lo, hi)
+    x0 = full.vector({g: (1.0, start_tau[g]) for g in free}, lo, hi)
+    best = minimize(value, x0, method="Nelder-Mead", bounds=bounds,
+                    options={"xatol": 0.01, "fatol": 0.01, "initial_simplex": _simplex(x0, full.steps(0.3, 1.0)),
                              "maxfev": 400})
     x = best.x
     f0 = value(x)
     cov = _curvature_covariance(value, x, bounds)
-    factors: dict[str, float] = {}
-    taus: dict[str, float] = {}
-    fsd: dict[str, float | None] = {}
-    ivs: dict[str, tuple[float, float] | None] = {}
-    low: dict[str, bool] = {}
-    g_f, g_t, i_f, i_t = params(x)
-    est = {"gps": (g_f, g_t), "imu": (i_f, i_t)}
-    for g in GROUPS:
-        factors[g], taus[g] = est[g]
-        fsd[g], ivs[g], low[g] = None, None, False
-        if g not in free:
-            continue
-        j = free.index(g)
-        low[g] = bool(x[2 * j + 1] <= np.log(lo) + 2 * LOG_STEP)
-        if cov is not None:
-            sd_f, sd_t = np.sqrt(cov[2 * j, 2 * j]), np.sqrt(cov[2 * j + 1, 2 * j + 1])
-            fsd[g] = float(factors[g] * sd_f) if np.isfinite(sd_f) else None
-            if np.isfinite(sd_t) and not low[g]:
-                ivs[g] = (float(taus[g] * np.exp(-1.959964 * sd_t)), float(taus[g] * np.exp(1.959964 * sd_t)))
-    sto = block.settings.stochastic
     white_block = replace(block, settings=replace(block.settings, gps_imu_errors=GpsImuErrors()))
     wp = build_problem(white_block)
     white = restricted_likelihood(wp, solve(wp, settings, start=last[-1] if last else None, check=False))
+    low = dict.fromkeys(GROUPS, False)
+    for j, g in enumerate(free):
+        low[g] = bool(x[2 * j + 1] <= np.log(lo) + 2 * LOG_STEP)
+
+    if stage is not None:
+        stage(f"testing tau -> 0 per group (restricted likelihood ratio, size {errs.tau_test_size:g}) ...")
+    fits: dict[frozenset[str], tuple[_Model, np.ndarray, float]] = {full.correlated: (full, x, f0)}
+
+    def minimum(correlated: frozenset[str]) -> float:
+        if correlated not in fits:
+            parent = min((k for k in fits if correlated < k), key=lambda k: (len(k), fits[k][2]))  # made white from
+            pm, px, _ = fits[parent]
+            model = _Model(free, correlated, fixed)
+            v = evaluator(model)
+            xs = model.vector(_by_group(pm.params(px)), lo, hi)
+            r = minimize(v, xs, method="Nelder-Mead", bounds=model.bounds(lo, hi),
+                         options={"xatol": 0.03, "fatol": 0.01, "initial_simplex": _simplex(xs, model.steps(0.2, 0.5)),
+                                  "maxfev": 400})
+            fits[correlated] = (model, r.x, v(r.x))
+        return fits[correlated][2]
+
+    chosen = backward_elimination(free, minimum, errs.tau_test_size)
+    model, xm, fm = fits[chosen.correlated]
+    if chosen.correlated != full.correlated:
+        cov = _curvature_covariance(evaluator(model), xm, model.bounds(lo, hi))
+    est = _by_group(model.params(xm))
+    factors = {g: est[g][0] for g in GROUPS}
+    taus = {g: est[g][1] for g in GROUPS}
+    fsd: dict[str, float | None] = dict.fromkeys(GROUPS)
+    ivs: dict[str, tuple[float, float] | None] = dict.fromkeys(GROUPS)
+    i = 0
+    for g in free:
+        if g in model.correlated:  # its tau from the selected model's search
+            low[g] = bool(xm[i + 1] <= np.log(lo) + 2 * LOG_STEP)
+        if cov is not None:
+            sd_f = np.sqrt(cov[i, i])
+            fsd[g] = float(factors[g] * sd_f) if np.isfinite(sd_f) else None
+            if g in model.correlated:
+                sd_t = np.sqrt(cov[i + 1, i + 1])
+                if np.isfinite(sd_t) and not low[g]:
+                    ivs[g] = (float(taus[g] * np.exp(-1.959964 * sd_t)), float(taus[g] * np.exp(1.959964 * sd_t)))
+        i += 2 if g in model.correlated else 1
+    kinds = {g: "gauss-markov" if g in model.correlated or g not in free else "white" for g in GROUPS}
+    sto = block.settings.stochastic
     return MarkovFit(factors, fsd, taus, ivs, low, {"gps": tuple(sto.gps_sigma_m), "imu": tuple(sto.imu_sigma_deg)},
-                     f0, white, len(cache) + 1)
+                     fm, white, len(cache) + 1, kinds, {g: chosen.tests.get(g) for g in GROUPS},
+                     _by_group(full.params(x)), f0, errs.tau_test_size)
 
 
-def _simplex(x0: np.ndarray) -> np.ndarray:
-    """A starting simplex of steps 0.3 in log sigma and 1 in log tau."""
-    steps = np.tile([0.3, 1.0], x0.size // 2)
+def _simplex(x0: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """A starting simplex of ``steps`` along each parameter (log sigma, log tau)."""
     return np.vstack([x0] + [x0 + np.eye(x0.size)[i] * steps[i] for i in range(x0.size)])
 
 

@@ -74,13 +74,20 @@ def summary_text(s: dict) -> str:
 
 
 def markov_text(group: str, e: dict) -> str:
-    """One group's estimated Gauss-Markov sigma factor and correlation time with their precision."""
+    """One group's selected GPS/IMU error model: sigma factor, correlation time with their precision, the test of tau -> 0."""
     sd = e.get("sigma_factor_sd")
     text = f"{group.upper()} sigma x {e['sigma_factor']:.3f}" + (f"±{sd:.3f}" if sd is not None else "")
+    test = e.get("tau_test")
+    if test is not None and not test["correlated"]:
+        return text + (f", white: tau -> 0 not rejected (-2 log L_R gain {test['gain']:.1f} < {test['critical_value']:.2f}"
+                       f" at {test['size']:g}; estimated tau {e['correlated_estimate']['tau_s']:.2g} s not used)")
     if e.get("tau_at_lower_bound"):
         return text + f", tau {e['tau_s']:.2g} s (lower end of the search: independent from fix to fix)"
     iv = e.get("tau_interval_95_s")
-    return text + f", tau {e['tau_s']:.1f} s" + (f" (95% {iv[0]:.1f}..{iv[1]:.1f} s)" if iv else " (not determined)")
+    text += f", tau {e['tau_s']:.1f} s" + (f" (95% {iv[0]:.1f}..{iv[1]:.1f} s)" if iv else " (not determined)")
+    if test is not None:
+        text += f", gain over white {test['gain']:.1f} >= {test['critical_value']:.2f}"
+    return text
 
 
 __all__ = ["markov_text", "summary_text", "with_verdict"]
