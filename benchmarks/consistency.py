@@ -13,19 +13,28 @@ likelihood over the grid (:func:`ads40tri.quality.markov_fit.restricted_likeliho
 correlation time of each group estimated (``adjust --estimate-tau``) and
 prints the estimates' spread over the seeds.
 
+``--estimate`` is ``adjust --estimate-tau``: the estimate with both groups
+correlated, then per group the test of ``tau -> 0``
+(:mod:`ads40tri.quality.markov_select`), and the adjustment with the selected
+model. ``--white-estimated`` adds the white model with its two sigma factors
+estimated by a search of its own (what the selection gives where it takes
+both groups white).
+
 ``--per-seed`` prints a line per seed: each model's NEES and 3D check-point RMSE, and with
-``--estimate`` per group the estimated tau with its precision (the sd of
-log tau from the curvature, none at the short end of the search), the
+``--estimate`` the selected model per group with its gain in ``-2 log L_R``
+over the group white and the critical value, the selected sigma factor and
+tau, the estimate with both correlated (its tau, the correlation
+``phi = exp(-dt / tau)`` of the errors of neighbouring fixes ``dt`` apart, 0:
+the white model, and its sigma factor) and, unless ``--no-upper-bounds``, the
 one-sided 95% upper bound of tau from the likelihood ratio (the tau where
 ``-2 log L_R``, minimised over that group's sigma factor, rises 2.71 above
-the estimate's; the limit of the search if it never does), and the
-correlation ``phi = exp(-dt / tau)`` of the errors of neighbouring fixes
-``dt`` apart at both (0: the white model), with the sigma factor and its sd;
-and ``-2 log L_R`` of the estimate minus that of the white model with the
-a priori sigmas (four parameters more).
+the correlated estimate's; the limit of the search if it never does); and
+``-2 log L_R`` of the correlated estimate minus that of the white model with
+the a priori sigmas (four parameters more).
 
     python benchmarks/consistency.py [--seeds 20] [--preset small] [--ideal] [--taus 15,30,60,120,240]
-        [--set trajectory_errors=gauss-markov --set gps_tau_s=30 ...] [--scaled] [--estimate] [--per-seed]
+        [--set trajectory_errors=gauss-markov --set gps_tau_s=30 ...] [--scaled] [--estimate] [--white-estimated]
+        [--per-seed [--no-upper-bounds]]
 """
 
 from __future__ import annotations
@@ -37,7 +46,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy import stats
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 
 import ads40tri
 from ads40tri.quality.markov_fit import GROUPS, MarkovFit, fit, restricted_likelihood, tau_bounds, with_parameters
@@ -86,8 +95,8 @@ def tau_upper_bounds(problem, estimated: MarkovFit) -> dict[str, float]:
 
     out = {}
     for g in GROUPS:
-        est = {k: (estimated.sigma_factor[k], estimated.tau_s[k]) for k in GROUPS}
-        f_hat = np.log(estimated.sigma_factor[g])
+        est = dict(estimated.correlated_estimate)  # about the estimate with both groups correlated
+        f_hat = np.log(est[g][0])
 
         def profile(log_tau: float, g=g, est=est, f_hat=f_hat) -> float:
             def at(log_f: float) -> float:
@@ -96,20 +105,39 @@ def tau_upper_bounds(problem, estimated: MarkovFit) -> dict[str, float]:
                                 method="bounded", options={"xatol": 0.01})
             return float(r.fun)
 
-        out[g] = float(np.exp(upper_bound(profile, np.log(estimated.tau_s[g]), np.log(hi),
-                                          estimated.minus_2_log_likelihood)))
+        out[g] = float(np.exp(upper_bound(profile, np.log(est[g][1]), np.log(hi),
+                                          estimated.correlated_minus_2_log_likelihood)))
     return out
 
 
-def adjust(block, truth, errors: GpsImuErrors, scale: bool, bounds: bool = False) -> dict:
+def white_sigma_factors(problem) -> tuple[float, float]:
+    """The GPS and IMU sigma factors of the white model by restricted maximum likelihood (a search of its own,
+    Nelder-Mead in log factors to 0.001), to compare with the selection's white re-fit."""
+    block = problem.block
+    last: list = []
+
+    def value(x: np.ndarray) -> float:
+        p = build_problem(with_parameters(block, float(np.exp(x[0])), 0.0, float(np.exp(x[1])), 0.0))
+        sol = solve(p, start=last[-1] if last else None, check=False)
+        last[:] = [sol.state]
+        return restricted_likelihood(p, sol)
+
+    r = minimize(value, np.zeros(2), method="Nelder-Mead", options={"xatol": 0.001, "fatol": 0.001})
+    return float(np.exp(r.x[0])), float(np.exp(r.x[1]))
+
+
+def adjust(block, truth, errors: GpsImuErrors, scale: bool, bounds: bool = False, white_refit: bool = False) -> dict:
     problem = build_problem(replace(block, settings=replace(block.settings, gps_imu_errors=errors)))
     estimated, upper, dt = None, None, None
     if errors.estimate:  # as adjust --estimate-tau: the fitted sigmas and taus, then the adjustment with them
         estimated = fit(problem)
         if bounds:
             upper = tau_upper_bounds(problem, estimated)
-            dt = 10.0 * tau_bounds(problem)[0]  # the shortest fix interval
+        dt = 10.0 * tau_bounds(problem)[0]  # the shortest fix interval
         problem = build_problem(estimated.apply(problem.block))
+    elif white_refit:
+        gps_factor, imu_factor = white_sigma_factors(problem)
+        problem = build_problem(with_parameters(problem.block, gps_factor, 0.0, imu_factor, 0.0))
     sol = solve(problem)
     cov = covariances(problem, sol, scale_by_sigma0=scale)
     idx = block.control.point[block.control.kind == "check"]
@@ -130,19 +158,20 @@ def seed_line(seed: int, results: dict[str, dict]) -> str:
             + " / ".join(rmse) + " m")
     for r in results.values():
         f, up, dt = r["fit"], r["upper"], r["fix_interval"]
-        if f is None or up is None:
+        if f is None:
             continue
-        line += (f"; -2logL_R gm-white {f.minus_2_log_likelihood - f.white_minus_2_log_likelihood:+.1f} "
-                 "(the estimate against white with the a priori sigmas)")
+        line += (f"; -2logL_R gm-white {f.correlated_minus_2_log_likelihood - f.white_minus_2_log_likelihood:+.1f} "
+                 "(the estimate with both correlated against white with the a priori sigmas); selected "
+                 + ", ".join(f"{g} {f.model[g]}" for g in GROUPS))
         for g in GROUPS:
-            tau = f.tau_s[g]
-            iv = f.tau_interval_s[g]
-            prec = (" (lower bound)" if f.at_lower_bound[g] else
-                    f" sd(log) {(np.log(iv[1]) - np.log(iv[0])) / (2 * 1.959964):.2f}" if iv else " sd(log) nan")
-            fsd = f.sigma_factor_sd[g]
-            line += (f"\n    {g} tau {tau:7.2f} s{prec}, 95% upper {up[g]:7.2f} s; phi at {dt:g} s "
-                     f"{np.exp(-dt / tau):.3f} (upper {np.exp(-dt / up[g]):.3f}); sigma x {f.sigma_factor[g]:.3f}"
-                     + (f" sd {fsd:.3f}" if fsd is not None else ""))
+            factor, tau = f.correlated_estimate[g]
+            test = f.tau_test[g]
+            line += f"\n    {g} {f.model[g]:12s} gain {test.gain:6.2f} (critical {test.critical_value:.2f}" + (
+                f" with {', '.join(test.others_correlated)} correlated)" if test.others_correlated else ", the rest white)")
+            line += f"; selected sigma x {f.sigma_factor[g]:.3f}" + (f" tau {f.tau_s[g]:.2f} s" if f.tau_s[g] > 0 else "")
+            line += f"; correlated estimate tau {tau:7.2f} s, phi at {dt:g} s {np.exp(-dt / tau):.3f}, sigma x {factor:.3f}"
+            if up is not None:
+                line += f", 95% upper {up[g]:7.2f} s"
     return line
 
 
@@ -165,12 +194,17 @@ def main() -> None:
     p.add_argument("--per-seed", action="store_true",
                    help="a line per seed: NEES per model; with --estimate each group's tau, its precision and upper bound")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a simulation setting")
+    p.add_argument("--no-upper-bounds", action="store_true", help="with --per-seed: no likelihood-ratio upper bounds of tau")
+    p.add_argument("--white-estimated", action="store_true",
+                   help="also the white model with its GPS and IMU sigma factors estimated (restricted likelihood)")
     args = p.parse_args()
     taus = [float(t) for t in args.taus.split(",") if t]
     models = [("white", GpsImuErrors())] + [(f"gauss-markov tau {t:g} s", GpsImuErrors("gauss-markov", (t,) * 3, (t,) * 3))
                                             for t in taus]
     if args.estimate:
         models.append(("gauss-markov estimated", GpsImuErrors("gauss-markov", (20.0,) * 3, (20.0,) * 3, estimate=True)))
+    if args.white_estimated:
+        models.append(("white sigmas estimated", GpsImuErrors()))
     over = dict(kv.split("=", 1) for kv in args.set)
     runs: dict[str, list[dict]] = {name: [] for name, _ in models}
     print(f"{args.preset}, {args.seeds} seeds from {args.first_seed}, {'ideal' if args.ideal else 'realistic'}, "
@@ -179,7 +213,8 @@ def main() -> None:
         s = ads40tri.preset(args.preset, seed=seed, ideal=args.ideal, **{k: _value(v) for k, v in over.items()})
         block, truth = ads40tri.simulate(s)
         for name, errors in models:
-            runs[name].append(adjust(block, truth, errors, args.scaled, bounds=args.per_seed))
+            runs[name].append(adjust(block, truth, errors, args.scaled, bounds=args.per_seed and not args.no_upper_bounds,
+                                     white_refit=name == "white sigmas estimated"))
         if args.per_seed:
             print(seed_line(seed, {name: runs[name][-1] for name, _ in models}), flush=True)
     reml = np.array([[r["reml"] for r in runs[name]] for name, _ in models])  # (models, seeds)
@@ -199,11 +234,17 @@ def main() -> None:
               f"REML {np.mean(reml[i] - reml[0]):+9.2f} vs white, best on {picked} seeds", flush=True)
         fits = [r["fit"] for r in rs if r["fit"] is not None]
         for g in ("gps", "imu") if fits else ():
-            t = np.array([f.tau_s[g] for f in fits])
-            fa = np.array([f.sigma_factor[g] for f in fits])
+            t = np.array([f.correlated_estimate[g][1] for f in fits])
+            fa = np.array([f.correlated_estimate[g][0] for f in fits])
             low = sum(f.at_lower_bound[g] for f in fits)
-            print(f"{'':24s}  {g} tau median {np.median(t):.2f} s [{t.min():.2f}, {t.max():.2f}], at the lower bound on "
-                  f"{low} of {len(fits)}; sigma factor median {np.median(fa):.3f} [{fa.min():.3f}, {fa.max():.3f}]")
+            kept = sum(f.model[g] == "gauss-markov" for f in fits)
+            gains = np.array([f.tau_test[g].gain for f in fits])
+            sel = np.array([f.sigma_factor[g] for f in fits])
+            print(f"{'':24s}  {g} Gauss-Markov selected on {kept} of {len(fits)} (gain median {np.median(gains):.2f} "
+                  f"[{gains.min():.2f}, {gains.max():.2f}]), selected sigma factor median {np.median(sel):.3f} "
+                  f"[{sel.min():.3f}, {sel.max():.3f}]; correlated estimate: tau median {np.median(t):.2f} s "
+                  f"[{t.min():.2f}, {t.max():.2f}], at the lower bound on {low} of {len(fits)}; sigma factor median "
+                  f"{np.median(fa):.3f} [{fa.min():.3f}, {fa.max():.3f}]")
             ups = [(r["upper"][g], r["fix_interval"]) for r in rs if r["upper"] is not None]
             if ups:
                 up = np.array([u for u, _ in ups])

@@ -315,7 +315,7 @@ def fit(problem: Problem, settings: AdjustmentSettings | None = None,
             v = evaluator(model)
             xs = model.vector(_by_group(pm.params(px)), lo, hi)
             r = minimize(v, xs, method="Nelder-Mead", bounds=model.bounds(lo, hi),
-                         options={"xatol": 0.03, "fatol": 0.01, "initial_simplex": _simplex(xs, model.steps(0.2, 0.5)),
+                         options={"xatol": 0.01, "fatol": 0.01, "initial_simplex": _simplex(xs, model.steps(0.2, 0.5)),
                                   "maxfev": 400})
             fits[correlated] = (model, r.x, v(r.x))
         return fits[correlated][2]
