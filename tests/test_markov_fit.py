@@ -71,11 +71,13 @@ def test_the_estimate_is_the_most_likely_of_what_it_searched(tiny_markov_block):
     fit = markov_fit.fit(problem)
     p0 = build_problem(start)
     at_start = markov_fit.restricted_likelihood(p0, solve(p0))
-    assert fit.minus_2_log_likelihood <= at_start + 1e-6
-    assert fit.minus_2_log_likelihood <= fit.white_minus_2_log_likelihood + 1e-6
+    assert fit.correlated_minus_2_log_likelihood <= at_start + 1e-6
+    assert fit.correlated_minus_2_log_likelihood <= fit.minus_2_log_likelihood <= fit.white_minus_2_log_likelihood + 1e-6
     lo, hi = markov_fit.tau_bounds(problem)
     for g in markov_fit.GROUPS:
-        assert lo <= fit.tau_s[g] <= hi and 0.1 <= fit.sigma_factor[g] <= 10.0
+        factor, tau = fit.correlated_estimate[g]
+        assert lo <= tau <= hi and 0.1 <= factor <= 10.0 and 0.1 <= fit.sigma_factor[g] <= 10.0
+        assert fit.tau_s[g] == (tau if fit.model[g] == "gauss-markov" else 0.0)
     applied = fit.apply(block).settings
     assert applied.gps_imu_errors.gps_tau_s == (fit.tau_s["gps"],) * 3
     assert applied.stochastic.imu_sigma_deg == pytest.approx(fit.sigma("imu"))

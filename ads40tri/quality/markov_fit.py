@@ -22,6 +22,14 @@ evaluation an adjustment started from the previous one); their precision is
 the inverse curvature of ``-2 log L_R`` at the maximum (covariance ``2
 H^-1``). A correlation time at the lower end of the search is reported as
 such: the errors are independent from fix to fix (the white model).
+
+Then each group's ``tau -> 0`` is tested by the restricted likelihood ratio
+(:mod:`ads40tri.quality.markov_select`: the boundary mixture of chi2(0) and
+chi2(1), a backward elimination over the groups): the search here is run
+again with one group white (tau 0, its sigma factor and the rest re-fitted,
+started from the correlated estimate) and, if a group is dropped, with both
+white. The result is the selected model, its precision from the curvature
+of that model; a group selected white has tau 0 and no precision of tau.
 """
 
 from __future__ import annotations
