@@ -52,7 +52,7 @@ def test_the_critical_value_is_that_of_the_boundary_mixture():
     above = int(np.sum(np.maximum(z, 0.0) ** 2 > critical_value(0.05)))
     lo, hi = stats.binom.ppf([0.0005, 0.9995], n, 0.05)
     assert lo <= above <= hi
-    with pytest.raises(SettingsError, match="0, 0.5"):
+    with pytest.raises(SettingsError, match=r"\(0, 0\.5\)"):
         critical_value(0.5)
 
 
