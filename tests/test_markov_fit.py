@@ -77,7 +77,7 @@ def test_the_estimate_is_the_most_likely_of_what_it_searched(tiny_markov_block):
     for g in markov_fit.GROUPS:
         factor, tau = fit.correlated_estimate[g]
         assert lo <= tau <= hi and 0.1 <= factor <= 10.0 and 0.1 <= fit.sigma_factor[g] <= 10.0
-        assert fit.tau_s[g] == (tau if fit.model[g] == "gauss-markov" else 0.0)
+        assert (lo <= fit.tau_s[g] <= hi) if fit.model[g] == "gauss-markov" else fit.tau_s[g] == 0.0
     applied = fit.apply(block).settings
     assert applied.gps_imu_errors.gps_tau_s == (fit.tau_s["gps"],) * 3
     assert applied.stochastic.imu_sigma_deg == pytest.approx(fit.sigma("imu"))

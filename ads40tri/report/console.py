@@ -90,4 +90,27 @@ def markov_text(group: str, e: dict) -> str:
     return text
 
 
-__all__ = ["markov_text", "summary_text", "with_verdict"]
+MARKOV_INTRO = ("GPS/IMU errors as Gauss-Markov processes, sigma and correlation time estimated (restricted likelihood), "
+                "then per group the test of tau -> 0 (gain in -2 log L_R of the group correlated over it white, against "
+                "the critical value of the 50:50 mixture of chi2(0) and chi2(1)); a group not significantly correlated "
+                "is white (tau 0):")
+MARKOV_HEADER = ("group", "model", "sigma factor", "std error", "tau (s)", "tau 95% (s)", "gain", "critical value")
+
+
+def markov_rows(gm: dict) -> list[list[str]]:
+    """The rows of the report's table of the estimated GPS/IMU error models (``gps_imu_errors_estimated``)."""
+    def num(v: object, fmt: str) -> str:
+        return "n/a" if v is None else format(float(v), fmt)  # type: ignore[arg-type]
+
+    rows = []
+    for g in ("gps", "imu"):
+        e, test = gm[g], gm[g].get("tau_test") or {}
+        iv = e.get("tau_interval_95_s")
+        interval = ("white (not estimated)" if e.get("model") == "white" else "lower end: white"
+                    if e.get("tau_at_lower_bound") else "{:.1f}..{:.1f}".format(*iv) if iv else "n/a")
+        rows.append([g, e.get("model", "n/a"), num(e["sigma_factor"], ".3f"), num(e.get("sigma_factor_sd"), ".3f"),
+                     num(e["tau_s"], ".2f"), interval, num(test.get("gain"), ".1f"), num(test.get("critical_value"), ".2f")])
+    return rows
+
+
+__all__ = ["MARKOV_HEADER", "MARKOV_INTRO", "markov_rows", "markov_text", "summary_text", "with_verdict"]

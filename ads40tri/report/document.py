@@ -30,6 +30,7 @@ import numpy as np
 
 from ads40tri.io.atomic import write_texts
 from ads40tri.model.addparams import display_unit
+from ads40tri.report.console import MARKOV_HEADER, MARKOV_INTRO, markov_rows
 from ads40tri.report.epochs import epoch_lines
 from ads40tri.report.figure_drawing import draw_figures, figure_png_base64, read_with_figures
 from ads40tri.report.fix_plots import plot_fix_corrections_along_block, plot_fix_residuals
@@ -272,30 +273,11 @@ def _a_priori_sigma(data: ResultsData, group: str) -> str:
     return "per point"
 
 
-def _tau_interval(e: dict) -> str:
-    """The 95% interval of an estimated tau, or why there is none."""
-    if e.get("model") == "white":
-        return "white (not estimated)"
-    if e.get("tau_at_lower_bound"):
-        return "lower end: white"
-    iv = e.get("tau_interval_95_s")
-    return "{:.1f}..{:.1f}".format(*iv) if iv else NA
-
-
 def vce_section(data: ResultsData) -> Section:
     """Variance components (``summary.json`` ``variance_components``)."""
     vc = data.summary.get("variance_components")
     gm = data.summary.get("gps_imu_errors_estimated")
-    estimated: list[SectionItem] = [] if not gm else [
-        "GPS/IMU errors as Gauss-Markov processes, sigma and correlation time estimated (restricted likelihood), "
-        "then per group the test of tau -> 0 (gain in -2 log L_R of the group correlated over it white, against "
-        "the critical value of the 50:50 mixture of chi2(0) and chi2(1)); a group not significantly correlated "
-        "is white (tau 0):",
-        Table(["group", "model", "sigma factor", "std error", "tau (s)", "tau 95% (s)", "gain", "critical value"],
-              [[g, gm[g].get("model", NA), _f(gm[g]["sigma_factor"], ".3f"), _f(gm[g].get("sigma_factor_sd"), ".3f"),
-                _f(gm[g]["tau_s"], ".2f"), _tau_interval(gm[g]), _f((gm[g].get("tau_test") or {}).get("gain"), ".1f"),
-                _f((gm[g].get("tau_test") or {}).get("critical_value"), ".2f")]
-               for g in ("gps", "imu")])]
+    estimated: list[SectionItem] = [] if not gm else [MARKOV_INTRO, Table(list(MARKOV_HEADER), markov_rows(gm))]
     if not vc:
         return Section(SECTIONS[5], ["Variance components were not estimated (adjust with --vce or --vce-groups).",
                                      *estimated])
