@@ -5,7 +5,10 @@ correlation time ``--tau`` (GPS and IMU alike), then estimate per group
 (GPS, IMU) the sigma factor and the correlation time as ``adjust
 --gps-imu-errors gauss-markov --estimate-tau`` does
 (:func:`ads40tri.quality.markov_fit.fit`: restricted maximum likelihood with
-the log-determinants, precision from its curvature).
+the log-determinants, precision from its curvature), then tests per group
+``tau -> 0`` (:mod:`ads40tri.quality.markov_select`): a group selected white
+prints tau 0 with its gain and the critical value (and counts as not
+recovered); a group kept prints its gain.
 
 ``--at-fixes`` draws the errors at the fixes and linear in between
 (``ideal=True, trajectory_errors="gauss-markov"``: the model exactly), at
@@ -18,7 +21,9 @@ of log tau, and pooled how many seeds have tau within 30% and the sigma
 factor within 15% of the truth per group, and how many the reported
 standard deviations lead one to expect (the sum over the seeds of the
 probability of falling within, for an unbiased normal estimate): a few seeds
-tell whether a setting can hold 18 of 20.
+tell whether a setting can hold 18 of 20. Then per group on how many seeds
+Gauss-Markov was selected, and the counts of the estimate with both groups
+correlated, before the selection.
 
     python benchmarks/markov_recovery.py [--preset demo] [--seeds 20] [--tau 10] [--at-fixes] [--fix-interval 2]
         [--set strip_length_m=12000 ...]
