@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from os import PathLike
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import gtsam
 
@@ -18,13 +18,9 @@ from ads40tri.errors import InputError
 from ads40tri.io.atomic import atomic_folder
 from ads40tri.io.block_files import read_block, write_block
 from ads40tri.model.block import Block
-from ads40tri.quality import variance_components as vce
 from ads40tri.quality.blunders import detect_blunders
 from ads40tri.report.results import Results
 from ads40tri.settings import AdjustmentSettings, ModelSwitches, QualitySettings
-from ads40tri.simulation.settings import SimulationSettings
-from ads40tri.simulation.simulate import simulate
-from ads40tri.simulation.truth import Truth, write_truth
 from ads40tri.solve.added_factors import added_factors
 from ads40tri.solve.covariances import covariances
 from ads40tri.solve.factor_graph import build_graph, state_to_values
@@ -32,12 +28,19 @@ from ads40tri.solve.lm import solve
 from ads40tri.solve.problem import Problem, build_problem
 from ads40tri.solve.weights import ObservationWeights
 
+if TYPE_CHECKING:  # (the simulator and variance components: imported by the stage that runs them)
+    from ads40tri.simulation.settings import SimulationSettings
+    from ads40tri.simulation.truth import Truth
+
 SIMULATED_MARKER = "truth/calibration.json"  # --force replaces only simulated blocks (they have a truth)
 
 
 def simulate_to_folder(out: str | PathLike[str], settings: SimulationSettings,
                        force: bool = False) -> tuple[Block, Truth]:
     """Simulate a block and write it (with ``truth/``) to ``out``, all or nothing."""
+    from ads40tri.simulation.simulate import simulate
+    from ads40tri.simulation.truth import write_truth
+
     with atomic_folder(out, force, SIMULATED_MARKER) as tmp:
         block, truth = simulate(settings)
         write_block(block, tmp)
@@ -212,6 +215,8 @@ def adjust(
         solution = solve(problem, settings, added, progress, weights=weights)
     known = run.quality if run is not None else None  # quality at the final solution, if detection made it
     if quality.variance_components:
+        from ads40tri.quality import variance_components as vce
+
         solution, components = vce.estimate(problem, solution, quality, settings, stage, added)
         known = None
     cov = None

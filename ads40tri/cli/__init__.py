@@ -16,7 +16,7 @@ import json
 import sys
 
 from ads40tri.cli.commands import say
-from ads40tri.cli.parser import build_parser
+from ads40tri.cli.parser import build_parser, command_of
 from ads40tri.errors import Ads40Error
 
 
@@ -35,7 +35,8 @@ def _show_note(message: Warning | str, category: type[Warning], filename: str, l
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(command_of(argv))  # (the other commands' arguments are not built)
     args = parser.parse_args(argv)
     try:
         with warnings.catch_warnings():

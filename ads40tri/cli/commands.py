@@ -220,7 +220,6 @@ def _default_output(block: str) -> Path:
 
 def cmd_adjust(args: argparse.Namespace) -> dict:
     from ads40tri import api
-    from ads40tri.quality import variance_components as vce
     from ads40tri.report.results import RESULTS_MARKER
 
     out = Path(args.output) if args.output else _default_output(args.block)
@@ -232,6 +231,8 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     problem = api.prepare(_block_with_options(args, block))
     block = problem.block
     if block.settings.quality.variance_components:
+        from ads40tri.quality import variance_components as vce
+
         vce.validate_groups(problem, block.settings.quality.vce_groups)
     say(f"adjusting {args.block}: {len(block.observations)} image observations, {block.n_points} points")
 

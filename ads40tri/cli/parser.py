@@ -36,25 +36,25 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from ads40tri.model.selfcal import PARAMETER_NAMES
-    from ads40tri.settings import GPS_IMU_ERROR_MODELS, HEIGHT_CHOICES, ROBUST_CHOICES, STRIP_GPS_MODELS
+COMMANDS = {  # command -> its one-line help (the list of 'ads40tri --help')
+    "simulate": "simulate a block folder with its truth/",
+    "adjust": "adjust a block folder into a results folder",
+    "check": "read and validate a block; list every problem",
+    "import": "make a block folder from a sensor product",
+    "export": "write a results folder in other tools' formats",
+    "report": "write report.html and report.txt into a results folder",
+    "evaluate": "compare results with the simulated truth",
+    "demo": "simulate the demo block, adjust it and print a summary",
+    "sweep": "run a grid of simulated adjustments into a CSV",
+}
+
+
+def _simulate_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri simulate``."""
+    from ads40tri.settings import HEIGHT_CHOICES
     from ads40tri.simulation.settings import PRESETS
 
-    p = argparse.ArgumentParser(
-        prog="ads40tri", description="Bundle adjustment of three-line pushbroom (ADS40-class) imagery with "
-        "orientation fixes. Errors in the input print one line 'ads40tri: error: ...' and exit with code 2.",
-        epilog="Run 'ads40tri COMMAND --help' for the options of a command; docs/command-line.md describes them all.")
-    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
-                   help="print the version of ads40tri and exit")
-    json_help = ("print one JSON object to stdout (what the command made: counts, summary, files written); "
-                 "progress and messages still go to stderr")
-    p.add_argument("--json", action="store_true", help=json_help)
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=json_help)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    s = sub.add_parser("simulate", parents=[common], help="simulate a block folder with its truth/",
+    s = sub.add_parser("simulate", parents=[common], help=COMMANDS["simulate"],
                        description="Simulate a block of three-line pushbroom imagery with known truth and write it, "
                        "with its truth/ folder, to a new block folder.")
     s.add_argument("out", type=Path, help="the block folder to write (must not exist, or give --force)")
@@ -91,7 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "truth/calibration.json)")
     s.set_defaults(func=cmd_simulate)
 
-    a = sub.add_parser("adjust", parents=[common], help="adjust a block folder into a results folder",
+
+def _adjust_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri adjust``."""
+    from ads40tri.model.selfcal import PARAMETER_NAMES
+    from ads40tri.settings import GPS_IMU_ERROR_MODELS, ROBUST_CHOICES, STRIP_GPS_MODELS
+
+    a = sub.add_parser("adjust", parents=[common], help=COMMANDS["adjust"],
                        description="Adjust a block folder (blunder detection, covariances, quality figures) and "
                        "write a results folder. The options override the settings in the block's block.json.")
     a.add_argument("block", help="the block folder (holds block.json)")
@@ -166,7 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "control (e.g. image:N,gps,imu); implies --vce")
     a.set_defaults(func=cmd_adjust)
 
-    c = sub.add_parser("check", parents=[common], help="read and validate a block; list every problem",
+
+def _check_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri check``."""
+    c = sub.add_parser("check", parents=[common], help=COMMANDS["check"],
                        description="Read and validate a whole block and list every problem at once, one line each "
                        "(file, row, what is wrong, what was expected); exit code 2 if there is any. adjust runs the "
                        "same checks first.")
@@ -176,7 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--write", metavar="FOLDER", help="write the checked block (after --drop-orphans) to this new folder")
     c.set_defaults(func=cmd_check)
 
-    im = sub.add_parser("import", help="make a block folder from a sensor product",
+
+def _import_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri import``."""
+    from ads40tri.settings import HEIGHT_CHOICES
+
+    im = sub.add_parser("import", help=COMMANDS["import"],
                         description="Make a block folder from a product's own sensor model, without measurements.")
     formats = im.add_subparsers(dest="format", required=True, metavar="FORMAT")
     target = argparse.ArgumentParser(add_help=False, parents=[common])
@@ -225,7 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     for fmt in (dm, cs, ns):
         fmt.set_defaults(func=cmd_import)
 
-    ex = sub.add_parser("export", help="write a results folder in other tools' formats",
+
+def _export_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri export``."""
+    ex = sub.add_parser("export", help=COMMANDS["export"],
                         description="Write the results of an imported block in other tools' formats, into a new "
                         "folder, completely or not at all.")
     exports = ex.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -247,20 +264,29 @@ def build_parser() -> argparse.ArgumentParser:
                        "and the measures' residuals in the columns and units of ISIS jigsaw's CSV files.")
     ex.set_defaults(func=cmd_export)
 
-    r = sub.add_parser("report", parents=[common], help="write report.html and report.txt into a results folder",
+
+def _report_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri report``."""
+    r = sub.add_parser("report", parents=[common], help=COMMANDS["report"],
                        description="Write report.html and report.txt into a results folder, from its files alone; "
                        "existing report files are replaced.")
     r.add_argument("results", type=Path, help="the results folder (written by 'ads40tri adjust')")
     r.set_defaults(func=cmd_report)
 
-    e = sub.add_parser("evaluate", parents=[common], help="compare results with the simulated truth",
+
+def _evaluate_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri evaluate``."""
+    e = sub.add_parser("evaluate", parents=[common], help=COMMANDS["evaluate"],
                        description="Compare a results folder with the truth of a simulated block: point errors in "
                        "metres and GSD, calibration errors against their sigmas, per-line orientation errors.")
     e.add_argument("results", type=Path, help="the results folder (written by 'ads40tri adjust')")
     e.add_argument("truth", type=Path, help="the truth/ folder of the simulated block, or the block folder holding it")
     e.set_defaults(func=cmd_evaluate)
 
-    d = sub.add_parser("demo", parents=[common], help="simulate the demo block, adjust it and print a summary",
+
+def _demo_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri demo``."""
+    d = sub.add_parser("demo", parents=[common], help=COMMANDS["demo"],
                        description="Simulate the demo preset into OUT/block, adjust it into OUT/results, evaluate "
                        "it against the truth and print a summary.")
     d.add_argument("out", nargs="?", default="ads40tri-demo",
@@ -272,7 +298,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "block/truth/calibration.json)")
     d.set_defaults(func=cmd_demo)
 
-    w = sub.add_parser("sweep", parents=[common], help="run a grid of simulated adjustments into a CSV",
+
+def _sweep_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """The arguments of ``ads40tri sweep``."""
+    w = sub.add_parser("sweep", parents=[common], help=COMMANDS["sweep"],
                        description="Run a sweep: a grid of simulated blocks (fix spacing, tie pattern, GPS/IMU, "
                        "image noise, control, flight), each over several seeds, adjusted into one tidy CSV and a "
                        "plot. A restart skips the rows already in the CSV.")
@@ -290,7 +319,53 @@ def build_parser() -> argparse.ArgumentParser:
                    "tcp://host:8786 (needs the dask extra: pip install 'ads40tri[dask]')")
     w.add_argument("--no-plot", action="store_true", help="do not write the plot (<output stem>.png)")
     w.set_defaults(func=cmd_sweep)
+
+
+_ARGUMENTS = {  # command -> what adds its arguments
+    "simulate": _simulate_parser,
+    "adjust": _adjust_parser,
+    "check": _check_parser,
+    "import": _import_parser,
+    "export": _export_parser,
+    "report": _report_parser,
+    "evaluate": _evaluate_parser,
+    "demo": _demo_parser,
+    "sweep": _sweep_parser,
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or with ``command`` (a name of :data:`COMMANDS`) the parser whose sub-parser
+    of that command alone has its arguments: the others are listed with their help, as in ``ads40tri --help``,
+    without being built (nor what their choices import)."""
+    p = argparse.ArgumentParser(
+        prog="ads40tri", description="Bundle adjustment of three-line pushbroom (ADS40-class) imagery with "
+        "orientation fixes. Errors in the input print one line 'ads40tri: error: ...' and exit with code 2.",
+        epilog="Run 'ads40tri COMMAND --help' for the options of a command; docs/command-line.md describes them all.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
+                   help="print the version of ads40tri and exit")
+    json_help = ("print one JSON object to stdout (what the command made: counts, summary, files written); "
+                 "progress and messages still go to stderr")
+    p.add_argument("--json", action="store_true", help=json_help)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=json_help)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    for name, add in _ARGUMENTS.items():
+        if command is None or name == command:
+            add(sub, common)
+        else:
+            sub.add_parser(name, help=COMMANDS[name])
     return p
 
 
-__all__ = ["build_parser"]
+def command_of(argv: list[str]) -> str | None:
+    """The command that ``argv`` runs (its first word that is not an option), if it is one of :data:`COMMANDS`.
+
+    The options before a command (``--json``, ``--version``, ``--help``) take no value.
+    """
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in COMMANDS else None
+
+
+__all__ = ["COMMANDS", "build_parser", "command_of"]
