@@ -110,7 +110,10 @@ def record_by_record_text(path: Path, columns, formats) -> bytes:
     ({"v": np.linspace(-1, 1, 45_001), "e": np.linspace(0, 1e-9, 45_001)}, {"v": "%.8f", "e": "%.3e"}),  # blocks
     ({"p": np.array([5.0, 6.0]), "pct": np.array([0.5, 0.25])}, {"pct": "%.1f%%"}),  # a format with text
 ])
-def test_text_equals_the_csv_writer(tmp_path, columns, formats):
+@pytest.mark.parametrize("matrix_from_rows", [None, 0])  # as written (few rows by %), every table as byte matrices
+def test_text_equals_the_csv_writer(tmp_path, monkeypatch, columns, formats, matrix_from_rows):
+    if matrix_from_rows is not None:
+        monkeypatch.setattr(tables, "_MATRIX_FROM_ROWS", matrix_from_rows)
     path = write_table(tmp_path / "new.csv", columns, formats)
     assert path.read_bytes() == record_by_record_text(tmp_path / "old.csv", columns, formats)
 
@@ -159,7 +162,10 @@ def test_binary_tables_hold_the_values_unrounded(tmp_path):
 def test_results_and_block_files_equal_those_of_the_record_by_record_code(small_block_dir, tmp_path, monkeypatch):
     """The results of ``small`` (and the block read back) are the same through both readers and writers."""
     results = ads40tri.adjust(small_block_dir)
-    fast = results.write(tmp_path / "fast")  # whole columns
+    fast = results.write(tmp_path / "fast")  # whole columns (tables of fewer rows by the % operator)
+    with monkeypatch.context() as m:
+        m.setattr(tables, "_MATRIX_FROM_ROWS", 0)
+        matrices = results.write(tmp_path / "matrices")  # every table as whole columns
     with monkeypatch.context() as m:
         m.setattr(tables, "_write_vectorised", lambda *args: False)
         rows = results.write(tmp_path / "rows")  # blocks of rows by the % operator
@@ -168,7 +174,8 @@ def test_results_and_block_files_equal_those_of_the_record_by_record_code(small_
     names = sorted(p.name for p in fast.iterdir() if p.suffix == ".csv")
     assert "orientation_S1.csv" in names and "residuals.csv" in names
     for name in names:
-        assert (fast / name).read_bytes() == (slow / name).read_bytes() == (rows / name).read_bytes(), name
+        assert (fast / name).read_bytes() == (slow / name).read_bytes() == (rows / name).read_bytes() \
+            == (matrices / name).read_bytes(), name
     block = ads40tri.read_block(small_block_dir)
     with monkeypatch.context() as m:
         m.setattr(tables, "_plain_table", lambda *args: None)
@@ -187,6 +194,8 @@ def test_plain_files_and_tables_take_the_vectorised_paths(tmp_path, monkeypatch)
 
     monkeypatch.setattr(tables, "_read_records", refuse)
     monkeypatch.setattr(tables, "_write_csv", refuse)
+    monkeypatch.setattr(tables, "_MATRIX_FROM_ROWS", 0)
+    monkeypatch.setattr(tables, "_write_blocks", refuse)
     path = write_table(tmp_path / "t.csv", {"name": np.array(["a", "b"], dtype=object), "x": np.array([0.5, 2.0]),
                                             "n": np.array([1, 2])}, {"x": "%.3f"})
     assert path.read_text(encoding="utf-8") == "name,x,n\na,0.500,1\nb,2.000,2\n"

@@ -42,6 +42,8 @@ _NOT_PLAIN = ('"', " ", "\t", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x1f", "\
 _CHUNK = 1 << 22  # characters of a plain file split at a time (bounds the memory of the split fields)
 _ROWS_PER_BLOCK = 20_000  # rows formatted by one template when writing
 _ROWS_PER_MATRIX = 100_000  # rows made into byte matrices at once when writing (about 10 MB of text)
+_MATRIX_FROM_ROWS = 1_000  # fewer rows are written by the % operator: a byte matrix costs some 0.35 ms a column
+# whatever its rows (10 columns of 150 rows: 4.3 ms CPU as matrices, 1.3 ms by %; even at about 1,000 rows)
 _SHORT = 2  # in read_table's marks of bad rows with a log: a record with the wrong number of fields
 _ONE_FORMAT = re.compile(r"%[-+ #0]*\d*(?:\.\d+)?[diouxXeEfFgG]")  # a format that is one conversion only
 
@@ -366,7 +368,8 @@ def write_table(path: str | os.PathLike[str], columns: Mapping[str, Collection[o
     formats = formats or {}
     names = list(columns)
     n = len(next(iter(columns.values()))) if names else 0
-    if len(names) < 2 or not (_write_vectorised(path, names, columns, formats, n) or _write_blocks(
+    matrices = n >= _MATRIX_FROM_ROWS  # (the same bytes either way)
+    if len(names) < 2 or not ((matrices and _write_vectorised(path, names, columns, formats, n)) or _write_blocks(
             path, names, [_cells(columns[c], formats.get(c)) for c in names], n)):
         _write_csv(path, columns, formats)
     return path
