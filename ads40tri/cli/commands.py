@@ -220,6 +220,7 @@ def _default_output(block: str) -> Path:
 
 def cmd_adjust(args: argparse.Namespace) -> dict:
     from ads40tri import api
+    from ads40tri.cli.blas_threads import SMALL_FIXES, one_blas_thread
     from ads40tri.report.results import RESULTS_MARKER
 
     out = Path(args.output) if args.output else _default_output(args.block)
@@ -239,10 +240,11 @@ def cmd_adjust(args: argparse.Namespace) -> dict:
     def progress(i: int, cost: float, lam: float) -> None:
         say(f"  iteration {i}: cost {cost:.6g}, damping {lam:.1e}")
 
-    results = api.adjust(problem, progress=progress, stage=say)
-    say(f"writing {out} ...")
-    results.write(out, force=args.force, orientation_step=args.orientation_step, large_tables=args.large_tables)
-    summary = results.summary()
+    with one_blas_thread(problem.n_fixes < SMALL_FIXES):  # (a small block's matrices: the second thread only waits)
+        results = api.adjust(problem, progress=progress, stage=say)
+        say(f"writing {out} ...")
+        results.write(out, force=args.force, orientation_step=args.orientation_step, large_tables=args.large_tables)
+        summary = results.summary()
     summary["results"] = str(out)
     from ads40tri.report.console import summary_text
 
