@@ -2,8 +2,9 @@
 
 Each command runs in a fresh interpreter ``--runs`` times (default 5); the
 script prints every run and the medians, and checks ``ads40tri --help``
-against its target (0.6 s). The reference line imports gtsam, numpy,
-scipy.sparse and pyproj, what any run of the adjustment needs.
+against its target (0.6 s). The reference line imports gtsam, numpy and
+scipy.sparse, what any run of the adjustment needs (pyproj only a block with
+a mapping CRS).
 
 Usage: ``python benchmarks/bench_startup.py [--runs 5]``
 """
@@ -23,7 +24,7 @@ COMMANDS = {
     "ads40tri --help": None,  # filled in main(): the console script next to this interpreter
     "import ads40tri": [sys.executable, "-c", "import ads40tri"],
     "import ads40tri.api (the stages)": [sys.executable, "-c", "import ads40tri.api"],
-    "import gtsam, numpy, scipy.sparse, pyproj": [sys.executable, "-c", "import gtsam, numpy, scipy.sparse, pyproj"],
+    "import gtsam, numpy, scipy.sparse": [sys.executable, "-c", "import gtsam, numpy, scipy.sparse"],
 }
 
 

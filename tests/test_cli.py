@@ -187,3 +187,21 @@ def test_added_factors_count_as_observations():
     with_extra = solve(problem, extra_factors=extra)
     assert with_extra.n_observations == plain.n_observations + 15
     assert with_extra.redundancy == plain.redundancy + 15
+
+
+def test_adjust_of_a_block_without_a_mapping_crs_leaves_pyproj_matplotlib_and_the_simulator_unimported(
+        small_block_dir, tmp_path):
+    """pyproj is imported by what makes a CRS, matplotlib by the report and the simulator by simulate: a plain
+    block's adjust (the source of each compiled anew without bytecode files) needs none of them."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "results"
+    code = ("import sys\nfrom ads40tri.cli import main\n"
+            f"assert main(['adjust', {str(small_block_dir)!r}, '-o', {str(out)!r}]) == 0\n"
+            "heavy = [m for m in ('pyproj', 'matplotlib', 'ads40tri.simulation', 'ads40tri.quality.variance_components')"
+            " if m in sys.modules]\n"
+            "assert not heavy, heavy\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (out / "summary.json").is_file()

@@ -23,15 +23,17 @@ than a micrometre and a microradian.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import pyproj
 from numpy.typing import ArrayLike
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.frames import FrameSettings, LocalFrame, local_frame, mapping_crs
 from ads40tri.geometry.rotation import exp_so3, log_so3
+
+if TYPE_CHECKING:  # (imported by placement, which only a simulation on the earth runs)
+    import pyproj
 
 TABLE_STEP_S = 0.05  # time step of the tabulated placement of a flight, seconds
 DIRECTION_STEP_M = 1.0  # half baseline of the finite differences for the grid directions, metres
@@ -179,6 +181,8 @@ def placement(crs: str, heights: str, centre_deg: tuple, flat_centre_m: ArrayLik
                             f"{probe.area_text()}; expected a centre inside it")
     frame = local_frame(settings, where=where)
     ell = frame.ellipsoid  # given by a and b, so that a sphere (1/f = 0) is a valid PROJ ellipsoid too
+    import pyproj
+
     tm = pyproj.Transformer.from_pipeline(
         f"+proj=tmerc +lat_0={lat!r} +lon_0={lon!r} +k_0=1 +x_0=0 +y_0=0 +a={ell.a_m!r} +b={ell.b_m!r}")
     return EarthPlacement(frame, np.asarray(flat_centre_m, dtype=float), tm)

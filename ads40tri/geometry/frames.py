@@ -53,17 +53,19 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyproj
 from numpy.typing import ArrayLike
-from pyproj.crs import Ellipsoid as ProjEllipsoid
-from pyproj.exceptions import CRSError, ProjError
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.geodesy import Ellipsoid, TangentPlane, ecef_R_enu, ecef_to_geodetic, geodetic_to_ecef
 from ads40tri.geometry.rotation import axis_rotation
 from ads40tri.settings import HEIGHT_CHOICES
+
+if TYPE_CHECKING:  # (pyproj is imported by what makes a CRS: a block without a mapping CRS never needs it)
+    import pyproj
+    from pyproj.crs import Ellipsoid as ProjEllipsoid
 
 LOCAL_LEVEL_CHOICES = ("NED", "ENU")  # frames of roll, pitch and heading
 CONTROL_FRAME_CHOICES = ("mapping", "local")  # frames of control_points.csv
@@ -162,6 +164,9 @@ def mapping_crs(text: str, heights: str = "", where: str = "crs") -> pyproj.CRS:
 
 
 def _parse_crs(text: str, where: str) -> pyproj.CRS:
+    import pyproj
+    from pyproj.exceptions import CRSError
+
     text = text.strip() if isinstance(text, str) else ""
     is_code = ":" in text and "[" not in text
     if not (is_code or "[" in text):
@@ -470,6 +475,9 @@ def local_frame(settings: FrameSettings, centre: tuple | None = None, where: str
     ellipsoid = Ellipsoid.of(ell)
     to_geo = None
     if not crs.is_geocentric:
+        import pyproj
+        from pyproj.exceptions import CRSError, ProjError
+
         try:
             to_geo = pyproj.Transformer.from_crs(crs, geo.to_3d(), always_xy=True)
         except (CRSError, ProjError) as exc:

@@ -38,9 +38,7 @@ from os import PathLike
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pyproj
 from numpy.typing import ArrayLike
-from pyproj.exceptions import CRSError
 
 from ads40tri.errors import InputError, SettingsError
 from ads40tri.geometry.frames import CRS_EXAMPLES, LocalFrame
@@ -51,6 +49,8 @@ from ads40tri.model.camera import Camera
 from ads40tri.model.sensor import intersect_terrain, ray_directions
 
 if TYPE_CHECKING:
+    import pyproj
+
     from ads40tri.report.results import Results
 
 PoseFunction = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -456,6 +456,9 @@ class SensorModel:
         """PROJ's conversion from the frame's geographic 3D CRS to ``crs``, and whether latitude comes first."""
         key = crs if isinstance(crs, str) else crs.to_wkt()
         if key not in self._transformers:
+            import pyproj  # (only points in a CRS of their own need it)
+            from pyproj.exceptions import CRSError
+
             if self.frame is None:
                 raise SettingsError(f"crs {key!r}: the block has no mapping CRS, so its world frame is a local "
                                     "Cartesian frame only; give points in the world frame (crs=None)")
