@@ -40,6 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from os import PathLike
 from pathlib import Path
+from queue import Empty, SimpleQueue
 from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
@@ -414,16 +415,26 @@ class Results:
 
     def _write_into(self, folder: Path, orientation_step: int, binary: bool = False) -> None:
         block = self.problem.block
+        strips: SimpleQueue[int] = SimpleQueue()  # the strips whose orientation file no thread has begun
+        for i in range(len(block.strips)):
+            strips.put(i)
         with ThreadPoolExecutor(max_workers=1) as pool:  # the orientation files beside the rest (numpy frees the GIL)
-            lines = pool.submit(self._write_orientation, folder, orientation_step, binary)
+            lines = pool.submit(self._write_orientation, folder, orientation_step, binary, strips)
             self._write_tables(folder, binary)
+            self._write_orientation(folder, orientation_step, binary, strips)  # then this thread takes some too
         lines.result()  # (its error, if it had one)
         if block.frame is not None:  # the same results in the mapping CRS and geographic terms
             write_mapping_results(self, folder, orientation_step)
 
-    def _write_orientation(self, folder: Path, orientation_step: int, binary: bool) -> None:
-        """``orientation_<strip>.csv`` (or ``.npz``): the adjusted pose of every ``orientation_step``-th line."""
-        for i, st in enumerate(self.problem.block.strips):
+    def _write_orientation(self, folder: Path, orientation_step: int, binary: bool, strips: SimpleQueue[int]) -> None:
+        """``orientation_<strip>.csv`` (or ``.npz``): the adjusted pose of every ``orientation_step``-th line, for
+        each strip taken from ``strips`` until it is empty (two threads share them)."""
+        while True:
+            try:
+                i = strips.get_nowait()
+            except Empty:
+                return
+            st = self.problem.block.strips[i]
             rows, t, rot, centre, extra = self.line_orientation(i, orientation_step)
             opk = matrix_to_opk(rot)
             write_table(folder / f"orientation_{st.name}.csv",
