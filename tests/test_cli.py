@@ -205,3 +205,29 @@ def test_adjust_of_a_block_without_a_mapping_crs_leaves_pyproj_matplotlib_and_th
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (out / "summary.json").is_file()
+
+
+def test_one_blas_thread_holds_every_loaded_openblas_and_sets_it_back(monkeypatch):
+    import scipy.linalg  # noqa: F401  (scipy's OpenBLAS beside numpy's)
+
+    from ads40tri.cli import blas_threads
+
+    found = list(filter(None, map(blas_threads._thread_functions, blas_threads._loaded_openblas())))
+    if not found:
+        pytest.skip("no OpenBLAS with its thread functions is loaded")
+    before = [get() for get, _ in found]
+    for variable in blas_threads.THREAD_VARIABLES:
+        monkeypatch.delenv(variable, raising=False)
+    try:
+        for _, put in found:
+            put(2)
+        with blas_threads.one_blas_thread(True):
+            assert [get() for get, _ in found] == [1] * len(found)
+        assert [get() for get, _ in found] == [2] * len(found)
+    finally:
+        for (_, put), n in zip(found, before):
+            put(n)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # the environment's say: left alone
+    monkeypatch.setattr(blas_threads, "_loaded_openblas", lambda: pytest.fail("the threads were touched"))
+    with blas_threads.one_blas_thread(True):
+        pass
