@@ -16,7 +16,9 @@ process, in turn (so a change of the machine's load touches all alike):
   and the results it has written with the same formats and writer:
   ``points.csv``, ``fixes.csv``, ``residuals.csv`` (``vx_px, vy_px``) and
   ``orientation_<strip>.csv`` of every Level 0 line; it computes no sigmas
-  and no quality figures, so ``lsq`` is the command that does its work.
+  and no quality figures, so ``lsq`` is the command that does its work. It
+  takes the command's BLAS setting (one thread for a block of fewer than
+  100 fixes, :mod:`ads40tri.cli.blas_threads`).
 
 The command runs through ``ads40tri.cli.main`` with timers around its stages
 (exclusive: a stage called inside another counts for itself only): start-up
@@ -38,6 +40,7 @@ if absent) instead of simulating them into a temporary folder. Takes about
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -106,6 +109,7 @@ def child_scipy(block: str, out: str) -> None:
     from scipy_baseline import converged, solve_baseline
 
     import ads40tri
+    from ads40tri.cli.blas_threads import SMALL_FIXES, one_blas_thread
     from ads40tri.geometry.rotation import matrix_to_opk
     from ads40tri.io.tables import FLOAT64, write_table
     from ads40tri.report.orientation import line_poses
@@ -116,6 +120,8 @@ def child_scipy(block: str, out: str) -> None:
     blk = ads40tri.read_block(block)
     t_read = time.perf_counter()
     problem = build_problem(blk)
+    # the command's BLAS setting for a small block, here too (held to the end of this child process)
+    contextlib.ExitStack().enter_context(one_blas_thread(problem.n_fixes < SMALL_FIXES))
     result, base = solve_baseline(problem)
     if not converged(result):
         sys.exit(f"scipy did not converge: {result.message}")
