@@ -120,8 +120,8 @@ def child_scipy(block: str, out: str) -> None:
     blk = ads40tri.read_block(block)
     t_read = time.perf_counter()
     problem = build_problem(blk)
-    # the command's BLAS setting for a small block, here too (held to the end of this child process)
-    contextlib.ExitStack().enter_context(one_blas_thread(problem.n_fixes < SMALL_FIXES))
+    held = contextlib.ExitStack()  # the command's BLAS setting for a small block, here too (to the end of this function)
+    held.enter_context(one_blas_thread(problem.n_fixes < SMALL_FIXES))
     result, base = solve_baseline(problem)
     if not converged(result):
         sys.exit(f"scipy did not converge: {result.message}")
