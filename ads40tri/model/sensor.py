@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ads40tri.geometry.rotation import SMALL_ANGLE_RAD, exp_so3, log_so3, right_jacobian, right_jacobian_inverse, skew
+from ads40tri.model.parallel import run_jobs
 
 
 @dataclass(frozen=True)
@@ -197,19 +198,23 @@ def pushbroom_residuals(
 def _pushbroom_chunks(measured_xy: np.ndarray, focal_length_m: float | np.ndarray, obs_R: np.ndarray,
                       obs_centre: np.ndarray, c: np.ndarray, corr: FixCorrections, k: np.ndarray, point: np.ndarray,
                       jacobians: bool, row_scale: np.ndarray | None) -> tuple[np.ndarray, ProjectionJacobians | None]:
-    """:func:`_pushbroom_batch` over chunks of observations (temporaries stay in cache)."""
+    """:func:`_pushbroom_batch` over chunks of observations (temporaries stay in cache), on a few threads.
+
+    Each chunk writes its own rows of the outputs (:func:`~ads40tri.model.parallel.run_jobs`).
+    """
     n = measured_xy.shape[0]
     residual = np.empty((n, 2))
     jk = np.empty((n, 2, 12)) if jacobians else None
     jp = np.empty((n, 2, 3)) if jacobians else None
     f = np.asarray(focal_length_m, dtype=float)
-    for s in range(0, n, BATCH_CHUNK):
-        e = min(s + BATCH_CHUNK, n)
-        sl = slice(s, e)
+
+    def chunk(sl: slice) -> Callable[[], None]:
         fs = f[sl] if f.ndim else f
         rs = None if row_scale is None else row_scale[sl]
-        _pushbroom_batch(measured_xy[sl], fs, obs_R[sl], obs_centre[sl], c[sl], corr, k[sl], point[sl], rs,
-                         residual[sl], None if jk is None else jk[sl], None if jp is None else jp[sl])
+        return lambda: _pushbroom_batch(measured_xy[sl], fs, obs_R[sl], obs_centre[sl], c[sl], corr, k[sl], point[sl],
+                                        rs, residual[sl], None if jk is None else jk[sl], None if jp is None else jp[sl])
+
+    run_jobs([chunk(slice(s, min(s + BATCH_CHUNK, n))) for s in range(0, n, BATCH_CHUNK)])
     if jk is None or jp is None:
         return residual, None
     return residual, ProjectionJacobians(jk[:, :, :6], jk[:, :, 6:], jp)

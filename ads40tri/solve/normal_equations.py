@@ -5,7 +5,9 @@ point) and the rest is ``H_pf`` (points against fixes and calibration) and
 ``H_ff``. They are formed from the factors' Jacobian blocks, not from a
 sparse Jacobian: ``H_pf`` as one 3x6 block per (point, fix) pair, ``H_ff``
 from per-fix sums. ``H_fp H_pp^-1 H_pf`` is formed chunk by chunk of points
-with similar fixes, one small dense product per chunk (:class:`ChunkPlan`).
+with similar fixes, one small dense product per chunk
+(:class:`~ads40tri.solve.schur_chunks.ChunkPlan`). The passes over all
+image rows run on a few threads (:mod:`ads40tri.model.parallel`).
 The pattern work depends only on which points and fixes the image rows
 touch and is kept with the problem for the next call on the same
 observations. Eliminating the points, the damped LM step and the covariances
@@ -14,18 +16,21 @@ of the Schur complement are :mod:`ads40tri.solve.elimination`.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeAlias
 
 import numpy as np
 import scipy.sparse as sp
 
+from ads40tri.model.parallel import run_jobs
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import Linearization
+from ads40tri.solve.schur_chunks import PIECE_VALUES, SCHUR_CHUNK, ChunkPlan
 
-SCHUR_CHUNK = 12  # points per dense product when forming S (small products: BLAS stays single-threaded)
-PIECE_VALUES = 1 << 21  # values of the chunks' products formed at once when forming S (16 MiB)
+ROW_CHUNK = 16384  # image rows per job of the row-wise terms (their temporaries stay in cache)
 
 
 def _aggregator(index: np.ndarray, n: int) -> sp.csr_matrix:
@@ -48,6 +53,56 @@ def _row_products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for row in range(1, a.shape[1]):
         out += a[:, row, :, None] * b[:, row, None, :]
     return out
+
+
+def _row_chunks(n: int) -> list[slice]:
+    """Consecutive slices of :data:`ROW_CHUNK` of ``n`` image rows (the last one shorter)."""
+    return [slice(s, min(s + ROW_CHUNK, n)) for s in range(0, n, ROW_CHUNK)]
+
+
+def _gather(source: np.ndarray, index: np.ndarray, out: np.ndarray) -> Callable[[], np.ndarray]:
+    """A job: the rows ``index`` of ``source`` into ``out``."""
+    return lambda: np.take(source, index, axis=0, out=out)
+
+
+def _image_row_terms(jp: np.ndarray, r: np.ndarray, jk: np.ndarray, jk1: np.ndarray,
+                     jx: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image rows' terms of the normal equations, row by row, chunks of rows on a few threads.
+
+    Parameters
+    ----------
+    jp, r, jk, jk1, jx
+        The whitened image rows: Jacobians (N, 2, 3) on the point, (N, 2, 6)
+        on fixes k and k + 1, (N, 2, p) on the camera parameters (or None),
+        and residuals (N, 2).
+
+    Returns
+    -------
+    per_point : numpy.ndarray, shape (N, 12)
+        ``J_p^T J_p`` (9) and ``J_p^T r`` (3) of each row.
+    jfr : numpy.ndarray, shape (N, 2, 13 + p)
+        ``[J_k, J_k+1, (J_x,) r]`` of each row.
+    vals : numpy.ndarray, shape (2, N, 3, 6)
+        ``J_p^T J_k`` and ``J_p^T J_k+1`` of each row.
+    """
+    n = r.shape[0]
+    p = 0 if jx is None else jx.shape[2]
+    per_point, jfr, vals = np.empty((n, 12)), np.empty((n, 2, 13 + p)), np.empty((2, n, 3, 6))
+
+    def rows(sl: slice) -> Callable[[], None]:
+        def job() -> None:
+            m, jps = sl.stop - sl.start, jp[sl]
+            per_point[sl, :9] = _row_products(jps, jps).reshape(m, 9)
+            per_point[sl, 9:] = _row_products(jps, r[sl, :, None]).reshape(m, 3)
+            jfr[sl, :, :6], jfr[sl, :, 6:12], jfr[sl, :, -1] = jk[sl], jk1[sl], r[sl]
+            if jx is not None and p:
+                jfr[sl, :, 12:-1] = jx[sl]
+            pf_rows = np.matmul(np.swapaxes(jps, 1, 2), jfr[sl, :, :12])  # (m, 3, 12)
+            vals[0, sl], vals[1, sl] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
+        return job
+
+    run_jobs([rows(sl) for sl in _row_chunks(n)])
+    return per_point, jfr, vals
 
 
 def _add_point_terms(blocks: np.ndarray, problem: Problem, lin: Linearization,
@@ -78,99 +133,6 @@ def block_diagonal(blocks: np.ndarray) -> sp.csr_matrix:
     indptr = np.arange(0, 9 * n + 1, 3)
     indices = np.repeat(np.arange(n), 9) * 3 + np.tile([0, 1, 2], 3 * n)
     return sp.csr_matrix((blocks.reshape(-1), indices, indptr), shape=(3 * n, 3 * n))
-
-
-class ChunkPlan:
-    """How to form ``H_fp H_pp^-1 H_pf`` from the (point, column block) pairs of ``H_pf``.
-
-    The points are sorted by the column blocks (fixes) they touch and cut
-    into chunks of ``chunk`` points. A chunk's rows of ``H_pf`` are laid out
-    densely on the union of its points' blocks (``u`` blocks, ``x`` of shape
-    (chunk, 3, 6u)), so its share of the product is one small dense matrix
-    product ``x^T (H_pp^-1 x)``; chunks of equal ``u`` form one batch.
-    Depends only on which pairs exist, not on their values.
-    """
-
-    def __init__(self, point: np.ndarray, col: np.ndarray, n_points: int, n_blocks: int, chunk: int | None = None) -> None:
-        chunk = chunk or SCHUR_CHUNK
-        n = point.size
-        n_blocks = max(n_blocks, 1)
-        self.chunk, self.size = chunk, 6 * n_blocks
-        counts = np.bincount(point, minlength=n_points)
-        first = np.cumsum(counts) - counts
-        pattern = np.full((n_points, max(int(counts.max()) if n_points else 0, 1)), n_blocks)
-        pattern[point, np.arange(n) - first[point]] = col
-        rank = np.empty(n_points, dtype=np.int64)
-        rank[np.lexsort(pattern.T[::-1])] = np.arange(n_points)  # similar patterns side by side
-        n_chunks = -(-n_points // chunk)
-        q, slot = np.divmod(rank[point], chunk)  # chunk and slot of each pair's point
-        # the chunk's union of blocks, and each pair's position in it
-        ukey, upos = np.unique(q * n_blocks + col, return_inverse=True)
-        uchunk, ucol = np.divmod(ukey, n_blocks)
-        width = np.bincount(uchunk, minlength=n_chunks)  # union size u of each chunk
-        ustart = np.cumsum(width) - width
-        upos = upos.ravel() - ustart[q]
-        corder = np.argsort(width, kind="stable")  # batches: chunks of equal u
-        sw = width[corder]
-        bstart = np.flatnonzero(np.r_[True, sw[1:] != sw[:-1]]) if n_chunks else np.zeros(0, np.int64)
-        bcount = np.diff(np.r_[bstart, n_chunks])
-        bwidth = sw[bstart]
-        local = np.empty(n_chunks, dtype=np.int64)
-        local[corder] = np.arange(n_chunks) - np.repeat(bstart, bcount)
-        batch = np.empty(n_chunks, dtype=np.int64)
-        batch[corder] = np.repeat(np.arange(bstart.size), bcount)
-        xsize = bcount * chunk * 18 * bwidth
-        xoff = np.cumsum(xsize) - xsize
-        # each pair's first element in its batch's x (chunks, chunk, 3, 6u): rows (slot, point coordinate),
-        # columns (union position, 6); the pairs sorted by it, so that a batch's chunks hold consecutive pairs
-        u6 = 6 * width[q]
-        base = xoff[batch[q]] + (local[q] * chunk + slot) * 3 * u6 + 6 * upos
-        self.pair_order = np.argsort(base, kind="stable")
-        self.pair_base = base[self.pair_order]
-        slot_points: np.ndarray = np.full(n_chunks * chunk, n_points)  # padding slots: an extra zero point
-        slot_points[rank] = np.arange(n_points)
-        slot_points = slot_points.reshape(n_chunks, chunk)
-        # per batch of chunks: the chunks' columns in the (size, size) matrix and where their pairs start
-        idt = np.int32 if self.size < 2**15 else np.intp
-        self.buckets: list[tuple[int, int, int, np.ndarray, np.ndarray, np.ndarray]] = []
-        for b in np.flatnonzero(bwidth):
-            u = int(bwidth[b])
-            chunks = corder[bstart[b] : bstart[b] + bcount[b]]
-            cols = (6 * ucol[ustart[chunks][:, None] + np.arange(u)])[:, :, None] + np.arange(6)
-            starts = np.searchsorted(self.pair_base, xoff[b] + np.arange(chunks.size + 1) * chunk * 18 * u)
-            self.buckets.append((u, chunks.size, int(xoff[b]), slot_points[chunks],
-                                 cols.reshape(chunks.size, 6 * u).astype(idt), starts))
-
-    def products(self, blocks: np.ndarray, hpp_inv: np.ndarray, piece: int | None = None) -> np.ndarray:
-        """``H_fp H_pp^-1 H_pf`` (6 n_blocks, 6 n_blocks) from the pair blocks (n, 3, 6) of ``H_pf``.
-
-        A batch's chunks are laid out and multiplied a piece at a time, at
-        most ``piece`` values of products each (at least one chunk; default
-        ``PIECE_VALUES``), so that no copy of all pairs is made.
-        """
-        c, size = self.chunk, self.size
-        piece = piece or PIECE_VALUES
-        hinv = np.concatenate([hpp_inv, np.zeros((1, 3, 3))])
-        flat = blocks.reshape(-1, 18)
-        within = (np.arange(3)[:, None] * 6 + np.arange(6)).ravel()  # (coordinate, column) of a block's elements
-        out = np.zeros(size * size)
-        for u, n, xoff, slot_points, cols, starts in self.buckets:
-            step = max(1, piece // (36 * u * u))
-            for c0 in range(0, n, step):
-                c1 = min(n, c0 + step)
-                lo, hi = starts[c0], starts[c1]
-                x = np.zeros((c1 - c0) * c * 18 * u)
-                first = self.pair_base[lo:hi] - (xoff + c0 * c * 18 * u)
-                dest = first[:, None] + (within // 6) * (6 * u - 6) + within
-                x[dest.ravel()] = flat[self.pair_order[lo:hi]].ravel()
-                xb = x.reshape(c1 - c0, c, 3, 6 * u)
-                yb = np.matmul(hinv[slot_points[c0:c1]], xb)  # the chunks' rows of W
-                v = np.matmul(xb.reshape(-1, 3 * c, 6 * u).swapaxes(1, 2), yb.reshape(-1, 3 * c, 6 * u))
-                del x, xb, yb
-                pc = cols[c0:c1]
-                index = (pc[:, :, None] * pc.dtype.type(size) + pc[:, None, :]).ravel()
-                np.add.at(out, index, v.ravel())
-        return out.reshape(size, size)
 
 
 class PointFixBlocks:
@@ -315,14 +277,29 @@ class _ImageStructure:
         return self._plan
 
     def fix_sums(self, jfr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per used group: ``Jf^T Jf`` and ``Jf^T r`` of its image rows ``[Jf, r]`` (N, 2, c + 1)."""
-        width = jfr.shape[2]
-        a = jfr[self.k_order].reshape(-1, width)  # rows grouped
+        """Per used group: ``Jf^T Jf`` and ``Jf^T r`` of its image rows ``[Jf, r]`` (N, 2, c + 1).
+
+        The rows are grouped and the groups' products formed on a few
+        threads, each group's product by one call as on one thread.
+        """
+        n, _, width = jfr.shape
+        grouped = np.empty_like(jfr)  # rows grouped
+        run_jobs([_gather(jfr, self.k_order[sl], grouped[sl]) for sl in _row_chunks(n)])
+        a = grouped.reshape(-1, width)
         gram = np.empty((self.k_used.size, width, width))
-        for i, q in enumerate(self.k_used):
-            rows = a[2 * self.k_bounds[q] : 2 * self.k_bounds[q + 1]]
-            gram[i] = rows.T @ rows
+        ends = np.searchsorted(self.k_bounds[self.k_used + 1], np.arange(ROW_CHUNK, n, ROW_CHUNK))
+        cuts = np.unique(np.r_[0, ends, self.k_used.size])
+        run_jobs([self._grams(a, gram, lo, hi) for lo, hi in itertools.pairwise(cuts)])
         return gram[:, :-1, :-1], gram[:, :-1, -1]
+
+    def _grams(self, a: np.ndarray, gram: np.ndarray, lo: int, hi: int) -> Callable[[], None]:
+        """A job: ``rows^T rows`` of the grouped rows ``a`` of the used groups ``lo:hi`` into ``gram[lo:hi]``."""
+        def job() -> None:
+            for i in range(lo, hi):
+                q = self.k_used[i]
+                rows = a[2 * self.k_bounds[q] : 2 * self.k_bounds[q + 1]]
+                gram[i] = rows.T @ rows
+        return job
 
 
 CachedStructure: TypeAlias = tuple[np.ndarray, np.ndarray, int, int, np.ndarray | None, np.ndarray | None,
@@ -424,11 +401,9 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
     jp, r = lin.image_jp, lin.image_r
     assert jp is not None and lin.image_jk is not None and lin.image_jk1 is not None, "a linearization with Jacobians"
     jx = lin.image_jx if st.merge is not None else None
+    per_point, jfr, vals = _image_row_terms(jp, r, lin.image_jk, lin.image_jk1, jx)
     n = r.shape[0]
     # image rows on points: H_pp (plus anchored points and control) and g_p
-    per_point = np.empty((n, 12))
-    per_point[:, :9] = _row_products(jp, jp).reshape(n, 9)
-    per_point[:, 9:] = _row_products(jp, r[:, :, None]).reshape(n, 3)
     per_point = _sum_rows(st.by_point, per_point)
     hpp = _add_point_terms(np.ascontiguousarray(per_point[:, :9]).reshape(n_p, 3, 3), problem, lin, anchored)
     g_p = np.ascontiguousarray(per_point[:, 9:]).ravel()
@@ -437,18 +412,9 @@ def normal_equations(problem: Problem, lin: Linearization, layout: Layout,
         assert w is not None, "control weights come with the control residuals"
         np.add.at(g_p, 3 * problem.block.control.point[:, None] + np.arange(3), np.where(w > 0, w * lin.ctrl_r, 0.0))
     # H_pf: a 3x6 block per (point, fix) pair, each image row touching fixes k and k + 1
-    p = 0 if jx is None else jx.shape[2]
-    jfr = np.empty((n, 2, 13 + p))  # [J_k, J_k+1, (J_x,) r] of each image row
-    jfr[:, :, :6], jfr[:, :, 6:12], jfr[:, :, -1] = lin.image_jk, lin.image_jk1, r
-    if jx is not None and p:
-        jfr[:, :, 12:-1] = jx
-    pf_rows = np.matmul(np.swapaxes(jp, 1, 2), jfr[:, :, :12])  # (n, 3, 12)
-    vals = np.empty((2, n, 3, 6))
-    vals[0], vals[1] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
-    del pf_rows
     blocks = _sum_rows(st.by_pair, vals.reshape(2 * n, 3, 6))
     del vals
-    if jx is not None and p:  # the camera columns' pairs, merged in (sorted by point, then block)
+    if jx is not None and jx.shape[2]:  # the camera columns' pairs, merged in (sorted by point, then block)
         blocks = np.concatenate([blocks, st.camera_blocks(_row_products(jp, jx))])[st.merge]
     pf = PointFixBlocks(n_p, st.n_blocks, st.pair_point, st.pair_fix, blocks, st.plan())
     # H_ff and g_f: image rows (fixes k, k + 1), GPS and IMU (fix k, calibration), priors (calibration)
@@ -546,6 +512,7 @@ def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
 
 __all__ = [
     "PIECE_VALUES",
+    "ROW_CHUNK",
     "SCHUR_CHUNK",
     "ChunkPlan",
     "NormalEquations",
