@@ -16,7 +16,7 @@ import numpy as np
 from ads40tri.model.parallel import run_in_order
 
 SCHUR_CHUNK = 12  # points per dense product when forming S (small products: BLAS stays single-threaded)
-PIECE_VALUES = 1 << 21  # values of the chunks' products formed at once when forming S (16 MiB)
+PIECE_VALUES = 1 << 17  # values of the chunks' products formed at once when forming S (1 MiB: they stay in cache)
 
 Bucket: TypeAlias = tuple[int, int, int, np.ndarray, np.ndarray, np.ndarray]
 """A batch of chunks of equal union size ``u``: ``u``, its chunks, its first value in the layout, the chunks'
