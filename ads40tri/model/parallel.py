@@ -10,8 +10,8 @@ other thread is alive, :mod:`ads40tri.report.forked`).
 The number of threads is :func:`thread_count`: the environment variable
 ``ADS40TRI_THREADS`` if set (``1`` runs every job in the calling thread, in
 order, as a plain loop), else the CPUs this process may run on, at most
-:data:`MAX_THREADS` (the passes are bound by memory bandwidth; a third
-thread gains nothing measurable). The jobs' results do not depend on it:
+:data:`MAX_THREADS` (the passes are bound by memory bandwidth, and were
+measured on two cores only). The jobs' results do not depend on it:
 each job computes the same values whichever thread runs it, and what the
 callers add up they add in an order of their own, not in the order the jobs
 finish.
