@@ -8,9 +8,9 @@ normal equations (``normal_equations``) and the Schur products
 ``--other DIR`` (the source tree of another commit, ``git archive <commit> |
 tar -x -C DIR``) also that tree's ``sensor.py`` and ``normal_equations.py``,
 loaded under other names. Prints the fastest and the median run of each, the
-median of the quiet runs (other processes, not niced ones, used under a
-quarter of a core meanwhile, from ``/proc/stat``: on a shared machine the
-second thread gains only when a second core is free), the load average,
+median of the quiet runs (other processes used under a quarter of a core
+meanwhile, from ``/proc/stat``: on a shared machine the second thread gains
+only when a second core is free), the load average,
 whether one and two threads gave the same arrays bit for bit, and the
 speed-up a pure CPU loop got on two threads at the start.
 
@@ -65,13 +65,14 @@ def cpu_loop_speedup() -> float:
 
 
 def busy_jiffies() -> int:
-    """CPU time of every process at normal or higher priority (``/proc/stat``: user, system, irq, softirq), in ticks.
+    """CPU time of every process (``/proc/stat``: user, nice, system, irq, softirq), in ticks.
 
-    Niced processes (the ``nice`` column) are left out: they give way to this one.
+    Niced processes count too: with the scheduler's autogroups, those of
+    other sessions take their share of the cores all the same.
     """
     fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
-    user, _nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fields[:7])
-    return user + system + irq + softirq
+    user, nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fields[:7])
+    return user + nice + system + irq + softirq
 
 
 def timed(fn) -> tuple[float, float, object]:
@@ -125,13 +126,16 @@ def main() -> None:
     if "other" in trees:
         variants["other", "1"] = parts(*trees["other"])
     times: dict[tuple, list[float]] = {}
-    busy: dict[tuple, list[float]] = {}  # cores used by other processes (not niced) during each run
+    busy: dict[tuple, list[float]] = {}  # cores used by other processes during each run
     results: dict[tuple, np.ndarray] = {}
     loads = []
-    for _ in range(args.runs):
+    order = list(variants)
+    for run in range(args.runs):
         loads.append(os.getloadavg()[0])
         for part in variants["this", "1"]:
-            for (tree, threads), fns in variants.items():
+            # each run in another order: the first variant after another part finds the memory in another state
+            for tree, threads in order[run % len(order) :] + order[: run % len(order)]:
+                fns = variants[tree, threads]
                 os.environ[parallel.THREADS_ENV] = threads
                 wall, others, results[part, tree, threads] = timed(fns[part])
                 times.setdefault((part, tree, threads), []).append(wall)
