@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from ads40tri.errors import SettingsError
+from ads40tri.model.parallel import run_jobs
 from ads40tri.solve.covariances import solution_system
 from ads40tri.solve.elimination import SchurSystem
 from ads40tri.solve.layout import Layout
@@ -190,7 +191,8 @@ def _pattern_positions(keys: np.ndarray, pts: np.ndarray, cols: np.ndarray, f: i
 def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
                 weights: ObservationWeights) -> RowQuality:
     """a Q a^T of every image row and the shift of its point per unit blunder."""
-    assert lin_plain.image_jp is not None, "a linearization with Jacobians"
+    jp = lin_plain.image_jp
+    assert jp is not None, "a linearization with Jacobians"
     obs = problem.block.observations
     n = len(obs)
     q_pp = system.point_covariances()
@@ -206,8 +208,8 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
         n_k = problem.n_fixes
         blocks = np.lib.stride_tricks.sliding_window_view(system.s_inv[: 6 * n_k, : 6 * n_k], (12, 12))
         q_fix_pairs = np.ascontiguousarray(blocks[np.arange(n_k - 1) * 6, np.arange(n_k - 1) * 6])
-    for start in range(0, n, CHUNK_OBSERVATIONS):
-        sel = np.arange(start, min(n, start + CHUNK_OBSERVATIONS))
+
+    def rows_of(sel: np.ndarray) -> None:  # one chunk of rows: writes their own rows of aqa and shift
         pts = obs.point[sel]
         k = problem.obs_k[sel]
         cols, a_f = image_row_columns(problem, lin_plain, system.layout, sel)  # all in the point's pattern
@@ -218,12 +220,15 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
             q_ff = system.s_inv[cols[:, :, None], cols[:, None, :]]
         else:
             q_ff = q_fix_pairs[k]
-        a_p = lin_plain.image_jp[sel]
+        a_p = jp[sel]
         # Q_{p,local} a^T: shift of the point per unit whitened blunder
         qa = np.einsum("nij,nrj->nri", q_pp[pts], a_p) + np.einsum("nic,nrc->nri", q_pf, a_f)
         fa = np.einsum("nci,nrc->nri", q_pf, a_p) + np.einsum("ncd,nrd->nrc", q_ff, a_f)
         aqa[sel] = np.einsum("nri,nri->nr", a_p, qa) + np.einsum("nrc,nrc->nr", a_f, fa)
         shift[sel] = qa
+
+    run_jobs([partial(rows_of, np.arange(start, min(n, start + CHUNK_OBSERVATIONS)))
+              for start in range(0, n, CHUNK_OBSERVATIONS)])
     return RowQuality(lin_plain.image_r, weights.image, aqa, shift)
 
 

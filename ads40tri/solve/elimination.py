@@ -15,16 +15,20 @@ needs only the few fixes its rays touch.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ads40tri.errors import SingularDesignError
+from ads40tri.model.parallel import run_jobs
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.normal_equations import NormalEquations, PointFixBlocks, normal_equations, reduced_matrix
 from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import Linearization
+
+PRODUCT_JOBS = 16  # jobs the point products' patterns are shared out in (ads40tri.model.parallel)
 
 
 @dataclass
@@ -122,11 +126,16 @@ class SchurSystem:
             _, first, group = np.unique(rows, return_index=True, return_inverse=True)
             order = np.argsort(group.ravel(), kind="stable")
             bounds = np.r_[0, np.cumsum(np.bincount(group.ravel(), minlength=first.size))]
-            for g, i0 in enumerate(first):
-                members = order[bounds[g] : bounds[g + 1]]
-                cols = idx[i0]
-                block = s_pad[cols[:, None], cols[None, :]]
-                out[members] = (wc[members].reshape(-1, m) @ block).reshape(-1, 3, m)
+
+            def groups(g0: int, g1: int) -> None:  # patterns g0:g1, each writing its own points' rows
+                for g in range(g0, g1):
+                    members = order[bounds[g] : bounds[g + 1]]
+                    cols = idx[first[g]]
+                    block = s_pad[cols[:, None], cols[None, :]]
+                    out[members] = (wc[members].reshape(-1, m) @ block).reshape(-1, 3, m)
+
+            step = max(1, -(-first.size // PRODUCT_JOBS))
+            run_jobs([partial(groups, g0, min(g0 + step, first.size)) for g0 in range(0, first.size, step)])
         return out
 
     def _point_covariances(self) -> np.ndarray:
@@ -281,5 +290,5 @@ def inverse_spd(s: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["SchurSystem", "back_substitute", "damped_reduction", "damped_step", "factor_schur", "factor_system",
+__all__ = ["PRODUCT_JOBS", "SchurSystem", "back_substitute", "damped_reduction", "damped_step", "factor_schur", "factor_system",
            "inverse_spd", "reduce"]
