@@ -99,6 +99,8 @@ def child_adjust(out: str, argv: list[str]) -> None:
         sys.exit(code)
     end = time.perf_counter()
     summary = json.loads((Path(out) / "summary.json").read_text(encoding="utf-8"))
+    if not summary["converged"]:  # (as the baseline: a run that did not converge is no result)
+        sys.exit(f"ads40tri adjust did not converge: {summary['stop_reason']}")
     print(json.dumps({**timers.seconds, "imports": imported - t0, "in_process": end - imported,
                       "sigma0": summary["sigma0"], "observations": summary["n_image_observations"]}))
 

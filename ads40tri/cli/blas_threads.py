@@ -35,10 +35,12 @@ def _loaded_openblas() -> list[str]:
     """The paths of the OpenBLAS libraries loaded into this process (none where it cannot tell)."""
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
-            paths = {line.split(maxsplit=5)[-1].strip() for line in fh if "openblas" in line.lower()}
+            paths = {line.split(maxsplit=5)[-1].strip() for line in fh if "blas" in line.lower()}
     except OSError:
         return []
-    return sorted(p for p in paths if p.startswith("/") and "openblas" in os.path.basename(p).lower())
+    # any library whose path names BLAS (Debian's OpenBLAS is .../openblas-pthread/libblas.so.3): those without
+    # OpenBLAS's thread functions are left alone by _thread_functions
+    return sorted(p for p in paths if p.startswith("/") and ".so" in os.path.basename(p))
 
 
 def _thread_functions(path: str) -> tuple[Callable[[], Any], Callable[[int], Any]] | None:
@@ -58,13 +60,20 @@ def _thread_functions(path: str) -> tuple[Callable[[], Any], Callable[[int], Any
     return None
 
 
+def _address(function: Any) -> int | None:
+    """The address of a ctypes function (the same for every library that resolves it to one library)."""
+    return ctypes.cast(function, ctypes.c_void_p).value
+
+
 @contextmanager
 def one_blas_thread(small: bool) -> Iterator[None]:
     """Hold every loaded OpenBLAS to one thread inside the block if ``small`` (and the environment is silent)."""
     if not small or any(os.environ.get(v) for v in THREAD_VARIABLES):
         yield
         return
-    held = [f for f in map(_thread_functions, _loaded_openblas()) if f is not None]
+    found = [f for f in map(_thread_functions, _loaded_openblas()) if f is not None]
+    # a library linked to OpenBLAS (scipy's BLAS wrappers) finds the same functions: each library once
+    held = list({_address(put): (get, put) for get, put in found}.values())
     before = [get() for get, _ in held]
     for _, put in held:
         put(1)
