@@ -14,6 +14,7 @@ import pytest
 from conftest import moved_state
 
 import ads40tri
+from ads40tri.model.sensor import BATCH_MIN_OBSERVATIONS
 from ads40tri.solve.problem import build_problem
 from ads40tri.solve.residuals import IMAGE_FIELDS, evaluate, image_rows, reweighted
 from ads40tri.solve.weights import ObservationWeights
@@ -101,3 +102,25 @@ def test_a_reweighted_linearization_is_the_evaluated_one(any_problem, in_place):
             assert getattr(before, name) is value
             if value is not None:
                 np.testing.assert_array_equal(value, evaluate(problem, state, True, old).__dict__[name])
+
+
+def test_a_block_of_few_rows_is_reweighted_by_its_own_path():
+    """Fewer rows than the vectorised path's minimum: the rows evaluated anew are those of the stacked path."""
+    block, _ = ads40tri.simulate(ads40tri.preset("small", seed=5, strip_length_m=600.0, tie_across=2, n_check=0))
+    problem = build_problem(block)
+    n = len(problem.block.observations)
+    assert n < BATCH_MIN_OBSERVATIONS
+    state = moved_state(problem, np.random.default_rng(2))
+    old = ObservationWeights.ones(problem)
+    image = old.image.copy()
+    image[:3] = 0.5
+    new = replace(old, image=image)
+    got = reweighted(problem, state, evaluate(problem, state, True, old), old, new)
+    want = evaluate(problem, state, True, new)
+    for name in IMAGE_FIELDS:
+        if getattr(want, name) is not None:
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    r, jp = image_rows(problem, state, np.arange(5))
+    whole = evaluate(problem, state, True)
+    np.testing.assert_array_equal(r, whole.image_r[:5])
+    np.testing.assert_array_equal(jp, whole.image_jp[:5])

@@ -51,7 +51,7 @@ def thread_count() -> int:
     value = os.environ.get(THREADS_ENV, "").strip()
     if not value:
         return min(MAX_THREADS, available_cpus())
-    if not value.isdigit() or int(value) < 1:
+    if not (value.isascii() and value.isdigit()) or int(value) < 1:
         raise SettingsError(f"{THREADS_ENV} must be a positive integer (1: one thread), got {value!r}")
     return int(value)
 

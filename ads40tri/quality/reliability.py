@@ -229,7 +229,8 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
 
     run_jobs([partial(rows_of, np.arange(start, min(n, start + CHUNK_OBSERVATIONS)))
               for start in range(0, n, CHUNK_OBSERVATIONS)])
-    return RowQuality(lin_plain.image_r, weights.image, aqa, shift)
+    # (a copy: the linearization's arrays may start the next adjustment, which writes its changed rows in place)
+    return RowQuality(lin_plain.image_r.copy(), weights.image, aqa, shift)
 
 
 def _fix_rows(cols: np.ndarray, a: np.ndarray, r: np.ndarray, system: SchurSystem, weight: np.ndarray) -> RowQuality:

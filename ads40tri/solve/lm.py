@@ -252,7 +252,10 @@ class _Solver:
 
         Under a robust loss the least-squares one, before the reweighting,
         stays in :attr:`plain` (the last one only: the last call is at the
-        solution).
+        solution), beside the reweighted one while the next normal equations
+        are formed: one linearization more at a robust adjustment's peak
+        (about 250 MB at 10^6 observations), which the least-squares
+        adjustment that follows starts from instead of linearizing again.
         """
         self.plain = None  # (not kept while the next one is evaluated)
         plain = evaluate(self.problem, state, jacobians, self.weights)

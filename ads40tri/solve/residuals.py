@@ -196,13 +196,21 @@ def _image_part(problem: Problem, state: State, jacobians: bool, row_scale: np.n
 
     ``rows`` are computed by the same vectorised path as all of them, padded
     to :data:`ads40tri.model.sensor.BATCH_MIN_OBSERVATIONS` rows when fewer,
-    so that their numbers are those of the whole block's pass.
+    so that their numbers are those of the whole block's pass (a block of
+    fewer rows, which takes the stacked path, is evaluated whole).
     """
     ap = problem.params
     corr = fix_corrections(state.world_R_fix, state.fix_centre_m, problem.fix_ref_R, problem.fix_ref_centre)
     obs = problem.block.observations
     idx: slice | np.ndarray = slice(None)
     n = len(obs)
+    if rows is not None and n < BATCH_MIN_OBSERVATIONS:  # the whole block takes the stacked path: all its rows
+        part = _image_part(problem, state, jacobians, row_scale)
+        for name in IMAGE_FIELDS + ("image_xcols",):
+            value = getattr(part, name)
+            if value is not None:
+                setattr(part, name, value[rows])
+        return part
     if rows is not None:
         n = rows.size
         idx = np.concatenate([rows, np.full(max(BATCH_MIN_OBSERVATIONS - n, 0), rows[0] if n else 0)])
@@ -240,8 +248,9 @@ def reweighted(problem: Problem, state: State, lin: Linearization, old: Observat
     ((P,) bool: ``state`` differs from ``lin``'s state in these points'
     coordinates only), are evaluated anew; the others are taken over (the
     same numbers: same state, same multiplier); the GPS, IMU, control and
-    prior rows, few, are evaluated anew. ``in_place`` changes ``lin`` itself
-    (the caller gives it up) instead of a copy.
+    prior rows, few, are evaluated anew; when most image rows changed, the
+    whole block is. ``in_place`` lets ``lin``'s arrays be written (the
+    caller gives it up) instead of copied; use the linearization returned.
     """
     assert lin.image_jp is not None, "a linearization with Jacobians"
     scale_old, scale_new = image_row_scale(problem, old), image_row_scale(problem, new)
@@ -249,6 +258,8 @@ def reweighted(problem: Problem, state: State, lin: Linearization, old: Observat
     if moved is not None:
         changed |= moved[problem.block.observations.point]
     rows = np.flatnonzero(changed)
+    if 2 * rows.size > changed.size:  # most rows anew (e.g. weights of variance components): the whole block
+        return evaluate(problem, state, True, new)
     out = Linearization(image_r=lin.image_r, image_jk=lin.image_jk, image_jk1=lin.image_jk1, image_jp=lin.image_jp,
                         image_jx=lin.image_jx, image_xcols=lin.image_xcols)
     if rows.size:
