@@ -36,8 +36,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from scipy import stats
-
 from ads40tri.errors import SettingsError
 
 
@@ -51,9 +49,11 @@ def critical_value(size: float) -> float:
     SettingsError
         If ``size`` is not in ``(0, 0.5)``.
     """
+    from scipy.special import chdtri  # scipy.special, not scipy.stats: the latter takes 0.4 s to import
+
     if not 0.0 < size < 0.5:
         raise SettingsError(f"the size of the test of tau -> 0 must be in (0, 0.5), got {size!r}")
-    return float(stats.chi2.isf(2.0 * size, 1))
+    return float(chdtri(1, 2.0 * size))
 
 
 @dataclass(frozen=True)
