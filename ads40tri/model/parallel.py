@@ -56,6 +56,11 @@ def thread_count() -> int:
     return int(value)
 
 
+def chunk_slices(n: int, size: int) -> list[slice]:
+    """Consecutive slices of ``size`` of ``n`` rows (the last one shorter): the chunks of a pass over rows."""
+    return [slice(s, min(s + size, n)) for s in range(0, n, size)]
+
+
 def run_jobs(jobs: Sequence[Callable[[], _T]], threads: int | None = None) -> list[_T]:
     """The results of ``jobs``, in their order, each job run once on one of ``threads`` threads.
 
@@ -215,4 +220,5 @@ class _OrderedPipeline(Generic[_T]):
                 self.cond.notify_all()
 
 
-__all__ = ["JOBS_AHEAD", "MAX_THREADS", "THREADS_ENV", "available_cpus", "run_in_order", "run_jobs", "thread_count"]
+__all__ = ["JOBS_AHEAD", "MAX_THREADS", "THREADS_ENV", "available_cpus", "chunk_slices", "run_in_order", "run_jobs",
+           "thread_count"]

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ads40tri.geometry.rotation import SMALL_ANGLE_RAD, exp_so3, log_so3, right_jacobian, right_jacobian_inverse, skew
-from ads40tri.model.parallel import run_jobs
+from ads40tri.model.parallel import chunk_slices, run_jobs
 
 
 @dataclass(frozen=True)
@@ -214,7 +214,7 @@ def _pushbroom_chunks(measured_xy: np.ndarray, focal_length_m: float | np.ndarra
         return lambda: _pushbroom_batch(measured_xy[sl], fs, obs_R[sl], obs_centre[sl], c[sl], corr, k[sl], point[sl],
                                         rs, residual[sl], None if jk is None else jk[sl], None if jp is None else jp[sl])
 
-    run_jobs([chunk(slice(s, min(s + BATCH_CHUNK, n))) for s in range(0, n, BATCH_CHUNK)])
+    run_jobs([chunk(sl) for sl in chunk_slices(n, BATCH_CHUNK)])
     if jk is None or jp is None:
         return residual, None
     return residual, ProjectionJacobians(jk[:, :, :6], jk[:, :, 6:], jp)

@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ads40tri.errors import SettingsError
-from ads40tri.model.parallel import run_jobs
+from ads40tri.model.parallel import chunk_slices, run_jobs
 from ads40tri.solve.covariances import solution_system
 from ads40tri.solve.elimination import SchurSystem
 from ads40tri.solve.layout import Layout
@@ -227,8 +227,7 @@ def _image_rows(problem: Problem, lin_plain: Linearization, system: SchurSystem,
         aqa[sel] = np.einsum("nri,nri->nr", a_p, qa) + np.einsum("nrc,nrc->nr", a_f, fa)
         shift[sel] = qa
 
-    run_jobs([partial(rows_of, np.arange(start, min(n, start + CHUNK_OBSERVATIONS)))
-              for start in range(0, n, CHUNK_OBSERVATIONS)])
+    run_jobs([partial(rows_of, np.arange(sl.start, sl.stop)) for sl in chunk_slices(n, CHUNK_OBSERVATIONS)])
     # (a copy: the linearization's arrays may start the next adjustment, which writes its changed rows in place)
     return RowQuality(lin_plain.image_r.copy(), weights.image, aqa, shift)
 

@@ -24,7 +24,7 @@ from typing import TypeAlias
 import numpy as np
 import scipy.sparse as sp
 
-from ads40tri.model.parallel import run_jobs
+from ads40tri.model.parallel import chunk_slices, run_jobs
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import Linearization
@@ -53,11 +53,6 @@ def _row_products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for row in range(1, a.shape[1]):
         out += a[:, row, :, None] * b[:, row, None, :]
     return out
-
-
-def _row_chunks(n: int) -> list[slice]:
-    """Consecutive slices of :data:`ROW_CHUNK` of ``n`` image rows (the last one shorter)."""
-    return [slice(s, min(s + ROW_CHUNK, n)) for s in range(0, n, ROW_CHUNK)]
 
 
 def _gather(source: np.ndarray, index: np.ndarray, out: np.ndarray) -> Callable[[], np.ndarray]:
@@ -101,7 +96,7 @@ def _image_row_terms(jp: np.ndarray, r: np.ndarray, jk: np.ndarray, jk1: np.ndar
             vals[0, sl], vals[1, sl] = pf_rows[:, :, :6], pf_rows[:, :, 6:]
         return job
 
-    run_jobs([rows(sl) for sl in _row_chunks(n)])
+    run_jobs([rows(sl) for sl in chunk_slices(n, ROW_CHUNK)])
     return per_point, jfr, vals
 
 
@@ -284,7 +279,7 @@ class _ImageStructure:
         """
         n, _, width = jfr.shape
         grouped = np.empty_like(jfr)  # rows grouped
-        run_jobs([_gather(jfr, self.k_order[sl], grouped[sl]) for sl in _row_chunks(n)])
+        run_jobs([_gather(jfr, self.k_order[sl], grouped[sl]) for sl in chunk_slices(n, ROW_CHUNK)])
         a = grouped.reshape(-1, width)
         gram = np.empty((self.k_used.size, width, width))
         ends = np.searchsorted(self.k_bounds[self.k_used + 1], np.arange(ROW_CHUNK, n, ROW_CHUNK))
