@@ -77,6 +77,30 @@ def test_one_and_two_threads_give_identical_arrays(problem, monkeypatch):
     assert np.array_equal(lin.image_jk, one["jk"])
     assert np.array_equal(ne.hff, one["hff"]) and np.array_equal(ne.point_fix_blocks().blocks, one["hpf"])
 
+def _quality_arrays(problem, monkeypatch, threads: str) -> dict[str, np.ndarray]:
+    """The observation quality's image rows and the point covariances at the solution, on ``threads`` threads."""
+    from ads40tri.quality import reliability
+    from ads40tri.solve import elimination
+    from ads40tri.solve.covariances import solution_system
+    from ads40tri.solve.lm import solve
+
+    monkeypatch.setenv(parallel.THREADS_ENV, threads)
+    monkeypatch.setattr(reliability, "CHUNK_OBSERVATIONS", SMALL_CHUNK)
+    monkeypatch.setattr(elimination, "PRODUCT_JOBS", 7)
+    solution = solve(problem)
+    system = solution_system(problem, solution)
+    q = reliability.observation_quality(problem, solution, system)
+    return {"aqa": q.image.aqa, "shift": q.image.point_shift_per_sigma, "points": system.point_covariances(),
+            "products": system.point_products()}
+
+
+def test_the_quality_rows_and_point_products_on_threads_are_those_of_one(problem, monkeypatch):
+    one = _quality_arrays(problem, monkeypatch, "1")
+    three = _quality_arrays(problem, monkeypatch, "3")
+    for name in one:
+        assert np.array_equal(one[name], three[name]), name
+
+
 def test_jobs_return_in_order_and_leave_no_thread():
     before = threading.active_count()
     ran_on = []
