@@ -518,7 +518,9 @@ def of_results(results: Results) -> CalibrationDeterminability | None:
     if cov is None or not (layout.lever or layout.misalignment or layout.n_extra):
         return None
     s_inv = _joint_fix_calibration(cov, problem, layout)
-    lin = evaluate(problem, solution.state, True, solution.weights)
+    lin = solution.linearization  # the solver's, at the state with these weights (robust or not: least squares)
+    if lin is None or lin.image_jp is None:
+        lin = evaluate(problem, solution.state, True, solution.weights)
     gps_w = None if solution.weights is None else solution.weights.gps
     return assess(problem, solution.state, s_inv, cov.scale, nuisances(problem, lin, layout, gps_w))
 

@@ -156,11 +156,12 @@ def fix_table(results: Results) -> dict[str, np.ndarray]:
 def precision_table(results: Results) -> dict[str, np.ndarray]:
     """Columns of ``precision.csv`` (NaN without covariances)."""
     block = results.problem.block
-    if results.covariances is None:
+    found = results.point_ellipses()
+    if results.covariances is None or found is None:
         cov = np.full((block.n_points, 3, 3), np.nan)
+        el = ellipses(cov)
     else:
-        cov = results.covariances.points
-    el = ellipses(cov)
+        cov, el = results.covariances.points, found
     sig = np.sqrt(np.einsum("nii->ni", cov))
     return {"point_id": block.point_ids, "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "a": el.a, "b": el.b,
             "theta_deg": el.theta_deg, "a95": el.a * el.scale95_2d, "b95": el.b * el.scale95_2d,
@@ -258,7 +259,8 @@ def quality_summary(results: Results) -> dict[str, object]:
             out["calibration_correlations"] = {"names": names, "matrix": rho.tolist(),
                                                "warnings": [{"a": a, "b": b, "rho": r} for a, b, r in warnings],
                                                "threshold": CORRELATION_WARNING}
-        el = ellipses(results.covariances.points)
+        el = results.point_ellipses()
+        assert el is not None, "ellipses come with the covariances"
         kinds = results.point_kinds()
         prec: dict[str, dict[str, float]] = {}
         for kind in ("tie", "check", "full", "horizontal", "vertical"):

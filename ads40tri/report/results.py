@@ -59,6 +59,7 @@ from ads40tri.model.fixes import fix_interval_note
 from ads40tri.model.selfcal import adjusted_camera
 from ads40tri.model.sensor import FixCorrections, fix_corrections
 from ads40tri.quality.determinability import summary_section as determinability_section
+from ads40tri.quality.precision import Ellipses, ellipses
 from ads40tri.quality.summary import quality_summary, write_quality_tables
 from ads40tri.report.epochs import epochs_section
 from ads40tri.report.orientation import line_poses
@@ -120,6 +121,7 @@ class Results:
         default_factory=dict, repr=False)
     _residuals: np.ndarray | None = field(default=None, repr=False)
     _summary: dict[str, Any] | None = field(default=None, repr=False)
+    _ellipses: Ellipses | None = field(default=None, repr=False)
 
     def observation_quality(self) -> Quality:
         """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.reliability.Quality`)."""
@@ -131,6 +133,14 @@ class Results:
             self.known_quality = observation_quality(self.problem, self.solution,
                                                      shared_system(self.covariances, self.solution))
         return self.known_quality
+
+    def point_ellipses(self) -> Ellipses | None:
+        """Error ellipses and ellipsoids of the points' covariances (computed once; None without covariances)."""
+        if self.covariances is None:
+            return None
+        if self._ellipses is None:
+            self._ellipses = ellipses(self.covariances.points)
+        return self._ellipses
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of flagged factors of ``kind`` (image, gps, imu, control)."""
@@ -150,8 +160,19 @@ class Results:
     def image_residuals_px(self) -> np.ndarray:
         """Residuals ``projected - measured`` of every image observation, pixels, (N, 2) (computed once)."""
         if self._residuals is None:
-            lin = evaluate(self.problem, self.solution.state)
-            self._residuals = lin.image_r * self.problem.block.observations.sigma_px[:, None]
+            self._residuals = self._unweighted_image_r() * self.problem.block.observations.sigma_px[:, None]
+        return self._residuals
+
+    def _unweighted_image_r(self) -> np.ndarray:
+        """Whitened image residuals at the solution without the weights: those of the quality or of the solver's
+        linearization when they are at hand (the same numbers), else evaluated."""
+        q = self.known_quality  # (its rows are the solution's without weights)
+        if q is not None and q.image is not None:
+            return q.image.residual
+        lin = self.solution.linearization
+        if lin is not None and self.solution.weights is None:
+            return lin.image_r
+        return evaluate(self.problem, self.solution.state).image_r
         return self._residuals
 
     def point_kinds(self) -> np.ndarray:
