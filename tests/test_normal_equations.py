@@ -220,3 +220,24 @@ def test_inverse_spd_is_the_symmetric_inverse():
     assert inverse_spd(np.zeros((0, 0))).shape == (0, 0)
     with pytest.raises(np.linalg.LinAlgError):
         inverse_spd(np.array([[1.0, 2.0], [2.0, 1.0]]))
+
+
+def test_inverse_point_blocks_is_numpys_inverse():
+    from ads40tri.solve.normal_equations import inverse_point_blocks
+
+    rng = np.random.default_rng(12)
+    j = rng.standard_normal((500, 6, 3)) * rng.uniform(0.01, 100.0, (500, 1, 3))  # conditions up to ~1e8
+    blocks = np.einsum("nri,nrj->nij", j, j)
+    inv = inverse_point_blocks(blocks)
+    np.testing.assert_array_equal(inv, inv.transpose(0, 2, 1))
+    want = np.linalg.inv(blocks)
+    cond = np.linalg.cond(blocks)
+    rel = np.abs(inv - want).max(axis=(1, 2)) / np.abs(want).max(axis=(1, 2))
+    assert np.all(rel <= 1e-15 * cond + 1e-14)
+    indefinite = np.array([[[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]]])
+    np.testing.assert_allclose(inverse_point_blocks(indefinite), np.linalg.inv(indefinite), rtol=1e-14)
+    assert inverse_point_blocks(np.zeros((0, 3, 3))).shape == (0, 3, 3)
+    singular = np.zeros((2, 3, 3))
+    singular[0] = np.eye(3)
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse_point_blocks(singular)

@@ -47,7 +47,7 @@ from ads40tri.settings import AdjustmentSettings, GpsImuErrors
 from ads40tri.solve.gauss_markov import coefficients, gps_restarts
 from ads40tri.solve.layout import Layout
 from ads40tri.solve.lm import Solution, solve
-from ads40tri.solve.normal_equations import normal_equations, reduced_matrix
+from ads40tri.solve.normal_equations import inverse_point_blocks, normal_equations, reduced_matrix
 from ads40tri.solve.problem import Problem, State, build_problem
 from ads40tri.solve.residuals import evaluate
 
@@ -94,7 +94,7 @@ def log_det_normal_matrix(problem: Problem, sol: Solution) -> float:
     """
     ne = normal_equations(problem, evaluate(problem, sol.state, True), Layout.of(problem))
     try:
-        hpp_inv = np.linalg.inv(ne.hpp) if ne.hpp.size else ne.hpp
+        hpp_inv = inverse_point_blocks(ne.hpp) if ne.hpp.size else ne.hpp
         s = reduced_matrix(ne, hpp_inv)  # (not W = H_pp^-1 H_pf, which the determinant does not need)
         factor = np.linalg.cholesky(s) if s.size else np.ones((0, 0))
     except np.linalg.LinAlgError:

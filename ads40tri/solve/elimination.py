@@ -24,7 +24,13 @@ import scipy.sparse as sp
 from ads40tri.errors import SingularDesignError
 from ads40tri.model.parallel import run_jobs
 from ads40tri.solve.layout import Layout
-from ads40tri.solve.normal_equations import NormalEquations, PointFixBlocks, normal_equations, reduced_matrix
+from ads40tri.solve.normal_equations import (
+    NormalEquations,
+    PointFixBlocks,
+    inverse_point_blocks,
+    normal_equations,
+    reduced_matrix,
+)
 from ads40tri.solve.problem import Problem
 from ads40tri.solve.residuals import Linearization
 
@@ -181,7 +187,7 @@ def _reduce_blocks(ne: NormalEquations) -> tuple[np.ndarray, PointFixBlocks | No
     """``H_pp^-1``, ``W`` as (point, fix) blocks (None without points) and ``S``."""
     if not ne.hpp.size:
         return ne.hpp, None, reduced_matrix(ne, ne.hpp)
-    hpp_inv = np.linalg.inv(ne.hpp)
+    hpp_inv = inverse_point_blocks(ne.hpp)
     s = reduced_matrix(ne, hpp_inv)
     return hpp_inv, _w_blocks(ne, hpp_inv), s
 
@@ -214,7 +220,7 @@ def damped_reduction(ne: NormalEquations, diag: np.ndarray, lam: float,
     if hpp.size:
         ne.point_fix_blocks()  # (the damped system shares the blocks and the CSR matrix, whichever are made)
     damped = replace(ne, hpp=hpp, hff=ne.hff + np.diag(d[fo:]))
-    hpp_inv = np.linalg.inv(hpp) if hpp.size else hpp
+    hpp_inv = inverse_point_blocks(hpp) if hpp.size else hpp
     s = reduced_matrix(damped, hpp_inv)
     wt_g = ne.hpf_transposed_times(np.einsum("nji,nj->ni", hpp_inv, ne.g_p.reshape(-1, 3)).ravel())  # W^T g_p
     return d, hpp_inv, s, wt_g

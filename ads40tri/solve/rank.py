@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from ads40tri.model import keys as K
 from ads40tri.model.keys import KeyMap
 from ads40tri.solve.layout import Layout
-from ads40tri.solve.normal_equations import NormalEquations, block_diagonal, reduced_matrix
+from ads40tri.solve.normal_equations import NormalEquations, block_diagonal, inverse_point_blocks, reduced_matrix
 from ads40tri.solve.problem import Problem, State
 
 RANK_TOLERANCE = 5e-7  # eigenvalue below this (unit-diagonal scaling, relative) counts as zero
@@ -180,7 +180,7 @@ def explain(blocks: np.ndarray, reduced: Callable[[np.ndarray], tuple[np.ndarray
     n_red = layout.size - layout.fix_offset
     if n_red > MAX_DENSE_UNKNOWNS:
         return Determinability(analysed=False)
-    red, unreduced = reduced(np.linalg.inv(blocks) if layout.n_points else blocks)
+    red, unreduced = reduced(inverse_point_blocks(blocks) if layout.n_points else blocks)
     red_s, d = _scale_reduced(red, unreduced)
     if red_s.shape[0] >= BOUND_MIN_UNKNOWNS:
         bounds = smallest_eigenvalue_bound(red_s)
@@ -309,7 +309,7 @@ def reduced_normal_matrix(jac: sp.csr_matrix, layout: Layout) -> tuple[np.ndarra
         The scale: sqrt of the unscaled diagonal (1/rad or 1/m per column).
     """
     h, blocks = _sparse_normal(jac, layout)
-    return _scale_reduced(*_sparse_reduced(h, np.linalg.inv(blocks) if layout.n_points else blocks, layout))
+    return _scale_reduced(*_sparse_reduced(h, inverse_point_blocks(blocks) if layout.n_points else blocks, layout))
 
 
 def _per_variable_weight(layout: Layout, rest: np.ndarray) -> np.ndarray:
