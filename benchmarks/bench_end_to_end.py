@@ -29,8 +29,13 @@ folder, less the quality figures it asks for). Peak memory is the child's
 own (``wait4``). Prints one line per run, then per size the medians and the
 ratios to the scipy baseline, and a Markdown table (``--markdown``).
 
-    python benchmarks/bench_end_to_end.py [--sizes demo,small,large,huge] [--runs 3] [--blocks DIR]
-        [--variants lsq,plain,default,scipy] [--markdown FILE]
+    python benchmarks/bench_end_to_end.py [--sizes demo,small,large,huge] [--runs 3] [--runs-small N]
+        [--blocks DIR] [--variants lsq,plain,default,scipy] [--markdown FILE]
+
+``--runs-small N`` takes N runs of ``demo`` and ``small`` instead of
+``--runs``: their runs take about a second, of which the interpreter's
+start-up is most, and vary by some 10% from run to run on a quiet machine,
+so their medians want more runs than those of ``large`` and ``huge``.
 
 ``--blocks DIR`` reuses block folders ``DIR/<preset>`` (simulated with seed 1
 if absent) instead of simulating them into a temporary folder. Takes about
@@ -53,6 +58,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 VARIANTS = {"lsq": ["--no-blunder-detection", "--no-covariances"], "plain": ["--no-blunder-detection"], "default": [],
             "gm": ["--gps-imu-errors", "gauss-markov"]}
+SMALL_SIZES = frozenset({"demo", "small"})
 STAGES = ("startup", "read", "solve", "quality", "covariances", "write")
 
 
@@ -224,6 +230,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", default="demo,small,large,huge")
     p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--runs-small", type=int, help="runs of demo and small (default: --runs)")
     p.add_argument("--variants", default="lsq,plain,default,scipy")
     p.add_argument("--blocks", type=Path, help="reuse (or simulate once into) DIR/<preset>")
     p.add_argument("--markdown", type=Path, help="also write the table to this file")
@@ -243,7 +250,8 @@ def main() -> None:
         for size in args.sizes.split(","):
             block = block_folder(root, size)
             results[size] = {v: [] for v in variants}
-            for i in range(args.runs):
+            runs = args.runs_small if args.runs_small and size in SMALL_SIZES else args.runs
+            for i in range(runs):
                 for variant in variants:
                     out = Path(tmp) / f"{size}-{variant}-{i}"
                     record = run_with_rusage([variant, str(block), str(out)])
@@ -251,7 +259,8 @@ def main() -> None:
                     print(f"{size} run {i + 1} {describe(variant, record)}", flush=True)
             print(table({size: results[size]}), flush=True)
     text = table(results)
-    print(f"\nmedians of {args.runs} (OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
+    small = f", {args.runs_small} of {'/'.join(sorted(SMALL_SIZES))}" if args.runs_small else ""
+    print(f"\nmedians of {args.runs}{small} (OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
           f"ADS40TRI_THREADS={os.environ.get('ADS40TRI_THREADS')})")
     print(text)
     if args.markdown:
