@@ -227,15 +227,33 @@ def test_inverse_point_blocks_is_numpys_inverse():
 
     rng = np.random.default_rng(12)
     j = rng.standard_normal((500, 6, 3)) * rng.uniform(0.01, 100.0, (500, 1, 3))  # conditions up to ~1e8
-    blocks = np.einsum("nri,nrj->nij", j, j)
-    inv = inverse_point_blocks(blocks)
-    np.testing.assert_array_equal(inv, inv.transpose(0, 2, 1))
-    want = np.linalg.inv(blocks)
-    cond = np.linalg.cond(blocks)
-    rel = np.abs(inv - want).max(axis=(1, 2)) / np.abs(want).max(axis=(1, 2))
-    assert np.all(rel <= 1e-15 * cond + 1e-14)
-    indefinite = np.array([[[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]]])
-    np.testing.assert_allclose(inverse_point_blocks(indefinite), np.linalg.inv(indefinite), rtol=1e-14)
+    blocks = [np.einsum("nri,nrj->nij", j, j)]
+    # weak directions not along the axes: one, two, and two of different weakness, under a scaling of the axes
+    for eigenvalues in ((1.0, 1.0, 1e-6), (1.0, 1e-6, 1e-6), (1.0, 1e-8, 1e-8), (1.0, 1e-4, 1e-9)):
+        q, _ = np.linalg.qr(rng.standard_normal((200, 3, 3)))
+        a = np.einsum("nij,j,nkj->nik", q, np.array(eigenvalues), q)
+        scale = 10.0 ** rng.uniform(-3.0, 3.0, (200, 3))
+        blocks.append(a * scale[:, :, None] * scale[:, None, :])
+    for b in blocks:
+        b = 0.5 * (b + b.transpose(0, 2, 1))
+        inv = inverse_point_blocks(b)
+        np.testing.assert_array_equal(inv, inv.transpose(0, 2, 1))
+        want = np.linalg.inv(b)
+        cond = np.linalg.cond(b / np.sqrt(np.einsum("nii->ni", b)[:, :, None] * np.einsum("nii->ni", b)[:, None, :]))
+        rel = np.abs(inv - want).max(axis=(1, 2)) / np.abs(want).max(axis=(1, 2))
+        assert np.all(rel <= 1e-15 * cond + 1e-14), (rel / (1e-15 * cond + 1e-14)).max()
+    # extreme scales of positive definite blocks: as numpy's inverse
+    tiny_huge = np.array([np.diag([1e-150, 1.0, 1e150]), np.diag([1e-300, 1e-300, 1e-300]) + 1e-301])
+    np.testing.assert_allclose(inverse_point_blocks(tiny_huge), np.linalg.inv(tiny_huge), rtol=1e-14)
+    # blocks that are not positive definite go to numpy's inverse (made symmetric): indefinite, NaN, inf
+    odd = np.array([[[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]], np.full((3, 3), np.nan), np.eye(3)])
+    odd[2, 0, 0] = np.inf
+    got = inverse_point_blocks(np.concatenate([blocks[0][:3], odd]))
+    np.testing.assert_allclose(got[3], np.linalg.inv(odd[0]), rtol=1e-14)
+    assert np.isnan(got[4]).all()
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_array_equal(got[5], np.linalg.inv(odd[2]))
+    np.testing.assert_allclose(got[:3], np.linalg.inv(blocks[0][:3]), rtol=1e-12)
     assert inverse_point_blocks(np.zeros((0, 3, 3))).shape == (0, 3, 3)
     singular = np.zeros((2, 3, 3))
     singular[0] = np.eye(3)

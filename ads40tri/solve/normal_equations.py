@@ -125,33 +125,53 @@ def point_blocks(problem: Problem, lin: Linearization, anchored: np.ndarray | No
 def inverse_point_blocks(blocks: np.ndarray) -> np.ndarray:
     """Inverses (P, 3, 3) of symmetric 3x3 blocks (P, 3, 3) (their upper triangles are read), exactly symmetric.
 
-    By the adjugate over the determinant, vectorised over the blocks: five
-    times faster than ``numpy.linalg.inv`` (a LAPACK call per block) on the
-    231,510 point blocks of the ``huge`` block, and as accurate on normal
-    matrices (``|A X - I|`` within 2e-14 there; the tests hold it to
-    ``numpy.linalg.inv``).
+    By the factorization ``A = L D L^T`` of each block (the square-root-free
+    Cholesky factorization) and ``A^-1 = L^-T D^-1 L^-1``, vectorised over the
+    blocks: about twice as fast as ``numpy.linalg.inv`` (a LAPACK call per
+    block) on the 231,510 point blocks of the ``huge`` block, and as accurate
+    on positive definite blocks (an error of the order of the machine epsilon
+    times the condition number, whatever the directions of the weak
+    eigenvectors; the inverse by the adjugate is not: its determinant loses
+    the digits of the second smallest eigenvalue too). A block whose pivots
+    are not all positive, or whose inverse is not finite (singular,
+    indefinite, NaN or inf entries), is inverted by ``numpy.linalg.inv``
+    instead (and made symmetric), so such blocks give what they gave before.
 
     Raises
     ------
     numpy.linalg.LinAlgError
-        If a block is singular (determinant zero).
+        Where ``numpy.linalg.inv`` does: a block that is not positive definite
+        and is singular to LU factorization.
     """
-    a00, a01, a02 = blocks[:, 0, 0], blocks[:, 0, 1], blocks[:, 0, 2]
-    a11, a12, a22 = blocks[:, 1, 1], blocks[:, 1, 2], blocks[:, 2, 2]
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if not np.all(det != 0.0):
-        raise np.linalg.LinAlgError("singular 3x3 block")
-    r = 1.0 / det
-    out = np.empty(blocks.shape)
-    out[:, 0, 0] = c00 * r
-    out[:, 0, 1] = out[:, 1, 0] = c01 * r
-    out[:, 0, 2] = out[:, 2, 0] = c02 * r
-    out[:, 1, 1] = (a00 * a22 - a02 * a02) * r
-    out[:, 1, 2] = out[:, 2, 1] = (a01 * a02 - a00 * a12) * r
-    out[:, 2, 2] = (a00 * a11 - a01 * a01) * r
+    n = blocks.shape[0]
+    a00, a01, a02, a11, a12, a22 = np.ascontiguousarray(blocks.reshape(n, 9)[:, [0, 1, 2, 4, 5, 8]].T, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        r0 = 1.0 / a00  # A = L D L^T, L unit lower triangular, D = diag(1 / r0, 1 / r1, 1 / r2)
+        l10 = a01 * r0
+        l20 = a02 * r0
+        d1 = a11 - l10 * a01
+        r1 = 1.0 / d1
+        e12 = a12 - l20 * a01
+        l21 = e12 * r1
+        d2 = a22 - l20 * a02 - l21 * e12
+        r2 = 1.0 / d2
+        m20 = l10 * l21 - l20  # M = L^-1: unit lower triangular with -l10, -l21 and this
+        i22 = r2
+        i12 = -l21 * r2
+        i02 = m20 * r2
+        i11 = r1 + l21 * l21 * r2
+        i01 = m20 * i12 - l10 * r1
+        i00 = r0 + l10 * l10 * r1 + m20 * i02
+        out = np.stack((i00, i01, i02, i01, i11, i12, i02, i12, i22), axis=1).reshape(blocks.shape)
+        # (positive pivots make the block positive definite; a finite diagonal of its inverse bounds the
+        # other entries)
+        good = (a00 > 0.0) & (d1 > 0.0) & (d2 > 0.0) & np.isfinite(a00 + a11 + a22 + i00 + i11 + i22)
+    if not good.all():
+        bad = np.flatnonzero(~good)
+        upper = np.triu(blocks[bad])
+        full = upper + np.triu(upper, 1).transpose(0, 2, 1)
+        inv = np.linalg.inv(full)
+        out[bad] = 0.5 * (inv + inv.transpose(0, 2, 1))
     return out
 
 
