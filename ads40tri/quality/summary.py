@@ -156,12 +156,12 @@ def fix_table(results: Results) -> dict[str, np.ndarray]:
 def precision_table(results: Results) -> dict[str, np.ndarray]:
     """Columns of ``precision.csv`` (NaN without covariances)."""
     block = results.problem.block
-    found = results.point_ellipses()
-    if results.covariances is None or found is None:
+    el = results.point_ellipses()
+    if results.covariances is None or el is None:  # (both or neither; the first for the type checker)
         cov = np.full((block.n_points, 3, 3), np.nan)
         el = ellipses(cov)
     else:
-        cov, el = results.covariances.points, found
+        cov = results.covariances.points
     sig = np.sqrt(np.einsum("nii->ni", cov))
     return {"point_id": block.point_ids, "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "a": el.a, "b": el.b,
             "theta_deg": el.theta_deg, "a95": el.a * el.scale95_2d, "b95": el.b * el.scale95_2d,

@@ -104,7 +104,8 @@ class Results:
     quality_settings : QualitySettings or None
         The settings of blunder detection, variance components and reliability.
     known_quality : Quality or None
-        The observation quality at the solution, if already made (else made on demand).
+        The observation quality at ``solution``, if already made (else made on demand); it must be that of
+        ``solution``: its image residuals are also those written to ``residuals.csv``.
     gps_imu_fit : MarkovFit or None
         The estimated sigmas and correlation times of the GPS/IMU errors (None if not estimated).
     """
@@ -121,7 +122,7 @@ class Results:
         default_factory=dict, repr=False)
     _residuals: np.ndarray | None = field(default=None, repr=False)
     _summary: dict[str, Any] | None = field(default=None, repr=False)
-    _ellipses: Ellipses | None = field(default=None, repr=False)
+    _ellipses: tuple[Covariances, Ellipses] | None = field(default=None, repr=False)  # and the covariances they are of
 
     def observation_quality(self) -> Quality:
         """Redundancy numbers, standardised residuals and reliability (:class:`ads40tri.quality.reliability.Quality`)."""
@@ -135,12 +136,27 @@ class Results:
         return self.known_quality
 
     def point_ellipses(self) -> Ellipses | None:
-        """Error ellipses and ellipsoids of the points' covariances (computed once; None without covariances)."""
-        if self.covariances is None:
+        """Error ellipses and ellipsoids of the points' covariances, computed once for these covariances.
+
+        Returns
+        -------
+        Ellipses or None
+            Per point, 1 sigma: the horizontal ellipse (``a`` >= ``b``, metres;
+            ``theta_deg`` the direction of ``a`` counter-clockwise from the
+            world x axis), ``sz`` (metres) and the 3-D ellipsoid (``axes3``,
+            metres, largest first; ``directions3`` unit vectors in the world
+            frame as columns); the arrays are read-only. None without
+            covariances. Made again if ``covariances`` is replaced.
+        """
+        cov = self.covariances
+        if cov is None:
             return None
-        if self._ellipses is None:
-            self._ellipses = ellipses(self.covariances.points)
-        return self._ellipses
+        if self._ellipses is None or self._ellipses[0] is not cov:
+            found = ellipses(cov.points)
+            for value in vars(found).values():
+                value.flags.writeable = False
+            self._ellipses = (cov, found)
+        return self._ellipses[1]
 
     def flagged(self, kind: str) -> np.ndarray:
         """Boolean mask of flagged factors of ``kind`` (image, gps, imu, control)."""
@@ -164,8 +180,13 @@ class Results:
         return self._residuals
 
     def _unweighted_image_r(self) -> np.ndarray:
-        """Whitened image residuals at the solution without the weights: those of the quality or of the solver's
-        linearization when they are at hand (the same numbers), else evaluated."""
+        """Image residuals ``projected - measured`` at the solution, (N, 2) (x along the flight, the row direction;
+        y across, the column direction), divided by their a priori sigmas (dimensionless), without the weights
+        (flagged rows included).
+
+        Those of the observation quality or of the solver's linearization when at hand (the same numbers, bit
+        for bit), else evaluated.
+        """
         q = self.known_quality  # (its rows are the solution's without weights)
         if q is not None and q.image is not None:
             return q.image.residual
@@ -173,7 +194,6 @@ class Results:
         if lin is not None and self.solution.weights is None:
             return lin.image_r
         return evaluate(self.problem, self.solution.state).image_r
-        return self._residuals
 
     def point_kinds(self) -> np.ndarray:
         """``tie`` or the control kind of each point."""

@@ -119,7 +119,8 @@ class Solution:
     anchored: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # points without rays left
     added: AddedFactors | None = None  # the user's factors and variables the solution includes
     # the weighted least-squares linearization at ``state`` (under a robust loss the one before the reweighting), for
-    # the covariances, the observation quality and the next adjustment, which would otherwise linearize again
+    # the covariances, the observation quality, the determinability, the image residuals and the next adjustment,
+    # which would otherwise linearize again
     linearization: Linearization | None = field(default=None, repr=False)
 
     def solution_linearization(self) -> Linearization | None:
