@@ -226,11 +226,22 @@ def table(results: dict[str, dict[str, list[dict]]]) -> str:
     return "\n".join(lines)
 
 
+def positive(text: str) -> int:
+    """A number of runs: a positive integer (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", default="demo,small,large,huge")
-    p.add_argument("--runs", type=int, default=3)
-    p.add_argument("--runs-small", type=int, help="runs of demo and small (default: --runs)")
+    p.add_argument("--runs", type=positive, default=3)
+    p.add_argument("--runs-small", type=positive, help="runs of demo and small (default: --runs)")
     p.add_argument("--variants", default="lsq,plain,default,scipy")
     p.add_argument("--blocks", type=Path, help="reuse (or simulate once into) DIR/<preset>")
     p.add_argument("--markdown", type=Path, help="also write the table to this file")
@@ -259,7 +270,8 @@ def main() -> None:
                     print(f"{size} run {i + 1} {describe(variant, record)}", flush=True)
             print(table({size: results[size]}), flush=True)
     text = table(results)
-    small = f", {args.runs_small} of {'/'.join(sorted(SMALL_SIZES))}" if args.runs_small else ""
+    small_sizes = [size for size in results if size in SMALL_SIZES]
+    small = f", {args.runs_small} of {'/'.join(small_sizes)}" if args.runs_small and small_sizes else ""
     print(f"\nmedians of {args.runs}{small} (OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
           f"ADS40TRI_THREADS={os.environ.get('ADS40TRI_THREADS')})")
     print(text)
