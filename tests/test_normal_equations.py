@@ -242,18 +242,44 @@ def test_inverse_point_blocks_is_numpys_inverse():
         cond = np.linalg.cond(b / np.sqrt(np.einsum("nii->ni", b)[:, :, None] * np.einsum("nii->ni", b)[:, None, :]))
         rel = np.abs(inv - want).max(axis=(1, 2)) / np.abs(want).max(axis=(1, 2))
         assert np.all(rel <= 1e-15 * cond + 1e-14), (rel / (1e-15 * cond + 1e-14)).max()
-    # extreme scales of positive definite blocks: as numpy's inverse
-    tiny_huge = np.array([np.diag([1e-150, 1.0, 1e150]), np.diag([1e-300, 1e-300, 1e-300]) + 1e-301])
+    # extreme scales of positive definite blocks: as numpy's inverse (off the diagonal too: no square underflows;
+    # inverses near the largest float: no sum overflows)
+    tiny_huge = np.array([np.diag([1e-150, 1.0, 1e150]), np.diag([1e-300, 1e-300, 1e-300]) + 1e-301,
+                          [[1e162, 0.5, 0.0], [0.5, 1e-162, 0.0], [0.0, 0.0, 1.0]], np.diag([1e-308, 1e-308, 1.0])])
     np.testing.assert_allclose(inverse_point_blocks(tiny_huge), np.linalg.inv(tiny_huge), rtol=1e-14)
+    q, _ = np.linalg.qr(rng.standard_normal((200, 3, 3)))
+    wide = np.einsum("nij,nkj->nik", q * rng.uniform(0.5, 2.0, (200, 1, 3)), q)
+    scale = 10.0 ** rng.uniform(-150.0, 150.0, (200, 3))
+    want = np.linalg.inv(wide) / scale[:, :, None] / scale[:, None, :]  # (exact scalings of a well-conditioned one)
+    wide = wide * scale[:, :, None] * scale[:, None, :]
+    root = np.sqrt(np.einsum("nii->ni", want))  # (the error of each entry against sqrt(w_ii w_jj))
+    assert np.all(np.abs(inverse_point_blocks(wide) - want) <= 1e-14 * root[:, :, None] * root[:, None, :])
     # blocks that are not positive definite go to numpy's inverse (made symmetric): indefinite, NaN, inf
-    odd = np.array([[[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]], np.full((3, 3), np.nan), np.eye(3)])
+    # (and indefinite blocks whose pivots are tiny, and random indefinite blocks)
+    odd = np.array([[[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]], np.full((3, 3), np.nan), np.eye(3),
+                    [[1e-20, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                    [[1.0, 0.0, 0.0], [0.0, 1e-20, 1.0], [0.0, 1.0, 1.0]], np.diag([-1e-308, 1.0, 1.0])])
     odd[2, 0, 0] = np.inf
     got = inverse_point_blocks(np.concatenate([blocks[0][:3], odd]))
-    np.testing.assert_allclose(got[3], np.linalg.inv(odd[0]), rtol=1e-14)
+    for k in (0, 3, 4, 5):
+        np.testing.assert_allclose(got[3 + k], np.linalg.inv(odd[k]), rtol=1e-14, atol=1e-14)
     assert np.isnan(got[4]).all()
     with np.errstate(invalid="ignore"):
         np.testing.assert_array_equal(got[5], np.linalg.inv(odd[2]))
     np.testing.assert_allclose(got[:3], np.linalg.inv(blocks[0][:3]), rtol=1e-12)
+    a = rng.standard_normal((100, 3, 3))
+    indefinite = a + a.transpose(0, 2, 1)
+    inv = inverse_point_blocks(indefinite)
+    np.testing.assert_array_equal(inv, inv.transpose(0, 2, 1))
+    np.testing.assert_allclose(inv, np.linalg.inv(indefinite), rtol=1e-10, atol=1e-12)
+    # only the upper triangle is read (by numpy's inverse too)
+    lower_nan = np.concatenate([blocks[0][:5], indefinite[:5]])
+    lower_nan[:, [1, 2, 2], [0, 0, 1]] = np.nan
+    np.testing.assert_array_equal(inverse_point_blocks(lower_nan),
+                                  inverse_point_blocks(np.concatenate([blocks[0][:5], indefinite[:5]])))
+    # a singular block whose pivots are positive by rounding alone raises, as with numpy
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse_point_blocks(np.array([[[6.0, 3.0, 4.0], [3.0, 9.0, -3.0], [4.0, -3.0, 6.0]]]))
     assert inverse_point_blocks(np.zeros((0, 3, 3))).shape == (0, 3, 3)
     singular = np.zeros((2, 3, 3))
     singular[0] = np.eye(3)

@@ -17,6 +17,7 @@ import pytest
 import ads40tri
 from ads40tri.quality import determinability as det
 from ads40tri.quality.precision import ellipses
+from ads40tri.quality.summary import precision_table
 from ads40tri.report.results import Results
 from ads40tri.solve.covariances import covariances
 from ads40tri.solve.residuals import evaluate
@@ -24,13 +25,15 @@ from ads40tri.solve.residuals import evaluate
 
 @pytest.fixture(scope="module")
 def demo_block():
-    block, _ = ads40tri.simulate(ads40tri.preset("demo", seed=3))
+    block, _ = ads40tri.simulate(ads40tri.preset("demo", seed=3, image_blunder_fraction=0.01))
     return block
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["plain", "blunder detection"])
 def adjusted(request, demo_block):
-    return ads40tri.adjust(demo_block, quality=ads40tri.QualitySettings(blunder_detection=request.param))
+    res = ads40tri.adjust(demo_block, quality=ads40tri.QualitySettings(blunder_detection=request.param))
+    assert (res.flagged("image").sum() > 0) == request.param  # (with weights, the residuals' sources differ)
+    return res
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -71,15 +74,23 @@ def test_point_ellipses_are_made_once_per_covariances(adjusted):
     res = Results(adjusted.problem, adjusted.solution, adjusted.covariances)
     first = res.point_ellipses()
     assert first is not None and res.point_ellipses() is first
-    with pytest.raises(ValueError):
-        first.a[0] = 0.0  # read-only: a caller cannot change what later files are written from
+    for name, value in vars(first).items():  # read-only, frozen: a caller cannot change what later files are made of
+        with pytest.raises(ValueError):
+            value[0] = 0.0
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(first, name, np.zeros_like(value))
     want = ellipses(adjusted.covariances.points)
     assert all(_same_bits(getattr(first, f), getattr(want, f)) for f in vars(want))
-    # covariances replaced (here unscaled instead of scaled by sigma0): the ellipses follow them
+    table = precision_table(res)
+    table["a"][0] = -1.0  # the table's columns are copies
+    assert first.a[0] != -1.0
+    # covariances replaced (here unscaled instead of scaled by sigma0): the ellipses and the summary follow them
+    median_a95 = res.summary()["precision"]["tie"]["median_a95_m"]
     res.covariances = covariances(res.problem, res.solution, scale_by_sigma0=False)
     second = res.point_ellipses()
     assert second is not first
     assert _same_bits(second.a, ellipses(res.covariances.points).a)
     assert not np.allclose(second.a, first.a)
+    assert res.summary()["precision"]["tie"]["median_a95_m"] != median_a95
     res.covariances = None
     assert res.point_ellipses() is None

@@ -16,7 +16,7 @@ def confidence_scale(dim: int, level: float = 0.95) -> float:
     return float(np.sqrt(chdtri(dim, 1.0 - level)))
 
 
-@dataclass
+@dataclass(frozen=True)
 class Ellipses:
     """Horizontal error ellipses and 3-D ellipsoids of points (1 sigma; scale for 95%).
 
@@ -61,6 +61,14 @@ def ellipses(points_cov: np.ndarray) -> Ellipses:
     )
 
 
+def read_only_ellipses(points_cov: np.ndarray) -> Ellipses:
+    """:func:`ellipses` with read-only arrays (to be shared: nobody can change what others read)."""
+    found = ellipses(points_cov)
+    for value in vars(found).values():
+        value.flags.writeable = False
+    return found
+
+
 def correlations(cov: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[tuple[str, str, float]]]:
     """Correlation matrix and warnings ``(name_i, name_j, rho)`` with |rho| above the threshold."""
     d = np.sqrt(np.diag(cov))
@@ -73,4 +81,4 @@ def correlations(cov: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[tu
     return rho, warnings
 
 
-__all__ = ["CORRELATION_WARNING", "Ellipses", "confidence_scale", "correlations", "ellipses"]
+__all__ = ["CORRELATION_WARNING", "Ellipses", "confidence_scale", "correlations", "ellipses", "read_only_ellipses"]

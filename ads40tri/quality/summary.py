@@ -163,9 +163,11 @@ def precision_table(results: Results) -> dict[str, np.ndarray]:
     else:
         cov = results.covariances.points
     sig = np.sqrt(np.einsum("nii->ni", cov))
-    return {"point_id": block.point_ids, "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "a": el.a, "b": el.b,
-            "theta_deg": el.theta_deg, "a95": el.a * el.scale95_2d, "b95": el.b * el.scale95_2d,
-            "sz95": el.sz * 1.959963984540054, "e1": el.axes3[:, 0], "e2": el.axes3[:, 1], "e3": el.axes3[:, 2]}
+    # (copies of the shared ellipses' read-only arrays: the columns are the caller's)
+    return {"point_id": block.point_ids, "sx": sig[:, 0], "sy": sig[:, 1], "sz": sig[:, 2], "a": el.a.copy(),
+            "b": el.b.copy(), "theta_deg": el.theta_deg.copy(), "a95": el.a * el.scale95_2d,
+            "b95": el.b * el.scale95_2d, "sz95": el.sz * 1.959963984540054, "e1": el.axes3[:, 0].copy(),
+            "e2": el.axes3[:, 1].copy(), "e3": el.axes3[:, 2].copy()}
 
 
 def _group_reliability(results: Results) -> dict[str, dict[str, float | None]]:

@@ -59,7 +59,7 @@ from ads40tri.model.fixes import fix_interval_note
 from ads40tri.model.selfcal import adjusted_camera
 from ads40tri.model.sensor import FixCorrections, fix_corrections
 from ads40tri.quality.determinability import summary_section as determinability_section
-from ads40tri.quality.precision import Ellipses, ellipses
+from ads40tri.quality.precision import Ellipses, read_only_ellipses
 from ads40tri.quality.summary import quality_summary, write_quality_tables
 from ads40tri.report.epochs import epochs_section
 from ads40tri.report.orientation import line_poses
@@ -121,7 +121,7 @@ class Results:
     _orientation: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False)
     _residuals: np.ndarray | None = field(default=None, repr=False)
-    _summary: dict[str, Any] | None = field(default=None, repr=False)
+    _summary: tuple[Covariances | None, dict[str, Any]] | None = field(default=None, repr=False)  # and its covariances
     _ellipses: tuple[Covariances, Ellipses] | None = field(default=None, repr=False)  # and the covariances they are of
 
     def observation_quality(self) -> Quality:
@@ -136,26 +136,13 @@ class Results:
         return self.known_quality
 
     def point_ellipses(self) -> Ellipses | None:
-        """Error ellipses and ellipsoids of the points' covariances, computed once for these covariances.
-
-        Returns
-        -------
-        Ellipses or None
-            Per point, 1 sigma: the horizontal ellipse (``a`` >= ``b``, metres;
-            ``theta_deg`` the direction of ``a`` counter-clockwise from the
-            world x axis), ``sz`` (metres) and the 3-D ellipsoid (``axes3``,
-            metres, largest first; ``directions3`` unit vectors in the world
-            frame as columns); the arrays are read-only. None without
-            covariances. Made again if ``covariances`` is replaced.
-        """
+        """The points' 1-sigma error ellipses and ellipsoids (:class:`~ads40tri.quality.precision.Ellipses`, frozen,
+        read-only arrays; None without covariances), made once for these covariances (again if they are replaced)."""
         cov = self.covariances
         if cov is None:
             return None
         if self._ellipses is None or self._ellipses[0] is not cov:
-            found = ellipses(cov.points)
-            for value in vars(found).values():
-                value.flags.writeable = False
-            self._ellipses = (cov, found)
+            self._ellipses = (cov, read_only_ellipses(cov.points))
         return self._ellipses[1]
 
     def flagged(self, kind: str) -> np.ndarray:
@@ -209,10 +196,10 @@ class Results:
         return self.solution.state.points_m[ctrl.point[sel]] - ctrl.xyz_m[sel]
 
     def summary(self) -> dict[str, Any]:  # JSON values
-        """The content of ``summary.json`` (computed once; a copy is returned)."""
-        if self._summary is None:
-            self._summary = self._make_summary()
-        return dict(self._summary)
+        """The content of ``summary.json`` (computed once for these covariances; a copy is returned)."""
+        if self._summary is None or self._summary[0] is not self.covariances:
+            self._summary = (self.covariances, self._make_summary())
+        return dict(self._summary[1])
 
     def _make_summary(self) -> dict[str, Any]:
         from ads40tri.quality import alerts

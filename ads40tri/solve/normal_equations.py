@@ -122,6 +122,9 @@ def point_blocks(problem: Problem, lin: Linearization, anchored: np.ndarray | No
     return _add_point_terms(_sum_rows(agg, _row_products(lin.image_jp, lin.image_jp)), problem, lin, anchored)
 
 
+PIVOT_TOLERANCE = 16 * float(np.finfo(float).eps)  # of a 3x3 block's L D L^T pivots, relative to its diagonal
+
+
 def inverse_point_blocks(blocks: np.ndarray) -> np.ndarray:
     """Inverses (P, 3, 3) of symmetric 3x3 blocks (P, 3, 3) (their upper triangles are read), exactly symmetric.
 
@@ -133,9 +136,11 @@ def inverse_point_blocks(blocks: np.ndarray) -> np.ndarray:
     times the condition number, whatever the directions of the weak
     eigenvectors; the inverse by the adjugate is not: its determinant loses
     the digits of the second smallest eigenvalue too). A block whose pivots
-    are not all positive, or whose inverse is not finite (singular,
-    indefinite, NaN or inf entries), is inverted by ``numpy.linalg.inv``
-    instead (and made symmetric), so such blocks give what they gave before.
+    are not clearly positive (``d_1 > PIVOT_TOLERANCE a_11`` and ``d_2 >
+    PIVOT_TOLERANCE a_22`` fail for a scaled condition number beyond some
+    1e14, and for singular, indefinite, NaN or inf entries), or whose
+    inverse is not finite, is inverted by ``numpy.linalg.inv`` instead (and
+    made symmetric), so such blocks give and raise what they did before.
 
     Raises
     ------
@@ -159,19 +164,20 @@ def inverse_point_blocks(blocks: np.ndarray) -> np.ndarray:
         i22 = r2
         i12 = -l21 * r2
         i02 = m20 * r2
-        i11 = r1 + l21 * l21 * r2
+        i11 = r1 + l21 * (l21 * r2)  # (each product in this order: a square of a small l would underflow)
         i01 = m20 * i12 - l10 * r1
-        i00 = r0 + l10 * l10 * r1 + m20 * i02
+        i00 = r0 + l10 * (l10 * r1) + m20 * i02
         out = np.stack((i00, i01, i02, i01, i11, i12, i02, i12, i22), axis=1).reshape(blocks.shape)
-        # (positive pivots make the block positive definite; a finite diagonal of its inverse bounds the
-        # other entries)
-        good = (a00 > 0.0) & (d1 > 0.0) & (d2 > 0.0) & np.isfinite(a00 + a11 + a22 + i00 + i11 + i22)
+        # pivots clearly positive (not by rounding alone: a singular block goes to numpy, which may raise) make
+        # the block positive definite; a finite diagonal of its inverse bounds the other entries
+        good = ((a00 > 0.0) & (d1 > PIVOT_TOLERANCE * a11) & (d2 > PIVOT_TOLERANCE * a22) & np.isfinite(a00)
+                & np.isfinite(a11) & np.isfinite(a22) & np.isfinite(i00) & np.isfinite(i11) & np.isfinite(i22))
     if not good.all():
         bad = np.flatnonzero(~good)
         upper = np.triu(blocks[bad])
         full = upper + np.triu(upper, 1).transpose(0, 2, 1)
         inv = np.linalg.inv(full)
-        out[bad] = 0.5 * (inv + inv.transpose(0, 2, 1))
+        out[bad] = 0.5 * inv + 0.5 * inv.transpose(0, 2, 1)  # (halves first: a sum near the largest float overflows)
     return out
 
 
@@ -560,6 +566,7 @@ def reduced_matrix(ne: NormalEquations, hpp_inv: np.ndarray) -> np.ndarray:
 
 __all__ = [
     "PIECE_VALUES",
+    "PIVOT_TOLERANCE",
     "ROW_CHUNK",
     "SCHUR_CHUNK",
     "ChunkPlan",
