@@ -226,34 +226,24 @@ def table(results: dict[str, dict[str, list[dict]]]) -> str:
     return "\n".join(lines)
 
 
-def positive(text: str) -> int:
-    """A number of runs: a positive integer (argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sizes", default="demo,small,large,huge")
-    p.add_argument("--runs", type=positive, default=3)
-    p.add_argument("--runs-small", type=positive, help="runs of demo and small (default: --runs)")
-    p.add_argument("--variants", default="lsq,plain,default,scipy")
-    p.add_argument("--blocks", type=Path, help="reuse (or simulate once into) DIR/<preset>")
-    p.add_argument("--markdown", type=Path, help="also write the table to this file")
-    p.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.child:
-        kind, block, out = args.child[:3]
+    if sys.argv[1:2] == ["--child"]:  # a run: nothing imported here that the run does not import itself
+        kind, block, out = sys.argv[2:5]
         if kind == "scipy":
             child_scipy(block, out)
         else:
             child_adjust(out, [block, *VARIANTS[kind]])
         return
+    from ads40tri.cli.parser import positive_int
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default="demo,small,large,huge")
+    p.add_argument("--runs", type=positive_int, default=3)
+    p.add_argument("--runs-small", type=positive_int, help="runs of demo and small (default: --runs)")
+    p.add_argument("--variants", default="lsq,plain,default,scipy")
+    p.add_argument("--blocks", type=Path, help="reuse (or simulate once into) DIR/<preset>")
+    p.add_argument("--markdown", type=Path, help="also write the table to this file")
+    args = p.parse_args()
     variants = args.variants.split(",")
     results: dict[str, dict[str, list[dict]]] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -25,7 +25,7 @@ def _version() -> str:
     return __version__
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     """An argparse type: a whole number of at least 1."""
     try:
         value = int(text)
@@ -135,7 +135,7 @@ def _adjust_parser(sub: argparse._SubParsersAction, common: argparse.ArgumentPar
                    "correlations; faster)")
     a.add_argument("--unscaled-covariances", action="store_true",
                    help="do not scale the covariances by sigma0^2 (a priori covariances)")
-    a.add_argument("--orientation-step", type=_positive_int, default=1, metavar="N",
+    a.add_argument("--orientation-step", type=positive_int, default=1, metavar="N",
                    help="write the orientation of every N-th Level 0 line to orientation_<strip>.csv, "
                    "a whole number >= 1 (default: 1, every line)")
     a.add_argument("--large-tables", choices=("csv", "npz"), default="csv", help="orientation_<strip> and residuals "
@@ -368,4 +368,4 @@ def command_of(argv: list[str]) -> str | None:
     return word if word in COMMANDS else None
 
 
-__all__ = ["COMMANDS", "build_parser", "command_of"]
+__all__ = ["COMMANDS", "build_parser", "command_of", "positive_int"]
