@@ -77,6 +77,7 @@ def test_one_and_two_threads_give_identical_arrays(problem, monkeypatch):
     assert np.array_equal(lin.image_jk, one["jk"])
     assert np.array_equal(ne.hff, one["hff"]) and np.array_equal(ne.point_fix_blocks().blocks, one["hpf"])
 
+
 def _quality_arrays(problem, monkeypatch, threads: str) -> dict[str, np.ndarray]:
     """The observation quality's image rows and the point covariances at the solution, on ``threads`` threads."""
     from ads40tri.quality import reliability
